@@ -48,17 +48,13 @@ class Args:
     eval_episodes: int = arg(50, "held-out evaluation episodes per policy")
     out: str = arg("outputs/ch1.4-diffusion", "output folder (metrics.json, demos/)")
     data: str = arg("", "use this existing LeRobot dataset instead of generating demos")
-    device: str = arg("cpu", "torch device")
+    # The models are tiny: a GPU would spend more time on transfers than it saves.
+    device: str = arg("cpu", "torch device (this teaching version runs on the CPU)",
+                      choices=("cpu",))
     break_mode: str = arg("", "an ablation to run", flag="--break", choices=BREAKS)
     rerun: bool = arg(False, "also write a .rrd recording (needs the optional rerun-sdk)")
-    toy_only: bool = arg(False, "run only the ring toy (setup, core, toy, report)", flag="--toy-only")
-
-
-def positive(text: str) -> int:
-    value = int(text)
-    if value < 1:
-        raise argparse.ArgumentTypeError(f"must be at least 1, got {value}")
-    return value
+    toy_only: bool = arg(False, "run only the ring toy (setup, core, toy, report)",
+                         flag="--toy-only")
 
 
 def parse_args(argv: list[str] | None = None) -> Args:
@@ -68,22 +64,25 @@ def parse_args(argv: list[str] | None = None) -> Args:
         if f.type == "bool":
             parser.add_argument(flag, dest=f.name, action="store_true", help=help)
             continue
-        kind = {"int": positive, "float": float, "str": str}[f.type]
+        kind = {"int": int, "float": float, "str": str}[f.type]
         parser.add_argument(flag, dest=f.name, type=kind, default=f.default, help=help,
                             choices=f.metadata.get("choices"))
     args = Args(**vars(parser.parse_args(argv)))
-    if args.lr <= 0:
-        parser.error("--lr must be positive")
+    for f in dataclasses.fields(Args):  # every number but the seed counts something: > 0
+        value = getattr(args, f.name)
+        if f.type in ("int", "float") and f.name != "seed" and value <= 0:
+            parser.error(f"{f.metadata.get('flag', '--' + f.name)} must be positive, got {value}")
     if args.break_mode == "few_steps":  # the ablation: two steps, for training and sampling
         args.denoising_steps = 2
     return args
 
 
 def progress(label: str, done: int, total: int) -> None:
-    """One status line per phase on stderr, redrawn in place; quiet in between on a non-tty."""
-    if sys.stderr.isatty() or done == total or done % max(1, total // 4) == 0:
-        end = "\n" if done == total else ("\r" if sys.stderr.isatty() else "\n")
-        print(f"  {label}: {done}/{total}", end=end, file=sys.stderr, flush=True)
+    """Show how far a long phase has got: redrawn in place on a terminal, every 25 % in a log."""
+    tty = sys.stderr.isatty()
+    if tty or done == total or done % max(1, total // 4) == 0:
+        print(f"\r  {label}: {done}/{total}", end="\n" if done == total or not tty else "",
+              file=sys.stderr, flush=True)
 # --- endregion: setup ---
 
 
@@ -229,42 +228,38 @@ def ring_stats(points: torch.Tensor, sectors: int = 8, tol: float = 0.2) -> dict
             "modes_covered": int((counts >= 0.01 * len(points)).sum())}
 
 
-def train_toy(args: Args, kind: str = "cosine") -> tuple[Denoiser, Schedule, list[float]]:
-    """(a) A diffusion denoiser on the ring, no conditioning."""
-    gen = torch.Generator().manual_seed(args.seed)
-    torch.manual_seed(args.seed)
+def fit_ring(model: nn.Module, loss_of, seed: int) -> list[float]:
+    """Train `model` on minibatches of ring points; `loss_of(batch, gen)` defines the objective."""
+    gen = torch.Generator().manual_seed(seed)
     ring = make_ring(N_TOY, gen)
-    sched = make_schedule(args.denoising_steps, kind)
-    model = Denoiser(2, args.model_dim, args.denoising_steps)
     opt = torch.optim.Adam(model.parameters(), lr=TOY_LR)
     losses = []
     for _ in range(TOY_ITERS):
-        batch = ring[torch.randint(0, N_TOY, (TOY_BATCH,), generator=gen)]
-        loss = diffusion_loss(model, batch, sched, gen)
+        loss = loss_of(ring[torch.randint(0, N_TOY, (TOY_BATCH,), generator=gen)], gen)
         opt.zero_grad()
         loss.backward()
         opt.step()
         losses.append(loss.item())
+    return losses
+
+
+def train_toy(args: Args, kind: str = "cosine") -> tuple[Denoiser, Schedule, list[float]]:
+    """(a) A diffusion denoiser on the ring, no conditioning."""
+    torch.manual_seed(args.seed)
+    sched = make_schedule(args.denoising_steps, kind)
+    model = Denoiser(2, args.model_dim, args.denoising_steps)
+    losses = fit_ring(model, lambda batch, gen: diffusion_loss(model, batch, sched, gen), args.seed)
     return model, sched, losses
 
 
 def train_regressor(args: Args) -> tuple[nn.Module, list[float]]:
     """(b) Same width, MSE from fresh noise to ring points. The input carries no information
     about *which* ring point, so the loss is minimised by the mean of the ring: its centre."""
-    gen = torch.Generator().manual_seed(args.seed)
     torch.manual_seed(args.seed)
-    ring = make_ring(N_TOY, gen)
     model = nn.Sequential(nn.Linear(2, args.model_dim), nn.SiLU(), nn.Linear(args.model_dim, 2))
-    opt = torch.optim.Adam(model.parameters(), lr=TOY_LR)
-    losses = []
-    for _ in range(TOY_ITERS):
-        batch = ring[torch.randint(0, N_TOY, (TOY_BATCH,), generator=gen)]
-        loss = nn.functional.mse_loss(model(torch.randn(batch.shape, generator=gen)), batch)
-        opt.zero_grad()
-        loss.backward()
-        opt.step()
-        losses.append(loss.item())
-    return model, losses
+    mse = lambda batch, gen: nn.functional.mse_loss(  # noqa: E731
+        model(torch.randn(batch.shape, generator=gen)), batch)
+    return model, fit_ring(model, mse, args.seed)
 
 
 def sample_toy(model: Denoiser, sched: Schedule, n: int, seed: int,
@@ -282,8 +277,9 @@ def run_toy(args: Args, kind: str, recorder=None) -> dict:
     with torch.inference_mode():
         gen = torch.Generator().manual_seed(args.seed + 1)
         regress = regressor(torch.randn(N_TOY, 2, generator=gen))
-    if recorder:
-        recorder.toy(losses, trace)
+    if recorder:  # the training ring is the first draw of the seeded generator in fit_ring
+        recorder.toy(make_ring(N_TOY, torch.Generator().manual_seed(args.seed)), sched, losses,
+                     trace)
     out = {f"toy_diffusion_{k}": v for k, v in ring_stats(diffusion).items()}
     out |= {f"toy_regress_{k}": v for k, v in ring_stats(regress).items()}
     out["toy_final_loss"] = sum(losses[-100:]) / 100  # smoothed: the loss of one batch is noisy
@@ -385,16 +381,17 @@ def evaluate(model: Denoiser, sched: Schedule, demos: dict, args: Args, episodes
     episodes = list(range(args.eval_episodes)) if episodes is None else list(episodes)
     seeds = [10_000 + args.seed + e for e in episodes]  # demos use seed + i: disjoint
     envs = [PushTEnv() for _ in seeds]
-    obs = np.stack([env.reset(s) for env, s in zip(envs, seeds)])
+    obs = np.stack([env.reset(s) for env, s in zip(envs, seeds, strict=True)])
     gens = [torch.Generator().manual_seed(s) for s in seeds]
     returns, success = np.zeros(len(seeds)), np.zeros(len(seeds), dtype=bool)
     running = list(range(len(seeds)))
     for step in range(PushTEnv.MAX_STEPS):
-        noise = torch.stack([torch.randn(sched.steps + 1, 2, generator=gens[i]) for i in running], 1)
+        draws = [torch.randn(sched.steps + 1, 2, generator=gens[i]) for i in running]
+        noise = torch.stack(draws, dim=1)
         action = sample_actions(model, sched, torch.from_numpy(obs[running]), noise)
         action = (action * demos["act_std"] + demos["act_mean"]).clamp(-1, 1).numpy()
         still = []
-        for i, a in zip(running, action):
+        for i, a in zip(running, action, strict=True):
             obs[i], reward, done, info = envs[i].step(a)
             returns[i] += reward
             success[i] = info["success"]
@@ -412,36 +409,11 @@ def evaluate(model: Denoiser, sched: Schedule, demos: dict, args: Args, episodes
 
 
 # --- region: report ---
-class Recorder:
-    """Optional rerun recording: forward noising, the reverse cloud per step, losses, rollouts."""
-
-    def __init__(self, path: Path):
-        import rerun as rr
-        self.rr = rr
-        rr.init("ch1.4-diffusion", spawn=False)
-        rr.save(str(path))
-
-    def toy(self, losses: list[float], trace: list[torch.Tensor]) -> None:
-        rr = self.rr
-        for i in range(0, len(losses), 10):
-            rr.set_time("toy_iter", sequence=i)
-            rr.log("toy/loss", rr.Scalars(losses[i]))
-        for k, cloud in enumerate(trace):
-            rr.set_time("denoise_step", sequence=k)
-            rr.log("toy/reverse", rr.Points2D(cloud.numpy(), radii=0.01))
-
-    def rollout(self, episode: int, step: int, env) -> None:
-        if episode == 0:
-            pose = env.poses()
-            self.rr.set_time("control_step", sequence=step)
-            self.rr.log("pusht/block", self.rr.Points2D([pose["block"][:2]], radii=0.02))
-            self.rr.log("pusht/pusher", self.rr.Points2D([pose["pusher"]], radii=0.015))
-
-
-def open_recorder(args: Args, out: Path) -> Recorder | None:
+def open_recorder(args: Args, out: Path):
     if not args.rerun:
         return None
     try:
+        from reference.recording import Recorder
         return Recorder(out / "diffusion.rrd")
     except ImportError:
         print("--rerun: rerun-sdk is not installed; run  .venv/bin/pip install 'rerun-sdk==0.41.0'"
@@ -453,11 +425,9 @@ def rounded(value):
     """Six significant digits: stable across runs, small enough to read."""
     if isinstance(value, float):
         return float(f"{value:.6g}")
-    if isinstance(value, (list, tuple)):
-        return [rounded(v) for v in value]
     if isinstance(value, dict):
         return {k: rounded(v) for k, v in value.items()}
-    return value
+    return [rounded(v) for v in value] if isinstance(value, list) else value
 
 
 def write_json_atomic(path: Path, data: dict) -> None:
@@ -495,6 +465,8 @@ def main(argv: list[str] | None = None) -> dict:
         t0 = time.perf_counter()
         policy, losses = train_policy(args, demos, sched)
         print(f"train ({time.perf_counter() - t0:.1f} s): final loss {losses[-1]:.3f}")
+        if recorder:
+            recorder.losses("policy/loss", losses)
         t0 = time.perf_counter()
         trained = evaluate(policy, sched, demos, args, on_step=recorder and recorder.rollout)
         untrained = evaluate(make_policy(args, demos, init_seed=args.seed + 3), sched, demos, args)
