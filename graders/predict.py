@@ -1,0 +1,400 @@
+"""Predict-then-run exercises: commit a prediction, run the experiment, let the numbers decide.
+
+- `predict(exercise, choice, again)` records a commitment in `.z2r/predictions/EX.json` and
+  prints the command that runs the experiment.
+- `grade_predict(exercise)` reuses a run started after the latest prediction, or runs the
+  reference itself (`--toy-only` at the exercise configuration, under `outputs/exercises/EX/`),
+  evaluates the exercise's predicates on the measured metrics and reports. The exercise is
+  complete once a prediction was committed before a real run; whether it was right is
+  recorded for the instructor (`extra_data`), it is not a grade.
+- `predict_status(exercise)` is the status row: state and next command, without running.
+
+The exercise files are written by the harness, so this module imports them for their
+predicates. The intended answer never appears in plain text: see `graders.predict_keys`.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import importlib.util
+import os
+from pathlib import Path
+
+from graders.predict_keys import is_intended, unseal
+from graders.predict_runs import (
+    RunEvidence,
+    RunProblem,
+    display_command,
+    launch,
+    outputs_dir,
+    read_run,
+    reference_sha256,
+    shown_path,
+)
+from graders.predict_state import (
+    ROOT,
+    PredictionState,
+    PredictStateError,
+    load_state,
+    new_state,
+    save_state,
+    state_dir,
+    utc_text,
+)
+
+EXERCISE_FOLDERS = ("promoted", "suggested")  # a promoted exercise wins over its candidate
+
+
+class ExerciseDefinitionError(Exception):
+    """An exercise file that cannot be graded as predict-then-run (an authoring problem)."""
+
+
+@dataclasses.dataclass
+class PredictExercise:
+    """What this module needs of an exercise: its metadata, runs, numbers and predicates."""
+    id: str
+    path: Path
+    meta: dict
+    runs: dict
+    numbers: list
+    predicates: dict
+
+    @property
+    def choices(self) -> dict:
+        return self.meta["choices"]
+
+    def predict_command(self) -> str:
+        return f"python -m graders predict {self.id} {'|'.join(self.choices)}"
+
+    def check_command(self) -> str:
+        return f"python -m graders check {self.id}"
+
+
+def find_exercise_file(exercise_id: str, root: Path = ROOT) -> Path:
+    """The exercise's file, promoted/ before suggested/ (FileNotFoundError lists the known)."""
+    for folder in EXERCISE_FOLDERS:
+        found = sorted((root / "exercises" / folder).glob(f"{exercise_id}_*.py"))
+        if found:
+            return found[0]
+    known = sorted({p.name.split("_", 1)[0] for folder in EXERCISE_FOLDERS
+                    for p in (root / "exercises" / folder).glob("ex*_*.py")})
+    raise FileNotFoundError(f"unknown exercise {exercise_id!r}; known: {', '.join(known)}")
+
+
+def _exercise_file(exercise) -> Path:
+    """Accept an id, a path, or an exercise object carrying its path."""
+    if isinstance(exercise, PredictExercise):
+        return exercise.path
+    if isinstance(exercise, os.PathLike) or (isinstance(exercise, str)
+                                             and exercise.endswith(".py")):
+        return Path(exercise)
+    if isinstance(exercise, str):
+        return find_exercise_file(exercise)
+    for attr in ("path", "file"):
+        if getattr(exercise, attr, None) is not None:
+            return Path(getattr(exercise, attr))
+    raise TypeError(f"cannot find the file of exercise {exercise!r}")
+
+
+def load_exercise(exercise) -> PredictExercise:
+    """Import the exercise file (harness-authored) and check its shape."""
+    if isinstance(exercise, PredictExercise):
+        return exercise
+    path = _exercise_file(exercise)
+    spec = importlib.util.spec_from_file_location(f"z2r_predict_{path.stem}", path)
+    if spec is None or spec.loader is None:
+        raise ExerciseDefinitionError(f"{path}: not a Python file")
+    module = importlib.util.module_from_spec(spec)
+    try:
+        spec.loader.exec_module(module)
+    except Exception as err:  # an authoring bug must not surface as a bare traceback
+        raise ExerciseDefinitionError(f"{path}: cannot be imported ({err!r})") from err
+    meta = getattr(module, "EXERCISE", None)
+    runs = getattr(module, "RUNS", None)
+    predicates = getattr(module, "PREDICATES", None)
+    numbers = getattr(module, "NUMBERS", None)
+    problems = []
+    if not isinstance(meta, dict) or meta.get("kind") != "predict":
+        problems.append("EXERCISE is not a predict-kind metadata dict")
+    else:
+        for key in ("id", "title", "prompt", "choices", "answer_salt", "answer_sha256",
+                    "explanation_sealed"):
+            if key not in meta:
+                problems.append(f"EXERCISE lacks {key!r}")
+        if isinstance(predicates, dict) and isinstance(meta.get("choices"), dict) \
+                and set(predicates) != set(meta["choices"]):
+            problems.append("PREDICATES and EXERCISE['choices'] name different letters")
+    if not isinstance(runs, dict) or not runs or not all(
+            isinstance(r, dict) and "argv" in r and "config" in r for r in runs.values()):
+        problems.append("RUNS must map run names to {'argv': [...], 'config': {...}}")
+    if not isinstance(predicates, dict) or not all(callable(f) for f in predicates.values()):
+        problems.append("PREDICATES must map each choice to a function")
+    if not isinstance(numbers, list):
+        problems.append("NUMBERS must list (label, run, key)")
+    if problems:
+        raise ExerciseDefinitionError(f"{path}: " + "; ".join(problems))
+    return PredictExercise(meta["id"], path, meta, runs, numbers, predicates)
+
+
+# --- outcome ----------------------------------------------------------------------------------
+def measured_outcome(ex: PredictExercise, metrics: dict) -> tuple[str | None, list[str]]:
+    """(the one choice whose predicate holds, or None; every choice that holds)."""
+    holding = [c for c, pred in ex.predicates.items() if pred(metrics)]
+    return (holding[0] if len(holding) == 1 else None), holding
+
+
+def _number_text(value) -> str:
+    return str(value) if isinstance(value, int) else f"{value:.3f}"
+
+
+def measured_numbers(ex: PredictExercise, metrics: dict) -> dict[str, float]:
+    """The numbers behind the outcome, keyed "run.metric" (stable names for the record)."""
+    return {f"{run}.{key}": metrics[run][key] for _, run, key in ex.numbers}
+
+
+# --- results ----------------------------------------------------------------------------------
+@dataclasses.dataclass
+class PredictResult:
+    """The outcome of grading one predict-then-run exercise.
+
+    state: not_attempted | predicted | checked | error;  exit_code: 0 complete, 1 not yet,
+    2 broken state, broken exercise or a run that failed."""
+    exercise: str
+    title: str
+    state: str
+    score: float
+    max_score: float
+    output: str
+    exit_code: int
+    extra_data: dict = dataclasses.field(default_factory=dict)
+
+    @property
+    def passed(self) -> bool:
+        return self.exit_code == 0
+
+
+def _result(ex: PredictExercise, state: str, output: str, exit_code: int,
+            extra: dict | None = None) -> PredictResult:
+    points = float(ex.meta.get("points", 1))
+    return PredictResult(ex.id, ex.meta["title"], state, points if exit_code == 0 else 0.0,
+                         points, output.rstrip() + "\n", exit_code,
+                         {"kind": "predict", "complete": exit_code == 0, **(extra or {})})
+
+
+def _not_attempted(ex: PredictExercise) -> PredictResult:
+    # Nothing measured, nothing explained: the prompt and the choices only.
+    lines = [f"{ex.id} — {ex.meta['title']}: not attempted.",
+             "Predict first, then check. The question:", "", _wrap(ex.meta["prompt"], "  "), ""]
+    lines += [_wrap(f"({c}) {text}", "  ", "      ") for c, text in ex.choices.items()]
+    lines += ["", f"Commit a prediction:  {ex.predict_command()}"]
+    return _result(ex, "not_attempted", "\n".join(lines), 1, {"prediction": None})
+
+
+def _wrap(text: str, first: str, rest: str | None = None, width: int = 92) -> str:
+    import textwrap
+    return textwrap.fill(" ".join(text.split()), width, initial_indent=first,
+                         subsequent_indent=first if rest is None else rest)
+
+
+# --- the three entry points ---------------------------------------------------------------------
+def predict(exercise, choice: str, again: bool = False, *,
+            state_root: str | os.PathLike | None = None,
+            outputs_root: str | os.PathLike | None = None) -> int:
+    """Commit `choice` for `exercise`; print the commitment and the run command. Exit code."""
+    try:
+        ex = load_exercise(exercise)
+    except (FileNotFoundError, ExerciseDefinitionError, TypeError) as err:
+        print(f"error: {err}")
+        return 2
+    letter = str(choice).strip().upper()
+    if letter not in ex.choices:
+        print(f"error: {choice!r} is not a choice of {ex.id}; valid choices: "
+              f"{', '.join(ex.choices)}.  Example: python -m graders predict {ex.id} "
+              f"{next(iter(ex.choices))}")
+        return 2
+    try:
+        state = load_state(ex.id, state_dir(state_root))
+    except PredictStateError as err:
+        print(f"error: {err}")
+        return 2
+    state = state or new_state(ex.id, state_dir(state_root))
+    latest = state.latest_prediction
+    if latest and latest["choice"] == letter:
+        print(f"{ex.id}: your prediction is already {letter} (committed {latest['time']}); "
+              "nothing new recorded.")
+        _print_next(ex, outputs_dir(outputs_root))
+        return 0
+    if latest and not again:
+        print(f"{ex.id}: you already predicted {latest['choice']} (committed {latest['time']}).\n"
+              f"To replace it with {letter}, add --again:  python -m graders predict {ex.id} "
+              f"{letter} --again\n(every prediction stays in the record, and a run made before "
+              "the new one will not settle it)")
+        return 2
+    event = state.add_prediction(letter)
+    save_state(state)
+    count = len(state.predictions)
+    print(f"{ex.id}: prediction {letter} committed at {event['time']} "
+          f"(commitment {event['hash'][:16]}; {count} prediction{'s' * (count > 1)} on record).")
+    if latest:
+        print(f"Your earlier prediction ({latest['choice']}) stays in the record.")
+    _print_next(ex, outputs_dir(outputs_root))
+    return 0
+
+
+def _print_next(ex: PredictExercise, outputs: Path) -> None:
+    print(f"Now run the experiment and see what happened:\n  {ex.check_command()}")
+    print("It runs the reference (or reuses runs you started after your prediction):")
+    for name, spec in ex.runs.items():
+        print(f"  {display_command(spec, outputs / ex.id / name)}")
+
+
+def predict_status(exercise, *, state_root: str | os.PathLike | None = None) -> tuple[str, str]:
+    """(state, next command) for the status table; never runs anything."""
+    ex = load_exercise(exercise)
+    try:
+        state = load_state(ex.id, state_dir(state_root))
+    except PredictStateError:
+        return "error", f"{ex.check_command()}  (the prediction record is broken: it says why)"
+    latest = state.latest_prediction if state else None
+    if latest is None:
+        return "not_attempted", ex.predict_command()
+    settled = [c for c in state.checks if c.get("prediction_hash") == latest["hash"]]
+    if settled:
+        return "checked", ""
+    return "predicted", ex.check_command()
+
+
+def grade_predict(exercise, *, run: bool = True,
+                  state_root: str | os.PathLike | None = None,
+                  outputs_root: str | os.PathLike | None = None) -> PredictResult:
+    """Grade one predict-then-run exercise (see the module docstring). With run=False the
+    reference is never launched: only existing runs count (batch grading, tests)."""
+    try:
+        ex = load_exercise(exercise)
+    except (FileNotFoundError, ExerciseDefinitionError, TypeError) as err:
+        name = str(getattr(exercise, "id", exercise))
+        return PredictResult(name, name, "error", 0.0, 1.0, f"error: {err}\n", 2,
+                             {"kind": "predict", "complete": False})
+    try:
+        state = load_state(ex.id, state_dir(state_root))
+    except PredictStateError as err:
+        return _result(ex, "error", f"{ex.id}: {err}", 2, {"error": "broken prediction record"})
+    latest = state.latest_prediction if state else None
+    if latest is None:
+        return _not_attempted(ex)
+    outputs = outputs_dir(outputs_root)
+    dirs = {name: outputs / ex.id / name for name in ex.runs}
+    code_sha = reference_sha256()
+    evidence, problems = _settling_runs(ex, dirs, latest, code_sha)
+    ran_now = []
+    if problems and run:
+        try:
+            launch({n: ex.runs[n] for n in problems}, dirs)
+        except RunProblem as err:
+            return _result(ex, "error", f"{ex.id}: {err}", 2, {"error": "the experiment failed"})
+        ran_now = list(problems)
+        fresh, problems = _settling_runs(ex, {n: dirs[n] for n in ran_now}, latest, code_sha)
+        evidence |= fresh
+    if problems:
+        text = "\n".join(f"- {name}: {p}" for name, p in problems.items())
+        if run:  # we just made these runs and they still do not pass: the environment is broken
+            return _result(ex, "error", f"{ex.id}: the experiment ran but its output cannot be "
+                           f"used:\n{text}", 2, {"error": "unusable metrics"})
+        return _result(ex, "predicted",
+                       f"{ex.id}: prediction {latest['choice']} is committed, but no run started "
+                       f"after it settles it yet:\n{text}\nThen: {ex.check_command()}", 1,
+                       {"prediction": latest["choice"]})
+    return _report(ex, state, latest, evidence, ran_now)
+
+
+def _settling_runs(ex: PredictExercise, dirs: dict[str, Path], prediction: dict,
+                   code_sha: str) -> tuple[dict[str, RunEvidence], dict[str, RunProblem]]:
+    """Runs that may settle `prediction` (right configuration and code, started after it)."""
+    found, problems = {}, {}
+    for name, directory in dirs.items():
+        spec = ex.runs[name]
+        try:
+            evidence = read_run(name, spec, directory, code_sha, display_command(spec, directory))
+        except RunProblem as err:
+            problems[name] = err
+            continue
+        if evidence.started_ns < prediction["time_ns"]:
+            problems[name] = RunProblem(
+                "stale", f"the run in {shown_path(directory)} started "
+                         f"{utc_text(evidence.started_ns)}, before your prediction "
+                         f"({prediction['time']}), so it cannot settle it; make a new one:\n  "
+                         f"{display_command(spec, directory)}")
+            continue
+        found[name] = evidence
+    return found, problems
+
+
+def _report(ex: PredictExercise, state: PredictionState, latest: dict,
+            evidence: dict[str, RunEvidence], ran_now: list[str]) -> PredictResult:
+    metrics = {name: ev.metrics for name, ev in evidence.items()}
+    try:
+        outcome, holding = measured_outcome(ex, metrics)
+    except (KeyError, TypeError, ValueError) as err:  # read_run checked the keys we know of
+        return _result(ex, "error", f"{ex.id}: a predicate could not read the metrics ({err!r})",
+                       2, {"error": "predicate failed"})
+    numbers = measured_numbers(ex, metrics)
+    intended = is_intended(ex.meta, outcome)
+    predictions = state.predictions
+    first = predictions[0]
+    first_check = state.checks[0]["time_ns"] if state.checks else None
+    record = {
+        "prediction_hash": latest["hash"], "prediction": latest["choice"],
+        "outcome": outcome, "holding": holding, "matched": outcome == latest["choice"],
+        "outcome_is_intended": intended, "numbers": numbers,
+        "runs": {name: ev.record() for name, ev in evidence.items()},
+    }
+    last = state.history[-1]
+    if not (last["type"] == "check" and all(last.get(k) == v for k, v in record.items())):
+        state.add_check(record)  # one entry per distinct settlement, not per `check` call
+        save_state(state)
+
+    lines = [f"{ex.id} — {ex.meta['title']}",
+             f"Your prediction: {latest['choice']} (committed {latest['time']}"
+             + (f"; {len(predictions)} predictions on record, the first was {first['choice']})"
+                if len(predictions) > 1 else ")")]
+    for name, ev in evidence.items():
+        how = "ran just now" if name in ran_now else "reused"
+        lines.append(f"Run {name!r}: {shown_path(ev.directory)} ({how}; started "
+                     f"{utc_text(ev.started_ns)}, {ev.metrics['provenance']['wall_time_s']} s)")
+    lines.append("Measured:")
+    width = max(len(label) for label, _, _ in ex.numbers)
+    lines += [f"  {label:<{width}}  {_number_text(metrics[run][key])}"
+              for label, run, key in ex.numbers]
+    if outcome is None:
+        which = ", ".join(holding) if holding else "none"
+        lines.append(f"Outcome: the measurement matches no single choice (holding: {which}). "
+                     "That is the harness's problem, not yours: tell your instructor.")
+    else:
+        rule = (ex.predicates[outcome].__doc__ or "").strip()
+        lines.append(_wrap(f"Outcome: {outcome} — {ex.choices[outcome]}", "", "  "))
+        if rule:
+            lines.append(_wrap(f"(it held because {rule})", "  "))
+        if outcome == latest["choice"]:
+            lines.append("Your prediction matched the measurement.")
+        else:
+            lines.append(_wrap(f"Your prediction ({latest['choice']}) did not match. That costs "
+                               "no points: the point was to commit first and let the run "
+                               "decide.", ""))
+        text = unseal(ex.meta["explanation_sealed"], ex.id, ex.meta["answer_salt"], outcome) \
+            if intended else None
+        if text:
+            lines += ["Why:", _wrap(text, "  ")]
+        else:
+            lines.append("This is not the outcome the exercise was written for, so its "
+                         "explanation is withheld; tell your instructor (with the numbers above).")
+    lines.append(f"Complete: prediction committed before the run. ({ex.id} done)")
+    extra = {
+        "prediction": latest["choice"], "predicted_at": latest["time"],
+        "first_prediction": first["choice"], "predictions": [p["choice"] for p in predictions],
+        "revised_after_result": first_check is not None and any(
+            p["time_ns"] > first_check for p in predictions),
+        "outcome": outcome, "holding": holding, "correct": outcome == latest["choice"],
+        "first_correct": outcome == first["choice"], "outcome_is_intended": intended,
+        "numbers": numbers, "runs": record["runs"],
+    }
+    return _result(ex, "checked", "\n".join(lines), 0, extra)

@@ -1,0 +1,205 @@
+"""The experiment behind a predict-then-run exercise: run the reference, or find a run to reuse.
+
+A run is one `reference/diffusion.py --toy-only ...` invocation writing `DIR/metrics.json`.
+When the graders launch it they also write `DIR/run.json` (start and finish times, the metrics'
+SHA-256), so the start time is exact. A run the learner made by hand has only the metrics file;
+its start is then estimated as the file's modification time minus the recorded wall time, which
+leaves out the interpreter start-up (a second or two on the lenient side).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import hashlib
+import json
+import math
+import os
+import secrets
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+from graders.predict_state import ROOT
+
+OUTPUTS_ENV = "Z2R_EXERCISE_OUTPUTS"
+REFERENCE = ROOT / "reference" / "diffusion.py"
+RUN_TIMEOUT_S = 300  # a toy run takes seconds; this only catches a hung process
+# The numbers every predicate may rely on; a metrics file without them cannot settle anything.
+REQUIRED_METRICS = (
+    "toy_diffusion_mean_radius", "toy_diffusion_ring_hit", "toy_diffusion_modes_covered",
+    "toy_regress_mean_radius", "toy_regress_ring_hit", "toy_regress_modes_covered",
+    "toy_final_loss",
+)
+
+
+class RunProblem(Exception):
+    """Why a run folder cannot settle a prediction. `kind` is one of: missing, corrupt,
+    mismatch (other configuration or other reference code), stale (older than the
+    prediction), failed (the reference exited with an error)."""
+
+    def __init__(self, kind: str, message: str):
+        super().__init__(message)
+        self.kind = kind
+
+
+def outputs_dir(override: str | os.PathLike | None = None) -> Path:
+    """`override`, else $Z2R_EXERCISE_OUTPUTS, else `outputs/exercises/` at the repo root."""
+    if override is not None:
+        return Path(override)
+    return Path(os.environ.get(OUTPUTS_ENV) or ROOT / "outputs" / "exercises")
+
+
+def shown_path(path: Path) -> str:
+    """Relative to the repository when it is inside it: shorter to read and to paste."""
+    try:
+        return str(path.resolve().relative_to(ROOT))
+    except ValueError:
+        return str(path)
+
+
+def run_command(spec: dict, directory: Path, python: str | None = None) -> list[str]:
+    return [python or sys.executable, str(REFERENCE), *spec["argv"], "--out", str(directory)]
+
+
+def display_command(spec: dict, directory: Path) -> str:
+    """The command as a learner would type it at the repository root."""
+    python = ".venv/bin/python" if (ROOT / ".venv").exists() else "python"
+    return " ".join([python, "reference/diffusion.py", *spec["argv"], "--out",
+                     shown_path(directory)])
+
+
+def reference_sha256() -> str:
+    return hashlib.sha256(REFERENCE.read_bytes()).hexdigest()
+
+
+@dataclasses.dataclass
+class RunEvidence:
+    """One finished run and what it measured."""
+    name: str
+    directory: Path
+    metrics: dict
+    metrics_sha256: str
+    started_ns: int
+    finished_ns: int
+    source: str  # "graders" (launched by a check, run.json present) or "learner"
+    code_sha256: str
+
+    def record(self) -> dict:
+        """What the learner state keeps about the run (enough to audit it later)."""
+        return {"dir": shown_path(self.directory), "metrics_sha256": self.metrics_sha256,
+                "started_ns": self.started_ns, "finished_ns": self.finished_ns,
+                "source": self.source, "code_sha256": self.code_sha256,
+                "wall_time_s": self.metrics["provenance"]["wall_time_s"]}
+
+
+def _is_number(value: object) -> bool:
+    return isinstance(value, int | float) and not isinstance(value, bool) and math.isfinite(value)
+
+
+def read_run(name: str, spec: dict, directory: Path, code_sha256: str,
+             command: str) -> RunEvidence:
+    """The run in `directory`, checked for shape, configuration and code; else RunProblem."""
+    path = directory / "metrics.json"
+    try:
+        raw = path.read_bytes()
+        stat = path.stat()
+    except FileNotFoundError:
+        raise RunProblem("missing", f"no metrics at {shown_path(path)}; make them with:\n"
+                                    f"  {command}") from None
+    try:
+        metrics = json.loads(raw.decode())
+    except (UnicodeDecodeError, json.JSONDecodeError) as err:
+        raise RunProblem("corrupt", f"{shown_path(path)} is not valid JSON ({err}); make it "
+                                    f"again with:\n  {command}") from None
+    bad = [k for k in REQUIRED_METRICS if not _is_number(
+        metrics.get(k) if isinstance(metrics, dict) else None)]
+    provenance = metrics.get("provenance") if isinstance(metrics, dict) else None
+    if not bad and not (isinstance(provenance, dict) and _is_number(provenance.get("wall_time_s"))
+                        and isinstance(provenance.get("code_sha256"), str)):
+        bad = ["provenance"]
+    if bad:
+        raise RunProblem("corrupt", f"{shown_path(path)} lacks {', '.join(bad)} (or they are not "
+                                    f"numbers); make it again with:\n  {command}")
+    config = metrics.get("config")
+    wrong = {k: (config.get(k) if isinstance(config, dict) else None, v)
+             for k, v in spec["config"].items()
+             if not isinstance(config, dict) or config.get(k) != v}
+    if wrong:
+        what = ", ".join(f"{k}={got!r} (wanted {want!r})" for k, (got, want) in wrong.items())
+        raise RunProblem("mismatch", f"{shown_path(path)} is not this exercise's configuration: "
+                                     f"{what}; run:\n  {command}")
+    if provenance["code_sha256"] != code_sha256:
+        raise RunProblem("mismatch", f"{shown_path(path)} was made by another version of "
+                                     f"reference/diffusion.py; run it again:\n  {command}")
+    digest = hashlib.sha256(raw).hexdigest()
+    wall_ns = int(provenance["wall_time_s"] * 1e9)
+    started, source = stat.st_mtime_ns - wall_ns, "learner"
+    record = _read_record(directory)
+    if record and record.get("metrics_sha256") == digest:
+        started, source = record["started_ns"], "graders"
+    return RunEvidence(name, directory, metrics, digest, started, stat.st_mtime_ns, source,
+                       code_sha256)
+
+
+def _read_record(directory: Path) -> dict | None:
+    """Our own run.json, if present and well-formed (anything else is ignored, not trusted)."""
+    try:
+        record = json.loads((directory / "run.json").read_text())
+    except (OSError, UnicodeDecodeError, json.JSONDecodeError):
+        return None
+    if isinstance(record, dict) and isinstance(record.get("started_ns"), int) \
+            and isinstance(record.get("metrics_sha256"), str):
+        return record
+    return None
+
+
+def _write_json_atomic(path: Path, data: dict) -> None:
+    tmp = path.with_name(f".{path.name}.tmp{os.getpid()}")
+    tmp.write_text(json.dumps(data, indent=2, sort_keys=True) + "\n")
+    os.replace(tmp, path)
+
+
+def launch(specs: dict[str, dict], dirs: dict[str, Path],
+           timeout_s: float = RUN_TIMEOUT_S) -> None:
+    """Run the reference once per spec, all at once (they are independent, single-threaded
+    processes), each logging to DIR/run.log; then write DIR/run.json. RunProblem on failure."""
+    procs = {}
+    for name, spec in specs.items():
+        directory = dirs[name]
+        directory.mkdir(parents=True, exist_ok=True)
+        for stale in ("metrics.json", "run.json"):  # never let an old file pass for this run
+            (directory / stale).unlink(missing_ok=True)
+        log = open(directory / "run.log", "wb")  # closed after the process ends
+        started = time.time_ns()
+        proc = subprocess.Popen(run_command(spec, directory), cwd=ROOT, stdout=log,
+                                stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL)
+        procs[name] = (proc, log, started)
+    deadline = time.monotonic() + timeout_s
+    failures = []
+    for name, (proc, log, started) in procs.items():
+        try:
+            code = proc.wait(timeout=max(0.0, deadline - time.monotonic()))
+        except subprocess.TimeoutExpired:
+            proc.kill()
+            proc.wait()
+            code = None
+        log.close()
+        directory = dirs[name]
+        command = display_command(specs[name], directory)
+        if code != 0:
+            tail = (directory / "run.log").read_text(errors="replace").strip().splitlines()[-5:]
+            why = "timed out" if code is None else f"exited with status {code}"
+            failures.append(f"the experiment {why}:\n  {command}\n  last output:\n    "
+                            + "\n    ".join(tail or ["(none)"]))
+            continue
+        metrics_path = directory / "metrics.json"
+        if not metrics_path.exists():
+            failures.append(f"the experiment wrote no {shown_path(metrics_path)}:\n  {command}")
+            continue
+        _write_json_atomic(directory / "run.json", {
+            "run_id": secrets.token_hex(8), "argv": specs[name]["argv"],
+            "started_ns": started, "finished_ns": time.time_ns(),
+            "metrics_sha256": hashlib.sha256(metrics_path.read_bytes()).hexdigest()})
+    if failures:
+        raise RunProblem("failed", "\n".join(failures))

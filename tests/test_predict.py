@@ -1,0 +1,403 @@
+"""Predict-then-run exercises (ex1, ex2): state, commitments, predicates, answer keys, bad input,
+the authoring check on the reference at seeds 0-4, and one real predict -> check per exercise."""
+
+from __future__ import annotations
+
+import ast
+import dataclasses
+import json
+import os
+import time
+from pathlib import Path
+
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from graders.predict import (
+    grade_predict,
+    load_exercise,
+    measured_outcome,
+    predict,
+    predict_status,
+)
+from graders.predict_keys import answer_digest, is_intended, seal, unseal
+from graders.predict_runs import reference_sha256
+from graders.predict_state import PredictStateError, load_state, new_state, save_state, state_path
+
+EX1 = load_exercise("ex1")
+EX2 = load_exercise("ex2")
+EXERCISES = {"ex1": EX1, "ex2": EX2}
+
+
+@pytest.fixture
+def roots(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> dict:
+    """Private state and output folders (also through the environment, for any subprocess)."""
+    state, outputs = tmp_path / "z2r", tmp_path / "outputs"
+    monkeypatch.setenv("Z2R_STATE_DIR", str(state))
+    monkeypatch.setenv("Z2R_EXERCISE_OUTPUTS", str(outputs))
+    return {"state_root": state, "outputs_root": outputs}
+
+
+def toy(diff_modes=8, diff_radius=0.98, diff_hit=0.96, reg_modes=0, reg_radius=0.04,
+        reg_hit=0.0, loss=0.32) -> dict:
+    """Synthetic toy metrics, shaped like reference/diffusion.py's metrics.json."""
+    return {"toy_diffusion_modes_covered": diff_modes, "toy_diffusion_mean_radius": diff_radius,
+            "toy_diffusion_ring_hit": diff_hit, "toy_regress_modes_covered": reg_modes,
+            "toy_regress_mean_radius": reg_radius, "toy_regress_ring_hit": reg_hit,
+            "toy_final_loss": loss}
+
+
+def intended(ex) -> str:
+    found = [c for c in ex.choices if is_intended(ex.meta, c)]
+    assert len(found) == 1, f"{ex.id}: the answer hash must match exactly one choice"
+    return found[0]
+
+
+def write_run(directory: Path, spec: dict, metrics: dict, *, mtime_ns: int | None = None,
+              wall_time_s: float = 1.0, code_sha256: str | None = None) -> Path:
+    """A metrics.json as a learner's own run of the reference would leave it (no run.json)."""
+    directory.mkdir(parents=True, exist_ok=True)
+    path = directory / "metrics.json"
+    body = {"config": dict(spec["config"]), **metrics,
+            "provenance": {"code_sha256": code_sha256 or reference_sha256(),
+                           "wall_time_s": wall_time_s}}
+    path.write_text(json.dumps(body))
+    if mtime_ns is not None:
+        os.utime(path, ns=(mtime_ns, mtime_ns))
+    return path
+
+
+def holding(ex, metrics: dict) -> list[str]:
+    return measured_outcome(ex, metrics)[1]
+
+
+# --- predicates on synthetic metrics ---------------------------------------------------------
+@pytest.mark.parametrize("metrics, expected", [
+    (toy(), ["B"]),                                             # the reference's signature
+    (toy(reg_modes=8, reg_radius=1.0, reg_hit=0.9), ["A"]),     # the objective doesn't matter
+    (toy(diff_modes=5, diff_hit=0.4, reg_modes=7, reg_radius=0.9), ["C"]),
+    (toy(diff_modes=7, reg_modes=8, reg_radius=1.0), ["C"]),    # both high, regression more
+    (toy(diff_radius=0.7), []),                                 # diffusion off the ring: gap
+    (toy(reg_modes=1, reg_radius=0.5), []),                     # regression not at the centre
+    (toy(diff_hit=0.3), []),                                    # a blob touching every sector
+])
+def test_ex1_predicates(metrics: dict, expected: list[str]) -> None:
+    assert holding(EX1, {"toy": metrics}) == expected
+
+
+@pytest.mark.parametrize("full_hit, few_hit, expected", [
+    (0.96, 0.40, ["B"]), (0.96, 0.75, ["B"]), (0.96, 0.95, ["A"]), (0.90, 0.94, ["A"]),
+    (0.80, 0.90, ["C"]), (0.80, 0.86, ["C"]), (0.96, 0.85, []),  # a modest drop: no choice
+])
+def test_ex2_predicates(full_hit: float, few_hit: float, expected: list[str]) -> None:
+    metrics = {"full": toy(diff_hit=full_hit), "few_steps": toy(diff_hit=few_hit, loss=0.16)}
+    assert holding(EX2, metrics) == expected
+
+
+metric_values = st.fixed_dictionaries({
+    "toy_diffusion_modes_covered": st.integers(0, 8),
+    "toy_regress_modes_covered": st.integers(0, 8),
+    "toy_diffusion_mean_radius": st.floats(0, 3), "toy_regress_mean_radius": st.floats(0, 3),
+    "toy_diffusion_ring_hit": st.floats(0, 1), "toy_regress_ring_hit": st.floats(0, 1),
+    "toy_final_loss": st.floats(0, 2)})
+
+
+@settings(max_examples=300, derandomize=True, database=None)
+@given(a=metric_values, b=metric_values)
+def test_at_most_one_predicate_holds(a: dict, b: dict) -> None:
+    """Disjoint by construction: no measurement can make two choices true at once."""
+    assert len(holding(EX1, {"toy": a})) <= 1
+    assert len(holding(EX2, {"full": a, "few_steps": b})) <= 1
+
+
+# --- answer keys -------------------------------------------------------------------------------
+def test_seal_round_trip_and_wrong_key() -> None:
+    blob = seal("why it happens", "exT", "salt", "B")
+    assert unseal(blob, "exT", "salt", "B") == "why it happens"
+    assert unseal(blob, "exT", "salt", "A") is None
+    assert unseal(blob, "exU", "salt", "B") is None
+    assert unseal("not base64!", "exT", "salt", "B") is None
+    assert answer_digest("exT", "s", "A") != answer_digest("exT", "s", "B")
+
+
+@pytest.mark.parametrize("ex", [EX1, EX2], ids=["ex1", "ex2"])
+def test_no_plain_answer_in_the_exercise_file(ex) -> None:
+    source = ex.path.read_text()
+    # The metadata is a literal: the graders (and the page) read it without running the file.
+    tree = ast.parse(source)
+    literal = next(node.value for node in tree.body if isinstance(node, ast.Assign)
+                   and any(getattr(t, "id", None) == "EXERCISE" for t in node.targets))
+    meta = ast.literal_eval(literal)
+    assert meta == ex.meta
+    letter = intended(ex)
+    # No metadata value is a bare choice letter, and the explanation is only there sealed.
+    assert not any(v in ex.choices for v in meta.values() if isinstance(v, str))
+    explanation = unseal(meta["explanation_sealed"], ex.id, meta["answer_salt"], letter)
+    assert explanation and len(explanation) > 100
+    for sentence in explanation.split(". "):
+        assert sentence[:40] not in source
+    assert all(unseal(meta["explanation_sealed"], ex.id, meta["answer_salt"], c) is None
+               for c in ex.choices if c != letter)
+
+
+# --- state file --------------------------------------------------------------------------------
+def test_state_round_trip(tmp_path: Path) -> None:
+    state = new_state("ex1", tmp_path)
+    state.add_prediction("A", now_ns=1_000)
+    state.add_check({"prediction_hash": state.history[0]["hash"], "outcome": "B"}, now_ns=2_000)
+    state.add_prediction("B", now_ns=3_000)
+    save_state(state)
+    again = load_state("ex1", tmp_path)
+    assert again is not None
+    assert again.history == state.history and again.salt == state.salt
+    assert [p["choice"] for p in again.predictions] == ["A", "B"]
+    assert again.latest_prediction["choice"] == "B"
+    assert load_state("ex2", tmp_path) is None  # no file: no record, not an error
+
+
+def _edit(path: Path, change) -> None:
+    data = json.loads(path.read_text())
+    change(data)
+    path.write_text(json.dumps(data))
+
+
+@pytest.mark.parametrize("change", [
+    lambda d: d["history"][0].update(choice="C"),          # a letter changed by hand
+    lambda d: d["history"][0].update(time_ns=1),           # a commitment moved back in time
+    lambda d: d["history"].pop(0),                         # an entry deleted
+    lambda d: d.update(schema=99),
+    lambda d: d.update(exercise="ex2"),
+    lambda d: d["history"].append("junk"),
+], ids=["letter", "time", "deleted", "schema", "exercise", "junk"])
+def test_hand_edited_state_is_refused_and_kept(tmp_path: Path, change) -> None:
+    state = new_state("ex1", tmp_path)
+    state.add_prediction("A")
+    state.add_prediction("B")
+    save_state(state)
+    path = state_path("ex1", tmp_path)
+    _edit(path, change)
+    edited = path.read_bytes()
+    with pytest.raises(PredictStateError) as err:
+        load_state("ex1", tmp_path)
+    assert str(path) in str(err.value) and "copy was saved" in str(err.value)
+    assert path.read_bytes() == edited  # left in place, untouched
+    backups = list(path.parent.glob("ex1.json.broken-*"))
+    assert len(backups) == 1 and backups[0].read_bytes() == edited
+
+
+def test_corrupt_state_file_exits_2_and_is_kept(roots: dict, capsys) -> None:
+    path = state_path("ex1", roots["state_root"])
+    path.parent.mkdir(parents=True)
+    path.write_text("{ not json")
+    assert predict("ex1", "A", **roots) == 2
+    assert "not a valid prediction record" in capsys.readouterr().out
+    assert path.read_text() == "{ not json"
+    result = grade_predict("ex1", run=False, **roots)
+    assert result.exit_code == 2 and "not JSON" in result.output
+    assert predict_status("ex1", state_root=roots["state_root"])[0] == "error"
+    assert path.read_text() == "{ not json"
+    assert len(list(path.parent.glob("ex1.json.broken-*"))) == 1
+
+
+# --- commitments -------------------------------------------------------------------------------
+def test_commitment_rules(roots: dict, capsys) -> None:
+    assert predict("ex1", "b", **roots) == 0  # letters are case-insensitive
+    out = capsys.readouterr().out
+    assert "prediction B committed" in out and "python -m graders check ex1" in out
+    assert "reference/diffusion.py --toy-only" in out
+    record = load_state("ex1", roots["state_root"])
+    first = record.predictions[0]
+    assert first["choice"] == "B" and len(first["hash"]) == 64 and first["time_ns"] > 0
+
+    assert predict("ex1", "B", **roots) == 0  # the same letter again: nothing new
+    assert "already B" in capsys.readouterr().out
+    assert len(load_state("ex1", roots["state_root"]).predictions) == 1
+
+    assert predict("ex1", "C", **roots) == 2  # a different letter needs --again
+    assert "--again" in capsys.readouterr().out
+    assert len(load_state("ex1", roots["state_root"]).predictions) == 1
+
+    assert predict("ex1", "C", again=True, **roots) == 0
+    history = load_state("ex1", roots["state_root"]).predictions
+    assert [p["choice"] for p in history] == ["B", "C"] and history[0] == first
+
+
+def test_unknown_choice_and_exercise(roots: dict, capsys) -> None:
+    assert predict("ex1", "D", **roots) == 2
+    out = capsys.readouterr().out
+    assert "'D' is not a choice of ex1" in out and "A, B, C" in out
+    assert predict("ex9", "A", **roots) == 2
+    out = capsys.readouterr().out
+    assert "unknown exercise 'ex9'" in out and "ex1" in out and "ex2" in out
+    assert not state_path("ex1", roots["state_root"]).exists()
+    assert grade_predict("ex9", **roots).exit_code == 2
+
+
+def test_check_before_predicting_reveals_nothing(roots: dict) -> None:
+    for ex in (EX1, EX2):
+        result = grade_predict(ex, **roots)
+        assert (result.exit_code, result.state, result.score) == (1, "not_attempted", 0.0)
+        assert "Predict first" in result.output
+        assert f"python -m graders predict {ex.id} A|B|C" in result.output
+        assert "Outcome" not in result.output and "Measured" not in result.output
+        explanation = unseal(ex.meta["explanation_sealed"], ex.id, ex.meta["answer_salt"],
+                             intended(ex))
+        assert explanation[:40] not in result.output
+        assert result.extra_data == {"kind": "predict", "complete": False, "prediction": None}
+        assert predict_status(ex, state_root=roots["state_root"]) == (
+            "not_attempted", f"python -m graders predict {ex.id} A|B|C")
+    assert not roots["outputs_root"].exists()  # and nothing was run
+
+
+# --- which runs may settle a prediction --------------------------------------------------------
+def _committed(roots: dict, ex, choice: str = "A") -> int:
+    assert predict(ex, choice, **roots) == 0
+    return load_state(ex.id, roots["state_root"]).latest_prediction["time_ns"]
+
+
+def test_missing_metrics_name_the_command(roots: dict) -> None:
+    _committed(roots, EX2)
+    result = grade_predict(EX2, run=False, **roots)
+    assert (result.exit_code, result.state) == (1, "predicted")
+    assert "no metrics at" in result.output
+    assert "reference/diffusion.py --toy-only" in result.output
+    assert "--break few_steps" in result.output
+    assert predict_status(EX2, state_root=roots["state_root"]) == (
+        "predicted", "python -m graders check ex2")
+
+
+@pytest.mark.parametrize("content, message", [
+    ("{ truncated", "not valid JSON"),
+    (json.dumps({"config": {}, "toy_final_loss": 0.3}), "lacks toy_diffusion_mean_radius"),
+    (json.dumps({**toy(diff_hit="high"), "provenance": {}}), "lacks toy_diffusion_ring_hit"),
+])
+def test_corrupt_metrics_name_the_command(roots: dict, content: str, message: str) -> None:
+    _committed(roots, EX1)
+    directory = roots["outputs_root"] / "ex1" / "toy"
+    directory.mkdir(parents=True)
+    (directory / "metrics.json").write_text(content)
+    result = grade_predict(EX1, run=False, **roots)
+    assert result.exit_code == 1 and message in result.output
+    assert "reference/diffusion.py --toy-only" in result.output
+
+
+def test_metrics_older_than_the_prediction_do_not_settle_it(roots: dict) -> None:
+    spec, directory = EX1.runs["toy"], roots["outputs_root"] / "ex1" / "toy"
+    write_run(directory, spec, toy())
+    time.sleep(0.01)
+    _committed(roots, EX1)
+    result = grade_predict(EX1, run=False, **roots)
+    assert result.exit_code == 1 and "before your prediction" in result.output
+    # A learner's run that finished after the prediction but started before it: still stale.
+    predicted = load_state("ex1", roots["state_root"]).latest_prediction["time_ns"]
+    write_run(directory, spec, toy(), mtime_ns=predicted + 2 * 10**9, wall_time_s=5.0)
+    assert grade_predict(EX1, run=False, **roots).exit_code == 1
+
+
+@pytest.mark.parametrize("change, message", [
+    ({"config": {"toy_only": True, "seed": 3, "denoising_steps": 50, "model_dim": 64,
+                 "break_mode": ""}}, "seed=3 (wanted 0)"),
+    ({"code_sha256": "0" * 64}, "another version of reference/diffusion.py"),
+])
+def test_runs_of_another_configuration_or_code_do_not_count(roots: dict, change: dict,
+                                                           message: str) -> None:
+    predicted = _committed(roots, EX1)
+    spec = dict(EX1.runs["toy"], **{k: v for k, v in change.items() if k == "config"})
+    write_run(roots["outputs_root"] / "ex1" / "toy", spec, toy(),
+              mtime_ns=predicted + 5 * 10**9, code_sha256=change.get("code_sha256"))
+    result = grade_predict(EX1, run=False, **roots)
+    assert result.exit_code == 1 and message in result.output
+
+
+def test_the_outcome_is_computed_from_the_run(roots: dict) -> None:
+    """Numbers where choice C holds are reported as C (no stored letter decides), the
+    learner still completes the exercise, and the instructor is told the key disagrees."""
+    predicted = _committed(roots, EX1, "C")
+    write_run(roots["outputs_root"] / "ex1" / "toy", EX1.runs["toy"],
+              toy(diff_modes=3, diff_hit=0.2, reg_modes=6, reg_radius=1.0, reg_hit=0.7),
+              mtime_ns=predicted + 5 * 10**9)
+    result = grade_predict(EX1, run=False, **roots)
+    assert (result.exit_code, result.state, result.score) == (0, "checked", 1.0)
+    assert "Outcome: C" in result.output and "matched the measurement" in result.output
+    assert "explanation is withheld" in result.output
+    extra = result.extra_data
+    assert extra["outcome"] == "C" and extra["correct"] and not extra["outcome_is_intended"]
+    assert extra["numbers"]["toy.toy_regress_modes_covered"] == 6
+
+
+def test_a_measurement_matching_no_choice_is_reported_as_such(roots: dict) -> None:
+    predicted = _committed(roots, EX2, "B")
+    for name, hit in (("full", 0.9), ("few_steps", 0.8)):  # a drop of 0.1: in the gap
+        write_run(roots["outputs_root"] / "ex2" / name, EX2.runs[name], toy(diff_hit=hit),
+                  mtime_ns=predicted + 5 * 10**9)
+    result = grade_predict(EX2, run=False, **roots)
+    assert result.exit_code == 0 and "matches no single choice" in result.output
+    assert result.extra_data["outcome"] is None and not result.extra_data["correct"]
+
+
+# --- the real experiment ---------------------------------------------------------------------
+@pytest.mark.parametrize("ex", [EX1, EX2], ids=["ex1", "ex2"])
+def test_predict_then_check_end_to_end(roots: dict, ex, capsys) -> None:
+    letter = intended(ex)
+    wrong = next(c for c in ex.choices if c != letter)
+    assert predict(ex, wrong, **roots) == 0  # a wrong prediction must still complete
+    capsys.readouterr()
+    result = grade_predict(ex, **roots)
+    assert (result.exit_code, result.state, result.score) == (0, "checked", 1.0), result.output
+    assert f"Outcome: {letter}" in result.output and "did not match" in result.output
+    assert "ran just now" in result.output and "Why:" in result.output
+    extra = result.extra_data
+    assert extra["outcome"] == letter and extra["outcome_is_intended"] and not extra["correct"]
+    record = load_state(ex.id, roots["state_root"])
+    check = record.checks[-1]
+    assert check["prediction_hash"] == record.latest_prediction["hash"]
+    for name in ex.runs:  # the record lets an instructor audit the run without re-running it
+        directory = roots["outputs_root"] / ex.id / name
+        run = check["runs"][name]
+        assert run["source"] == "graders"
+        assert run["started_ns"] >= record.latest_prediction["time_ns"]
+        import hashlib
+        assert run["metrics_sha256"] == hashlib.sha256(
+            (directory / "metrics.json").read_bytes()).hexdigest()
+    assert predict_status(ex, state_root=roots["state_root"]) == ("checked", "")
+
+    again = grade_predict(ex, **roots)  # a finished run after the prediction is reused
+    assert again.exit_code == 0 and "reused" in again.output and "ran just now" not in again.output
+    assert len(load_state(ex.id, roots["state_root"]).checks) == 1  # same settlement, one entry
+
+    assert predict(ex, letter, again=True, **roots) == 0  # revising needs a new run
+    assert predict_status(ex, state_root=roots["state_root"])[0] == "predicted"
+    assert grade_predict(ex, run=False, **roots).exit_code == 1
+
+
+def test_authoring_check_on_the_reference_seeds_0_to_4() -> None:
+    """Exactly one choice holds for each exercise on the reference at seeds 0-4, and it is the
+    intended one. Runs the toy in this process (one torch import), each distinct run once."""
+    import torch
+
+    from reference.diffusion import parse_args, run_toy
+    threads = torch.get_num_threads()
+    torch.set_num_threads(1)  # as the reference's main() does: same numbers as a real run
+    try:
+        cache: dict[tuple, dict] = {}
+        table = []
+        for seed in range(5):
+            for ex in (EX1, EX2):
+                metrics = {}
+                for name, spec in ex.runs.items():
+                    args = dataclasses.replace(parse_args(spec["argv"]), seed=seed)
+                    key = tuple(sorted(dataclasses.asdict(args).items()))
+                    if key not in cache:
+                        kind = "wrong_schedule" if args.break_mode == "wrong_schedule" else "cosine"
+                        cache[key] = run_toy(args, kind)
+                    metrics[name] = cache[key]
+                found = holding(ex, metrics)
+                table.append((seed, ex.id, measured_outcome(ex, metrics)[0],
+                              {f"{r}.{k}": round(metrics[r][k], 3) for _, r, k in ex.numbers}))
+                assert found == [intended(ex)], f"{ex.id} seed {seed}: {found} hold on {metrics}"
+        print("\nauthoring check (seed, exercise, outcome, numbers):")
+        for row in table:
+            print(*row)
+    finally:
+        torch.set_num_threads(threads)
