@@ -1,0 +1,229 @@
+"""`python -m site_render build`: one self-contained index.html from chapter/, the code regions
+and the blessed figure data. Never writes the ledger: blessing is a separate, explicit step."""
+
+from __future__ import annotations
+
+import dataclasses
+import re
+from pathlib import Path
+
+import jinja2
+import latex2mathml.converter
+from markupsafe import Markup, escape
+from pygments import highlight
+from pygments.formatters import HtmlFormatter
+from pygments.lexers import get_lexer_by_name
+from pygments.util import ClassNotFound
+
+from site_render import panels, prose
+from site_render.check import run_checks
+from site_render.exercises import ExerciseView, load_exercises
+from site_render.project import (
+    ROOT,
+    ChapterError,
+    current_regions,
+    load_chapter,
+    load_figure,
+    read_ledger,
+    read_wallclock,
+    write_text_atomic,
+)
+from site_render.regions import SHORT, Region, RegionError
+
+TEMPLATES = Path(__file__).with_name("templates")
+FORMATTER = HtmlFormatter(nowrap=True)
+
+
+class BuildError(Exception):
+    """The page cannot be built; the message names file:line."""
+
+
+@dataclasses.dataclass
+class BuildResult:
+    path: Path
+    warnings: list[str]
+
+
+def _highlight(code: str, lang: str, _attrs=None) -> str:
+    try:
+        lexer = get_lexer_by_name(lang or "text")
+    except ClassNotFound:
+        return ""  # markdown-it escapes the code itself
+    return highlight(code, lexer, FORMATTER)
+
+
+def _slug(text: str) -> str:
+    return re.sub(r"[^a-z0-9]+", "-", text.lower()).strip("-") or "section"
+
+
+def code_panel(rel: str, region: Region) -> Markup:
+    body = highlight(region.body, get_lexer_by_name("python"), FORMATTER)
+    title = f"{Path(rel).name}#{region.name}"
+    return Markup(
+        f'<figure class="code-panel" id="code-{escape(region.name)}" '
+        f'data-sha256="{region.sha256}">'
+        f'<figcaption><span class="code-title">{escape(title)}</span> '
+        f'<span class="code-meta">{escape(rel)}, lines {region.first_line}\u2013{region.last_line}'
+        f' \u00b7 sha256 <code class="fp" title="{region.sha256}">{region.sha256[:SHORT]}</code>'
+        f'</span></figcaption><pre class="hl"><code>{body}</code></pre></figure>')
+
+
+class _Renderer:
+    """markdown-it render rules for the chapter's additions; errors carry file:line."""
+
+    def __init__(self, rel: str, figures: dict, regions: dict[str, dict[str, Region]],
+                 panel_html: dict[str, Markup]):
+        self.rel, self.figures, self.regions, self.panels = rel, figures, regions, panel_html
+        self.line = 0
+        self.mathml: dict[int, str] = {}
+
+    def prepare(self, tokens, region_names, plain_numbers) -> None:
+        """Everything that can fail, with exact lines, before any rendering."""
+        blocking = [p for p in prose.scan_prose(tokens, self.rel, self.figures, region_names,
+                                                plain_numbers) if p.blocking]
+        if blocking:
+            raise BuildError("\n".join(map(str, blocking)))
+        for item in prose.walk(tokens):
+            token = item.token
+            if token.type in ("math_inline", "math_block"):
+                display = "block" if token.type == "math_block" else "inline"
+                try:
+                    self.mathml[id(token)] = latex2mathml.converter.convert(token.content,
+                                                                            display=display)
+                except Exception as err:  # latex2mathml raises many kinds; all mean bad LaTeX
+                    raise BuildError(f"{self.rel}:{item.line}: LaTeX {token.content!r} does not "
+                                     f"convert to MathML: {err}") from None
+
+    def fail(self, message: str):
+        raise BuildError(f"{self.rel}:{self.line}: {message}")
+
+    def install(self, md) -> None:
+        # markdown-it binds a rule to its renderer (first argument); ours live on this object.
+        for name, rule in (("directive", self.directive), ("figure_ref", self.figure_ref),
+                           ("math_inline", self.math), ("math_block", self.math),
+                           ("heading_open", self.heading_open)):
+            md.add_render_rule(name, lambda _renderer, *args, rule=rule: rule(*args))
+
+    def directive(self, tokens, idx, options, env) -> str:
+        token = tokens[idx]
+        self.line = token.map[0] + 1
+        if m := prose.INCLUDE.fullmatch(token.content):
+            file, name = m.groups()
+            region = self.regions.get(file, {}).get(name)
+            if region is None:
+                self.fail(f"include {file}#{name} does not resolve (see `python -m site_render "
+                          "check`)")
+            return code_panel(file, region) + "\n"
+        if (m := prose.PANEL.fullmatch(token.content)) and m.group(1) in self.panels:
+            return self.panels[m.group(1)] + "\n"
+        self.fail(f"unknown directive {token.content!r}")
+
+    def figure_ref(self, tokens, idx, options, env) -> str:
+        token = tokens[idx]
+        try:
+            value, fmt = prose.resolve_ref(token.content, self.figures)
+        except ValueError as err:
+            self.fail(str(err))
+        source = token.content.strip("{} ").split("|")[0].strip()
+        return (f'<span class="fig" title="{escape(source)}, from the blessed figure data">'
+                f'{escape(prose.format_value(value, fmt))}</span>')
+
+    def math(self, tokens, idx, options, env) -> str:
+        token = tokens[idx]
+        mathml = self.mathml[id(token)]
+        return f'<div class="math">{mathml}</div>\n' if token.type == "math_block" else mathml
+
+    def heading_open(self, tokens, idx, options, env) -> str:
+        token = tokens[idx]
+        self.line = token.map[0] + 1 if token.map else self.line
+        return f'<{token.tag} id="{_slug(tokens[idx + 1].content)}">'
+
+
+def _render_markdown(md, text: str) -> Markup:
+    """Exercise text (written elsewhere): math converted, any failure shown as plain text."""
+    try:
+        return Markup(md.render(text))
+    except Exception:
+        return Markup(f"<p>{escape(text)}</p>")
+
+
+def _plain_math(tokens, idx, options, env) -> str:
+    """Math in exercise text: converted on the fly; LaTeX that does not convert shows as code."""
+    token = tokens[idx]
+    block = token.type == "math_block"
+    try:
+        mathml = latex2mathml.converter.convert(token.content,
+                                                display="block" if block else "inline")
+    except Exception:
+        mathml = f"<code>{escape(token.content)}</code>"
+    return f'<div class="math">{mathml}</div>\n' if block else mathml
+
+
+def _exercise_html(views: list[ExerciseView], plain_md) -> list[dict]:
+    out = []
+    for v in views:
+        out.append({"view": v, "prompt": _render_markdown(plain_md, v.prompt),
+                    "hint": _render_markdown(plain_md, v.hint) if v.hint else "",
+                    "choices": [(key, Markup(plain_md.renderInline(text)))
+                                for key, text in v.choices]})
+    return out
+
+
+def build(root: Path = ROOT, out_dir: Path | None = None) -> BuildResult:
+    """Render the page; BuildError if it cannot be. Drift found by the checks does not stop the
+    build, it is listed in a banner at the top of the page and returned as warnings."""
+    try:
+        chapter = load_chapter(root)
+        regions = current_regions(chapter)
+        figures = {name: load_figure(chapter, name) for name in chapter.figure_names}
+        rows = {r.tier: r for r in read_wallclock(chapter)}
+        prose_rel = chapter.rel("prose")
+        text = chapter.path(prose_rel).read_text(encoding="utf-8")
+    except (ChapterError, RegionError, OSError) as err:
+        raise BuildError(str(err)) from None
+    meta = chapter.meta
+    views, exercise_note = load_exercises(root, list(meta.get("exercises", {}).get("order", [])))
+    plain_md = prose.make_markdown(chapter_syntax=False, highlight=_highlight)
+    for name in ("math_inline", "math_block"):
+        plain_md.add_render_rule(name, lambda _renderer, *args: _plain_math(*args))
+    panel_html = {
+        "ring": panels.ring_panel(figures["ring"]),
+        "pusht": panels.pusht_panel(figures["pusht"]),
+        "wallclock": panels.wallclock_panel(meta["wallclock"]["tiers"], rows,
+                                            meta["wallclock"]["measure"]),
+        "objectives": panels.objectives_panel(meta.get("objectives", [])),
+        "reading": panels.reading_panel(meta["reading"]),
+    }
+    env = jinja2.Environment(loader=jinja2.FileSystemLoader(TEMPLATES),
+                             autoescape=True, undefined=jinja2.StrictUndefined)
+    panel_html["exercises"] = Markup(env.get_template("exercises.html.j2").render(
+        exercises=_exercise_html(views, plain_md), note=exercise_note))
+    md = prose.make_markdown(highlight=_highlight)
+    renderer = _Renderer(prose_rel, figures, {f: {r.name: r for r in found}
+                                              for f, found in regions.items()}, panel_html)
+    renderer.install(md)
+    tokens = md.parse(text)
+    renderer.prepare(tokens, {f: [r.name for r in found] for f, found in regions.items()},
+                     set(meta.get("prose", {}).get("plain_numbers", [])))
+    body = Markup(md.renderer.render(tokens, md.options, {}))
+    toc = [(_slug(tokens[i + 1].content), tokens[i + 1].content)
+           for i, t in enumerate(tokens) if t.type == "heading_open" and t.tag == "h2"]
+    warnings = [str(p) for p in run_checks(root)]
+    if exercise_note.startswith("The exercise metadata could not"):
+        warnings.append(exercise_note)
+    try:
+        ledger = read_ledger(chapter)
+    except ChapterError:
+        ledger = {}
+    html = env.get_template("page.html.j2").render(
+        meta=meta, body=body, toc=toc, warnings=warnings, short=SHORT,
+        regions=[(rel, r, ledger.get(rel, {}).get(r.name) == r.sha256)
+                 for rel, found in regions.items() for r in found],
+        figures=[(chapter.figure_rel(n), figures[n]["provenance"]) for n in chapter.figure_names],
+        css=Markup((TEMPLATES / "page.css").read_text() + FORMATTER.get_style_defs(".hl")),
+        head_js=Markup((TEMPLATES / "head.js").read_text()),
+        js=Markup((TEMPLATES / "page.js").read_text()))
+    out_dir = out_dir or root / "build" / "site"
+    path = out_dir / "index.html"
+    write_text_atomic(path, html)
+    return BuildResult(path, warnings)

@@ -1,0 +1,212 @@
+"""Drift checks (CI): the prose, the code regions, the ledger, the figures and the wall-clock
+rows must agree. Every problem names a file and, where there is one, a line."""
+
+from __future__ import annotations
+
+import re
+from pathlib import Path
+
+from site_render import prose
+from site_render.project import (
+    STATUSES,
+    Chapter,
+    ChapterError,
+    code_identity,
+    config_hash,
+    load_chapter,
+    load_figure,
+    read_ledger,
+    read_wallclock,
+)
+from site_render.prose import Problem
+from site_render.regions import Region, RegionError, read_regions
+
+BLESS = "python -m site_render bless"
+
+
+def _problem_from(err: Exception) -> Problem:
+    if isinstance(err, RegionError):
+        return Problem(err.path, err.line, err.message)
+    text = str(err)
+    match = re.match(r"([^:\s]+):(\d+): (.*)", text, re.S)
+    if match:
+        return Problem(match.group(1), int(match.group(2)), match.group(3))
+    file, _, message = text.partition(": ")
+    return Problem(file, 0, message)
+
+
+def check_ledger(chapter: Chapter, regions: dict[str, list[Region]]) -> list[Problem]:
+    ledger_rel = chapter.rel("ledger")
+    try:
+        ledger = read_ledger(chapter)
+    except ChapterError as err:
+        return [_problem_from(err)]
+    problems = []
+    for rel, found in regions.items():
+        recorded = ledger.get(rel)
+        if recorded is None:
+            problems.append(Problem(ledger_rel, 0, f"{rel} is not in the ledger: review its "
+                                    f"regions, then run `{BLESS}`"))
+            continue
+        for region in found:
+            old = recorded.get(region.name)
+            if old is None:
+                problems.append(Problem(rel, region.start, (
+                    f"region {region.name!r} is new (not in {ledger_rel}): review it, then run "
+                    f"`{BLESS}`")))
+            elif old != region.sha256:
+                problems.append(Problem(rel, region.start, (
+                    f"region {region.name!r} changed: recorded sha256 {old}, current "
+                    f"{region.sha256}. Review the change (git diff {rel}), then run `{BLESS}`; "
+                    f"regenerate the figures and re-measure the wall-clock rows that used it")))
+        names = {r.name for r in found}
+        for name in recorded:
+            if name not in names:
+                problems.append(Problem(ledger_rel, 0, (
+                    f"region {name!r} of {rel} is recorded but no longer in the file: if that is "
+                    f"intended, run `{BLESS}`")))
+    for rel in ledger:
+        if rel not in regions:
+            problems.append(Problem(ledger_rel, 0, f"{rel} is recorded but not listed in "
+                                    f"chapter.toml [code] regions: run `{BLESS}`"))
+    return problems
+
+
+def _identity_diff(recorded: dict, current: dict) -> list[str]:
+    diffs = []
+    rec_regions, cur_regions = recorded.get("regions") or {}, current["regions"]
+    for rel in sorted(set(rec_regions) | set(cur_regions)):
+        old, new = rec_regions.get(rel, {}), cur_regions.get(rel, {})
+        for name in list(new) + [n for n in old if n not in new]:
+            if old.get(name) != new.get(name):
+                diffs.append(f"region {rel}#{name}: recorded {str(old.get(name))[:12]}, "
+                             f"current {str(new.get(name))[:12]}")
+    rec_inputs, cur_inputs = recorded.get("inputs") or {}, current["inputs"]
+    for rel in sorted(set(rec_inputs) | set(cur_inputs)):
+        if rel not in cur_inputs:
+            diffs.append(f"{rel}: recorded, no longer there")
+        elif rel not in rec_inputs:
+            diffs.append(f"{rel}: new input")
+        elif rec_inputs[rel] != cur_inputs[rel]:
+            diffs.append(f"{rel}: changed")
+    return diffs
+
+
+def check_figures(chapter: Chapter, regions: dict[str, list[Region]]) -> tuple[list[Problem], dict]:
+    """Each blessed figure file must come from the current code; returns the loaded figures."""
+    command = chapter.meta["figures"]["command"]
+    current = code_identity(chapter, regions, figures=True)
+    problems, figures = [], {}
+    for name in chapter.figure_names:
+        rel = chapter.figure_rel(name)
+        try:
+            figures[name] = data = load_figure(chapter, name)
+        except ChapterError as err:
+            problems.append(_problem_from(err))
+            continue
+        provenance = data["provenance"]
+        missing = [k for k in ("command", "seed", "versions", "regions", "inputs")
+                   if k not in provenance]
+        if missing:
+            problems.append(Problem(rel, 0, f"provenance lacks {', '.join(missing)}: "
+                                    f"re-run `{command}`"))
+            continue
+        diffs = _identity_diff(provenance, current)
+        if diffs:
+            more = f"; and {len(diffs) - 6} more" if len(diffs) > 6 else ""
+            shown = "; ".join(diffs[:6]) + more
+            problems.append(Problem(rel, 0, (
+                f"produced by other code than the current one ({shown}): re-run `{command}` "
+                "and review the new numbers in the page")))
+    return problems, figures
+
+
+def check_wallclock(chapter: Chapter, regions: dict[str, list[Region]]) -> list[Problem]:
+    rel = chapter.rel("wallclock")
+    try:
+        rows = read_wallclock(chapter)
+    except ChapterError as err:
+        return [_problem_from(err)]
+    tiers = {t["id"] for t in chapter.meta["wallclock"]["tiers"]}
+    measure = chapter.meta["wallclock"]["measure"]
+    current = config_hash(chapter, regions)
+    problems, seen = [], {}
+    for row in rows:
+        where = (rel, row.line)
+        if row.tier not in tiers:
+            problems.append(Problem(*where, f"unknown tier {row.tier!r} (chapter.toml "
+                                    f"[[wallclock.tiers]]: {', '.join(sorted(tiers))})"))
+        if row.tier in seen:
+            problems.append(Problem(*where, f"tier {row.tier!r} again (first at line "
+                                    f"{seen[row.tier]}): one row per tier"))
+        seen.setdefault(row.tier, row.line)
+        if row.status not in STATUSES:
+            problems.append(Problem(*where, f"status {row.status!r}: must be MEASURED or PENDING"))
+        elif row.status == "PENDING":
+            if row.minutes or row.config_hash:
+                problems.append(Problem(*where, "a PENDING row carries no minutes or config hash "
+                                        "(a number without a measurement behind it)"))
+        else:
+            try:
+                ok = float(row.minutes) > 0
+            except ValueError:
+                ok = False
+            if not ok:
+                problems.append(Problem(*where, f"minutes {row.minutes!r} is not a positive "
+                                        "number"))
+            if not re.fullmatch(r"\d{4}-\d{2}-\d{2}", row.date):
+                problems.append(Problem(*where, f"date {row.date!r} is not YYYY-MM-DD"))
+            if row.config_hash != current:
+                problems.append(Problem(*where, (
+                    f"tier {row.tier!r} was measured with config hash {row.config_hash}, the "
+                    f"current code gives {current}: re-measure with `{measure} {row.tier}`, or "
+                    "set the row to PENDING (empty minutes, hash, commit, date)")))
+    return problems
+
+
+def check_prose(chapter: Chapter, regions: dict[str, list[Region]], broken: set[str],
+                figures: dict) -> list[Problem]:
+    rel = chapter.rel("prose")
+    try:
+        text = chapter.path(rel).read_text(encoding="utf-8")
+    except FileNotFoundError:
+        return [Problem(rel, 0, "not found")]
+    tokens = prose.make_markdown().parse(text)
+    # None: the file's regions do not parse; that is reported once, not at every include.
+    names = {f: None if f in broken else [r.name for r in regions[f]]
+             for f in chapter.region_files}
+    plain = set(chapter.meta.get("prose", {}).get("plain_numbers", []))
+    return prose.scan_prose(tokens, rel, figures, names, plain)
+
+
+def run_checks(root: Path | None = None) -> list[Problem]:
+    try:
+        chapter = load_chapter(root) if root else load_chapter()
+    except ChapterError as err:
+        return [_problem_from(err)]
+    problems: list[Problem] = []
+    regions: dict[str, list[Region]] = {}
+    broken: set[str] = set()
+    for rel in chapter.region_files:
+        try:
+            regions[rel] = read_regions(chapter.path(rel), rel)
+        except RegionError as err:
+            problems.append(_problem_from(err))
+            broken.add(rel)
+    if broken:  # fingerprints of a malformed file mean nothing; report the layout first
+        figures = {}
+        for name in chapter.figure_names:
+            try:
+                figures[name] = load_figure(chapter, name)
+            except ChapterError:
+                pass
+        return problems + check_prose(chapter, regions, broken, figures)
+    problems += check_ledger(chapter, regions)
+    figure_problems, figures = check_figures(chapter, regions)
+    problems += figure_problems
+    problems += check_wallclock(chapter, regions)
+    problems += check_prose(chapter, regions, broken, figures)
+    return problems
+
+
+__all__ = ["run_checks", "check_ledger", "check_figures", "check_wallclock", "check_prose"]

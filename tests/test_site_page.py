@@ -1,0 +1,524 @@
+"""The chapter page on a scratch copy of the project: drift checks, bless, build, measure.
+
+Each test copies the chapter, the reference file and the PushT inputs into tmp_path, blesses the
+copy and re-stamps its figure provenance, so nothing here depends on the real file's current
+hashes; the real prose and figure data are exercised as they are."""
+
+from __future__ import annotations
+
+import hashlib
+import html.parser
+import json
+import os
+import re
+import shutil
+import subprocess
+import sys
+import textwrap
+from pathlib import Path
+
+import pytest
+
+from site_render import __main__ as cli
+from site_render.build import BuildError, build
+from site_render.check import run_checks
+from site_render.measure import MeasureError, measure
+from site_render.project import (
+    WallclockRow,
+    code_identity,
+    config_hash,
+    current_regions,
+    load_chapter,
+    read_wallclock,
+    region_fingerprints,
+    write_ledger,
+    write_wallclock,
+)
+
+ROOT = Path(__file__).resolve().parents[1]
+REF = "reference/diffusion.py"
+
+
+def restamp(root: Path) -> None:
+    """Make the scratch copy consistent: bless it, point the figure provenance at its code and
+    mark one wall-clock tier as measured with its config hash."""
+    chapter = load_chapter(root)
+    regions = current_regions(chapter)
+    write_ledger(chapter, region_fingerprints(regions))
+    identity = code_identity(chapter, regions, figures=True)
+    for name in chapter.figure_names:
+        path = chapter.path(chapter.figure_rel(name))
+        data = json.loads(path.read_text())
+        data["provenance"].update(identity)
+        path.write_text(json.dumps(data))
+    write_wallclock(chapter, [
+        WallclockRow(0, "cpu-2core", "7.5", config_hash(chapter, regions), "abc1234", "2026-12-13",
+                     "MEASURED"),
+        WallclockRow(0, "cpu-laptop", "", "", "", "", "PENDING"),
+    ])
+
+
+def make_project(tmp_path: Path) -> Path:
+    """A consistent scratch copy of everything the page is made from."""
+    root = tmp_path / "repo"
+    shutil.copytree(ROOT / "chapter", root / "chapter")
+    (root / "reference").mkdir()
+    shutil.copy(ROOT / REF, root / REF)
+    shutil.copy(ROOT / "reference" / "figures.py", root / "reference" / "figures.py")
+    shutil.copytree(ROOT / "reference" / "pusht", root / "reference" / "pusht",
+                    ignore=shutil.ignore_patterns("__pycache__"))
+    restamp(root)
+    return root
+
+
+@pytest.fixture
+def project(tmp_path: Path) -> Path:
+    return make_project(tmp_path)
+
+
+def messages(root: Path) -> list[str]:
+    return [str(p) for p in run_checks(root)]
+
+
+def edit(path: Path, old: str, new: str) -> None:
+    text = path.read_text()
+    assert old in text, f"fixture text {old!r} not in {path}"
+    path.write_text(text.replace(old, new, 1))
+
+
+def region_line(root: Path, name: str) -> int:
+    chapter = load_chapter(root)
+    return next(r.start for r in current_regions(chapter)[REF] if r.name == name)
+
+
+def first_code_line(root: Path, name: str) -> str:
+    chapter = load_chapter(root)
+    region = next(r for r in current_regions(chapter)[REF] if r.name == name)
+    return next(line for line in region.body.splitlines() if line.strip())
+
+
+# ---------------------------------------------------------------- check
+def test_a_consistent_copy_passes(project):
+    assert messages(project) == []
+    assert cli.main(["--root", str(project), "check"]) == 0
+
+
+def test_an_edited_region_fails_with_region_hashes_and_what_to_do(project, capsys):
+    before = {r.name: r.sha256 for r in current_regions(load_chapter(project))[REF]}
+    line = first_code_line(project, "core")
+    edit(project / REF, line + "\n", line + "  # an edit\n")
+    after = {r.name: r.sha256 for r in current_regions(load_chapter(project))[REF]}
+    found = messages(project)
+    start = region_line(project, "core")
+    ledger = [m for m in found if "region 'core' changed" in m]
+    assert ledger == [
+        f"{REF}:{start}: region 'core' changed: recorded sha256 {before['core']}, current "
+        f"{after['core']}. Review the change (git diff {REF}), then run `python -m site_render "
+        "bless`; regenerate the figures and re-measure the wall-clock rows that used it"]
+    figures = [m for m in found if m.startswith("chapter/figures/")]
+    assert len(figures) == 2 and all("re-run `python -m reference.figures`" in m and
+                                     f"region {REF}#core" in m for m in figures)
+    assert any(m.startswith("chapter/wallclock.csv:2: ") and "re-measure with `python -m "
+               "site_render measure --tier cpu-2core`" in m for m in found)
+    assert len(found) == 4, found
+    assert cli.main(["--root", str(project), "check"]) == 1
+    assert "4 problem(s)" in capsys.readouterr().err
+
+
+def test_bless_fixes_the_ledger_but_not_the_figures_or_the_wall_clock(project):
+    edit(project / REF, "TIME_DIM = 32", "TIME_DIM = 32  # same width")
+    assert cli.main(["--root", str(project), "bless"]) == 0
+    ledger = json.loads((project / "chapter/fingerprints.json").read_text())["files"][REF]
+    assert ledger == {r.name: r.sha256 for r in current_regions(load_chapter(project))[REF]}
+    found = messages(project)
+    assert not any("changed: recorded" in m for m in found)
+    assert sum("re-run `python -m reference.figures`" in m for m in found) == 2
+    assert any("re-measure" in m for m in found)
+
+
+def test_a_new_and_a_removed_region_are_reported(project):
+    edit(project / REF, "# --- region: report ---", "# --- region: reports ---")
+    edit(project / REF, "# --- endregion: report ---", "# --- endregion: reports ---")
+    found = messages(project)
+    assert any("region 'reports' is new" in m for m in found)
+    assert any(m.startswith("chapter/fingerprints.json: region 'report' of reference/diffusion.py"
+                            " is recorded but no longer in the file") for m in found)
+
+
+def test_malformed_markers_are_reported_at_their_line(project):
+    text = (project / REF).read_text()
+    line = text.splitlines().index("# --- endregion: toy ---") + 1
+    (project / REF).write_text(text.replace("# --- endregion: toy ---", "# --- endregion toy ---"))
+    found = messages(project)
+    assert found[0].startswith(f"{REF}:{line}: malformed region marker")
+    # The layout error comes alone: no fingerprint noise, no include errors for that file.
+    assert len(found) == 1, found
+
+
+def test_unclosed_and_duplicate_regions_in_the_copy(project):
+    text = (project / REF).read_text()
+    (project / REF).write_text(text.replace("# --- endregion: data ---\n", ""))
+    assert "region 'data' is never closed" in messages(project)[0] or \
+        "starts inside region 'data'" in messages(project)[0]
+    (project / REF).write_text(text + "# --- region: core ---\n# --- endregion: core ---\n")
+    assert "duplicate region 'core'" in messages(project)[0]
+
+
+def append_prose(root: Path, text: str) -> int:
+    """Append a paragraph to the prose; returns the line number of its first line."""
+    path = root / "chapter/chapter.md"
+    body = path.read_text()
+    path.write_text(body + "\n" + text + "\n")
+    return body.count("\n") + 2
+
+
+def test_an_include_that_does_not_resolve_names_file_and_line(project):
+    line = append_prose(project, "{{#include reference/diffusion.py#nope}}")
+    assert messages(project) == [
+        f"chapter/chapter.md:{line}: include reference/diffusion.py#nope: reference/diffusion.py "
+        "has no region 'nope' (its regions: setup, core, toy, data, train, eval, report)"]
+    with pytest.raises(BuildError, match=f"chapter/chapter.md:{line}: include"):
+        build(project, project / "out")
+
+
+def test_an_include_of_an_untracked_file_is_refused(project):
+    line = append_prose(project, "{{#include reference/pusht/env.py#env}}")
+    (msg,) = messages(project)
+    assert msg.startswith(f"chapter/chapter.md:{line}: include of reference/pusht/env.py: only "
+                          "files listed in chapter.toml")
+
+
+def test_a_directive_inside_a_paragraph_and_a_malformed_one(project):
+    line = append_prose(project, "Some words\nand {{#include reference/diffusion.py#core}} here.")
+    (msg,) = messages(project)
+    assert msg.startswith(f"chapter/chapter.md:{line + 1}: ") and "line of its own" in msg
+    path = project / "chapter/chapter.md"
+    path.write_text(path.read_text().replace("and {{#include", "{{#include"))
+    (msg,) = messages(project)
+    assert msg.startswith(f"chapter/chapter.md:{line + 1}: malformed directive")
+    path.write_text(path.read_text().replace("{{#include reference/diffusion.py#core}} here.",
+                                             "{{#inclde reference/diffusion.py#core}}"))
+    (msg,) = messages(project)
+    assert msg.startswith(f"chapter/chapter.md:{line + 1}: malformed directive")
+
+
+@pytest.mark.parametrize("typed", ["reached 25 % success", "covers 8/8 sectors",
+                                   "a radius of 0.97", "takes 4 min", "in 3 s"])
+def test_a_measured_number_typed_by_hand_fails(project, typed):
+    line = append_prose(project, f"First line.\nThe run {typed}, as typed.")
+    (msg,) = messages(project)
+    assert msg.startswith(f"chapter/chapter.md:{line + 1}: ") and "typed by hand" in msg
+
+
+def test_numbers_in_math_code_and_references_are_not_hand_typed(project):
+    append_prose(project, "A constant $0.999$, code `--lr 3e-3 0.5`, chapter 1.5, and "
+                 "{{ ring.diffusion.steps_100.ring_hit | pct }} from the data.")
+    assert messages(project) == []
+
+
+def test_a_stale_or_mistyped_figure_reference_fails(project):
+    line = append_prose(project, "Radius {{ ring.diffusion.steps_50.mean_radius | f2 }}.")
+    (msg,) = messages(project)
+    assert msg.startswith(f"chapter/chapter.md:{line}: ") and "not in the figure data" in msg
+    assert "steps_10, steps_100, steps_2" in msg
+    path = project / "chapter/chapter.md"
+    path.write_text(path.read_text().replace("steps_50.mean_radius | f2", "steps_2 | f2"))
+    assert "not a single value" in messages(project)[0]
+    path.write_text(path.read_text().replace("steps_2 | f2", "steps_2.ring_hit | percent"))
+    assert "unknown format 'percent'" in messages(project)[0]
+
+
+def test_stale_missing_or_unprovenanced_figures(project):
+    edit(project / "reference/pusht/env.py", "MAX_STEPS = 300", "MAX_STEPS = 300  # edit")
+    found = messages(project)
+    assert sum("reference/pusht/env.py: changed" in m and "re-run `python -m reference.figures`"
+               in m for m in found) == 2
+    assert any("re-measure" in m for m in found)  # the run depends on the env too
+    restamp(project)
+    ring = project / "chapter/figures/ring.json"
+    data = json.loads(ring.read_text())
+    del data["provenance"]["regions"]
+    ring.write_text(json.dumps(data))
+    assert messages(project) == ["chapter/figures/ring.json: provenance lacks regions: re-run "
+                                 "`python -m reference.figures`"]
+    ring.unlink()
+    assert any(m == "chapter/figures/ring.json: missing: run `python -m reference.figures`"
+               for m in messages(project))
+
+
+def test_wall_clock_rows_are_checked(project):
+    chapter = load_chapter(project)
+    rows = read_wallclock(chapter)
+    rows[0].config_hash = "0123456789abcdef"
+    rows[1].minutes = "3.0"
+    rows.append(WallclockRow(0, "tpu-pod", "1.0", rows[0].config_hash, "x", "2026-12-13",
+                             "MEASURED"))
+    rows.append(WallclockRow(0, "gpu-cuda", "", "", "", "", "MAYBE"))
+    write_wallclock(chapter, rows)
+    found = messages(project)
+    assert any(m.startswith("chapter/wallclock.csv:2: tier 'cpu-2core' was measured with config "
+                            "hash 0123456789abcdef") for m in found)
+    assert any(m.startswith("chapter/wallclock.csv:3: a PENDING row carries no minutes")
+               for m in found)
+    assert any(m.startswith("chapter/wallclock.csv:4: unknown tier 'tpu-pod'") for m in found)
+    assert any(m.startswith("chapter/wallclock.csv:5: status 'MAYBE'") for m in found)
+    (project / "chapter/wallclock.csv").write_text("tier,minutes\ncpu-2core,3\n")
+    assert messages(project)[0].startswith("chapter/wallclock.csv:1: header must be")
+
+
+def test_broken_chapter_data_is_a_clear_message_not_a_traceback(project, capsys):
+    (project / "chapter/fingerprints.json").write_text("{not json")
+    assert any(m.startswith("chapter/fingerprints.json:1: not valid JSON")
+               for m in messages(project))
+    (project / "chapter/chapter.toml").write_text("[files\n")
+    assert cli.main(["--root", str(project), "check"]) == 1
+    assert "chapter/chapter.toml" in capsys.readouterr().err
+    assert cli.main(["--root", str(project), "build", "--out", str(project / "o")]) == 1
+
+
+# ---------------------------------------------------------------- build
+class PageText(html.parser.HTMLParser):
+    """Text inside elements with a given class, and every tag's attributes."""
+
+    def __init__(self):
+        super().__init__(convert_charrefs=True)
+        self.stack, self.texts, self.tags = [], {}, []
+
+    def handle_starttag(self, tag, attrs):
+        attrs = dict(attrs)
+        self.tags.append((tag, attrs))
+        if tag in ("br", "input", "meta", "circle", "path", "rect", "line", "use", "polyline",
+                   "animateTransform", "animatetransform", "animate", "mspace"):
+            return
+        self.stack.append(attrs.get("class", ""))
+
+    def handle_endtag(self, tag):
+        if self.stack and tag not in ("br", "input", "meta"):
+            self.stack.pop()
+
+    def handle_data(self, data):
+        for cls in set(self.stack):
+            self.texts.setdefault(cls, []).append(data)
+
+    def text(self, cls: str) -> str:
+        return "".join(self.texts.get(cls, []))
+
+
+def built(root: Path) -> tuple[str, Path]:
+    result = build(root, root / "site")
+    return result.path.read_text(), result.path
+
+
+def test_the_page_is_self_contained_and_shows_every_fingerprint(project):
+    page, path = built(project)
+    regions = current_regions(load_chapter(project))[REF]
+    for r in regions:  # colophon: all 64 hex digits
+        assert f'<code class="fp-full">{r.sha256}</code>' in page
+    for name in ("core", "toy", "data", "train", "eval"):  # SPEC: the Build section's panels
+        r = next(x for x in regions if x.name == name)
+        assert f'<span class="code-title">diffusion.py#{name}</span>' in page
+        assert f'<code class="fp" title="{r.sha256}">{r.sha256[:10]}</code>' in page
+    parser = PageText()
+    parser.feed(page)
+    for tag, attrs in parser.tags:  # nothing is fetched: no src, no stylesheet links
+        assert "src" not in attrs, (tag, attrs)
+        if tag in ("link", "use"):
+            assert attrs.get("href", "#").startswith("#"), (tag, attrs)
+    assert "<math" in page and "MathJax" not in page and "katex" not in page.lower()
+    headings = re.findall(r'<h2 id="[^"]+">([^<]+)</h2>', page)
+    assert headings[:9] == ["See it work", "The problem", "Build", "Run it", "What we cut",
+                            "Break it", "Read the real thing", "Exercises", "What's next"]
+
+
+def test_code_panels_show_the_region_text_exactly(project):
+    page, _ = built(project)
+    chapter = load_chapter(project)
+    core = next(r for r in current_regions(chapter)[REF] if r.name == "core")
+    panel = re.search(r'<figure class="code-panel" id="code-core".*?<pre class="hl"><code>(.*?)'
+                      r"</code></pre>", page, re.S).group(1)
+    parser = PageText()
+    parser.feed(f'<div class="probe">{panel}</div>')
+    text = parser.text("probe")
+    assert text == core.body
+    assert hashlib.sha256(text.encode()).hexdigest() == core.sha256
+
+
+def test_code_with_markup_characters_shows_literally(project):
+    hostile = '    probe = "a < b && c > d </script><script>alert(1)</script> &amp;"\n'
+    line = first_code_line(project, "core")
+    edit(project / REF, line + "\n", line + "\n" + hostile)
+    restamp(project)
+    page, _ = built(project)
+    assert page.count("<script>") == 2  # ours: the class switch in <head>, the enhancer
+    assert "alert(1)</script>" not in page
+    parser = PageText()
+    parser.feed(page)
+    assert hostile.strip() in parser.text("hl")
+
+
+def test_every_measured_number_in_the_prose_comes_from_the_figure_data(project):
+    ring = project / "chapter/figures/ring.json"
+    data = json.loads(ring.read_text())
+    data["diffusion"]["steps_100"]["ring_hit"] = 0.123
+    ring.write_text(json.dumps(data))
+    page, _ = built(project)
+    assert page.count('title="ring.diffusion.steps_100.ring_hit, from the blessed figure data">'
+                      "12\u00a0%</span>") >= 2
+
+
+def test_build_never_blesses_and_shows_drift_in_a_banner(project):
+    ledger = (project / "chapter/fingerprints.json").read_bytes()
+    page, _ = built(project)
+    assert '<aside class="drift-banner"' not in page
+    edit(project / REF, "TIME_DIM = 32", "TIME_DIM = 32  # drift")
+    page, _ = built(project)
+    assert (project / "chapter/fingerprints.json").read_bytes() == ledger
+    assert '<aside class="drift-banner"' in page and "region &#39;core&#39; changed" in page
+    assert '<b class="pending">differs</b>' in page
+    assert run_checks(project)  # still failing: the build did not paper over it
+
+
+def test_wall_clock_table_renders_measured_and_pending(project):
+    page, _ = built(project)
+    row = re.search(r'<tr data-tier="cpu-2core">(.*?)</tr>', page, re.S).group(1)
+    assert "~7.5 min (measured)" in row and "MEASURED" in row and "abc1234" in row
+    for tier in ("cpu-laptop", "gpu-cuda"):  # a PENDING row, and a tier with no row at all
+        row = re.search(rf'<tr data-tier="{tier}">(.*?)</tr>', page, re.S).group(1)
+        assert "not yet measured" in row and "PENDING" in row
+        assert f"measure --tier {tier}" in row
+
+
+def test_the_ring_and_pusht_panels_carry_real_samples_and_rollouts(project):
+    page, _ = built(project)
+    ring = json.loads((project / "chapter/figures/ring.json").read_text())
+    for steps in (2, 10, 100):
+        group = re.search(rf'<g class="cloud diffusion" data-steps="{steps}">(.*?)</g>',
+                          page).group(1)
+        assert group.count("<circle") == len(ring["diffusion"][f"steps_{steps}"]["points"]) == 300
+    for cloud in ("target", "regression"):
+        group = re.search(rf'<g id="ring-{cloud}-pts"[^>]*>(.*?)</g>', page).group(1)
+        assert group.count("<circle") == 300
+        assert page.count(f'<use href="#ring-{cloud}-pts"/>') == 3
+    assert page.count('viewBox="0 0 460 460"') == 3
+    pusht = json.loads((project / "chapter/figures/pusht.json").read_text())
+    assert page.count('<svg class="pusht"') == 2
+    for key in ("full", "few_steps"):
+        frames = len(pusht["policies"][key]["rollout"]["block"])
+        values = re.search(rf'data-policy="{key}".*?type="translate" dur="[^"]+" '
+                           r'repeatCount="indefinite" values="([^"]+)"', page, re.S).group(1)
+        assert len(values.split(";")) >= frames
+
+
+FAKE_METADATA = '''
+"""A stand-in for graders/metadata.py: the shape site_render reads."""
+import dataclasses
+from pathlib import Path
+
+@dataclasses.dataclass
+class Found:
+    id: str
+    kind: str
+    status: str
+    path: Path
+    metadata: dict
+
+def find_exercises(root):
+    root = Path(root)
+    return [
+        Found("ex3", "bughunt", "promoted", root / "exercises/promoted/ex3.py",
+              {"title": "Bug <hunt>", "prompt": "Fix $\\\\sqrt{1 - \\\\bar\\\\alpha}$ & more.",
+               "hint": "Look at *one* coefficient.", "points": 2}),
+        Found("ex1", "predict", "suggested", root / "exercises/suggested/ex1.py",
+              {"title": "Predict", "prompt": "Which?", "hint": "", "points": 1,
+               "choices": {"A": "same", "B": "diffusion <wins>", "C": "regression"},
+               "answer_salt": "s4lt", "answer_sha256": "DEADBEEF" * 8}),
+    ]
+'''
+
+
+def test_exercises_render_from_metadata_with_status_and_a_closed_reveal(project):
+    (project / "graders").mkdir()
+    (project / "graders/metadata.py").write_text(FAKE_METADATA)
+    page, _ = built(project)
+    ex1 = page.index('id="exercise-ex1"')
+    ex3 = page.index('id="exercise-ex3"')
+    assert ex1 < ex3  # chapter.toml order, not discovery order
+    assert re.search(r'id="exercise-ex1".*?badge candidate', page, re.S)
+    assert re.search(r'id="exercise-ex3".*?badge official', page, re.S)
+    assert "Bug &lt;hunt&gt;" in page and "diffusion &lt;wins&gt;" in page
+    assert "<math" in page[ex3:]
+    assert "Not written yet: ex2, ex4." in page
+    # The reveal sits closed, holds the commands, and no answer key of any kind.
+    reveal = re.search(r'<details class="reveal" data-exercise="ex1">(.*?)</details>', page, re.S)
+    assert reveal and "<details class=\"reveal\" data-exercise=\"ex1\" open" not in page
+    assert "python -m graders predict ex1" in reveal.group(1)
+    assert "python -m graders check ex1" in reveal.group(1)
+    assert "DEADBEEF" not in page and "s4lt" not in page
+    assert page.count('name="predict-ex1"') == 3
+
+
+def test_no_exercises_and_a_broken_reader_still_build(project):
+    page, _ = built(project)
+    assert "No exercise files yet" in page
+    (project / "graders").mkdir()
+    (project / "graders/metadata.py").write_text(
+        "def find_exercises(root):\n    raise OSError('x')\n")
+    result = build(project, project / "site")
+    assert any("could not be read (OSError: x)" in w for w in result.warnings)
+
+
+def test_build_and_check_import_neither_torch_nor_reference(project):
+    code = textwrap.dedent(f"""
+        import sys
+        from site_render.__main__ import main
+        assert main(["--root", {str(project)!r}, "build", "--out", {str(project / "o")!r}]) == 0
+        assert main(["--root", {str(project)!r}, "check"]) == 0
+        bad = sorted(m for m in sys.modules if m.split(".")[0] in ("torch", "reference", "numpy"))
+        assert not bad, bad
+    """)
+    proc = subprocess.run([sys.executable, "-c", code], cwd=ROOT, capture_output=True, text=True,
+                          env={**os.environ, "PYTHONPATH": str(ROOT)})
+    assert proc.returncode == 0, proc.stderr
+
+
+def test_the_build_is_deterministic(project):
+    first, _ = built(project)
+    second, _ = built(project)
+    assert first == second
+
+
+# ---------------------------------------------------------------- measure
+def fake_run(project: Path, body: str) -> list[str]:
+    script = project / "fake_run.py"
+    script.write_text(textwrap.dedent(body))
+    return [str(script)]
+
+
+def test_measure_records_a_row_the_check_accepts(project):
+    command = fake_run(project, """
+        import json, sys, pathlib
+        out = pathlib.Path(sys.argv[sys.argv.index("--out") + 1])
+        (out / "metrics.json").write_text(json.dumps({"success_rate": 0.5}))
+    """)
+    chapter = load_chapter(project)
+    row = measure(chapter, "gpu-cuda", command=command)
+    rows = read_wallclock(chapter)
+    assert [r.tier for r in rows] == ["cpu-2core", "cpu-laptop", "gpu-cuda"]
+    assert rows[-1].status == "MEASURED" and rows[-1].config_hash == config_hash(chapter)
+    assert float(rows[-1].minutes) > 0 and row.date == rows[-1].date
+    assert messages(project) == []
+    measure(chapter, "cpu-laptop", command=command)  # replaces that tier's PENDING row in place
+    assert [r.tier for r in read_wallclock(chapter)] == ["cpu-2core", "cpu-laptop", "gpu-cuda"]
+    assert read_wallclock(chapter)[1].status == "MEASURED"
+
+
+def test_a_failed_run_records_nothing(project):
+    chapter = load_chapter(project)
+    before = (project / "chapter/wallclock.csv").read_bytes()
+    with pytest.raises(MeasureError, match="exit 3"):
+        measure(chapter, "cpu-laptop", command=fake_run(project, "raise SystemExit(3)"))
+    with pytest.raises(MeasureError, match="no readable metrics.json"):
+        measure(chapter, "cpu-laptop", command=fake_run(project, "print('nothing')"))
+    with pytest.raises(MeasureError, match="unknown tier 'tpu'"):
+        measure(chapter, "tpu", command=[])
+    assert (project / "chapter/wallclock.csv").read_bytes() == before
