@@ -20,6 +20,7 @@ import importlib.util
 import os
 from pathlib import Path
 
+from graders.metadata import ExerciseNotFound, MetadataError, find_exercises, get_exercise
 from graders.predict_keys import is_intended, unseal
 from graders.predict_runs import (
     RunEvidence,
@@ -32,7 +33,6 @@ from graders.predict_runs import (
     shown_path,
 )
 from graders.predict_state import (
-    ROOT,
     PredictionState,
     PredictStateError,
     load_state,
@@ -41,12 +41,14 @@ from graders.predict_state import (
     state_dir,
     utc_text,
 )
-
-EXERCISE_FOLDERS = ("promoted", "suggested")  # a promoted exercise wins over its candidate
+from graders.results import ExerciseResult, TestResult
 
 
 class ExerciseDefinitionError(Exception):
     """An exercise file that cannot be graded as predict-then-run (an authoring problem)."""
+
+
+LOAD_ERRORS = (ExerciseNotFound, MetadataError, ExerciseDefinitionError, TypeError, OSError)
 
 
 @dataclasses.dataclass
@@ -70,30 +72,23 @@ class PredictExercise:
         return f"python -m graders check {self.id}"
 
 
-def find_exercise_file(exercise_id: str, root: Path = ROOT) -> Path:
-    """The exercise's file, promoted/ before suggested/ (FileNotFoundError lists the known)."""
-    for folder in EXERCISE_FOLDERS:
-        found = sorted((root / "exercises" / folder).glob(f"{exercise_id}_*.py"))
-        if found:
-            return found[0]
-    known = sorted({p.name.split("_", 1)[0] for folder in EXERCISE_FOLDERS
-                    for p in (root / "exercises" / folder).glob("ex*_*.py")})
-    raise FileNotFoundError(f"unknown exercise {exercise_id!r}; known: {', '.join(known)}")
-
-
 def _exercise_file(exercise) -> Path:
-    """Accept an id, a path, or an exercise object carrying its path."""
-    if isinstance(exercise, PredictExercise):
-        return exercise.path
+    """Accept an Exercise of graders.metadata (or anything with a .path), an id, or a path."""
     if isinstance(exercise, os.PathLike) or (isinstance(exercise, str)
                                              and exercise.endswith(".py")):
         return Path(exercise)
     if isinstance(exercise, str):
-        return find_exercise_file(exercise)
-    for attr in ("path", "file"):
-        if getattr(exercise, attr, None) is not None:
-            return Path(getattr(exercise, attr))
+        return get_exercise(exercise).path  # ExerciseNotFound lists the valid ids
+    if getattr(exercise, "path", None) is not None:
+        return Path(exercise.path)
     raise TypeError(f"cannot find the file of exercise {exercise!r}")
+
+
+def _predict_ids() -> str:
+    try:
+        return ", ".join(e.id for e in find_exercises() if e.kind == "predict")
+    except MetadataError:
+        return "(unknown: an exercise file's metadata is broken)"
 
 
 def load_exercise(exercise) -> PredictExercise:
@@ -113,9 +108,13 @@ def load_exercise(exercise) -> PredictExercise:
     runs = getattr(module, "RUNS", None)
     predicates = getattr(module, "PREDICATES", None)
     numbers = getattr(module, "NUMBERS", None)
+    if isinstance(meta, dict) and meta.get("kind") not in (None, "predict"):
+        raise ExerciseDefinitionError(
+            f"{meta.get('id', path.stem)} is a {meta['kind']} exercise, not predict-then-run "
+            f"(those are: {_predict_ids()})")
     problems = []
-    if not isinstance(meta, dict) or meta.get("kind") != "predict":
-        problems.append("EXERCISE is not a predict-kind metadata dict")
+    if not isinstance(meta, dict):
+        problems.append("EXERCISE is not a metadata dict")
     else:
         for key in ("id", "title", "prompt", "choices", "answer_salt", "answer_sha256",
                     "explanation_sealed"):
@@ -153,41 +152,37 @@ def measured_numbers(ex: PredictExercise, metrics: dict) -> dict[str, float]:
 
 
 # --- results ----------------------------------------------------------------------------------
-@dataclasses.dataclass
-class PredictResult:
-    """The outcome of grading one predict-then-run exercise.
-
-    state: not_attempted | predicted | checked | error;  exit_code: 0 complete, 1 not yet,
-    2 broken state, broken exercise or a run that failed."""
-    exercise: str
-    title: str
-    state: str
-    score: float
-    max_score: float
-    output: str
-    exit_code: int
-    extra_data: dict = dataclasses.field(default_factory=dict)
-
-    @property
-    def passed(self) -> bool:
-        return self.exit_code == 0
-
-
-def _result(ex: PredictExercise, state: str, output: str, exit_code: int,
-            extra: dict | None = None) -> PredictResult:
+def _result(ex: PredictExercise, state: str, message: str, extra: dict | None = None,
+            next_step: str = "") -> ExerciseResult:
+    """One test worth the exercise's points: complete (state checked) or not."""
     points = float(ex.meta.get("points", 1))
-    return PredictResult(ex.id, ex.meta["title"], state, points if exit_code == 0 else 0.0,
-                         points, output.rstrip() + "\n", exit_code,
-                         {"kind": "predict", "complete": exit_code == 0, **(extra or {})})
+    complete = state == "checked"
+    message = message.rstrip()
+    test = TestResult(f"{ex.id}: prediction committed before a real run",
+                      points if complete else 0.0, points, "passed" if complete else "failed",
+                      message)
+    return ExerciseResult(ex.id, state, [test], {"complete": complete, **(extra or {})},
+                          message, ex.meta["title"], "predict", points, next_step)
 
 
-def _not_attempted(ex: PredictExercise) -> PredictResult:
+def _error(exercise, message: str) -> ExerciseResult:
+    """An exercise we could not even load: still a result, with exit code 2."""
+    name = str(getattr(exercise, "id", exercise))
+    title = str(getattr(exercise, "title", "") or "")
+    points = float(getattr(exercise, "points", 1) or 1)
+    test = TestResult(f"{name}: prediction committed before a real run", 0.0, points, "failed",
+                      message)
+    return ExerciseResult(name, "error", [test], {"complete": False, "error": message}, message,
+                          title, "predict", points)
+
+
+def _not_attempted(ex: PredictExercise) -> ExerciseResult:
     # Nothing measured, nothing explained: the prompt and the choices only.
-    lines = [f"{ex.id} — {ex.meta['title']}: not attempted.",
-             "Predict first, then check. The question:", "", _wrap(ex.meta["prompt"], "  "), ""]
+    lines = ["Not attempted: predict first, then check. The question:", "",
+             _wrap(ex.meta["prompt"], "  "), ""]
     lines += [_wrap(f"({c}) {text}", "  ", "      ") for c, text in ex.choices.items()]
-    lines += ["", f"Commit a prediction:  {ex.predict_command()}"]
-    return _result(ex, "not_attempted", "\n".join(lines), 1, {"prediction": None})
+    return _result(ex, "not_attempted", "\n".join(lines), {"prediction": None},
+                   ex.predict_command())
 
 
 def _wrap(text: str, first: str, rest: str | None = None, width: int = 92) -> str:
@@ -203,7 +198,7 @@ def predict(exercise, choice: str, again: bool = False, *,
     """Commit `choice` for `exercise`; print the commitment and the run command. Exit code."""
     try:
         ex = load_exercise(exercise)
-    except (FileNotFoundError, ExerciseDefinitionError, TypeError) as err:
+    except LOAD_ERRORS as err:
         print(f"error: {err}")
         return 2
     letter = str(choice).strip().upper()
@@ -250,7 +245,10 @@ def _print_next(ex: PredictExercise, outputs: Path) -> None:
 
 def predict_status(exercise, *, state_root: str | os.PathLike | None = None) -> tuple[str, str]:
     """(state, next command) for the status table; never runs anything."""
-    ex = load_exercise(exercise)
+    try:
+        ex = load_exercise(exercise)
+    except LOAD_ERRORS as err:
+        return "error", str(err)
     try:
         state = load_state(ex.id, state_dir(state_root))
     except PredictStateError:
@@ -266,44 +264,46 @@ def predict_status(exercise, *, state_root: str | os.PathLike | None = None) -> 
 
 def grade_predict(exercise, *, run: bool = True,
                   state_root: str | os.PathLike | None = None,
-                  outputs_root: str | os.PathLike | None = None) -> PredictResult:
+                  outputs_root: str | os.PathLike | None = None) -> ExerciseResult:
     """Grade one predict-then-run exercise (see the module docstring). With run=False the
     reference is never launched: only existing runs count (batch grading, tests)."""
     try:
         ex = load_exercise(exercise)
-    except (FileNotFoundError, ExerciseDefinitionError, TypeError) as err:
-        name = str(getattr(exercise, "id", exercise))
-        return PredictResult(name, name, "error", 0.0, 1.0, f"error: {err}\n", 2,
-                             {"kind": "predict", "complete": False})
+    except LOAD_ERRORS as err:
+        return _error(exercise, f"error: {err}")
     try:
         state = load_state(ex.id, state_dir(state_root))
     except PredictStateError as err:
-        return _result(ex, "error", f"{ex.id}: {err}", 2, {"error": "broken prediction record"})
+        return _result(ex, "error", str(err), {"error": "broken prediction record"})
     latest = state.latest_prediction if state else None
     if latest is None:
         return _not_attempted(ex)
     outputs = outputs_dir(outputs_root)
     dirs = {name: outputs / ex.id / name for name in ex.runs}
-    code_sha = reference_sha256()
+    try:
+        code_sha = reference_sha256()
+    except OSError as err:
+        return _result(ex, "error", f"cannot read the reference program ({err})",
+                       {"error": "reference missing"})
     evidence, problems = _settling_runs(ex, dirs, latest, code_sha)
     ran_now = []
     if problems and run:
         try:
             launch({n: ex.runs[n] for n in problems}, dirs)
         except RunProblem as err:
-            return _result(ex, "error", f"{ex.id}: {err}", 2, {"error": "the experiment failed"})
+            return _result(ex, "error", str(err), {"error": "the experiment failed"})
         ran_now = list(problems)
         fresh, problems = _settling_runs(ex, {n: dirs[n] for n in ran_now}, latest, code_sha)
         evidence |= fresh
     if problems:
         text = "\n".join(f"- {name}: {p}" for name, p in problems.items())
         if run:  # we just made these runs and they still do not pass: the environment is broken
-            return _result(ex, "error", f"{ex.id}: the experiment ran but its output cannot be "
-                           f"used:\n{text}", 2, {"error": "unusable metrics"})
+            return _result(ex, "error", f"The experiment ran but its output cannot be used:\n"
+                           f"{text}", {"error": "unusable metrics"})
         return _result(ex, "predicted",
-                       f"{ex.id}: prediction {latest['choice']} is committed, but no run started "
-                       f"after it settles it yet:\n{text}\nThen: {ex.check_command()}", 1,
-                       {"prediction": latest["choice"]})
+                       f"Prediction {latest['choice']} is committed, but no run started after "
+                       f"it settles it yet:\n{text}", {"prediction": latest["choice"]},
+                       ex.check_command())
     return _report(ex, state, latest, evidence, ran_now)
 
 
@@ -330,18 +330,17 @@ def _settling_runs(ex: PredictExercise, dirs: dict[str, Path], prediction: dict,
 
 
 def _report(ex: PredictExercise, state: PredictionState, latest: dict,
-            evidence: dict[str, RunEvidence], ran_now: list[str]) -> PredictResult:
+            evidence: dict[str, RunEvidence], ran_now: list[str]) -> ExerciseResult:
     metrics = {name: ev.metrics for name, ev in evidence.items()}
     try:
         outcome, holding = measured_outcome(ex, metrics)
     except (KeyError, TypeError, ValueError) as err:  # read_run checked the keys we know of
-        return _result(ex, "error", f"{ex.id}: a predicate could not read the metrics ({err!r})",
-                       2, {"error": "predicate failed"})
+        return _result(ex, "error", f"a predicate could not read the metrics ({err!r})",
+                       {"error": "predicate failed"})
     numbers = measured_numbers(ex, metrics)
     intended = is_intended(ex.meta, outcome)
     predictions = state.predictions
     first = predictions[0]
-    first_check = state.checks[0]["time_ns"] if state.checks else None
     record = {
         "prediction_hash": latest["hash"], "prediction": latest["choice"],
         "outcome": outcome, "holding": holding, "matched": outcome == latest["choice"],
@@ -352,9 +351,9 @@ def _report(ex: PredictExercise, state: PredictionState, latest: dict,
     if not (last["type"] == "check" and all(last.get(k) == v for k, v in record.items())):
         state.add_check(record)  # one entry per distinct settlement, not per `check` call
         save_state(state)
+    first_check = state.checks[0]["time_ns"]
 
-    lines = [f"{ex.id} — {ex.meta['title']}",
-             f"Your prediction: {latest['choice']} (committed {latest['time']}"
+    lines = [f"Your prediction: {latest['choice']} (committed {latest['time']}"
              + (f"; {len(predictions)} predictions on record, the first was {first['choice']})"
                 if len(predictions) > 1 else ")")]
     for name, ev in evidence.items():
@@ -367,8 +366,9 @@ def _report(ex: PredictExercise, state: PredictionState, latest: dict,
               for label, run, key in ex.numbers]
     if outcome is None:
         which = ", ".join(holding) if holding else "none"
-        lines.append(f"Outcome: the measurement matches no single choice (holding: {which}). "
-                     "That is the harness's problem, not yours: tell your instructor.")
+        lines.append(_wrap(f"Outcome: the measurement matches no single choice (holding: "
+                           f"{which}). That is the harness's problem, not yours: tell your "
+                           "instructor.", ""))
     else:
         rule = (ex.predicates[outcome].__doc__ or "").strip()
         lines.append(_wrap(f"Outcome: {outcome} — {ex.choices[outcome]}", "", "  "))
@@ -385,16 +385,16 @@ def _report(ex: PredictExercise, state: PredictionState, latest: dict,
         if text:
             lines += ["Why:", _wrap(text, "  ")]
         else:
-            lines.append("This is not the outcome the exercise was written for, so its "
-                         "explanation is withheld; tell your instructor (with the numbers above).")
-    lines.append(f"Complete: prediction committed before the run. ({ex.id} done)")
+            lines.append(_wrap("This is not the outcome the exercise was written for, so its "
+                               "explanation is withheld; tell your instructor (with the numbers "
+                               "above).", ""))
+    lines.append("Complete: a prediction was committed before a real run.")
     extra = {
         "prediction": latest["choice"], "predicted_at": latest["time"],
         "first_prediction": first["choice"], "predictions": [p["choice"] for p in predictions],
-        "revised_after_result": first_check is not None and any(
-            p["time_ns"] > first_check for p in predictions),
+        "revised_after_result": any(p["time_ns"] > first_check for p in predictions),
         "outcome": outcome, "holding": holding, "correct": outcome == latest["choice"],
         "first_correct": outcome == first["choice"], "outcome_is_intended": intended,
         "numbers": numbers, "runs": record["runs"],
     }
-    return _result(ex, "checked", "\n".join(lines), 0, extra)
+    return _result(ex, "checked", "\n".join(lines), extra)

@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import ast
 import dataclasses
+import hashlib
 import json
 import os
 import time
@@ -194,7 +195,7 @@ def test_corrupt_state_file_exits_2_and_is_kept(roots: dict, capsys) -> None:
     assert "not a valid prediction record" in capsys.readouterr().out
     assert path.read_text() == "{ not json"
     result = grade_predict("ex1", run=False, **roots)
-    assert result.exit_code == 2 and "not JSON" in result.output
+    assert result.exit_code == 2 and "not JSON" in result.message
     assert predict_status("ex1", state_root=roots["state_root"])[0] == "error"
     assert path.read_text() == "{ not json"
     assert len(list(path.parent.glob("ex1.json.broken-*"))) == 1
@@ -229,7 +230,7 @@ def test_unknown_choice_and_exercise(roots: dict, capsys) -> None:
     assert "'D' is not a choice of ex1" in out and "A, B, C" in out
     assert predict("ex9", "A", **roots) == 2
     out = capsys.readouterr().out
-    assert "unknown exercise 'ex9'" in out and "ex1" in out and "ex2" in out
+    assert "no exercise 'ex9'" in out and "ex1" in out and "ex2" in out
     assert not state_path("ex1", roots["state_root"]).exists()
     assert grade_predict("ex9", **roots).exit_code == 2
 
@@ -238,13 +239,14 @@ def test_check_before_predicting_reveals_nothing(roots: dict) -> None:
     for ex in (EX1, EX2):
         result = grade_predict(ex, **roots)
         assert (result.exit_code, result.state, result.score) == (1, "not_attempted", 0.0)
-        assert "Predict first" in result.output
-        assert f"python -m graders predict {ex.id} A|B|C" in result.output
-        assert "Outcome" not in result.output and "Measured" not in result.output
+        assert "predict first" in result.message.lower()
+        assert result.next_step == f"python -m graders predict {ex.id} A|B|C"
+        assert result.next_step in result.report()
+        assert "Outcome" not in result.message and "Measured" not in result.message
         explanation = unseal(ex.meta["explanation_sealed"], ex.id, ex.meta["answer_salt"],
                              intended(ex))
-        assert explanation[:40] not in result.output
-        assert result.extra_data == {"kind": "predict", "complete": False, "prediction": None}
+        assert explanation[:40] not in result.message
+        assert result.extra_data == {"complete": False, "prediction": None}
         assert predict_status(ex, state_root=roots["state_root"]) == (
             "not_attempted", f"python -m graders predict {ex.id} A|B|C")
     assert not roots["outputs_root"].exists()  # and nothing was run
@@ -260,9 +262,9 @@ def test_missing_metrics_name_the_command(roots: dict) -> None:
     _committed(roots, EX2)
     result = grade_predict(EX2, run=False, **roots)
     assert (result.exit_code, result.state) == (1, "predicted")
-    assert "no metrics at" in result.output
-    assert "reference/diffusion.py --toy-only" in result.output
-    assert "--break few_steps" in result.output
+    assert "no metrics at" in result.message
+    assert "reference/diffusion.py --toy-only" in result.message
+    assert "--break few_steps" in result.message
     assert predict_status(EX2, state_root=roots["state_root"]) == (
         "predicted", "python -m graders check ex2")
 
@@ -278,8 +280,8 @@ def test_corrupt_metrics_name_the_command(roots: dict, content: str, message: st
     directory.mkdir(parents=True)
     (directory / "metrics.json").write_text(content)
     result = grade_predict(EX1, run=False, **roots)
-    assert result.exit_code == 1 and message in result.output
-    assert "reference/diffusion.py --toy-only" in result.output
+    assert result.exit_code == 1 and message in result.message
+    assert "reference/diffusion.py --toy-only" in result.message
 
 
 def test_metrics_older_than_the_prediction_do_not_settle_it(roots: dict) -> None:
@@ -288,7 +290,7 @@ def test_metrics_older_than_the_prediction_do_not_settle_it(roots: dict) -> None
     time.sleep(0.01)
     _committed(roots, EX1)
     result = grade_predict(EX1, run=False, **roots)
-    assert result.exit_code == 1 and "before your prediction" in result.output
+    assert result.exit_code == 1 and "before your prediction" in result.message
     # A learner's run that finished after the prediction but started before it: still stale.
     predicted = load_state("ex1", roots["state_root"]).latest_prediction["time_ns"]
     write_run(directory, spec, toy(), mtime_ns=predicted + 2 * 10**9, wall_time_s=5.0)
@@ -307,7 +309,7 @@ def test_runs_of_another_configuration_or_code_do_not_count(roots: dict, change:
     write_run(roots["outputs_root"] / "ex1" / "toy", spec, toy(),
               mtime_ns=predicted + 5 * 10**9, code_sha256=change.get("code_sha256"))
     result = grade_predict(EX1, run=False, **roots)
-    assert result.exit_code == 1 and message in result.output
+    assert result.exit_code == 1 and message in result.message
 
 
 def test_the_outcome_is_computed_from_the_run(roots: dict) -> None:
@@ -319,8 +321,8 @@ def test_the_outcome_is_computed_from_the_run(roots: dict) -> None:
               mtime_ns=predicted + 5 * 10**9)
     result = grade_predict(EX1, run=False, **roots)
     assert (result.exit_code, result.state, result.score) == (0, "checked", 1.0)
-    assert "Outcome: C" in result.output and "matched the measurement" in result.output
-    assert "explanation is withheld" in result.output
+    assert "Outcome: C" in result.message and "matched the measurement" in result.message
+    assert "explanation is withheld" in result.message
     extra = result.extra_data
     assert extra["outcome"] == "C" and extra["correct"] and not extra["outcome_is_intended"]
     assert extra["numbers"]["toy.toy_regress_modes_covered"] == 6
@@ -332,7 +334,7 @@ def test_a_measurement_matching_no_choice_is_reported_as_such(roots: dict) -> No
         write_run(roots["outputs_root"] / "ex2" / name, EX2.runs[name], toy(diff_hit=hit),
                   mtime_ns=predicted + 5 * 10**9)
     result = grade_predict(EX2, run=False, **roots)
-    assert result.exit_code == 0 and "matches no single choice" in result.output
+    assert result.exit_code == 0 and "matches no single choice" in result.message
     assert result.extra_data["outcome"] is None and not result.extra_data["correct"]
 
 
@@ -344,9 +346,9 @@ def test_predict_then_check_end_to_end(roots: dict, ex, capsys) -> None:
     assert predict(ex, wrong, **roots) == 0  # a wrong prediction must still complete
     capsys.readouterr()
     result = grade_predict(ex, **roots)
-    assert (result.exit_code, result.state, result.score) == (0, "checked", 1.0), result.output
-    assert f"Outcome: {letter}" in result.output and "did not match" in result.output
-    assert "ran just now" in result.output and "Why:" in result.output
+    assert (result.exit_code, result.state, result.score) == (0, "checked", 1.0), result.message
+    assert f"Outcome: {letter}" in result.message and "did not match" in result.message
+    assert "ran just now" in result.message and "Why:" in result.message
     extra = result.extra_data
     assert extra["outcome"] == letter and extra["outcome_is_intended"] and not extra["correct"]
     record = load_state(ex.id, roots["state_root"])
@@ -357,13 +359,13 @@ def test_predict_then_check_end_to_end(roots: dict, ex, capsys) -> None:
         run = check["runs"][name]
         assert run["source"] == "graders"
         assert run["started_ns"] >= record.latest_prediction["time_ns"]
-        import hashlib
         assert run["metrics_sha256"] == hashlib.sha256(
             (directory / "metrics.json").read_bytes()).hexdigest()
     assert predict_status(ex, state_root=roots["state_root"]) == ("checked", "")
 
     again = grade_predict(ex, **roots)  # a finished run after the prediction is reused
-    assert again.exit_code == 0 and "reused" in again.output and "ran just now" not in again.output
+    assert again.exit_code == 0 and "reused" in again.message
+    assert "ran just now" not in again.message
     assert len(load_state(ex.id, roots["state_root"]).checks) == 1  # same settlement, one entry
 
     assert predict(ex, letter, again=True, **roots) == 0  # revising needs a new run
