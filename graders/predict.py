@@ -16,8 +16,10 @@ predicates. The intended answer never appears in plain text: see `graders.predic
 from __future__ import annotations
 
 import dataclasses
+import hashlib
 import importlib.util
 import os
+import sys
 from pathlib import Path
 
 from graders.metadata import ExerciseNotFound, MetadataError, find_exercises, get_exercise
@@ -48,6 +50,9 @@ class ExerciseDefinitionError(Exception):
     """An exercise file that cannot be graded as predict-then-run (an authoring problem)."""
 
 
+WHY_RUN = {"missing": "no earlier run", "stale": "the earlier run predates your prediction",
+           "corrupt": "the earlier metrics were unreadable",
+           "mismatch": "the earlier run used another configuration or code"}
 LOAD_ERRORS = (ExerciseNotFound, MetadataError, ExerciseDefinitionError, TypeError, OSError)
 
 
@@ -199,18 +204,18 @@ def predict(exercise, choice: str, again: bool = False, *,
     try:
         ex = load_exercise(exercise)
     except LOAD_ERRORS as err:
-        print(f"error: {err}")
+        print(f"error: {err}", file=sys.stderr)
         return 2
     letter = str(choice).strip().upper()
     if letter not in ex.choices:
         print(f"error: {choice!r} is not a choice of {ex.id}; valid choices: "
               f"{', '.join(ex.choices)}.  Example: python -m graders predict {ex.id} "
-              f"{next(iter(ex.choices))}")
+              f"{next(iter(ex.choices))}", file=sys.stderr)
         return 2
     try:
         state = load_state(ex.id, state_dir(state_root))
     except PredictStateError as err:
-        print(f"error: {err}")
+        print(f"error: {err}", file=sys.stderr)
         return 2
     state = state or new_state(ex.id, state_dir(state_root))
     latest = state.latest_prediction
@@ -223,10 +228,14 @@ def predict(exercise, choice: str, again: bool = False, *,
         print(f"{ex.id}: you already predicted {latest['choice']} (committed {latest['time']}).\n"
               f"To replace it with {letter}, add --again:  python -m graders predict {ex.id} "
               f"{letter} --again\n(every prediction stays in the record, and a run made before "
-              "the new one will not settle it)")
+              "the new one will not settle it)", file=sys.stderr)
         return 2
     event = state.add_prediction(letter)
-    save_state(state)
+    try:
+        save_state(state)
+    except OSError as err:
+        print(f"error: cannot record the prediction in {state.path}: {err}", file=sys.stderr)
+        return 2
     count = len(state.predictions)
     print(f"{ex.id}: prediction {letter} committed at {event['time']} "
           f"(commitment {event['hash'][:16]}; {count} prediction{'s' * (count > 1)} on record).")
@@ -286,13 +295,13 @@ def grade_predict(exercise, *, run: bool = True,
         return _result(ex, "error", f"cannot read the reference program ({err})",
                        {"error": "reference missing"})
     evidence, problems = _settling_runs(ex, dirs, latest, code_sha)
-    ran_now = []
+    ran_now: dict[str, str] = {}  # run name -> why an earlier run could not be used
     if problems and run:
         try:
             launch({n: ex.runs[n] for n in problems}, dirs)
         except RunProblem as err:
             return _result(ex, "error", str(err), {"error": "the experiment failed"})
-        ran_now = list(problems)
+        ran_now = {name: p.kind for name, p in problems.items()}
         fresh, problems = _settling_runs(ex, {n: dirs[n] for n in ran_now}, latest, code_sha)
         evidence |= fresh
     if problems:
@@ -330,7 +339,7 @@ def _settling_runs(ex: PredictExercise, dirs: dict[str, Path], prediction: dict,
 
 
 def _report(ex: PredictExercise, state: PredictionState, latest: dict,
-            evidence: dict[str, RunEvidence], ran_now: list[str]) -> ExerciseResult:
+            evidence: dict[str, RunEvidence], ran_now: dict[str, str]) -> ExerciseResult:
     metrics = {name: ev.metrics for name, ev in evidence.items()}
     try:
         outcome, holding = measured_outcome(ex, metrics)
@@ -350,14 +359,17 @@ def _report(ex: PredictExercise, state: PredictionState, latest: dict,
     last = state.history[-1]
     if not (last["type"] == "check" and all(last.get(k) == v for k, v in record.items())):
         state.add_check(record)  # one entry per distinct settlement, not per `check` call
-        save_state(state)
-    first_check = state.checks[0]["time_ns"]
+        try:
+            save_state(state)
+        except OSError as err:
+            return _result(ex, "error", f"cannot record the check in {state.path}: {err}",
+                           {"error": "state not writable"})
 
     lines = [f"Your prediction: {latest['choice']} (committed {latest['time']}"
              + (f"; {len(predictions)} predictions on record, the first was {first['choice']})"
                 if len(predictions) > 1 else ")")]
     for name, ev in evidence.items():
-        how = "ran just now" if name in ran_now else "reused"
+        how = f"ran just now: {WHY_RUN[ran_now[name]]}" if name in ran_now else "reused"
         lines.append(f"Run {name!r}: {shown_path(ev.directory)} ({how}; started "
                      f"{utc_text(ev.started_ns)}, {ev.metrics['provenance']['wall_time_s']} s)")
     lines.append("Measured:")
@@ -389,12 +401,63 @@ def _report(ex: PredictExercise, state: PredictionState, latest: dict,
                                "explanation is withheld; tell your instructor (with the numbers "
                                "above).", ""))
     lines.append("Complete: a prediction was committed before a real run.")
-    extra = {
+    return _result(ex, "checked", "\n".join(lines), _extra(state, latest, record))
+
+
+def _extra(state: PredictionState, latest: dict, record: dict) -> dict:
+    """What the instructor gets (Gradescope extra_data): right or wrong, first and latest."""
+    predictions, outcome = state.predictions, record["outcome"]
+    first_check = state.checks[0]["time_ns"]
+    return {
         "prediction": latest["choice"], "predicted_at": latest["time"],
-        "first_prediction": first["choice"], "predictions": [p["choice"] for p in predictions],
+        "first_prediction": predictions[0]["choice"],
+        "predictions": [p["choice"] for p in predictions],
         "revised_after_result": any(p["time_ns"] > first_check for p in predictions),
-        "outcome": outcome, "holding": holding, "correct": outcome == latest["choice"],
-        "first_correct": outcome == first["choice"], "outcome_is_intended": intended,
-        "numbers": numbers, "runs": record["runs"],
+        "outcome": outcome, "holding": record["holding"], "correct": outcome == latest["choice"],
+        "first_correct": outcome == predictions[0]["choice"],
+        "outcome_is_intended": record["outcome_is_intended"],
+        "numbers": record["numbers"], "runs": record["runs"],
     }
-    return _result(ex, "checked", "\n".join(lines), extra)
+
+
+def recorded_result(exercise, *, state_root: str | os.PathLike | None = None,
+                    outputs_root: str | os.PathLike | None = None) -> ExerciseResult:
+    """Grade from the learner's record alone, never running anything (batch grading of a
+    submitted `.z2r/`): complete when a check settled the latest prediction with runs that
+    started after it. With `outputs_root`, each recorded metrics SHA-256 is compared with the
+    file found there (extra_data `metrics_verified`: True, False, or None when absent)."""
+    try:
+        ex = load_exercise(exercise)
+    except LOAD_ERRORS as err:
+        return _error(exercise, f"error: {err}")
+    try:
+        state = load_state(ex.id, state_dir(state_root))
+    except PredictStateError as err:
+        return _result(ex, "error", str(err), {"error": "broken prediction record"})
+    latest = state.latest_prediction if state else None
+    if latest is None:
+        return _not_attempted(ex)
+    settled = [c for c in state.checks if c.get("prediction_hash") == latest["hash"]]
+    record = settled[-1] if settled else None
+    runs = record.get("runs") if record else None
+    if not isinstance(runs, dict) or set(runs) != set(ex.runs) or not all(
+            isinstance(r, dict) and isinstance(r.get("started_ns"), int)
+            and r["started_ns"] >= latest["time_ns"] for r in runs.values()):
+        return _result(ex, "predicted", f"Prediction {latest['choice']} is committed; no check "
+                       "settled it with runs started after it.", {"prediction": latest["choice"]},
+                       ex.check_command())
+    verified = None
+    if outputs_root is not None:
+        found = {}
+        for name, run in runs.items():
+            path = Path(outputs_root) / ex.id / name / "metrics.json"
+            if path.is_file():
+                found[name] = hashlib.sha256(path.read_bytes()).hexdigest() == run.get(
+                    "metrics_sha256")
+        verified = all(found.values()) if len(found) == len(runs) else (
+            False if not all(found.values()) else None)
+    extra = _extra(state, latest, record) | {"metrics_verified": verified}
+    message = (f"Prediction {latest['choice']} committed {latest['time']}, settled by the check "
+               f"of {record['time']}: outcome {record.get('outcome') or 'none'} "
+               f"({'matched' if record.get('outcome') == latest['choice'] else 'did not match'}).")
+    return _result(ex, "checked", message, extra)

@@ -8,6 +8,8 @@ import dataclasses
 import hashlib
 import json
 import os
+import subprocess
+import sys
 import time
 from pathlib import Path
 
@@ -21,11 +23,13 @@ from graders.predict import (
     measured_outcome,
     predict,
     predict_status,
+    recorded_result,
 )
 from graders.predict_keys import answer_digest, is_intended, seal, unseal
 from graders.predict_runs import reference_sha256
 from graders.predict_state import PredictStateError, load_state, new_state, save_state, state_path
 
+ROOT = Path(__file__).resolve().parents[1]
 EX1 = load_exercise("ex1")
 EX2 = load_exercise("ex2")
 EXERCISES = {"ex1": EX1, "ex2": EX2}
@@ -192,7 +196,7 @@ def test_corrupt_state_file_exits_2_and_is_kept(roots: dict, capsys) -> None:
     path.parent.mkdir(parents=True)
     path.write_text("{ not json")
     assert predict("ex1", "A", **roots) == 2
-    assert "not a valid prediction record" in capsys.readouterr().out
+    assert "not a valid prediction record" in capsys.readouterr().err
     assert path.read_text() == "{ not json"
     result = grade_predict("ex1", run=False, **roots)
     assert result.exit_code == 2 and "not JSON" in result.message
@@ -216,7 +220,7 @@ def test_commitment_rules(roots: dict, capsys) -> None:
     assert len(load_state("ex1", roots["state_root"]).predictions) == 1
 
     assert predict("ex1", "C", **roots) == 2  # a different letter needs --again
-    assert "--again" in capsys.readouterr().out
+    assert "--again" in capsys.readouterr().err
     assert len(load_state("ex1", roots["state_root"]).predictions) == 1
 
     assert predict("ex1", "C", again=True, **roots) == 0
@@ -226,10 +230,10 @@ def test_commitment_rules(roots: dict, capsys) -> None:
 
 def test_unknown_choice_and_exercise(roots: dict, capsys) -> None:
     assert predict("ex1", "D", **roots) == 2
-    out = capsys.readouterr().out
+    out = capsys.readouterr().err
     assert "'D' is not a choice of ex1" in out and "A, B, C" in out
     assert predict("ex9", "A", **roots) == 2
-    out = capsys.readouterr().out
+    out = capsys.readouterr().err
     assert "no exercise 'ex9'" in out and "ex1" in out and "ex2" in out
     assert not state_path("ex1", roots["state_root"]).exists()
     assert grade_predict("ex9", **roots).exit_code == 2
@@ -328,6 +332,28 @@ def test_the_outcome_is_computed_from_the_run(roots: dict) -> None:
     assert extra["numbers"]["toy.toy_regress_modes_covered"] == 6
 
 
+def test_recorded_result_grades_from_the_state_alone(roots: dict) -> None:
+    """Batch grading reads the record without running: complete only once a check settled the
+    latest prediction; the recorded metrics hash is compared with the file when present."""
+    assert recorded_result(EX1, **roots).state == "not_attempted"
+    predicted = _committed(roots, EX1, "A")
+    assert recorded_result(EX1, **roots).state == "predicted"  # committed, never checked
+    metrics = write_run(roots["outputs_root"] / "ex1" / "toy", EX1.runs["toy"], toy(),
+                        mtime_ns=predicted + 5 * 10**9)
+    assert grade_predict(EX1, run=False, **roots).state == "checked"
+    recorded = recorded_result(EX1, **roots)
+    assert (recorded.state, recorded.exit_code) == ("checked", 0)
+    extra = recorded.extra_data
+    assert extra["outcome"] == "B" and not extra["correct"] and extra["metrics_verified"]
+    assert recorded_result(EX1, state_root=roots["state_root"]).extra_data[
+        "metrics_verified"] is None  # no outputs given: nothing to compare
+    metrics.write_text(metrics.read_text().replace('"toy_regress_modes_covered": 0',
+                                                   '"toy_regress_modes_covered": 5'))
+    assert recorded_result(EX1, **roots).extra_data["metrics_verified"] is False
+    assert predict(EX1, "B", again=True, **roots) == 0  # a new prediction is not yet settled
+    assert recorded_result(EX1, **roots).state == "predicted"
+
+
 def test_a_measurement_matching_no_choice_is_reported_as_such(roots: dict) -> None:
     predicted = _committed(roots, EX2, "B")
     for name, hit in (("full", 0.9), ("few_steps", 0.8)):  # a drop of 0.1: in the gap
@@ -340,17 +366,26 @@ def test_a_measurement_matching_no_choice_is_reported_as_such(roots: dict) -> No
 
 # --- the real experiment ---------------------------------------------------------------------
 @pytest.mark.parametrize("ex", [EX1, EX2], ids=["ex1", "ex2"])
-def test_predict_then_check_end_to_end(roots: dict, ex, capsys) -> None:
+def test_predict_then_check_end_to_end(roots: dict, ex) -> None:
+    """Through the learner's commands, `python -m graders predict`, then `check --json -`."""
     letter = intended(ex)
     wrong = next(c for c in ex.choices if c != letter)
-    assert predict(ex, wrong, **roots) == 0  # a wrong prediction must still complete
-    capsys.readouterr()
-    result = grade_predict(ex, **roots)
-    assert (result.exit_code, result.state, result.score) == (0, "checked", 1.0), result.message
-    assert f"Outcome: {letter}" in result.message and "did not match" in result.message
-    assert "ran just now" in result.message and "Why:" in result.message
-    extra = result.extra_data
+    cli = [sys.executable, "-m", "graders"]  # the environment carries the private folders
+    done = subprocess.run([*cli, "predict", ex.id, wrong], cwd=ROOT, capture_output=True,
+                          text=True, timeout=120)
+    assert done.returncode == 0 and f"prediction {wrong} committed" in done.stdout, done.stderr
+    done = subprocess.run([*cli, "check", ex.id, "--json", "-"], cwd=ROOT, capture_output=True,
+                          text=True, timeout=300)
+    report = done.stderr  # with --json -, the JSON goes to stdout and the report to stderr
+    assert done.returncode == 0, report  # a wrong prediction still completes the exercise
+    assert f"Outcome: {letter}" in report and "did not match" in report
+    assert "ran just now" in report and "Why:" in report
+    results = json.loads(done.stdout)
+    assert (results["score"], results["max_score"]) == (1.0, 1.0)
+    assert results["tests"][0]["status"] == "passed"
+    extra = results["extra_data"][ex.id]
     assert extra["outcome"] == letter and extra["outcome_is_intended"] and not extra["correct"]
+    assert extra["prediction"] == wrong and extra["state"] == "checked"
     record = load_state(ex.id, roots["state_root"])
     check = record.checks[-1]
     assert check["prediction_hash"] == record.latest_prediction["hash"]
@@ -362,6 +397,7 @@ def test_predict_then_check_end_to_end(roots: dict, ex, capsys) -> None:
         assert run["metrics_sha256"] == hashlib.sha256(
             (directory / "metrics.json").read_bytes()).hexdigest()
     assert predict_status(ex, state_root=roots["state_root"]) == ("checked", "")
+    assert recorded_result(ex, **roots).extra_data["metrics_verified"] is True
 
     again = grade_predict(ex, **roots)  # a finished run after the prediction is reused
     assert again.exit_code == 0 and "reused" in again.message
