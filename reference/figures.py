@@ -26,7 +26,7 @@ from pathlib import Path
 import torch
 
 from reference import diffusion as ref
-from site_render.project import code_identity, load_chapter, write_text_atomic
+from site_render.project import figure_identity, load_chapter, write_text_atomic
 
 ROOT = Path(__file__).resolve().parents[1]
 COMMAND = "python -m reference.figures"
@@ -186,12 +186,12 @@ def main(argv: list[str] | None = None) -> int:
     opts = parser.parse_args(argv)
     torch.set_num_threads(1)  # as the reference's main(): bit-reproducible on one machine
     chapter = load_chapter(ROOT)
-    identity = code_identity(chapter, figures=True)
     makers = {"ring": ring_figure, "pusht": pusht_figure}
     for name in [opts.only] if opts.only else list(makers):
         t0 = time.perf_counter()
+        identity = figure_identity(chapter, name)
         data = makers[name](opts.seed)
-        if code_identity(chapter, figures=True) != identity:
+        if figure_identity(chapter, name) != identity:
             print(f"error: the code changed while {name} was being generated; run `{COMMAND}` "
                   "again once the edit is done", file=sys.stderr)
             return 1

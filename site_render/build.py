@@ -74,7 +74,6 @@ class _Renderer:
     def __init__(self, rel: str, figures: dict, regions: dict[str, dict[str, Region]],
                  panel_html: dict[str, Markup]):
         self.rel, self.figures, self.regions, self.panels = rel, figures, regions, panel_html
-        self.line = 0
         self.mathml: dict[int, str] = {}
 
     def prepare(self, tokens, region_names, plain_numbers) -> None:
@@ -95,7 +94,8 @@ class _Renderer:
                                      f"convert to MathML: {err}") from None
 
     def fail(self, message: str):
-        raise BuildError(f"{self.rel}:{self.line}: {message}")
+        # Only reached if prepare() let something through; its messages carry the lines.
+        raise BuildError(f"{self.rel}: {message}")
 
     def install(self, md) -> None:
         # markdown-it binds a rule to its renderer (first argument); ours live on this object.
@@ -106,7 +106,6 @@ class _Renderer:
 
     def directive(self, tokens, idx, options, env) -> str:
         token = tokens[idx]
-        self.line = token.map[0] + 1
         if m := prose.INCLUDE.fullmatch(token.content):
             file, name = m.groups()
             region = self.regions.get(file, {}).get(name)
@@ -135,7 +134,6 @@ class _Renderer:
 
     def heading_open(self, tokens, idx, options, env) -> str:
         token = tokens[idx]
-        self.line = token.map[0] + 1 if token.map else self.line
         return f'<{token.tag} id="{_slug(tokens[idx + 1].content)}">'
 
 

@@ -11,8 +11,8 @@ from site_render.project import (
     STATUSES,
     Chapter,
     ChapterError,
-    code_identity,
     config_hash,
+    figure_identity,
     load_chapter,
     load_figure,
     read_ledger,
@@ -72,7 +72,7 @@ def check_ledger(chapter: Chapter, regions: dict[str, list[Region]]) -> list[Pro
     return problems
 
 
-def _identity_diff(recorded: dict, current: dict) -> list[str]:
+def _identity_diff(chapter: Chapter, recorded: dict, current: dict) -> list[str]:
     diffs = []
     rec_regions, cur_regions = recorded.get("regions") or {}, current["regions"]
     for rel in sorted(set(rec_regions) | set(cur_regions)):
@@ -84,7 +84,8 @@ def _identity_diff(recorded: dict, current: dict) -> list[str]:
     rec_inputs, cur_inputs = recorded.get("inputs") or {}, current["inputs"]
     for rel in sorted(set(rec_inputs) | set(cur_inputs)):
         if rel not in cur_inputs:
-            diffs.append(f"{rel}: recorded, no longer there")
+            gone = not chapter.path(rel).exists()
+            diffs.append(f"{rel}: {'deleted' if gone else 'recorded, no longer an input'}")
         elif rel not in rec_inputs:
             diffs.append(f"{rel}: new input")
         elif rec_inputs[rel] != cur_inputs[rel]:
@@ -92,18 +93,25 @@ def _identity_diff(recorded: dict, current: dict) -> list[str]:
     return diffs
 
 
-def check_figures(chapter: Chapter, regions: dict[str, list[Region]]) -> tuple[list[Problem], dict]:
-    """Each blessed figure file must come from the current code; returns the loaded figures."""
-    command = chapter.meta["figures"]["command"]
-    current = code_identity(chapter, regions, figures=True)
-    problems, figures = [], {}
+def load_figures(chapter: Chapter) -> tuple[dict, list[Problem]]:
+    """The figure files that can be read, and a problem for each one that cannot."""
+    figures, problems = {}, []
     for name in chapter.figure_names:
-        rel = chapter.figure_rel(name)
         try:
-            figures[name] = data = load_figure(chapter, name)
+            figures[name] = load_figure(chapter, name)
         except ChapterError as err:
             problems.append(_problem_from(err))
-            continue
+    return figures, problems
+
+
+def check_figures(chapter: Chapter, regions: dict[str, list[Region]],
+                  figures: dict) -> list[Problem]:
+    """Each blessed figure file must come from the current code."""
+    command = chapter.meta["figures"]["command"]
+    problems = []
+    for name, data in figures.items():
+        rel = chapter.figure_rel(name)
+        current = figure_identity(chapter, name, regions)
         provenance = data["provenance"]
         missing = [k for k in ("command", "seed", "versions", "regions", "inputs")
                    if k not in provenance]
@@ -111,14 +119,14 @@ def check_figures(chapter: Chapter, regions: dict[str, list[Region]]) -> tuple[l
             problems.append(Problem(rel, 0, f"provenance lacks {', '.join(missing)}: "
                                     f"re-run `{command}`"))
             continue
-        diffs = _identity_diff(provenance, current)
+        diffs = _identity_diff(chapter, provenance, current)
         if diffs:
             more = f"; and {len(diffs) - 6} more" if len(diffs) > 6 else ""
             shown = "; ".join(diffs[:6]) + more
             problems.append(Problem(rel, 0, (
                 f"produced by other code than the current one ({shown}): re-run `{command}` "
                 "and review the new numbers in the page")))
-    return problems, figures
+    return problems
 
 
 def check_wallclock(chapter: Chapter, regions: dict[str, list[Region]]) -> list[Problem]:
@@ -176,7 +184,15 @@ def check_prose(chapter: Chapter, regions: dict[str, list[Region]], broken: set[
     names = {f: None if f in broken else [r.name for r in regions[f]]
              for f in chapter.region_files}
     plain = set(chapter.meta.get("prose", {}).get("plain_numbers", []))
-    return prose.scan_prose(tokens, rel, figures, names, plain)
+    problems = prose.scan_prose(tokens, rel, figures, names, plain)
+    meta = chapter.meta
+    texts = [(f"objective {i}", o.get("text", "")) for i, o in
+             enumerate(meta.get("objectives", []), start=1)]
+    texts += [(f"reading pointer {p.get('what', i)}", p.get("why", "")) for i, p in
+              enumerate(meta.get("reading", {}).get("pointers", []), start=1)]
+    for where, text in texts:
+        problems += prose.scan_plain_text(text, "chapter/chapter.toml", where, plain)
+    return problems
 
 
 def run_checks(root: Path | None = None) -> list[Problem]:
@@ -193,20 +209,12 @@ def run_checks(root: Path | None = None) -> list[Problem]:
         except RegionError as err:
             problems.append(_problem_from(err))
             broken.add(rel)
+    figures, unreadable = load_figures(chapter)
     if broken:  # fingerprints of a malformed file mean nothing; report the layout first
-        figures = {}
-        for name in chapter.figure_names:
-            try:
-                figures[name] = load_figure(chapter, name)
-            except ChapterError:
-                pass
         return problems + check_prose(chapter, regions, broken, figures)
     problems += check_ledger(chapter, regions)
-    figure_problems, figures = check_figures(chapter, regions)
-    problems += figure_problems
+    problems += unreadable + check_figures(chapter, regions, figures)
     problems += check_wallclock(chapter, regions)
     problems += check_prose(chapter, regions, broken, figures)
     return problems
 
-
-__all__ = ["run_checks", "check_ledger", "check_figures", "check_wallclock", "check_prose"]

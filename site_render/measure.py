@@ -17,7 +17,6 @@ from pathlib import Path
 
 from site_render.project import (
     Chapter,
-    ChapterError,
     WallclockRow,
     config_hash,
     read_wallclock,
@@ -50,7 +49,7 @@ def measure(chapter: Chapter, tier: str, command: list[str] | None = None,
     if tier not in tiers:
         raise MeasureError(f"unknown tier {tier!r}: chapter.toml [[wallclock.tiers]] lists "
                            f"{', '.join(tiers)}")
-    rows = read_wallclock(chapter)  # fail on a broken CSV before spending minutes
+    read_wallclock(chapter)  # fail on a broken CSV before spending minutes
     before = config_hash(chapter)
     argv = [sys.executable, *(command or chapter.meta["wallclock"]["command"])]
     with tempfile.TemporaryDirectory(prefix="z2r-measure-") as out:
@@ -75,10 +74,9 @@ def measure(chapter: Chapter, tier: str, command: list[str] | None = None,
     shown = f"{minutes:.1f}" if minutes >= 1 else f"{minutes:.2g}"
     row = WallclockRow(0, tier, shown, before, _commit(chapter),
                        datetime.datetime.now(datetime.UTC).date().isoformat(), "MEASURED")
+    rows = read_wallclock(chapter)  # again: it may have been edited during the run
     kept = [r for r in rows if r.tier != tier]
     position = next((i for i, r in enumerate(rows) if r.tier == tier), len(kept))
     write_wallclock(chapter, kept[:position] + [row] + kept[position:])
     return row
 
-
-__all__ = ["MeasureError", "measure", "ChapterError"]

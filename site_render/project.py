@@ -12,7 +12,7 @@ import os
 import tomllib
 from pathlib import Path
 
-from site_render.regions import Region, RegionError, read_regions
+from site_render.regions import Region, read_regions
 
 CHAPTER_TOML = "chapter/chapter.toml"
 ROOT = Path(__file__).resolve().parents[1]
@@ -70,8 +70,9 @@ def load_chapter(root: Path = ROOT) -> Chapter:
     except tomllib.TOMLDecodeError as err:
         raise ChapterError(f"{CHAPTER_TOML}: {err}") from None
     required = {"files": ("prose", "ledger", "wallclock"),
-                "code": ("regions", "run_inputs", "figure_inputs"),
-                "figures": ("command", "files"), "wallclock": ("command", "measure", "tiers"),
+                "code": ("regions", "run_inputs"),
+                "figures": ("command", "files", "inputs"),
+                "wallclock": ("command", "measure", "tiers"),
                 "reading": ("repo", "commit", "pointers")}
     for section, keys in required.items():
         for key in keys:
@@ -99,23 +100,25 @@ def hash_inputs(chapter: Chapter, patterns: list[str]) -> dict[str, str]:
     return dict(sorted(out.items()))
 
 
-def code_identity(chapter: Chapter, regions: dict[str, list[Region]] | None = None,
-                  figures: bool = False) -> dict:
-    """What a result depends on: the region fingerprints plus whole-file hashes of the other
-    inputs (the PushT task; for figures also the figure script). Figure provenance stores this
-    dict; a mismatch with the current code means the figures are stale."""
+def code_identity(chapter: Chapter, patterns: list[str],
+                  regions: dict[str, list[Region]] | None = None) -> dict:
+    """What a result depends on: the region fingerprints plus whole-file hashes of the files
+    matching `patterns`. A mismatch with what a result recorded means the result is stale."""
     regions = current_regions(chapter) if regions is None else regions
-    patterns = list(chapter.meta["code"]["run_inputs"])
-    if figures:
-        patterns += chapter.meta["code"]["figure_inputs"]
     return {"regions": region_fingerprints(regions), "inputs": hash_inputs(chapter, patterns)}
+
+
+def figure_identity(chapter: Chapter, name: str,
+                    regions: dict[str, list[Region]] | None = None) -> dict:
+    """The code identity one figure file records in its provenance (and check compares)."""
+    return code_identity(chapter, list(chapter.meta["figures"]["inputs"].get(name, [])), regions)
 
 
 def config_hash(chapter: Chapter, regions: dict[str, list[Region]] | None = None) -> str:
     """Identity of the default run a wall-clock row timed: its command line plus the code.
     The defaults live in the `setup` region, so the region fingerprints pin the config."""
     identity = {"command": chapter.meta["wallclock"]["command"],
-                **code_identity(chapter, regions)}
+                **code_identity(chapter, list(chapter.meta["code"]["run_inputs"]), regions)}
     blob = json.dumps(identity, sort_keys=True, separators=(",", ":")).encode()
     return hashlib.sha256(blob).hexdigest()[:16]
 
@@ -203,8 +206,3 @@ def write_wallclock(chapter: Chapter, rows: list[WallclockRow]) -> None:
         writer.writerow(row.as_dict())
     write_text_atomic(chapter.path(chapter.rel("wallclock")), out.getvalue())
 
-
-__all__ = ["Chapter", "ChapterError", "RegionError", "WallclockRow", "code_identity",
-           "config_hash", "current_regions", "load_chapter", "load_figure", "read_ledger",
-           "read_wallclock", "region_fingerprints", "write_ledger", "write_text_atomic",
-           "write_wallclock"]

@@ -236,6 +236,13 @@ def scan_prose(tokens: list[Token], rel: str, figures: dict[str, dict],
     return problems
 
 
+def scan_plain_text(text: str, rel: str, where: str, plain_numbers: set[str]) -> list[Problem]:
+    """Hand-typed measurements in text that is not Markdown (chapter.toml's objectives...)."""
+    return [Problem(rel, 0, f"{where}: {m.group(1)!r} looks like a measured number typed by "
+                    "hand; the page's measured numbers come from the figure data", blocking=False)
+            for m in MEASURED_LOOKING.finditer(text) if m.group(1) not in plain_numbers]
+
+
 def _check_directive(text: str, rel: str, line: int,
                      region_names: dict[str, list[str] | None]) -> list[Problem]:
     include, panel = INCLUDE.fullmatch(text), PANEL.fullmatch(text)

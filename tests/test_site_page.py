@@ -25,9 +25,9 @@ from site_render.check import run_checks
 from site_render.measure import MeasureError, measure
 from site_render.project import (
     WallclockRow,
-    code_identity,
     config_hash,
     current_regions,
+    figure_identity,
     load_chapter,
     read_wallclock,
     region_fingerprints,
@@ -45,11 +45,10 @@ def restamp(root: Path) -> None:
     chapter = load_chapter(root)
     regions = current_regions(chapter)
     write_ledger(chapter, region_fingerprints(regions))
-    identity = code_identity(chapter, regions, figures=True)
     for name in chapter.figure_names:
         path = chapter.path(chapter.figure_rel(name))
         data = json.loads(path.read_text())
-        data["provenance"].update(identity)
+        data["provenance"].update(figure_identity(chapter, name, regions))
         path.write_text(json.dumps(data))
     write_wallclock(chapter, [
         WallclockRow(0, "cpu-2core", "7.5", config_hash(chapter, regions), "abc1234", "2026-12-13",
@@ -210,6 +209,14 @@ def test_a_measured_number_typed_by_hand_fails(project, typed):
     assert msg.startswith(f"chapter/chapter.md:{line + 1}: ") and "typed by hand" in msg
 
 
+def test_hand_typed_numbers_in_the_metadata_texts_fail_too(project):
+    edit(project / "chapter/chapter.toml", "the empty centre of a ring)",
+         "the empty centre of a ring, radius 0.06)")
+    assert messages(project) == ["chapter/chapter.toml: objective 1: '0.06' looks like a "
+                                 "measured number typed by hand; the page's measured numbers "
+                                 "come from the figure data"]
+
+
 def test_numbers_in_math_code_and_references_are_not_hand_typed(project):
     append_prose(project, "A constant $0.999$, code `--lr 3e-3 0.5`, chapter 1.5, and "
                  "{{ ring.diffusion.steps_100.ring_hit | pct }} from the data.")
@@ -231,9 +238,17 @@ def test_a_stale_or_mistyped_figure_reference_fails(project):
 def test_stale_missing_or_unprovenanced_figures(project):
     edit(project / "reference/pusht/env.py", "MAX_STEPS = 300", "MAX_STEPS = 300  # edit")
     found = messages(project)
-    assert sum("reference/pusht/env.py: changed" in m and "re-run `python -m reference.figures`"
-               in m for m in found) == 2
-    assert any("re-measure" in m for m in found)  # the run depends on the env too
+    stale = [m for m in found if "reference/pusht/env.py: changed" in m]
+    assert len(stale) == 1 and stale[0].startswith("chapter/figures/pusht.json: ")  # not the ring
+    assert "re-run `python -m reference.figures`" in stale[0]
+    assert any("re-measure" in m for m in found)  # the default run depends on the env too
+    assert len(found) == 2, found
+    restamp(project)
+    edit(project / "reference/figures.py", "KEPT_POINTS = 300", "KEPT_POINTS = 300  # edit")
+    assert sum("reference/figures.py: changed" in m for m in messages(project)) == 2
+    restamp(project)
+    (project / "reference/pusht/env.py").unlink()
+    assert any("reference/pusht/env.py: deleted" in m for m in messages(project))
     restamp(project)
     ring = project / "chapter/figures/ring.json"
     data = json.loads(ring.read_text())
@@ -473,6 +488,9 @@ def test_build_and_check_import_neither_torch_nor_reference(project):
         from site_render.__main__ import main
         assert main(["--root", {str(project)!r}, "build", "--out", {str(project / "o")!r}]) == 0
         assert main(["--root", {str(project)!r}, "check"]) == 0
+        # and the real tree, whose exercises come through graders/metadata.py
+        assert main(["build", "--out", {str(project / "real")!r}]) == 0
+        assert "exercise-ex1" in open({str(project / "real" / "index.html")!r}).read()
         bad = sorted(m for m in sys.modules if m.split(".")[0] in ("torch", "reference", "numpy"))
         assert not bad, bad
     """)
