@@ -46,18 +46,21 @@ EXERCISE = {
     "answer_salt": "72309742818b94e5",
     "answer_sha256": "5c937735ae7a8d6ceb1e278025653e9dea3b67cb3bf910ba055b2e5bc3ed19b0",
     "explanation_sealed": (
-        "nXBiDja0Le19FccHvSzsOkbLGWiFtijabyxsEhnVv1qcOnO4dqHWJkSrF0adqPOqFdJKkG+09VMz"
-        "QwlinCXz0xHsbmHERrNd868lC9IDcq3WwInGQsTQ6jdGgFZ6I5eKmaDVSlKNvE4pdy8BNOMy1orh"
-        "vhnDle6mXj0hUrvsAP8wzgJW7iyZbirdCqyB7e3rKc85oex+Habc0hwQ/iVgXbOm8vdbI9MuNhNN"
-        "Q+Rypc4aDEo5uMC8DvBwVFtob8ZT2K2LcFSqoSutQXJX4JMBVU8b5t1q5LloEbxu7xblHZxzTwya"
-        "RZGeZnsX/FDXZKHz7QIK4wsqA/Uk2N9nxlhdAFDcGmDR+ZH3Z3SL91uPoQS1LRYSp9fmfTdicahO"
-        "CCsIOUmucEkzcFXRD41TW/P6qn2z1tMiyaKo9i8S5IdOr2MNODB9lgwIhtWnjo0vxMtBv0bARu7+"
-        "DUw/ZXj71qIcRU2zvNvoJx8erEsURoksmtc5sOfG2GgkIX/SVCJQZbMzo/pFLo2pgtQJYwK1glxN"
-        "s/v+7Qboyi21ImthJ64LPQEkRdDZ4I2BCP1j/S0mbDfEc0elXRK/h/+Vu/4gmzcC3HA4n5rfGQpX"
-        "ekuXII3iudQ/UkIoEOeQycIo3wbwXweSppqaVICNK97ytex/UZnfiZ9JLR13pLsMM3jJDnb3vkDK"
-        "Dtvrnl/oHSYbLgbZK/BlNHgfsqMDgClKbfrvfrNOG3y9WeOWEfLOTrN6VN1zq+gQ1UV0MJDS89zv"
-        "dwM/QP2qKI6MrkOkd9ldXRCGbvrl5sJ9BWRjsOYv56kpAOTxEIXo65DUx7HQAyydpH5VTdvJ7TLK"
-        "CDCgrG2zdGlWfrBwtGHXA6v29NSFLXvUGb4n"
+        "nXBiDja0Le19FccHvSzsOkXKCCDJoyzBby19AQzU7EvULCevY/fBMUO7RUSB5/fiGJNd1XW0vEc5"
+        "EUhj0yq20BC+bDTPWqkO+elxEJoHcq3WwInGQsTQ6jdGgBd1d9iQ3L2ZGwCesQtjci0CYOcu28X8"
+        "8BGGh+3nWyIhVKz/Ee4/w0tN6GPNCD/HAv+CsbOuaM8y6P47X7fHwxwT7i58R+C27rRNcZE4NBIM"
+        "VvRz9thIEUNr7MGqDvJyEVtwKsRd1qbfP0u882ikWGRAucccHFUUo41k+7JuUK9jrg2jXoduRkje"
+        "TISJL3sT5lqTcqf4/VAGu1h5Bbs5zMUwxnxVGUiQGXqX6IazNHWep0rKoRuxPFhbvc/2KXRubPxd"
+        "AWYGJFmuZ00zMUmCQYURF+u0r3201tlwz+u15QIf+ZAG6W0HdDc703sTm9PgyIIgxMFBpUaJFu6x"
+        "SFk0aHjp1KIeBFiz8dj3Jx8eogVYW5U91sBwsO+Bi1ptNHmWACFXIOApo/JCLpavgtQDYgCykx9W"
+        "pvv+7Qbo1j6jICJ9Jrhbeh0yFtCDqa+CXPkh5jA3bCvXflGlWhP2gPLKu+tyjTcI0D4+zZWQBR9N"
+        "LkqGIJb4999wQ04uQ7CQyYYoyh/7XwCOpsqIDsWdL9r24PB8UYjDzJpSLUlyo7lfZ3nCXXH8shPb"
+        "Rt+/3Vn0EjNedFHiY/9+fWIJsrgOj2xSdr+mfvJCBTC9S7CeBuXOWLN4W8x+5PJf1ksmOIaT9dqk"
+        "dyF6QuavKNzNrEj3dpBXUyvOaeGxoM50CHlt8s0056l7VP/1XYH275PPjrCeGz3Y6W9GX8fV7TLK"
+        "CCinuj76NW1SMrxwtHnXGKqkrcyZeWecDL1mPH6VpB8P1XokDuyScOLj7P41/g5jSBaJgQUzlkgw"
+        "IgRz3DLOoZc5DVsiWRoYkDFA1EQf431y+QFCAfm9T/itijMwsVlprazoRxwiZSeGCr/tTcIXI+go"
+        "0TTlHSb+X9khLL3kmOsBq6F9JaGzjAZAy+Pk5lIwhhZwggYeLvG+Ldj4b4qi2o4tXojrTLFFbnO8"
+        "tmZTY7L8ft+1ZC+/A9SFuDrLZ2GRuTNmlMQOzA1ld2Il"
     ),
 }
 
