@@ -180,13 +180,20 @@ def build(root: Path = ROOT, out_dir: Path | None = None) -> BuildResult:
     except (ChapterError, RegionError, OSError) as err:
         raise BuildError(str(err)) from None
     meta = chapter.meta
-    views, exercise_note = load_exercises(root, list(meta.get("exercises", {}).get("order", [])))
+    order = list(meta.get("exercises", {}).get("order", []))
+    views, exercise_note, exercise_error = load_exercises(root, order)
     plain_md = prose.make_markdown(chapter_syntax=False, highlight=_highlight)
     for name in ("math_inline", "math_block"):
         plain_md.add_render_rule(name, lambda _renderer, *args: _plain_math(*args))
-    panel_html = {
-        "ring": panels.ring_panel(figures["ring"]),
-        "pusht": panels.pusht_panel(figures["pusht"]),
+    panel_html = {}
+    for name, render in (("ring", panels.ring_panel), ("pusht", panels.pusht_panel)):
+        try:
+            panel_html[name] = render(figures[name])
+        except (KeyError, IndexError, TypeError, ValueError) as err:
+            raise BuildError(f"{chapter.figure_rel(name)}: not the shape the {name} panel reads "
+                             f"({type(err).__name__}: {err}): re-run "
+                             f"`{meta['figures']['command']}`") from None
+    panel_html |= {
         "wallclock": panels.wallclock_panel(meta["wallclock"]["tiers"], rows,
                                             meta["wallclock"]["measure"]),
         "objectives": panels.objectives_panel(meta.get("objectives", [])),
@@ -195,7 +202,7 @@ def build(root: Path = ROOT, out_dir: Path | None = None) -> BuildResult:
     env = jinja2.Environment(loader=jinja2.FileSystemLoader(TEMPLATES),
                              autoescape=True, undefined=jinja2.StrictUndefined)
     panel_html["exercises"] = Markup(env.get_template("exercises.html.j2").render(
-        exercises=_exercise_html(views, plain_md), note=exercise_note))
+        exercises=_exercise_html(views, plain_md), note=exercise_error or exercise_note))
     md = prose.make_markdown(highlight=_highlight)
     renderer = _Renderer(prose_rel, figures, {f: {r.name: r for r in found}
                                               for f, found in regions.items()}, panel_html)
@@ -207,8 +214,8 @@ def build(root: Path = ROOT, out_dir: Path | None = None) -> BuildResult:
     toc = [(_slug(tokens[i + 1].content), tokens[i + 1].content)
            for i, t in enumerate(tokens) if t.type == "heading_open" and t.tag == "h2"]
     warnings = [str(p) for p in run_checks(root)]
-    if exercise_note.startswith("The exercise metadata could not"):
-        warnings.append(exercise_note)
+    if exercise_error:
+        warnings.append(exercise_error)
     try:
         ledger = read_ledger(chapter)
     except ChapterError:

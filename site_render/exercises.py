@@ -67,11 +67,12 @@ def _view(found, root: Path) -> ExerciseView:
         choices=_choices(meta.get("choices")), file=rel)
 
 
-def load_exercises(root: Path, order: list[str]) -> tuple[list[ExerciseView], str]:
-    """(exercises in page order, a note for the page when something is not there yet)."""
+def load_exercises(root: Path, order: list[str]) -> tuple[list[ExerciseView], str, str]:
+    """(exercises in page order, a note on what is not written yet, an error when the
+    metadata cannot be read: the page then shows it and the build warns)."""
     module_path = root / "graders" / "metadata.py"
     if not module_path.exists():
-        return [], "The exercise metadata reader (graders/metadata.py) is not there yet."
+        return [], "The exercise metadata reader (graders/metadata.py) is not there yet.", ""
     name = "_site_render_graders_metadata"
     spec = importlib.util.spec_from_file_location(name, module_path)
     module = importlib.util.module_from_spec(spec)
@@ -81,10 +82,10 @@ def load_exercises(root: Path, order: list[str]) -> tuple[list[ExerciseView], st
         found = list(module.find_exercises(root))
     except Exception as err:  # a broken reader must not take the whole page down
         sys.modules.pop(name, None)
-        return [], f"The exercise metadata could not be read ({type(err).__name__}: {err})."
+        return [], "", f"The exercise metadata could not be read ({type(err).__name__}: {err})."
     views = [_view(f, root) for f in found]
     rank = {ex_id: i for i, ex_id in enumerate(order)}
     views.sort(key=lambda v: (rank.get(v.id, len(rank)), v.id))
     missing = [ex_id for ex_id in order if ex_id not in {v.id for v in views}]
     note = f"Not written yet: {', '.join(missing)}." if missing else ""
-    return views, note
+    return views, note, ""

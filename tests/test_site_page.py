@@ -480,6 +480,17 @@ def test_no_exercises_and_a_broken_reader_still_build(project):
         "def find_exercises(root):\n    raise OSError('x')\n")
     result = build(project, project / "site")
     assert any("could not be read (OSError: x)" in w for w in result.warnings)
+    assert "could not be read (OSError: x)" in result.path.read_text()
+
+
+def test_figure_data_of_the_wrong_shape_is_a_clear_build_error(project):
+    ring = project / "chapter/figures/ring.json"
+    data = json.loads(ring.read_text())
+    del data["diffusion"]["steps_10"]
+    ring.write_text(json.dumps(data))
+    with pytest.raises(BuildError, match=r"chapter/figures/ring.json: not the shape the ring panel "
+                       r"reads \(KeyError: 'steps_10'\): re-run `python -m reference.figures`"):
+        build(project, project / "site")
 
 
 def test_build_and_check_import_neither_torch_nor_reference(project):
