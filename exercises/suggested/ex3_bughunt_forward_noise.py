@@ -1,0 +1,52 @@
+"""ex3 — bug hunt: the forward noising step.
+
+`forward_noise` below is the chapter's one-shot forward process with exactly one wrong
+coefficient. It runs, it keeps the shape, and a model trained with it still sees its loss go
+down. Find the bug, but first write one sentence in WHY_LOSS_FALLS.
+
+    pytest -k ex3                      (checks this file; run it before and after your fix)
+    python -m graders check ex3        (the same, as a report; --json - for results.json)
+"""
+
+import torch
+
+# Metadata, read by the graders and the page without running this file (keep it a literal).
+EXERCISE = {
+    "id": "ex3",
+    "title": "Bug hunt: the forward noising step",
+    "kind": "bughunt",
+    "points": 6,
+    "function": "forward_noise",
+    "prompt": (
+        "`forward_noise(x0, noise, acp)` noises clean data `x0` straight to step t in one "
+        "shot, given the noise and $\\bar\\alpha_t$ (`acp`, a Python float or a tensor that "
+        "broadcasts against `x0`). Exactly one coefficient in it is wrong. Nothing crashes: "
+        "the output has the right shape, training runs, and the training loss still falls "
+        "steadily, yet the samples come out wrong.\n\n"
+        "1. **Before you change any code**, write one sentence in `WHY_LOSS_FALLS`: why does "
+        "the loss keep falling with the bug in place? (Think about what the denoiser is asked "
+        "to predict, and from what.)\n"
+        "2. Run `pytest -k ex3` and read which properties fail, and on what smallest input.\n"
+        "3. Fix it by changing that one coefficient, and nothing else."
+    ),
+    "hint": (
+        "Take x0 and the noise independent, each with unit variance. What is the variance "
+        "of the output, as a function of `acp`? What should it be for every `acp`, if the "
+        "sampler is to start from pure N(0, I) noise?"
+    ),
+    "reflection": {
+        "variable": "WHY_LOSS_FALLS",
+        "question": "Why does the training loss still fall with the bug in place?",
+    },
+}
+
+# Written by `python -m graders promote`; leave it as it is.
+PROMOTION = None
+
+# Your one sentence, before you fix anything (not graded; your instructor reads it):
+WHY_LOSS_FALLS = ""
+
+
+def forward_noise(x0: torch.Tensor, noise: torch.Tensor, acp) -> torch.Tensor:
+    """x_t from clean data x0 and the noise, in one shot; acp is alpha-bar at step t."""
+    return acp ** 0.5 * x0 + (1 - acp) * noise

@@ -1,0 +1,48 @@
+"""ex4 — code completion: one reverse step's posterior mean.
+
+Implement `reverse_posterior_mean` below from the formula in the prompt, then check it:
+
+    pytest -k ex4                      (checks this file)
+    python -m graders check ex4        (the same, as a report; --json - for results.json)
+"""
+
+import torch
+
+# Metadata, read by the graders and the page without running this file (keep it a literal).
+EXERCISE = {
+    "id": "ex4",
+    "title": "Complete the reverse step: the posterior mean",
+    "kind": "completion",
+    "points": 7,
+    "function": "reverse_posterior_mean",
+    "prompt": (
+        "Each step of the reverse (sampling) loop estimates the clean sample $x_0$ from "
+        "$x_t$, then moves to the mean of $q(x_{t-1} \\mid x_t, x_0)$, the forward process "
+        "run backwards one step:\n\n"
+        "$$\\tilde\\mu_t = \\frac{\\beta_t \\sqrt{\\bar\\alpha_{t-1}}}{1 - \\bar\\alpha_t}\\, x_0"
+        " + \\frac{(1 - \\bar\\alpha_{t-1}) \\sqrt{\\alpha_t}}{1 - \\bar\\alpha_t}\\, x_t,"
+        " \\qquad \\alpha_t = 1 - \\beta_t$$\n\n"
+        "Implement `reverse_posterior_mean(x_t, x0, beta_t, acp_t, acp_prev)`, where `acp_t` "
+        "is $\\bar\\alpha_t$ and `acp_prev` is $\\bar\\alpha_{t-1}$ (1 before the first "
+        "step). `x_t` and `x0` are tensors of the same shape; the three schedule values are "
+        "Python floats or tensors that broadcast against them (one value per row of a batch, "
+        "for instance), so use tensor-friendly operations. Return a new tensor of the inputs' "
+        "shape and dtype, and leave the inputs unchanged.\n\n"
+        "The graders try real cosine schedules of many lengths and every step, including the "
+        "last one (t = 0), where $\\bar\\alpha_{t-1} = 1$ and the mean must be $x_0$ itself."
+    ),
+    "hint": (
+        "Compute $\\alpha_t = 1 - \\beta_t$ first, then the two weights, each with the same "
+        "denominator $1 - \\bar\\alpha_t$. `value ** 0.5` works for floats and tensors alike; "
+        "`math.sqrt` works only for floats."
+    ),
+}
+
+# Written by `python -m graders promote`; leave it as it is.
+PROMOTION = None
+
+
+def reverse_posterior_mean(x_t: torch.Tensor, x0: torch.Tensor, beta_t, acp_t, acp_prev
+                           ) -> torch.Tensor:
+    """Mean of q(x_{t-1} | x_t, x0): a weighted blend of the clean estimate and x_t."""
+    raise NotImplementedError("ex4: implement the posterior mean from the prompt's formula")

@@ -1,0 +1,28 @@
+"""Grading for the chapter's exercises: property-based graders (bughunt, completion),
+predict-then-run (graders.predict), and the `python -m graders` CLI.
+
+`import graders` stays light (no torch): `graders.metadata` and `graders.results` are pure
+stdlib; the property graders load torch only when something is graded.
+
+    from graders import grade
+    result = grade("ex3")                      # the learner's file
+    result = grade("ex3", impl_path="my.py")   # another implementation in its place
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import TYPE_CHECKING
+
+if TYPE_CHECKING:
+    from graders.metadata import Exercise
+    from graders.results import ExerciseResult
+
+__all__ = ["grade"]
+
+
+def grade(exercise: Exercise | str, impl_path: str | Path | None = None, *,
+          root: str | Path | None = None, time_limit: float | None = None) -> ExerciseResult:
+    """Grade one exercise (an Exercise or its id), dispatching by kind. See graders.grading."""
+    from graders.grading import grade as _grade
+    return _grade(exercise, impl_path, root=root, time_limit=time_limit)

@@ -1,0 +1,5 @@
+"""`python -m graders ...`: see graders/cli.py."""
+
+from graders.cli import run
+
+run()

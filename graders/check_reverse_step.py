@@ -1,0 +1,523 @@
+"""ex4's grader: the behaviour of `reverse_posterior_mean(x_t, x0, beta_t, acp_t, acp_prev)`.
+
+The oracle is `reference.diffusion.posterior_mean`, evaluated in float64 on the same float32
+numbers. Schedule numbers come only from real schedules (`make_schedule(T)`, cosine, T drawn
+in 1..1000, any step t): the posterior mean's algebraic forms are equal only where
+acp_t = acp_prev * (1 - beta_t), and the published fixtures, which broke that identity,
+rejected correct answers.
+
+A float32 schedule satisfies the identity only up to rounding (acp is a float32 cumulative
+product), and an implementation may lean on it (alpha_t = acp_t / acp_prev, say). So besides
+the float32 rounding allowance of `graders.numerics`, the tolerance adds the first-order effect
+of the schedule's own residual r = acp_t - acp_prev (1 - beta_t) on each place a schedule
+number enters the formula, doubled. At the first step of a long schedule that allowance is
+~1e-3 relative (beta_0 ~ 4e-5 there, and r ~ 3e-8); elsewhere it is negligible, so a wrong
+coefficient is still caught on the steps in between.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import functools
+import math
+from typing import Any
+
+import torch
+from hypothesis import strategies as st
+
+from graders.learner import LearnerFunction
+from graders.numerics import (
+    DTYPES,
+    REL_TOL,
+    TINY,
+    U32,
+    clone_args,
+    dtype_name,
+    rows_shape,
+    shapes,
+    tensor_from,
+    worst_index,
+)
+from graders.suite import Property, PropertyFailure, Suite, check_output, num, values
+from reference.diffusion import make_schedule
+from reference.diffusion import posterior_mean as reference_posterior_mean
+
+NAME = "reverse_posterior_mean"
+MAX_STEPS = 1000
+
+
+@functools.cache
+def schedule(steps: int) -> tuple[list[float], list[float], list[float]]:
+    """(beta, acp, acp_prev) of the reference cosine schedule, as Python floats (each one a
+    float32 number, exactly)."""
+    sched = make_schedule(steps)
+    return sched.beta.tolist(), sched.acp.tolist(), sched.acp_prev.tolist()
+
+
+@dataclasses.dataclass
+class Step:
+    steps: int                  # T (0 for a constructed first step)
+    t: int
+    beta: float
+    acp: float
+    acp_prev: float
+
+    def text(self) -> str:
+        where = f"T = {self.steps}, t = {self.t}: " if self.steps else ""
+        return (f"{where}beta_t = {num(self.beta)}, acp_t = {num(self.acp)}, "
+                f"acp_prev = {num(self.acp_prev)}")
+
+
+@st.composite
+def real_steps(draw: Any, steps: int | None = None) -> Step:
+    steps = steps or draw(st.integers(1, MAX_STEPS))
+    t = draw(st.integers(0, steps - 1))
+    beta, acp, prev = schedule(steps)
+    return Step(steps, t, beta[t], acp[t], prev[t])
+
+
+@dataclasses.dataclass
+class Case:
+    x_t: torch.Tensor
+    x0: torch.Tensor
+    beta: Any
+    acp: Any
+    acp_prev: Any
+    form: str                   # "float", "tensor" (0-d) or "rows" (one step per row)
+    steps: list[Step]
+
+    @property
+    def args(self) -> tuple:
+        return (self.x_t, self.x0, self.beta, self.acp, self.acp_prev)
+
+    def schedule_text(self) -> str:
+        if self.form == "rows":
+            rows = "; ".join(f"row {i}: {s.text()}" for i, s in enumerate(self.steps))
+            return (f"schedule values as tensors of shape {tuple(self.beta.shape)}, one step per"
+                    f" row ({rows})")
+        how = "Python floats" if self.form == "float" else \
+            f"0-d {dtype_name(self.x_t.dtype)} tensors"
+        return f"{self.steps[0].text()} (as {how})"
+
+    def describe(self) -> str:
+        return (f"x_t = {values(self.x_t)}, x0 = {values(self.x0)}, {self.schedule_text()}; "
+                f"{dtype_name(self.x_t.dtype)}, shape {tuple(self.x_t.shape)}")
+
+    def inputs(self) -> str:
+        return f"{dtype_name(self.x_t.dtype)} inputs of shape {tuple(self.x_t.shape)}"
+
+    def schedule64(self) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+        return tuple(torch.as_tensor(v, dtype=torch.float64) if not isinstance(v, torch.Tensor)
+                     else v.detach().to(torch.float64)
+                     for v in (self.beta, self.acp, self.acp_prev))
+
+
+def _schedule_values(step: Step, form: str, dtype: torch.dtype) -> tuple:
+    numbers = (step.beta, step.acp, step.acp_prev)
+    if form == "float":
+        return numbers
+    return tuple(torch.tensor(v, dtype=dtype) for v in numbers)
+
+
+@st.composite
+def cases(draw: Any, step_strategy: st.SearchStrategy | None = None,
+          forms: tuple = ("float", "tensor")) -> Case:
+    dtype = draw(st.sampled_from(DTYPES))
+    form = draw(st.sampled_from(forms))
+    step = draw(step_strategy if step_strategy is not None else real_steps())
+    shape = draw(shapes())
+    x_t = tensor_from(draw, shape, dtype)
+    x0 = tensor_from(draw, shape, dtype)
+    return Case(x_t, x0, *_schedule_values(step, form, dtype), form, [step])
+
+
+@st.composite
+def batch_cases(draw: Any) -> Case:
+    """A batch of rows, each at its own step t of one schedule, with the schedule numbers as
+    tensors of shape (rows, 1[, 1]): how the training loss and a batched sampler call it."""
+    dtype = draw(st.sampled_from(DTYPES))
+    steps = draw(st.integers(1, MAX_STEPS))
+    rows = draw(st.integers(2, 4))
+    shape = (rows,) + tuple(draw(st.lists(st.integers(1, 3), min_size=1, max_size=2)))
+    chosen = [draw(real_steps(steps)) for _ in range(rows)]
+    x_t = tensor_from(draw, shape, dtype)
+    x0 = tensor_from(draw, shape, dtype)
+    columns = [torch.tensor([getattr(s, k) for s in chosen], dtype=dtype).reshape(
+        rows_shape(shape)) for k in ("beta", "acp", "acp_prev")]
+    return Case(x_t, x0, *columns, "rows", chosen)
+
+
+def call(learner: LearnerFunction, case: Case) -> Any:
+    """The learner's output on copies of the case's tensors (see check_forward_noise.call)."""
+    return learner(*clone_args(case.args), describe=case.describe)
+
+
+def reference(case: Case) -> torch.Tensor:
+    return reference_posterior_mean(case.x_t.double(), case.x0.double(), *case.schedule64())
+
+
+def tolerance(case: Case) -> torch.Tensor:
+    """Float32 rounding (graders.numerics) plus twice the first-order effect of the schedule's
+    residual r on each occurrence of a schedule number (module docstring)."""
+    beta, acp, prev = case.schedule64()
+    r = (acp - prev * (1 - beta)).abs()
+    alpha = 1 - beta
+    d_beta, d_prev, d_acp = r / prev, r / alpha, r
+    w_x0 = beta * prev.sqrt() / (1 - acp)
+    w_xt = (1 - prev) * alpha.sqrt() / (1 - acp)
+    dw_x0 = w_x0 * (d_beta / beta + d_prev / (2 * prev) + d_acp / (1 - acp))
+    dw_xt = alpha.sqrt() / (1 - acp) * d_prev + w_xt * (d_beta / (2 * alpha) + d_acp / (1 - acp))
+    x0, x_t = case.x0.double().abs(), case.x_t.double().abs()
+    return REL_TOL * (x0 + x_t) + 2 * (dw_x0 * x0 + dw_xt * x_t) + TINY
+
+
+def weights(learner: LearnerFunction, step: Step,
+            dtype: torch.dtype = torch.float64) -> tuple[float, float] | None:
+    """(weight of x0, weight of x_t) in the learner's mean at this step: its output for
+    x0 = 1, x_t = 0 and for x0 = 0, x_t = 1 (meaningful when it is linear)."""
+    try:
+        out = learner(torch.tensor([0.0, 1.0], dtype=dtype), torch.tensor([1.0, 0.0], dtype=dtype),
+                      step.beta, step.acp, step.acp_prev,
+                      describe=lambda: f"x_t = [0, 1], x0 = [1, 0], {step.text()}")
+    except Exception:
+        return None
+    if not isinstance(out, torch.Tensor) or out.numel() != 2:
+        return None
+    w_x0, w_xt = (float(v) for v in out.detach().reshape(-1).tolist())
+    return w_x0, w_xt
+
+
+def expected_weights(step: Step) -> tuple[float, float]:
+    out = reference_posterior_mean(torch.tensor([0.0, 1.0], dtype=torch.float64),
+                                   torch.tensor([1.0, 0.0], dtype=torch.float64),
+                                   step.beta, step.acp, step.acp_prev)
+    return float(out[0]), float(out[1])
+
+
+def weights_line(learner: LearnerFunction, step: Step) -> str:
+    got = weights(learner, step)
+    if got is None:
+        return ""
+    want = expected_weights(step)
+    return (f"At this step your mean weights x0 by {num(got[0])} (expected {num(want[0])}) and "
+            f"x_t by {num(got[1])} (expected {num(want[1])}).")
+
+
+# ---- the properties --------------------------------------------------------------------------
+def _fixed_cases() -> list[Case]:
+    beta, acp, prev = schedule(100)
+    step = Step(100, 50, beta[50], acp[50], prev[50])
+    rows = [Step(100, t, beta[t], acp[t], prev[t]) for t in (0, 10, 60, 99)]
+    columns = [torch.tensor([getattr(s, k) for s in rows]).reshape(4, 1)
+               for k in ("beta", "acp", "acp_prev")]
+    return [
+        Case(torch.linspace(-1, 1, 10).reshape(5, 2), torch.linspace(2, -2, 10).reshape(5, 2),
+             step.beta, step.acp, step.acp_prev, "float", [step]),
+        Case(torch.tensor([0.5, -1.5, 2.0], dtype=torch.float64),
+             torch.tensor([1.0, 0.25, -0.5], dtype=torch.float64),
+             *_schedule_values(step, "tensor", torch.float64), "tensor", [step]),
+        Case(torch.arange(8.0).reshape(4, 2), -torch.arange(8.0).reshape(4, 2), *columns,
+             "rows", rows),
+    ]
+
+
+def returns_tensor(learner: LearnerFunction) -> None:
+    for case in _fixed_cases():
+        out = call(learner, case)
+        check_output(out, case.x_t.shape, case.x_t.dtype, NAME,
+                     f"{case.inputs()} and {case.schedule_text()}")
+
+
+def _compare(learner: LearnerFunction, case: Case, out: Any, intro: str) -> None:
+    ref = reference(case)
+    check_output(out, ref.shape, case.x_t.dtype, NAME, case.inputs())
+    tol = tolerance(case)
+    err = (out.detach().double() - ref).abs()
+    if bool((err <= tol).all()):
+        return
+    i = worst_index(err, tol)
+    row = case.steps[i[0]] if case.form == "rows" else case.steps[0]
+    line = weights_line(learner, row)
+    raise PropertyFailure(
+        f"{intro}{case.describe()}.\n{NAME} gives {num(out[i])} where the reference "
+        f"posterior_mean gives {num(ref[i])} (at x_t = {num(case.x_t[i])}, x0 = "
+        f"{num(case.x0[i])}, {row.text()}; difference {err[i].item():.3g}, allowed "
+        f"{tol[i].item():.2g})." + (f"\n{line}" if line else ""))
+
+
+def agrees_with_reference(learner: LearnerFunction, case: Case) -> None:
+    _compare(learner, case, call(learner, case), "Smallest failing case found: ")
+
+
+@st.composite
+def first_steps(draw: Any) -> Step:
+    """The last reverse step (t = 0) of a real schedule, with beta_t rounded to a multiple of
+    2**-24 so that acp_t = 1 - beta_t holds exactly in float32 (acp_prev = 1)."""
+    steps = draw(st.integers(1, MAX_STEPS))
+    beta0 = schedule(steps)[0][0]
+    beta = max(round(beta0 * 2 ** 24), 1) / 2 ** 24
+    return Step(steps, 0, beta, 1.0 - beta, 1.0)
+
+
+def last_step_returns_x0(learner: LearnerFunction, case: Case) -> None:
+    out = call(learner, case)
+    check_output(out, case.x0.shape, case.x0.dtype, NAME, case.inputs())
+    err = (out.detach().double() - case.x0.double()).abs()
+    if bool((err <= 2 * U32 * case.x0.double().abs() + TINY).all()):
+        return
+    raise PropertyFailure(
+        f"At the last reverse step (t = 0, where acp_prev = 1 and acp_t = 1 - beta_t) the "
+        f"posterior mean is x0 itself, whatever x_t is.\nFor {case.describe()} your function "
+        f"returned {values(out)}, expected {values(case.x0)}.")
+
+
+@st.composite
+def linear_cases(draw: Any) -> tuple[Case, Case, float]:
+    first = draw(cases())
+    shape, dtype = tuple(first.x_t.shape), first.x_t.dtype
+    second = dataclasses.replace(first, x_t=tensor_from(draw, shape, dtype),
+                                 x0=tensor_from(draw, shape, dtype))
+    return first, second, draw(st.sampled_from([2.0, -1.0, 0.5, -3.0]))
+
+
+def linear(learner: LearnerFunction, drawn: tuple[Case, Case, float]) -> None:
+    first, second, scale = drawn
+    both = dataclasses.replace(first, x_t=first.x_t + second.x_t, x0=first.x0 + second.x0)
+    scaled = dataclasses.replace(first, x_t=scale * first.x_t, x0=scale * first.x0)
+    outs = []
+    for case in (first, second, both, scaled):
+        out = call(learner, case)
+        check_output(out, case.x_t.shape, case.x_t.dtype, NAME, case.inputs())
+        outs.append(out.detach().double())
+    f1, f2, f12, fs = outs
+    tol = 3 * (tolerance(first) + tolerance(second))
+    if not bool(((f12 - (f1 + f2)).abs() <= tol).all()):
+        i = worst_index((f12 - (f1 + f2)).abs(), tol)
+        raise PropertyFailure(
+            f"{NAME} is not linear in (x_t, x0) at {first.schedule_text()}: f(x_t + y_t, "
+            f"x0 + y0) = {num(f12[i])} but f(x_t, x0) + f(y_t, y0) = {num(f1[i] + f2[i])}\n"
+            f"(x_t = {num(first.x_t[i])}, y_t = {num(second.x_t[i])}, x0 = {num(first.x0[i])}, "
+            f"y0 = {num(second.x0[i])}; {dtype_name(first.x_t.dtype)}). The mean is a weighted "
+            "sum of x_t and x0: no constant, no clipping, no other function of the values.")
+    tol = 3 * abs(scale) * tolerance(first)
+    if not bool(((fs - scale * f1).abs() <= tol).all()):
+        i = worst_index((fs - scale * f1).abs(), tol)
+        raise PropertyFailure(
+            f"{NAME} does not scale with its inputs at {first.schedule_text()}: "
+            f"f({num(scale)}·x_t, {num(scale)}·x0) = {num(fs[i])} but {num(scale)}·f(x_t, x0)"
+            f" = {num(scale * f1[i])} (x_t = {num(first.x_t[i])}, x0 = {num(first.x0[i])}).")
+
+
+def broadcasts(learner: LearnerFunction, case: Case) -> None:
+    out = call(learner, case)
+    check_output(out, case.x_t.shape, case.x_t.dtype, NAME,
+                 f"{case.inputs()} with {case.schedule_text()}")
+    for i, step in enumerate(case.steps):
+        alone = Case(case.x_t[i], case.x0[i], step.beta, step.acp, step.acp_prev, "float",
+                     [step])
+        single = call(learner, alone)
+        check_output(single, alone.x_t.shape, alone.x_t.dtype, NAME, alone.inputs())
+        tol = 2 * tolerance(alone)
+        err = (out[i].detach().double() - single.detach().double()).abs()
+        if not bool((err <= tol).all()):
+            raise PropertyFailure(
+                f"With a batch of {len(case.steps)} rows, each at its own step, and "
+                f"{case.schedule_text()}:\nrow {i} of the batched output is {values(out[i])}, "
+                f"but calling with row {i} alone (schedule values as floats) gives "
+                f"{values(single)}. Each row must use its own row of the schedule tensors.")
+    _compare(learner, case, out, "In a batch, one step per row: ")
+
+
+def deterministic(learner: LearnerFunction, case: Case) -> None:
+    first = learner(*clone_args(case.args), describe=case.describe)
+    second = learner(*clone_args(case.args), describe=case.describe)
+    check_output(first, case.x_t.shape, case.x_t.dtype, NAME, case.inputs())
+    check_output(second, case.x_t.shape, case.x_t.dtype, NAME, case.inputs())
+    if not torch.equal(first, second):
+        raise PropertyFailure(
+            f"Two calls with identical inputs returned different values: {values(first)} then "
+            f"{values(second)} (for {case.describe()}).\nThe posterior mean is a fixed "
+            "function of its inputs; the sampler adds its noise after the mean, outside this "
+            "function.")
+
+
+def leaves_inputs_unchanged(learner: LearnerFunction, case: Case) -> None:
+    before = clone_args(case.args)
+    learner(*case.args, describe=case.describe)
+    names = ("x_t", "x0", "beta_t", "acp_t", "acp_prev")
+    for name, old, new in zip(names, before, case.args, strict=True):
+        if isinstance(old, torch.Tensor) and not torch.equal(old, new):
+            raise PropertyFailure(
+                f"{NAME} changed its argument {name} in place: before the call {values(old)}, "
+                f"after it {values(new)} (for {case.describe()}).\nThe sampler still needs its "
+                "inputs after this step: compute a new tensor instead of modifying one "
+                "(x_t * c, not x_t.mul_(c) or x_t *= c).")
+
+
+def _step(steps: int, t: int) -> Step:
+    beta, acp, prev = schedule(steps)
+    return Step(steps, t, beta[t], acp[t], prev[t])
+
+
+def _t(data: Any, dtype: torch.dtype = torch.float32) -> torch.Tensor:
+    return torch.tensor(data, dtype=dtype)
+
+
+def _case(x_t: list, x0: list, step: Step, form: str = "float",
+          dtype: torch.dtype = torch.float32) -> Case:
+    return Case(_t(x_t, dtype), _t(x0, dtype), *_schedule_values(step, form, dtype), form, [step])
+
+
+def _agreement_examples() -> list[Case]:
+    mid = _step(100, 50)
+    return [_case([0.0], [1.0], mid), _case([1.0], [0.0], mid),
+            _case([1.0], [0.0], _step(1000, 500), "tensor", torch.float64)]
+
+
+def _last_step_examples() -> list[Case]:
+    step = Step(100, 0, 10591 / 2 ** 24, 1 - 10591 / 2 ** 24, 1.0)  # T = 100's beta_0, rounded
+    return [_case([5.0], [1.0], step)]
+
+
+def _linear_examples() -> list[tuple[Case, Case, float]]:
+    zero = _case([0.0], [0.0], _step(100, 50))
+    big = _case([1e4], [-1e4], _step(100, 50))
+    return [(zero, zero, 2.0), (big, big, 2.0)]
+
+
+def _batch_examples() -> list[Case]:
+    chosen = [_step(100, t) for t in (0, 50, 99)]
+    columns = [_t([getattr(s, k) for s in chosen]).reshape(3, 1)
+               for k in ("beta", "acp", "acp_prev")]
+    return [Case(_t([[1.0], [1.0], [1.0]]), _t([[0.5], [0.5], [0.5]]), *columns, "rows", chosen)]
+
+
+PROPERTIES = [
+    Property("returns_tensor", "returns a tensor of the inputs' shape and dtype",
+             returns_tensor, None),
+    Property("agrees_with_reference", "agrees with the reference posterior_mean on real "
+             "cosine schedules (T in 1..1000, any step)", agrees_with_reference, cases(),
+             _agreement_examples),
+    Property("last_step_returns_x0", "the last step (acp_prev = 1) returns x0 exactly",
+             last_step_returns_x0, cases(step_strategy=first_steps()), _last_step_examples),
+    Property("linear", "linear in (x_t, x0)", linear, linear_cases(), _linear_examples),
+    Property("broadcasts", "broadcasts over a batch with one step per row",
+             broadcasts, batch_cases(), _batch_examples),
+    Property("deterministic", "the same inputs give the same output", deterministic, cases(),
+             lambda: [_case([1.0, -2.0], [0.5, 3.0], _step(100, 50))]),
+    Property("leaves_inputs_unchanged", "leaves its inputs unchanged",
+             leaves_inputs_unchanged, st.one_of(cases(), batch_cases()),
+             lambda: [_case([1.0, -2.0], [0.5, 3.0], _step(100, 50), "tensor")]
+             + _batch_examples()),
+]
+
+
+# ---- not attempted, and the misconceptions --------------------------------------------------
+def probe(learner: LearnerFunction) -> Any:
+    beta, acp, prev = schedule(10)
+    return learner(torch.tensor([0.5]), torch.tensor([0.25]), beta[5], acp[5], prev[5],
+                   describe=lambda: "x_t = [0.5], x0 = [0.25], T = 10, t = 5")
+
+
+def _close(a: float, b: float, tol: float = 1e-5) -> bool:
+    return abs(a - b) <= tol * max(1.0, abs(b))
+
+
+def _scalar(out: Any) -> float | None:
+    if isinstance(out, torch.Tensor) and out.numel() == 1:
+        return float(out)
+    return None
+
+
+def diagnose(learner: LearnerFunction, failed: set[str]) -> list[str]:
+    if "leaves_inputs_unchanged" in failed:
+        return ["it modifies its inputs in place; the values may be right, but the sampler's "
+                "x_t and x0 are overwritten."]
+    if "returns_tensor" in failed and not {"agrees_with_reference", "linear"} & failed:
+        return []
+    beta_l, acp_l, prev_l = schedule(100)
+    step = Step(100, 50, beta_l[50], acp_l[50], prev_l[50])
+    b, a, p = step.beta, step.acp, step.acp_prev
+    alpha = 1 - b
+    got = weights(learner, step)
+    if got is not None and got != weights(learner, step):
+        return ["it returns different values for the same inputs: the posterior mean has no "
+                "randomness in it; the sampler adds sigma_t * z after computing the mean."]
+    def zero() -> torch.Tensor:  # a fresh tensor per call: the learner may modify its inputs
+        return torch.zeros(1, dtype=torch.float64)
+
+    offset = _scalar(learner(zero(), zero(), b, a, p, describe=lambda: f"zeros, {step.text()}"))
+    if offset is not None and offset != 0.0:
+        return [f"with x_t = 0 and x0 = 0 it returns {num(offset)}, not 0: something is added "
+                "that comes from neither x_t nor x0."]
+    big = _scalar(learner(zero(), 1e4 * torch.ones(1, dtype=torch.float64), b, a, p,
+                          describe=lambda: f"x_t = [0], x0 = [10000], {step.text()}"))
+    small = _scalar(learner(zero(), torch.ones(1, dtype=torch.float64), b, a, p,
+                            describe=lambda: f"x_t = [0], x0 = [1], {step.text()}"))
+    want = expected_weights(step)
+    if big is not None and small is not None and not _close(big, 1e4 * small):
+        return [f"large values do not come back in proportion (x0 = 1 gives {num(small)} but "
+                f"x0 = 10000 gives {num(big)}): the mean is not clipped; the reverse loop clips "
+                "its estimate x0_hat before this step, not the mean."]
+    if got is None:
+        return []
+    w0, w1 = got
+    if "agrees_with_reference" not in failed or (_close(w0, want[0]) and _close(w1, want[1])):
+        if "broadcasts" in failed:
+            return ["it works for one step at a time but not for a batch of steps: the "
+                    "schedule values may be tensors of shape (batch, 1); use tensor operations "
+                    "(** 0.5 or torch.sqrt), not math.sqrt, float() or .item()."]
+        return []
+    ddim_xt = math.sqrt((1 - p) / (1 - a))
+    patterns = [
+        _close(w0, want[1]) and _close(w1, want[0]),
+        _close(w0, 1.0) and _close(w1, 0.0),
+        _close(w0, 0.0) and _close(w1, 1.0),
+        _close(w1, ddim_xt) and _close(w0, math.sqrt(p) - ddim_xt * math.sqrt(a)),
+        _close(w0, b * p / (1 - a)) and _close(w1, want[1]),
+        _close(w0, want[0]) and _close(w1, (1 - p) * alpha / (1 - a)),
+        _close(w0, want[0]) and _close(w1, (1 - p) * math.sqrt(a) / (1 - a)),
+        _close(w0, b * math.sqrt(a) / (1 - a)) and _close(w1, want[1]),
+        _close(w0, b * math.sqrt(p) / (1 - p)) and _close(w1, math.sqrt(alpha)),
+        _close(w0, -want[0]) or _close(w1, -want[1]),
+    ]
+    texts = [
+        "the weights of x0 and x_t are swapped.",
+        "it returns x0 unchanged, which is right only at the last step (acp_prev = 1).",
+        "it returns x_t unchanged: the step makes no progress towards x0.",
+        "this is the deterministic DDIM update (eta = 0), which moves x_t along its noise "
+        "estimate; the DDPM posterior mean weights x0 and x_t as in the prompt's formula.",
+        "the x0 weight uses acp_prev where its square root belongs.",
+        "the x_t weight uses alpha_t = 1 - beta_t where its square root belongs.",
+        "the x_t weight uses acp_t (the cumulative product) where alpha_t = 1 - beta_t (this "
+        "step's share) belongs.",
+        "the x0 weight uses acp_t where acp_prev belongs.",
+        "it divides by 1 - acp_prev; the denominator of both weights is 1 - acp_t.",
+        "one of the two weights has the wrong sign.",
+    ]
+    for hit, text in zip(patterns, texts, strict=True):
+        if hit:
+            return [text]
+    if _close(w0, want[0], 1e-2) and _close(w1, want[1], 1e-2):
+        return [f"the weights are nearly right but not quite (x0 × {num(w0)} against "
+                f"{num(want[0])}, x_t × {num(w1)} against {num(want[1])} at {step.text()}): look "
+                "for a small constant added somewhere (an epsilon in a denominator?), or a "
+                "computation at lower precision."]
+    consistent = w0 + w1 * math.sqrt(a)
+    return [f"at {step.text()} your mean weights x0 by {num(w0)} (expected {num(want[0])}) and "
+            f"x_t by {num(w1)} (expected {num(want[1])}). A check you can do by hand: a "
+            f"noise-free x_t = sqrt(acp_t) x0 must step to sqrt(acp_prev) x0, so x0's weight "
+            f"plus sqrt(acp_t) times x_t's weight must be sqrt(acp_prev) = "
+            f"{num(math.sqrt(p))}; yours give {num(consistent)}."]
+
+
+SUITE = Suite(
+    function=NAME,
+    params=("x_t", "x0", "beta_t", "acp_t", "acp_prev"),
+    properties=PROPERTIES,
+    probe=probe,
+    diagnose=diagnose,
+    not_attempted_text=(
+        "Not attempted yet: reverse_posterior_mean raises NotImplementedError. Implement it "
+        "from the formula in the prompt, then run pytest -k ex4 again."),
+)

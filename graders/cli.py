@@ -1,0 +1,215 @@
+"""`python -m graders`: status, check, predict (and, later, promote and grade-dir).
+
+Exit codes (DESIGN.md): 0 every graded item passes, 1 something fails (or is not attempted),
+2 bad usage or a broken environment. Every message names what went wrong; no command ends in
+a bare traceback.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from collections.abc import Callable
+from pathlib import Path
+from typing import Any
+
+from graders.metadata import (
+    ROOT,
+    Exercise,
+    ExerciseNotFound,
+    MetadataError,
+    find_exercises,
+    get_exercise,
+)
+from graders.results import ExerciseResult, gradescope_results, write_json_atomic
+
+EXIT_OK, EXIT_FAIL, EXIT_USAGE = 0, 1, 2
+
+
+class CliError(Exception):
+    """Bad usage or a broken environment: printed as `error: ...`, exit 2."""
+
+
+class _Parser(argparse.ArgumentParser):
+    def error(self, message: str) -> None:  # argparse's own exit code is 2 as well
+        self.print_usage(sys.stderr)
+        raise CliError(f"{message} (see {self.prog} --help)")
+
+
+def _exercises(ids: list[str], root: Path) -> list[Exercise]:
+    try:
+        if not ids:
+            found = find_exercises(root)
+            if not found:
+                raise CliError(f"no exercises found under {root / 'exercises'}")
+            return found
+        return [get_exercise(i, root) for i in ids]
+    except (ExerciseNotFound, MetadataError) as err:
+        raise CliError(str(err)) from None
+
+
+def _grade(exercise: Exercise, impl: str | None, time_limit: float | None) -> ExerciseResult:
+    from graders.grading import GraderUnavailable, UsageError, grade
+    from graders.profiles import ProfileError
+    try:
+        return grade(exercise, impl, time_limit=time_limit)
+    except (UsageError, GraderUnavailable, ProfileError, MetadataError) as err:
+        raise CliError(str(err)) from None
+
+
+def cmd_status(args: argparse.Namespace) -> int:
+    exercises = _exercises([], args.root)
+    rows = []
+    for exercise in exercises:
+        if exercise.kind == "predict":
+            from graders.grading import GraderUnavailable, load_predict
+            try:
+                state, next_step = load_predict().predict_status(exercise)
+            except GraderUnavailable as err:
+                state, next_step = "error", str(err)
+            except Exception as err:  # its own trouble, shown in the row
+                state, next_step = "error", f"{type(err).__name__}: {err}"
+        else:
+            result = _grade(exercise, None, args.time_limit)
+            state, next_step = result.state, result.next_step
+        next_step = next_step or "done"
+        rows.append((exercise.id, exercise.kind, state.replace("_", " "), next_step))
+    width = [max(len(r[i]) for r in rows + [("id", "kind", "state", "")]) for i in range(3)]
+    print(f"{'id':<{width[0]}}  {'kind':<{width[1]}}  {'state':<{width[2]}}  next")
+    for row in rows:
+        print(f"{row[0]:<{width[0]}}  {row[1]:<{width[1]}}  {row[2]:<{width[2]}}  {row[3]}")
+    done = sum(r[2] in ("passing", "checked") for r in rows)
+    print(f"\n{done} of {len(rows)} exercises complete.")
+    if any(r[2] == "error" for r in rows):
+        return EXIT_USAGE
+    return EXIT_OK if done == len(rows) else EXIT_FAIL
+
+
+def cmd_check(args: argparse.Namespace) -> int:
+    if args.impl is not None:
+        if len(args.exercises) != 1:
+            raise CliError("--impl FILE grades FILE in place of one exercise's file: name "
+                           "exactly one exercise, e.g.  python -m graders check ex3 --impl FILE")
+        if not Path(args.impl).is_file():
+            raise CliError(f"--impl {args.impl}: no such file")
+    exercises = _exercises(args.exercises, args.root)
+    to_json = args.json is not None
+    report = sys.stderr if args.json == "-" else sys.stdout
+    results = []
+    for exercise in exercises:
+        result = _grade(exercise, args.impl, args.time_limit)
+        results.append(result)
+        print(result.report(), file=report)
+    done = sum(r.passed for r in results)
+    print(f"{done} of {len(results)} exercises complete: "
+          + ", ".join(f"{r.exercise} {r.state_label}" for r in results), file=report)
+    if to_json:
+        data = gradescope_results(results)
+        if args.json == "-":
+            sys.stdout.write(json.dumps(data, indent=2, ensure_ascii=False) + "\n")
+        else:
+            try:
+                write_json_atomic(Path(args.json), data)
+            except OSError as err:
+                raise CliError(f"--json {args.json}: cannot write ({err})") from None
+            print(f"wrote {args.json}", file=report)
+    codes = [r.exit_code for r in results]
+    return EXIT_USAGE if EXIT_USAGE in codes else EXIT_FAIL if EXIT_FAIL in codes else EXIT_OK
+
+
+def cmd_predict(args: argparse.Namespace) -> int:
+    exercise = _exercises([args.exercise], args.root)[0]
+    if exercise.kind != "predict":
+        raise CliError(f"{exercise.id} is a {exercise.kind} exercise, not predict-then-run; "
+                       f"check it with:  python -m graders check {exercise.id}")
+    from graders.grading import GraderUnavailable, load_predict
+    try:
+        predict = load_predict()
+    except GraderUnavailable as err:
+        raise CliError(str(err)) from None
+    return int(predict.predict(exercise, args.choice, args.again))
+
+
+def cmd_later(args: argparse.Namespace) -> int:
+    raise CliError(f"`{args.command}` is not available yet in this version of the harness")
+
+
+# Subcommands: name -> (handler, help, argument setup). Later work adds its own entries.
+COMMANDS: dict[str, tuple[Callable[[argparse.Namespace], int], str,
+                          Callable[[argparse.ArgumentParser], None]]] = {}
+
+
+def command(name: str, help: str) -> Callable:
+    def register(setup: Callable[[argparse.ArgumentParser], None]) -> Callable:
+        handler = {"status": cmd_status, "check": cmd_check, "predict": cmd_predict}.get(
+            name, cmd_later)
+        COMMANDS[name] = (handler, help, setup)
+        return setup
+    return register
+
+
+@command("status", "one row per exercise: id, kind, state, the next command")
+def _status_args(p: argparse.ArgumentParser) -> None:
+    pass
+
+
+@command("check", "grade the learner's files (or FILE in place of one); Gradescope JSON")
+def _check_args(p: argparse.ArgumentParser) -> None:
+    p.add_argument("exercises", nargs="*", metavar="EX", help="exercise ids (default: all)")
+    p.add_argument("--impl", metavar="FILE", help="grade FILE in place of the exercise's file")
+    p.add_argument("--json", metavar="PATH", help="write Gradescope results.json to PATH "
+                   "(- for stdout; the report then goes to stderr)")
+
+
+@command("predict", "commit a prediction for a predict-then-run exercise")
+def _predict_args(p: argparse.ArgumentParser) -> None:
+    p.add_argument("exercise", metavar="EX")
+    p.add_argument("choice", metavar="CHOICE")
+    p.add_argument("--again", action="store_true", help="replace an earlier prediction")
+
+
+@command("promote", "promote a suggested exercise (not available yet)")
+def _promote_args(p: argparse.ArgumentParser) -> None:
+    p.add_argument("exercise", metavar="EX")
+    p.add_argument("--dry-run", action="store_true")
+
+
+@command("grade-dir", "grade every submission folder under DIR (not available yet)")
+def _grade_dir_args(p: argparse.ArgumentParser) -> None:
+    p.add_argument("dir", metavar="DIR")
+    p.add_argument("--json", metavar="PATH")
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = _Parser(prog="python -m graders", description="Grade the chapter's exercises.")
+    parser.add_argument("--root", type=Path, default=ROOT, help=argparse.SUPPRESS)
+    parser.add_argument("--time-limit", type=float, default=None, metavar="S",
+                        help="seconds allowed for one call of a learner function (default 2)")
+    sub = parser.add_subparsers(dest="command", metavar="COMMAND", parser_class=_Parser)
+    for name, (_, help, setup) in COMMANDS.items():
+        setup(sub.add_parser(name, help=help, description=help))
+    return parser
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = build_parser()
+    try:
+        args = parser.parse_args(argv)
+        if not args.command:
+            parser.print_help(sys.stderr)
+            return EXIT_USAGE
+        if args.time_limit is not None and not args.time_limit > 0:
+            raise CliError("--time-limit must be a positive number of seconds")
+        return COMMANDS[args.command][0](args)
+    except CliError as err:
+        print(f"error: {err}", file=sys.stderr)
+        return EXIT_USAGE
+    except KeyboardInterrupt:
+        print("interrupted", file=sys.stderr)
+        return EXIT_USAGE
+
+
+def run(argv: list[str] | None = None) -> Any:
+    """Entry for `python -m graders`."""
+    sys.exit(main(argv))

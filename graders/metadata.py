@@ -1,0 +1,296 @@
+"""Exercise discovery and metadata, read from the files without running them.
+
+Pure standard library and self-contained (no imports from `graders`): the page renderer loads
+this file on its own, without torch. Each exercise is one file
+`exercises/{suggested,promoted}/exN_<name>.py` holding a top-level literal
+
+    EXERCISE = {"id": "exN", "title": ..., "kind": "predict" | "bughunt" | "completion",
+                "points": ..., "prompt": <Markdown>, "hint": <Markdown>, ...}
+
+(predict exercises add "choices" {"A": text, ...} and a salted answer hash; bughunt and
+completion add "function", the name the learner writes) and optionally `PROMOTION = None`, the
+promotion record a tool rewrites with `set_literal`. Literals are read with `ast.literal_eval`,
+so a learner's half-edited function below the metadata never stops discovery: when the whole
+file does not parse, the assignment alone is parsed.
+"""
+
+from __future__ import annotations
+
+import ast
+import dataclasses
+import os
+import pprint
+import re
+from collections.abc import Iterable
+from pathlib import Path
+from typing import Any
+
+ROOT = Path(__file__).resolve().parents[1]
+STATUSES = ("suggested", "promoted")
+KINDS = ("predict", "bughunt", "completion")
+FILE_PATTERN = re.compile(r"^(ex[0-9]+)_[a-z0-9_]+\.py$")
+_REQUIRED = {"id": str, "title": str, "kind": str, "prompt": str, "hint": str}
+_MISSING = object()
+
+
+class MetadataError(ValueError):
+    """An exercise file whose metadata cannot be used (names the file and, when known, line)."""
+
+
+class ExerciseNotFound(LookupError):
+    """An exercise id that is not in exercises/ (the message lists the valid ids)."""
+
+
+@dataclasses.dataclass(frozen=True, eq=False)
+class Exercise:
+    """One exercise file and its metadata (`meta` is the EXERCISE literal, unchanged)."""
+    id: str
+    path: Path
+    status: str                    # "suggested" or "promoted"
+    meta: dict
+    promotion: Any = None          # the PROMOTION literal (None until promoted)
+
+    @property
+    def number(self) -> int:
+        return int(self.id[2:])
+
+    @property
+    def kind(self) -> str:
+        return self.meta["kind"]
+
+    @property
+    def title(self) -> str:
+        return self.meta["title"]
+
+    @property
+    def points(self) -> float:
+        return float(self.meta["points"])
+
+    @property
+    def prompt(self) -> str:
+        return self.meta["prompt"]
+
+    @property
+    def hint(self) -> str:
+        return self.meta["hint"]
+
+    @property
+    def choices(self) -> dict[str, str] | None:
+        return self.meta.get("choices")
+
+    @property
+    def function(self) -> str | None:
+        """The function the learner writes (bughunt and completion exercises)."""
+        return self.meta.get("function")
+
+    @property
+    def reflection(self) -> dict | None:
+        """{"variable": NAME, "question": text}: a written answer, read and passed on, ungraded."""
+        return self.meta.get("reflection")
+
+    def relpath(self, root: Path | None = None) -> str:
+        """The file's path relative to the repository root (as a learner types it)."""
+        base = Path(root) if root is not None else ROOT
+        try:
+            return self.path.resolve().relative_to(base.resolve()).as_posix()
+        except ValueError:
+            return str(self.path)
+
+
+def read_literals(path: Path, names: Iterable[str]) -> dict[str, tuple[Any, int]]:
+    """{name: (value, line)} for each top-level `name = <literal>` found in the file.
+
+    Never runs the file. A name assigned a non-literal raises MetadataError; a name that is
+    absent is simply not in the result."""
+    path = Path(path)
+    wanted = list(names)
+    try:
+        source = path.read_text(encoding="utf-8")
+    except (OSError, UnicodeDecodeError) as err:
+        raise MetadataError(f"{path}: cannot be read ({err})") from err
+    try:
+        tree = ast.parse(source, filename=str(path))
+    except SyntaxError:
+        return {name: found for name in wanted
+                if (found := _literal_from_fragment(path, source, name)) is not None}
+    found: dict[str, tuple[Any, int]] = {}
+    for node in tree.body:
+        target, value = _assignment(node)
+        if target in wanted:
+            found[target] = (_evaluate(path, target, value), node.lineno)
+    return found
+
+
+def _assignment(node: ast.stmt) -> tuple[str | None, ast.expr | None]:
+    if isinstance(node, ast.Assign) and len(node.targets) == 1 \
+            and isinstance(node.targets[0], ast.Name):
+        return node.targets[0].id, node.value
+    if isinstance(node, ast.AnnAssign) and isinstance(node.target, ast.Name) and node.value:
+        return node.target.id, node.value
+    return None, None
+
+
+def _evaluate(path: Path, name: str, value: ast.expr) -> Any:
+    try:
+        return ast.literal_eval(value)
+    except (ValueError, TypeError, SyntaxError, MemoryError, RecursionError) as err:
+        raise MetadataError(f"{path}:{value.lineno}: {name} must be a plain literal (strings, "
+                            f"numbers, dicts, lists), read without running the file ({err})"
+                            ) from err
+
+
+def _literal_from_fragment(path: Path, source: str, name: str) -> tuple[Any, int] | None:
+    """The file has a syntax error somewhere: parse `name = ...` on its own, growing the
+    fragment line by line from its first line until it is one complete statement."""
+    lines = source.splitlines()
+    start = re.compile(rf"^{re.escape(name)}\s*(:[^=]*)?=")
+    for i, line in enumerate(lines):
+        if not start.match(line):
+            continue
+        for end in range(i + 1, len(lines) + 1):
+            try:
+                tree = ast.parse("\n".join(lines[i:end]))
+            except SyntaxError:
+                continue
+            target, value = _assignment(tree.body[0]) if len(tree.body) == 1 else (None, None)
+            if target == name:
+                return _evaluate(path, name, value), i + 1
+            break
+    return None
+
+
+def read_literal(path: Path, name: str, default: Any = None) -> Any:
+    """One top-level literal of a file (default when absent)."""
+    found = read_literals(path, [name])
+    return found[name][0] if name in found else default
+
+
+def validate(path: Path, meta: Any, line: int = 1) -> dict:
+    """Check an EXERCISE literal; return it, or raise MetadataError saying what to fix."""
+    where = f"{path}:{line}"
+    if not isinstance(meta, dict):
+        raise MetadataError(f"{where}: EXERCISE must be a dict, not {type(meta).__name__}")
+    problems = []
+    for key, kind in _REQUIRED.items():
+        if key not in meta:
+            problems.append(f"missing {key!r}")
+        elif not isinstance(meta[key], kind) or (kind is str and key != "hint"
+                                                 and not meta[key].strip()):
+            problems.append(f"{key!r} must be a non-empty {kind.__name__}")
+    points = meta.get("points", _MISSING)
+    if points is _MISSING:
+        problems.append("missing 'points'")
+    elif isinstance(points, bool) or not isinstance(points, (int, float)) or not points > 0:
+        problems.append(f"'points' must be a positive number, not {points!r}")
+    kind = meta.get("kind")
+    if isinstance(kind, str) and kind not in KINDS:
+        problems.append(f"'kind' must be one of {', '.join(KINDS)}, not {kind!r}")
+    if kind == "predict":
+        choices = meta.get("choices")
+        if not isinstance(choices, dict) or len(choices) < 2 or not all(
+                isinstance(k, str) and isinstance(v, str) and v.strip()
+                for k, v in choices.items()):
+            problems.append("a predict exercise needs 'choices': {\"A\": text, \"B\": text, ...}")
+    elif kind in ("bughunt", "completion"):
+        function = meta.get("function")
+        if not isinstance(function, str) or not function.isidentifier():
+            problems.append(f"a {kind} exercise needs 'function': the name the learner writes")
+    reflection = meta.get("reflection")
+    if reflection is not None and not (
+            isinstance(reflection, dict) and isinstance(reflection.get("variable"), str)
+            and reflection["variable"].isidentifier()
+            and isinstance(reflection.get("question"), str)):
+        problems.append("'reflection' must be {\"variable\": NAME, \"question\": text}")
+    if problems:
+        raise MetadataError(f"{where}: EXERCISE: " + "; ".join(problems))
+    return meta
+
+
+def read_exercise(path: Path, status: str) -> Exercise:
+    """The Exercise of one file (MetadataError if its metadata is missing or malformed)."""
+    path = Path(path)
+    match = FILE_PATTERN.match(path.name)
+    if not match:
+        raise MetadataError(f"{path}: exercise files are named exN_<lowercase_name>.py")
+    found = read_literals(path, ["EXERCISE", "PROMOTION"])
+    if "EXERCISE" not in found:
+        raise MetadataError(f"{path}: no top-level EXERCISE = {{...}} metadata literal")
+    meta, line = found["EXERCISE"]
+    meta = validate(path, meta, line)
+    if meta["id"] != match.group(1):
+        raise MetadataError(f"{path}:{line}: EXERCISE['id'] is {meta['id']!r} but the file "
+                            f"name says {match.group(1)!r}")
+    return Exercise(meta["id"], path, status, meta, found.get("PROMOTION", (None, 0))[0])
+
+
+def exercise_files(root: Path | None = None) -> list[tuple[Path, str]]:
+    """(path, status) of every file that looks like an exercise, in folder then name order."""
+    base = Path(root) if root is not None else ROOT
+    files = []
+    for status in STATUSES:
+        folder = base / "exercises" / status
+        if folder.is_dir():
+            files += [(p, status) for p in sorted(folder.glob("ex*.py"))
+                      if FILE_PATTERN.match(p.name)]
+    return files
+
+
+def find_exercises(root: Path | None = None) -> list[Exercise]:
+    """Every exercise under root/exercises/, ordered ex1, ex2, ...
+
+    Raises MetadataError for a malformed file or an id found in both suggested/ and promoted/
+    (or twice in one folder): grading the wrong copy silently would be worse."""
+    by_id: dict[str, Exercise] = {}
+    for path, status in exercise_files(root):
+        exercise = read_exercise(path, status)
+        if exercise.id in by_id:
+            other = by_id[exercise.id]
+            raise MetadataError(
+                f"{exercise.id} exists twice: {other.relpath(root)} and {exercise.relpath(root)};"
+                " keep one (a promoted exercise leaves suggested/)")
+        by_id[exercise.id] = exercise
+    return sorted(by_id.values(), key=lambda e: e.number)
+
+
+def get_exercise(exercise_id: str, root: Path | None = None) -> Exercise:
+    """The exercise with this id ("ex3"; "3" and "EX3" are accepted too)."""
+    wanted = str(exercise_id).strip().lower()
+    if wanted.isdigit():
+        wanted = f"ex{wanted}"
+    exercises = find_exercises(root)
+    for exercise in exercises:
+        if exercise.id == wanted:
+            return exercise
+    valid = ", ".join(e.id for e in exercises) or "none (exercises/ is empty)"
+    raise ExerciseNotFound(f"no exercise {exercise_id!r}; valid ids: {valid}")
+
+
+def set_literal(path: Path, name: str, value: Any) -> None:
+    """Rewrite the top-level `name = <literal>` of a file (appending it when absent), keeping
+    every other line as it is. Atomic: a temporary sibling, then os.replace."""
+    path = Path(path)
+    text = pprint.pformat(value, width=96, sort_dicts=False)
+    if ast.literal_eval(text) != value:
+        raise MetadataError(f"{name}: {value!r} is not representable as a literal")
+    source = path.read_text(encoding="utf-8")
+    try:
+        tree = ast.parse(source, filename=str(path))
+    except SyntaxError as err:
+        raise MetadataError(f"{path}:{err.lineno}: cannot rewrite {name}: the file does not "
+                            f"parse ({err.msg})") from err
+    lines = source.splitlines(keepends=True)
+    new = f"{name} = {text}\n".splitlines(keepends=True)
+    for node in tree.body:
+        if _assignment(node)[0] == name:
+            lines[node.lineno - 1:node.end_lineno] = new
+            break
+    else:
+        if lines and not lines[-1].endswith("\n"):
+            lines[-1] += "\n"
+        lines += ["\n", *new]
+    tmp = path.with_name(f".{path.name}.tmp{os.getpid()}")
+    try:
+        tmp.write_text("".join(lines), encoding="utf-8")
+        os.replace(tmp, path)
+    finally:
+        tmp.unlink(missing_ok=True)

@@ -1,0 +1,88 @@
+"""Generated inputs and float32-justified tolerances shared by the property graders.
+
+Why these tolerances. The chapter computes in float32, whose unit roundoff is u = 2**-24
+(about 6e-8): every float32 operation is exact up to a relative error u. Both graded functions
+are weighted sums  w_a * a + w_b * b  with weights in [0, 1] computed from one to three
+schedule numbers by a handful of operations (a square root, a subtraction from 1, a product, a
+quotient). Any reasonable float32 evaluation therefore differs from the exact value by at most
+a few u times |a| + |b| (each weight carries a few u of absolute error, each product and the
+sum one more). The graders compare against the reference evaluated in float64 and allow
+
+    K * u * (|a| + |b|)   with K = 32   (about 1.9e-6 relative to the inputs' size),
+
+a wide margin over what a correct float32 or float64 implementation produces (the worst one
+among ours uses about 16 u: an algebraic form that divides by sqrt(alpha_t) ~ 0.03 at the
+capped last schedule step), and several orders of magnitude below what a wrong coefficient,
+a stray epsilon of 1e-6 or a dropped square root produces on small inputs.
+
+Generated values: elements are float32 numbers (so float64 cases hold exactly the same values)
+in [-1e6, 1e6], which includes the large magnitudes that catch clamping, and excludes
+subnormals and infinities (1e308-style extremes only test overflow, not the formula).
+Schedule numbers (acp, beta) are float32 too, as the schedule stores them.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import Any
+
+import torch
+from hypothesis import strategies as st
+
+U32 = 2.0 ** -24
+K_ROUNDING = 32
+REL_TOL = K_ROUNDING * U32          # ~1.9e-6, see the module docstring
+TINY = 1e-30                        # an absolute floor; no generated value is this small
+MAX_MAGNITUDE = 1e6
+
+ELEMENTS = st.floats(-MAX_MAGNITUDE, MAX_MAGNITUDE, allow_nan=False, allow_infinity=False,
+                     allow_subnormal=False, width=32)
+DTYPES = (torch.float32, torch.float64)
+DTYPE_NAMES = {torch.float32: "float32", torch.float64: "float64"}
+
+
+def dtype_name(dtype: torch.dtype) -> str:
+    return DTYPE_NAMES.get(dtype, str(dtype).replace("torch.", ""))
+
+
+@st.composite
+def shapes(draw: Any, max_dims: int = 3) -> tuple[int, ...]:
+    """1 to 3 dimensions, at most 9 elements: shapes matter to broadcasting, not size, and
+    every generated element costs Hypothesis time inside the learner's budget."""
+    ndim = draw(st.integers(1, max_dims))
+    side = 3 if ndim <= 2 else 2
+    return tuple(draw(st.integers(1, side)) for _ in range(ndim))
+
+
+def tensor_from(draw: Any, shape: tuple[int, ...], dtype: torch.dtype,
+                elements: st.SearchStrategy = ELEMENTS) -> torch.Tensor:
+    n = math.prod(shape)
+    flat = draw(st.lists(elements, min_size=n, max_size=n))
+    return torch.tensor(flat, dtype=dtype).reshape(shape)
+
+
+def rows_shape(shape: tuple[int, ...]) -> tuple[int, ...]:
+    """A per-row schedule tensor for x of `shape`: (rows, 1, ..., 1), as the training loss
+    passes `sched.acp[t][:, None]`."""
+    return (shape[0],) + (1,) * (len(shape) - 1)
+
+
+def as64(value: Any) -> Any:
+    """A schedule value (Python float or tensor) in float64, exactly."""
+    if isinstance(value, torch.Tensor):
+        return value.detach().to(torch.float64)
+    return float(value)
+
+
+def clone_args(args: tuple) -> tuple:
+    return tuple(a.clone() if isinstance(a, torch.Tensor) else a for a in args)
+
+
+def worst_index(err: torch.Tensor, tol: torch.Tensor) -> tuple[int, ...]:
+    """The element where the error exceeds its tolerance by the largest factor."""
+    flat = int(torch.argmax((err / tol).reshape(-1)))
+    index = []
+    for size in reversed(err.shape):  # by hand: torch.unravel_index imports sympy (~0.8 s)
+        flat, i = divmod(flat, size)
+        index.append(i)
+    return tuple(reversed(index))

@@ -1,0 +1,140 @@
+"""The learner's entry: `pytest -k ex3` at the repository root.
+
+The root conftest imports these hooks. Every exercise file under exercises/suggested/ and
+exercises/promoted/ becomes one test item named after its id (node id
+`exercises/suggested/ex3_bughunt_forward_noise.py::ex3`), whatever its kind, so `-k ex3` selects
+exactly ex3, wherever it sits. Running the item calls `graders.grade`, the same entry point as
+the CLI; the item passes only when the exercise is complete (passing, or a settled
+prediction): not attempted, failing and "could not be graded" all fail, never skip.
+
+Collection reads metadata only (no torch): deselected exercises cost nothing.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Any
+
+import pytest
+
+from graders.metadata import STATUSES, Exercise, MetadataError, find_exercises
+
+
+class ExerciseNotComplete(Exception):
+    """Raised by an exercise item whose result is not complete; carries the result."""
+
+    def __init__(self, result: Any):
+        super().__init__(result.summary())
+        self.result = result
+
+
+class ExerciseCannotRun(Exception):
+    """Metadata or harness trouble: reported as a clear failure, not a traceback."""
+
+
+def _is_exercise_file(file_path: Path, root: Path) -> bool:
+    return file_path.suffix == ".py" and file_path.parent.name in STATUSES \
+        and file_path.parent.parent == root / "exercises" and file_path.name.startswith("ex")
+
+
+def pytest_collect_file(file_path: Path, parent: pytest.Collector) -> pytest.Collector | None:
+    root = Path(parent.config.rootpath)
+    if _is_exercise_file(Path(file_path), root):
+        return ExerciseFile.from_parent(parent, path=Path(file_path))
+    return None
+
+
+class ExerciseFile(pytest.File):
+    def collect(self) -> Any:
+        root = Path(self.config.rootpath)
+        try:
+            exercises = find_exercises(root)
+        except MetadataError as err:
+            problem = str(err)
+            exercise = None
+        else:
+            problem = ""
+            matches = [e for e in exercises if e.path.resolve() == self.path.resolve()]
+            exercise = matches[0] if matches else None
+            if exercise is None:
+                problem = f"{self.path.name} is not an exercise (no valid EXERCISE metadata)"
+        name = self.path.name.split("_", 1)[0]
+        yield ExerciseItem.from_parent(self, name=exercise.id if exercise else name,
+                                       exercise=exercise, problem=problem)
+
+
+class ExerciseItem(pytest.Item):
+    def __init__(self, *, exercise: Exercise | None, problem: str, **kwargs: Any):
+        super().__init__(**kwargs)
+        self.exercise = exercise
+        self.problem = problem
+        if exercise is not None:
+            self.add_marker(exercise.kind)
+        self.user_properties.append(("exercise", self.name))
+
+    def runtest(self) -> None:
+        if self.exercise is None:
+            raise ExerciseCannotRun(self.problem)
+        from graders.grading import GraderUnavailable, UsageError, grade
+        from graders.metadata import ExerciseNotFound
+        try:
+            result = grade(self.exercise)
+        except (GraderUnavailable, UsageError, ExerciseNotFound, MetadataError) as err:
+            raise ExerciseCannotRun(f"{self.name} could not be graded: {err}") from None
+        except Exception as err:  # profile errors and the like: the environment, not the learner
+            raise ExerciseCannotRun(f"{self.name} could not be graded: "
+                                    f"{type(err).__name__}: {err}") from None
+        self.user_properties.append(("state", result.state))
+        self.user_properties.append(("score", f"{result.score:g}/{result.max_score:g}"))
+        if not result.passed:
+            raise ExerciseNotComplete(result)
+
+    def repr_failure(self, excinfo: pytest.ExceptionInfo[BaseException],
+                     style: Any = None) -> Any:
+        if isinstance(excinfo.value, ExerciseNotComplete):
+            result = excinfo.value.result
+            return _report_repr(result.report(), result.summary())
+        if isinstance(excinfo.value, ExerciseCannotRun):
+            return _report_repr(f"{excinfo.value}\n", str(excinfo.value).splitlines()[0])
+        return super().repr_failure(excinfo)
+
+    def reportinfo(self) -> tuple[Path, int, str]:
+        title = f": {self.exercise.title}" if self.exercise else ""
+        return self.path, 0, f"{self.name}{title}"
+
+
+def _report_repr(text: str, summary: str) -> Any:
+    """The report as pytest prints it, with `summary` on the short "FAILED ... - " line."""
+    try:
+        from _pytest._code.code import TerminalRepr
+    except ImportError:  # pytest moved it: the plain text still reads well
+        return text
+
+    class ExerciseReport(TerminalRepr):
+        def __init__(self) -> None:
+            self.reprcrash = _Crash(summary)
+
+        def toterminal(self, tw: Any) -> None:
+            for line in text.rstrip().splitlines():
+                tw.line(line)
+
+        def __str__(self) -> str:
+            return text
+
+    return ExerciseReport()
+
+
+class _Crash:
+    def __init__(self, message: str):
+        self.message = message
+        self.path, self.lineno = "", 0
+
+
+def pytest_configure(config: pytest.Config) -> None:
+    for kind in ("predict", "bughunt", "completion"):
+        config.addinivalue_line("markers", f"{kind}: a {kind} exercise (graders.pytest_plugin)")
+    from graders.profiles import ProfileError, activate_from_env
+    try:
+        activate_from_env()
+    except ProfileError as err:
+        raise pytest.UsageError(str(err)) from None

@@ -1,0 +1,193 @@
+"""Result types shared by every grader, and their Gradescope `results.json` form.
+
+A test is one graded item (a property of a bughunt/completion exercise, or a predict-then-run
+check). An exercise result carries a state that never blurs "nothing graded" into "fine":
+
+    not_attempted  the stub is untouched (or raises NotImplementedError); nothing to credit
+    failing        graded, and at least one test fails
+    passing        graded, every test passes
+    predicted      a prediction is committed, the run that settles it is still missing
+    checked        the prediction was settled by a run (right or wrong: that is not a grade)
+    error          could not be graded (broken environment or exercise; not the learner's doing)
+
+Stdlib only (the CLI, the pytest entry and batch grading all use it).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import os
+from pathlib import Path
+from typing import Any
+
+STATES = ("not_attempted", "failing", "passing", "predicted", "checked", "error")
+COMPLETE_STATES = frozenset({"passing", "checked"})
+STATE_LABELS = {"not_attempted": "not attempted", "failing": "failing", "passing": "passing",
+                "predicted": "predicted", "checked": "checked", "error": "error"}
+TEST_OUTPUT_LIMIT = 3000   # characters per test output: a learner's print loop floods nothing
+MESSAGE_LIMIT = 6000
+
+
+def bounded(text: str, limit: int) -> str:
+    """text, cut to at most about `limit` characters with a note saying how much was cut."""
+    text = str(text)
+    if len(text) <= limit:
+        return text
+    cut = len(text) - limit
+    return f"{text[:limit].rstrip()}\n… [{cut:,} more characters not shown]"
+
+
+@dataclasses.dataclass
+class TestResult:
+    """One graded item. status is "passed" or "failed"; output is bounded."""
+    name: str
+    score: float
+    max_score: float
+    status: str
+    output: str = ""
+
+    __test__ = False  # not a pytest test class, despite the name
+
+    def __post_init__(self) -> None:
+        if self.status not in ("passed", "failed"):
+            raise ValueError(f"test status must be 'passed' or 'failed', not {self.status!r}")
+        self.output = bounded(self.output, TEST_OUTPUT_LIMIT)
+
+    @property
+    def passed(self) -> bool:
+        return self.status == "passed"
+
+    def to_dict(self) -> dict:
+        return dataclasses.asdict(self)
+
+
+@dataclasses.dataclass
+class ExerciseResult:
+    """The grade of one exercise: state, tests, data for the instructor, a learner message."""
+    exercise: str
+    state: str
+    tests: list[TestResult]
+    extra_data: dict = dataclasses.field(default_factory=dict)
+    message: str = ""
+    title: str = ""
+    kind: str = ""
+    max_points: float | None = None   # the exercise's points (defaults to the tests' sum)
+    next_step: str = ""
+
+    def __post_init__(self) -> None:
+        if self.state not in STATES:
+            raise ValueError(f"state must be one of {', '.join(STATES)}, not {self.state!r}")
+        self.message = bounded(self.message, MESSAGE_LIMIT)
+
+    @property
+    def score(self) -> float:
+        return round(sum(t.score for t in self.tests), 6)
+
+    @property
+    def max_score(self) -> float:
+        if self.max_points is not None:
+            return float(self.max_points)
+        return round(sum(t.max_score for t in self.tests), 6)
+
+    @property
+    def passed(self) -> bool:
+        """Complete: every graded item passes (predict: the prediction was settled)."""
+        return self.state in COMPLETE_STATES
+
+    @property
+    def exit_code(self) -> int:
+        return 0 if self.passed else 2 if self.state == "error" else 1
+
+    @property
+    def state_label(self) -> str:
+        return STATE_LABELS[self.state]
+
+    def summary(self) -> str:
+        """One line: id, state and score."""
+        detail = ""
+        if self.tests and self.state in ("failing", "passing"):
+            good = sum(t.passed for t in self.tests)
+            detail = f", {good} of {len(self.tests)} checks pass"
+        return (f"{self.exercise}: {self.state_label}{detail} "
+                f"({_num(self.score)}/{_num(self.max_score)} points)")
+
+    def report(self) -> str:
+        """The learner-facing text: header, message, every test, the next step."""
+        lines = [f"{self.exercise} — {self.title}" if self.title else self.exercise,
+                 self.summary()]
+        if self.message:
+            lines += ["", self.message.rstrip()]
+        if self.tests and not (len(self.tests) == 1 and self.tests[0].output.strip()
+                               == self.message.strip()):
+            lines.append("")
+            previous = None
+            for test in self.tests:
+                mark = "PASS" if test.passed else "FAIL"
+                lines.append(f"  [{mark}] {test.name}  ({_num(test.score)}/"
+                             f"{_num(test.max_score)})")
+                if test.output and not test.passed:
+                    text = test.output.rstrip()
+                    shown = ["(the same as above)"] if text == previous else text.splitlines()
+                    lines += ["         " + line if line else "" for line in shown]
+                    previous = text
+        if self.next_step:
+            lines += ["", f"Next: {self.next_step}"]
+        return "\n".join(lines).rstrip() + "\n"
+
+    def to_dict(self) -> dict:
+        data = dataclasses.asdict(self)
+        data["score"], data["max_score"] = self.score, self.max_score
+        return data
+
+    @classmethod
+    def from_dict(cls, data: dict) -> ExerciseResult:
+        fields = {f.name for f in dataclasses.fields(cls)}
+        kept = {k: v for k, v in data.items() if k in fields}
+        kept["tests"] = [TestResult(**t) for t in data.get("tests", [])]
+        return cls(**kept)
+
+
+def _num(value: float) -> str:
+    return f"{value:g}"
+
+
+def gradescope_results(results: list[ExerciseResult]) -> dict:
+    """Gradescope's results.json: score, max_score, output, tests[], extra_data.
+
+    An exercise that produced no tests (it could not be graded) still appears as one failed
+    test worth its points, so max_score never shrinks when something breaks."""
+    tests = []
+    for result in results:
+        items = result.tests or [TestResult(f"{result.exercise}: {result.title or 'grading'}",
+                                            0.0, result.max_score, "failed", result.message)]
+        for test in items:
+            name = test.name if test.name.startswith(f"{result.exercise}") \
+                else f"{result.exercise}: {test.name}"
+            tests.append({"name": name, "score": test.score, "max_score": test.max_score,
+                          "status": test.status, "output": test.output,
+                          "visibility": "visible"})
+    done = sum(r.passed for r in results)
+    output = "\n".join([f"{done} of {len(results)} exercises complete."]
+                       + [r.summary() for r in results])
+    return {
+        "score": round(sum(r.score for r in results), 6),
+        "max_score": round(sum(r.max_score for r in results), 6),
+        "output": output,
+        "output_format": "text",
+        "visibility": "visible",
+        "tests": tests,
+        "extra_data": {r.exercise: {"state": r.state, "kind": r.kind, **r.extra_data}
+                       for r in results},
+    }
+
+
+def write_json_atomic(path: Path, data: Any) -> None:
+    """Write JSON to a temporary sibling, then rename over the target."""
+    path = Path(path)
+    tmp = path.with_name(f".{path.name}.tmp{os.getpid()}")
+    try:
+        tmp.write_text(json.dumps(data, indent=2, ensure_ascii=False) + "\n", encoding="utf-8")
+        os.replace(tmp, path)
+    finally:
+        tmp.unlink(missing_ok=True)

@@ -1,0 +1,135 @@
+"""Implementations kept as files, to validate the graders (and, later, the promotion gate).
+
+`graders/variants/<exercise id>/*.py` (`*.py.txt` for one that must not parse) each define the
+exercise's function and a literal
+
+    VARIANT = {"expect": "pass" | "fail",
+               "kind": "solution" | "correct" | "wrong" | "hostile",
+               "summary": "one line: what this implementation does",
+               "killed_by": ["property key", ...],   # wrong ones: checks that must fail
+               "state": "failing",                   # optional: the expected state
+               "message": "text",                    # optional: must appear in the report
+               "time_limit_s": 0.3,                  # optional: per-call limit to grade with
+               "isolated": True}                     # optional: only in its own process
+
+A grader is sound for an exercise when the solution and every correct variant pass, every
+wrong or hostile variant fails as declared, and the shipped stub is not complete.
+
+    python -m graders.variants [EX ...]     the kill matrix: variant -> the checks that failed
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import sys
+from pathlib import Path
+
+from graders.metadata import ROOT, Exercise, get_exercise, read_literal
+from graders.results import ExerciseResult
+
+HERE = Path(__file__).resolve().parent
+EXPECTS = ("pass", "fail")
+KINDS = ("solution", "correct", "wrong", "hostile")
+
+
+@dataclasses.dataclass(frozen=True)
+class Variant:
+    exercise: str
+    name: str
+    path: Path
+    expect: str
+    kind: str
+    summary: str
+    killed_by: tuple[str, ...] = ()
+    state: str = ""
+    message: str = ""
+    time_limit_s: float | None = None
+    isolated: bool = False
+
+    @property
+    def expected_state(self) -> str:
+        return self.state or ("passing" if self.expect == "pass" else "failing")
+
+
+def find_variants(exercise_id: str, folder: Path | None = None) -> list[Variant]:
+    """The variants of one exercise, read without running them (ValueError if malformed)."""
+    base = (folder or HERE) / exercise_id
+    found = []
+    # A variant that must not parse is stored as NAME.py.txt, so that linters skip it.
+    for path in sorted([*base.glob("*.py"), *base.glob("*.py.txt")]):
+        spec = read_literal(path, "VARIANT")
+        if not isinstance(spec, dict) or spec.get("expect") not in EXPECTS \
+                or spec.get("kind") not in KINDS or not spec.get("summary"):
+            raise ValueError(f"{path}: VARIANT must be a dict with expect in {EXPECTS}, kind in "
+                             f"{KINDS} and a summary")
+        name = path.name.removesuffix(".txt").removesuffix(".py")
+        found.append(Variant(exercise_id, name, path, spec["expect"], spec["kind"],
+                             spec["summary"], tuple(spec.get("killed_by", ())),
+                             spec.get("state", ""), spec.get("message", ""),
+                             spec.get("time_limit_s"), bool(spec.get("isolated", False))))
+    return found
+
+
+@dataclasses.dataclass
+class VariantOutcome:
+    variant: Variant
+    result: ExerciseResult
+    problems: list[str]
+
+    @property
+    def ok(self) -> bool:
+        return not self.problems
+
+    @property
+    def failed_checks(self) -> list[str]:
+        return list(self.result.extra_data.get("failed_checks", []))
+
+
+def check_variant(variant: Variant, exercise: Exercise | None = None,
+                  root: Path | None = None) -> VariantOutcome:
+    """Grade one variant (in its own process when it is marked isolated) and compare the
+    outcome with what it declares."""
+    from graders.grading import grade
+    exercise = exercise or get_exercise(variant.exercise, root)
+    if variant.isolated:
+        from graders.isolation import grade_in_subprocess
+        result = grade_in_subprocess(variant.exercise, variant.path, root=root or ROOT,
+                                     timeout=60.0, time_limit=variant.time_limit_s)
+    else:
+        result = grade(exercise, variant.path, time_limit=variant.time_limit_s)
+    problems = []
+    if result.state != variant.expected_state:
+        problems.append(f"state {result.state}, expected {variant.expected_state}")
+    failed = set(result.extra_data.get("failed_checks", []))
+    missing = [k for k in variant.killed_by if k not in failed]
+    if missing:
+        problems.append(f"expected these checks to fail, they did not: {', '.join(missing)}")
+    if variant.message and variant.message not in result.report():
+        problems.append(f"the report does not mention {variant.message!r}")
+    return VariantOutcome(variant, result, problems)
+
+
+def kill_matrix(exercise_id: str, root: Path | None = None) -> list[VariantOutcome]:
+    exercise = get_exercise(exercise_id, root)
+    return [check_variant(v, exercise, root) for v in find_variants(exercise_id)]
+
+
+def main(argv: list[str] | None = None) -> int:
+    ids = (argv if argv is not None else sys.argv[1:]) or \
+        sorted(p.name for p in HERE.iterdir() if p.is_dir() and not p.name.startswith("_"))
+    bad = 0
+    for exercise_id in ids:
+        print(f"== {exercise_id}")
+        for outcome in kill_matrix(exercise_id):
+            v = outcome.variant
+            killed = ", ".join(outcome.failed_checks) or "-"
+            flag = "ok " if outcome.ok else "BAD"
+            print(f"{flag} {v.kind:<8} {v.name:<34} {outcome.result.state:<13} killed by: {killed}")
+            for problem in outcome.problems:
+                print(f"      {problem}")
+            bad += not outcome.ok
+    return 1 if bad else 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

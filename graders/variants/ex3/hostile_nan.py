@@ -1,0 +1,8 @@
+"""Returns NaN."""
+
+VARIANT = {"expect": "fail", "kind": "hostile", "summary": "x0 * nan",
+           "killed_by": ["returns_tensor"], "message": "non-finite value"}
+
+
+def forward_noise(x0, noise, acp):
+    return x0 * float("nan")

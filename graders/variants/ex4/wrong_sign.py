@@ -1,0 +1,10 @@
+"""Subtracts the x_t term."""
+
+VARIANT = {"expect": "fail", "kind": "wrong", "summary": "w_x0 x0 - w_xt x_t",
+           "killed_by": ["agrees_with_reference"]}
+
+
+def reverse_posterior_mean(x_t, x0, beta_t, acp_t, acp_prev):
+    alpha_t = 1 - beta_t
+    return (beta_t * acp_prev ** 0.5 / (1 - acp_t)) * x0 \
+        - ((1 - acp_prev) * alpha_t ** 0.5 / (1 - acp_t)) * x_t
