@@ -433,8 +433,11 @@ def rounded(value):
 def write_json_atomic(path: Path, data: dict) -> None:
     """Write to a temporary sibling, then rename: an interrupted run leaves the old file or none."""
     tmp = path.with_name(f".{path.name}.tmp{os.getpid()}")
-    tmp.write_text(json.dumps(rounded(data), indent=2, sort_keys=True) + "\n")
-    os.replace(tmp, path)
+    try:
+        tmp.write_text(json.dumps(rounded(data), indent=2, sort_keys=True) + "\n")
+        os.replace(tmp, path)
+    finally:
+        tmp.unlink(missing_ok=True)
 
 
 def provenance(wall_time: float) -> dict:

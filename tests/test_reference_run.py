@@ -1,0 +1,152 @@
+"""reference/diffusion.py end to end: evaluation batching, metrics, determinism, bad input."""
+
+import json
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+import torch
+
+from reference import diffusion as d
+
+ROOT = Path(__file__).resolve().parents[1]
+SMOKE = ["--denoising_steps", "10", "--model_dim", "32", "--epochs", "2", "--num_demos", "3",
+         "--eval_episodes", "3", "--batch_size", "64"]
+
+
+def run(args, tmp, check=True, **kw):
+    res = subprocess.run([sys.executable, "reference/diffusion.py", *args], cwd=ROOT, text=True,
+                         capture_output=True, timeout=300, **kw)
+    if check:
+        assert res.returncode == 0, res.stderr[-2000:]
+    return res
+
+
+@pytest.fixture(scope="module")
+def smoke_demos(tmp_path_factory):
+    """A tiny policy setup shared by the evaluation tests (no PushT training needed)."""
+    out = tmp_path_factory.mktemp("smoke")
+    args = d.parse_args([*SMOKE, "--out", str(out)])
+    return args, d.load_demonstrations(args, out)
+
+
+def test_evaluation_is_batch_independent(smoke_demos):
+    """An episode's outcome must not depend on which other episodes share its batch."""
+    args, demos = smoke_demos
+    torch.set_num_threads(1)
+    sched = d.make_schedule(args.denoising_steps)
+    policy = d.make_policy(args, demos, init_seed=7)
+    poses_alone, poses_batch = [], []
+    alone = d.evaluate(policy, sched, demos, args, episodes=[5],
+                       on_step=lambda e, s, env: poses_alone.append(env.poses()))
+    batch = d.evaluate(policy, sched, demos, args, episodes=range(20),
+                       on_step=lambda e, s, env: e == 5 and poses_batch.append(env.poses()))
+    assert len(poses_alone) > 10
+    assert poses_alone == poses_batch, "episode 5 alone and inside a batch of 20 must agree"
+    assert alone["episode_success"] == [batch["episode_success"][5]]
+
+
+def test_trained_and_untrained_see_the_same_noise(smoke_demos):
+    """The per-episode sampler noise is a function of the episode seed only."""
+    args, demos = smoke_demos
+    sched = d.make_schedule(args.denoising_steps)
+    seen = {}
+
+    class Spy(torch.nn.Module):  # a 'policy' that records the x_T it is given
+        def forward(self, x, t, obs):
+            if int(t[0]) == sched.steps - 1:
+                seen.setdefault(self.name, []).append(x[:3].clone())
+            return torch.zeros_like(x)
+
+    for name in ("a", "b"):
+        spy = Spy()
+        spy.name = name
+        d.evaluate(spy, sched, demos, args, episodes=range(3))
+    assert len(seen["a"]) == len(seen["b"]) > 0
+    for xa, xb in zip(seen["a"], seen["b"], strict=True):
+        assert torch.equal(xa, xb)
+
+
+def test_smoke_run_metrics_and_determinism(tmp_path):
+    run([*SMOKE, "--out", str(tmp_path / "a")], tmp_path)
+    run([*SMOKE, "--out", str(tmp_path / "b")], tmp_path)
+    a = json.loads((tmp_path / "a" / "metrics.json").read_text())
+    b = json.loads((tmp_path / "b" / "metrics.json").read_text())
+    for key in ("config", "toy_diffusion_mean_radius", "toy_diffusion_ring_hit",
+                "toy_diffusion_modes_covered", "toy_regress_mean_radius", "toy_regress_ring_hit",
+                "toy_regress_modes_covered", "toy_final_loss", "final_train_loss", "success_rate",
+                "success_ci95", "mean_return", "baseline_success_rate", "baseline_mean_return",
+                "baseline_success_ci95", "schedule_final_acp", "provenance"):
+        assert key in a, key
+    assert a["config"]["eval_episodes"] == 3 and a["demo_episodes"] == 3
+    assert set(a["provenance"]) >= {"code_sha256", "wall_time_s", "torch"}
+    a.pop("provenance"), b.pop("provenance")
+    assert a == b, "same seed and arguments must give identical metrics"
+    text_a = (tmp_path / "a" / "metrics.json").read_text().split('"provenance"')[0]
+    text_b = (tmp_path / "b" / "metrics.json").read_text().split('"provenance"')[0]
+    assert text_a == text_b, "byte-identical outside the provenance key"
+
+
+def test_toy_only_runs_toy_and_report_only(tmp_path):
+    res = run(["--toy-only", "--denoising_steps", "10", "--model_dim", "32", "--out",
+               str(tmp_path)], tmp_path)
+    m = json.loads((tmp_path / "metrics.json").read_text())
+    assert "toy_diffusion_ring_hit" in m and "success_rate" not in m
+    assert not (tmp_path / "demos").exists()
+    assert "toy (" in res.stdout
+
+
+def test_bad_data_folder_says_how_to_make_one(tmp_path):
+    (tmp_path / "junk").mkdir()
+    res = run([*SMOKE, "--data", str(tmp_path / "junk"), "--out", str(tmp_path / "o")], tmp_path,
+              check=False)
+    assert res.returncode != 0
+    last = res.stderr.strip().splitlines()[-1]
+    assert last.startswith("error:") and "python -m reference.pusht.demos" in last
+    assert "Traceback" not in res.stderr
+    assert not (tmp_path / "o" / "metrics.json").exists()
+
+
+def test_nonsense_flags_are_argparse_errors(tmp_path):
+    for bad in (["--denoising_steps", "0"], ["--eval_episodes", "-1"], ["--break", "x"]):
+        res = run([*bad, "--out", str(tmp_path)], tmp_path, check=False)
+        assert res.returncode == 2 and "usage:" in res.stderr
+
+
+def test_stale_demos_folder_is_never_reused(tmp_path):
+    stale = tmp_path / "demos"
+    stale.mkdir(parents=True)
+    (stale / "leftover.txt").write_text("from another run")
+    run([*SMOKE, "--out", str(tmp_path)], tmp_path)
+    assert not (stale / "leftover.txt").exists()
+    m = json.loads((tmp_path / "metrics.json").read_text())
+    assert m["demo_episodes"] == 3
+
+
+def test_interrupted_run_leaves_old_metrics_intact(tmp_path):
+    (tmp_path / "metrics.json").write_text('{"old": true}\n')
+    proc = subprocess.Popen([sys.executable, "reference/diffusion.py", "--out", str(tmp_path)],
+                            cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.DEVNULL)
+    time.sleep(4)  # inside the toy or the demo phase
+    proc.send_signal(signal.SIGINT)
+    proc.wait(timeout=60)
+    assert proc.returncode != 0
+    assert (tmp_path / "metrics.json").read_text() == '{"old": true}\n'
+    assert not list(tmp_path.glob(".metrics.json.tmp*"))
+
+
+def test_write_json_atomic_leaves_no_half_file(tmp_path, monkeypatch):
+    target = tmp_path / "metrics.json"
+    target.write_text("old")
+
+    def boom(*a, **k):
+        raise KeyboardInterrupt
+
+    monkeypatch.setattr(d.os, "replace", boom)
+    with pytest.raises(KeyboardInterrupt):
+        d.write_json_atomic(target, {"x": 1.0})
+    assert target.read_text() == "old"
+    assert [p.name for p in tmp_path.iterdir()] == ["metrics.json"], "no temporary file left"
