@@ -293,12 +293,13 @@ PROPERTIES = [
              "(shapes, dtypes, values up to 1e6, acp as float or tensor)",
              agrees_with_reference, cases(), _agreement_examples),
     Property("endpoints", "acp = 1 gives x0, acp = 0 gives the noise", endpoints,
-             endpoint_cases(), _endpoint_examples),
+             endpoint_cases(), _endpoint_examples, share=0.4),
     Property("unit_power", "signal power + noise power = 1 for every acp in (0, 1)",
              unit_power, power_cases(), lambda: [(torch.float32, 0.5)]),
-    Property("linear", "linear in (x0, noise)", linear, linear_cases(), _linear_examples),
+    Property("linear", "linear in (x0, noise)", linear, linear_cases(), _linear_examples,
+             share=0.6),
     Property("leaves_inputs_unchanged", "leaves its inputs unchanged",
-             leaves_inputs_unchanged, cases(), _unchanged_examples),
+             leaves_inputs_unchanged, cases(), _unchanged_examples, share=0.4),
 ]
 
 
@@ -324,8 +325,14 @@ def _close(a: float, b: float, tol: float = 1e-5) -> bool:
 
 def diagnose(learner: LearnerFunction, failed: set[str]) -> list[str]:
     if "leaves_inputs_unchanged" in failed:
-        return ["it modifies its inputs in place; the values may be right, but the caller's "
-                "x0 and noise are overwritten."]
+        x0, noise = torch.tensor([1.0, 2.0]), torch.tensor([0.5, -0.5])
+        try:
+            learner(x0, noise, 0.5, describe=lambda: "x0 = [1, 2], noise = [0.5, -0.5], acp = 0.5")
+        except LearnerProblem:
+            pass
+        if x0.tolist() != [1.0, 2.0] or noise.tolist() != [0.5, -0.5]:
+            return ["it modifies its inputs in place; the values may be right, but the "
+                    "caller's x0 and noise are overwritten."]
     if "returns_tensor" in failed and not {"agrees_with_reference", "linear"} & failed:
         return []  # the contract message says it all
 

@@ -25,7 +25,7 @@ from typing import Any
 import torch
 from hypothesis import strategies as st
 
-from graders.learner import LearnerFunction
+from graders.learner import LearnerFunction, LearnerProblem
 from graders.numerics import (
     DTYPES,
     REL_TOL,
@@ -399,16 +399,18 @@ PROPERTIES = [
              "cosine schedules (T in 1..1000, any step)", agrees_with_reference, cases(),
              _agreement_examples),
     Property("last_step_returns_x0", "the last step (acp_prev = 1) returns x0 exactly",
-             last_step_returns_x0, cases(step_strategy=first_steps()), _last_step_examples),
-    Property("linear", "linear in (x_t, x0)", linear, linear_cases(), _linear_examples),
+             last_step_returns_x0, cases(step_strategy=first_steps()), _last_step_examples,
+             share=0.5),
+    Property("linear", "linear in (x_t, x0)", linear, linear_cases(), _linear_examples,
+             share=0.6),
     Property("broadcasts", "broadcasts over a batch with one step per row",
-             broadcasts, batch_cases(), _batch_examples),
+             broadcasts, batch_cases(), _batch_examples, share=0.6),
     Property("deterministic", "the same inputs give the same output", deterministic, cases(),
-             lambda: [_case([1.0, -2.0], [0.5, 3.0], _step(100, 50))]),
+             lambda: [_case([1.0, -2.0], [0.5, 3.0], _step(100, 50))], share=0.4),
     Property("leaves_inputs_unchanged", "leaves its inputs unchanged",
              leaves_inputs_unchanged, st.one_of(cases(), batch_cases()),
              lambda: [_case([1.0, -2.0], [0.5, 3.0], _step(100, 50), "tensor")]
-             + _batch_examples()),
+             + _batch_examples(), share=0.4),
 ]
 
 
@@ -429,14 +431,37 @@ def _scalar(out: Any) -> float | None:
     return None
 
 
+_BATCH_NOTE = ("it works for one step at a time but not for a batch of steps: the schedule "
+               "values may be tensors of shape (batch, 1), one step per row; use tensor "
+               "operations (** 0.5 or torch.sqrt), not math.sqrt, float() or .item().")
+
+
 def diagnose(learner: LearnerFunction, failed: set[str]) -> list[str]:
-    if "leaves_inputs_unchanged" in failed:
-        return ["it modifies its inputs in place; the values may be right, but the sampler's "
-                "x_t and x0 are overwritten."]
-    if "returns_tensor" in failed and not {"agrees_with_reference", "linear"} & failed:
-        return []
     beta_l, acp_l, prev_l = schedule(100)
     step = Step(100, 50, beta_l[50], acp_l[50], prev_l[50])
+    if "leaves_inputs_unchanged" in failed:
+        x_t, x0 = torch.tensor([1.0, 2.0]), torch.tensor([0.5, -0.5])
+        try:
+            learner(x_t, x0, step.beta, step.acp, step.acp_prev,
+                    describe=lambda: f"x_t = [1, 2], x0 = [0.5, -0.5], {step.text()}")
+        except LearnerProblem:
+            pass
+        if x_t.tolist() != [1.0, 2.0] or x0.tolist() != [0.5, -0.5]:
+            return ["it modifies its inputs in place; the values may be right, but the "
+                    "sampler's x_t and x0 are overwritten."]
+    batch = _batch_examples()[0]
+    try:
+        learner(*clone_args(batch.args), describe=batch.describe)
+    except LearnerProblem:
+        try:
+            learner(torch.ones(1), torch.ones(1), step.beta, step.acp, step.acp_prev,
+                    describe=lambda: f"x_t = [1], x0 = [1], {step.text()}")
+        except LearnerProblem:
+            pass
+        else:
+            return [_BATCH_NOTE]
+    if "returns_tensor" in failed and not {"agrees_with_reference", "linear"} & failed:
+        return []
     b, a, p = step.beta, step.acp, step.acp_prev
     alpha = 1 - b
     got = weights(learner, step)
@@ -464,9 +489,7 @@ def diagnose(learner: LearnerFunction, failed: set[str]) -> list[str]:
     w0, w1 = got
     if "agrees_with_reference" not in failed or (_close(w0, want[0]) and _close(w1, want[1])):
         if "broadcasts" in failed:
-            return ["it works for one step at a time but not for a batch of steps: the "
-                    "schedule values may be tensors of shape (batch, 1); use tensor operations "
-                    "(** 0.5 or torch.sqrt), not math.sqrt, float() or .item()."]
+            return [_BATCH_NOTE]
         return []
     ddim_xt = math.sqrt((1 - p) / (1 - a))
     patterns = [

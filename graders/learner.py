@@ -239,7 +239,8 @@ def load_function(path: Path, name: str, params: tuple[str, ...], *,
         raise LearnerProblem(f"your file defines no function {name}; the exercise asks for "
                              f"def {wanted}")
     if not callable(fn):
-        raise LearnerProblem(f"{name} in your file is a {type(fn).__name__}, not a function; "
+        raise LearnerProblem(f"{name} in your file is not a function (it is of type "
+                             f"{type(fn).__name__}); "
                              f"the exercise asks for def {wanted}")
     try:
         signature = inspect.signature(fn)

@@ -49,6 +49,7 @@ class Exercise:
     status: str                    # "suggested" or "promoted"
     meta: dict
     promotion: Any = None          # the PROMOTION literal (None until promoted)
+    root: Path | None = None       # the repository it was found in
 
     @property
     def number(self) -> int:
@@ -90,7 +91,7 @@ class Exercise:
 
     def relpath(self, root: Path | None = None) -> str:
         """The file's path relative to the repository root (as a learner types it)."""
-        base = Path(root) if root is not None else ROOT
+        base = Path(root) if root is not None else self.root or ROOT
         try:
             return self.path.resolve().relative_to(base.resolve()).as_posix()
         except ValueError:
@@ -206,7 +207,7 @@ def validate(path: Path, meta: Any, line: int = 1) -> dict:
     return meta
 
 
-def read_exercise(path: Path, status: str) -> Exercise:
+def read_exercise(path: Path, status: str, root: Path | None = None) -> Exercise:
     """The Exercise of one file (MetadataError if its metadata is missing or malformed)."""
     path = Path(path)
     match = FILE_PATTERN.match(path.name)
@@ -220,7 +221,8 @@ def read_exercise(path: Path, status: str) -> Exercise:
     if meta["id"] != match.group(1):
         raise MetadataError(f"{path}:{line}: EXERCISE['id'] is {meta['id']!r} but the file "
                             f"name says {match.group(1)!r}")
-    return Exercise(meta["id"], path, status, meta, found.get("PROMOTION", (None, 0))[0])
+    return Exercise(meta["id"], path, status, meta, found.get("PROMOTION", (None, 0))[0],
+                    Path(root) if root is not None else path.resolve().parents[2])
 
 
 def exercise_files(root: Path | None = None) -> list[tuple[Path, str]]:
@@ -241,8 +243,9 @@ def find_exercises(root: Path | None = None) -> list[Exercise]:
     Raises MetadataError for a malformed file or an id found in both suggested/ and promoted/
     (or twice in one folder): grading the wrong copy silently would be worse."""
     by_id: dict[str, Exercise] = {}
-    for path, status in exercise_files(root):
-        exercise = read_exercise(path, status)
+    base = Path(root) if root is not None else ROOT
+    for path, status in exercise_files(base):
+        exercise = read_exercise(path, status, base)
         if exercise.id in by_id:
             other = by_id[exercise.id]
             raise MetadataError(

@@ -10,10 +10,14 @@ sum one more). The graders compare against the reference evaluated in float64 an
 
     K * u * (|a| + |b|)   with K = 32   (about 1.9e-6 relative to the inputs' size),
 
-a wide margin over what a correct float32 or float64 implementation produces (the worst one
-among ours uses about 16 u: an algebraic form that divides by sqrt(alpha_t) ~ 0.03 at the
-capped last schedule step), and several orders of magnitude below what a wrong coefficient,
-a stray epsilon of 1e-6 or a dropped square root produces on small inputs.
+a wide margin over what a correct float32 or float64 implementation produces and several
+orders of magnitude below what a wrong coefficient, a stray epsilon of 1e-6 or a dropped square
+root produces on small inputs. Measured over 3000 generated cases per implementation (the
+correct variants in graders/variants): forward_noise implementations use at most 6 % of the
+allowance (about 2 u); posterior-mean implementations written directly use at most 10 %, and
+those that lean on the schedule identity (the denominator rebuilt as 1 - acp_prev * alpha_t,
+the noise-prediction form) up to 59 %, most of it from the schedule's own float32 residual,
+for which graders.check_reverse_step adds its own allowance.
 
 Generated values: elements are float32 numbers (so float64 cases hold exactly the same values)
 in [-1e6, 1e6], which includes the large magnitudes that catch clamping, and excludes

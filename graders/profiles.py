@@ -14,6 +14,7 @@ of examples per profile below and quiet output (the graders write their own feed
 
 from __future__ import annotations
 
+import math
 import os
 
 from hypothesis import HealthCheck, Phase, Verbosity, settings
@@ -56,14 +57,15 @@ def activate_from_env() -> str | None:
     return name
 
 
-def grading_settings() -> settings:
-    """Settings for one graded property: the chosen profile, quiet, one bug per property,
-    no deadline (learner code has its own time limit), no health checks (a slow learner
-    function is graded on its answers, not rejected as a slow test)."""
+def grading_settings(share: float = 1.0) -> settings:
+    """Settings for one graded property: `share` of the profile's examples, quiet, one bug per
+    property, no deadline (learner code has its own time limit), no health checks (a slow
+    learner function is graded on its answers, not rejected as a slow test)."""
     name = profile_name()
+    examples = GRADING_EXAMPLES.get(name, GRADING_EXAMPLES[DEFAULT_PROFILE])
     return settings(
         settings.get_profile(name),
-        max_examples=GRADING_EXAMPLES.get(name, GRADING_EXAMPLES[DEFAULT_PROFILE]),
+        max_examples=max(5, math.ceil(share * examples)),
         verbosity=Verbosity.quiet,
         report_multiple_bugs=False,
         deadline=None,

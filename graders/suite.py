@@ -57,6 +57,7 @@ class Property:
     check: Callable[..., None]         # check(learner, case) raises PropertyFailure
     cases: st.SearchStrategy | None    # None: check(learner) runs once, no generated case
     examples: Callable[[], list] | None = None   # explicit cases tried before generated ones
+    share: float = 1.0                 # of the profile's examples: structural checks need fewer
 
 
 @dataclasses.dataclass
@@ -128,7 +129,7 @@ def _run_property(prop: Property, learner: LearnerFunction) -> None:
     # wrong answers fail at once on a tiny case instead of after a search and a shrink.
     for case in reversed(prop.examples() if prop.examples else []):  # run in listed order
         body = example(case=case)(body)
-    test = grading_settings()(given(case=prop.cases)(body))
+    test = grading_settings(prop.share)(given(case=prop.cases)(body))
     test()
 
 

@@ -1,0 +1,95 @@
+"""Benchmark of the learner's loop: `pytest -k ex3` and `pytest -k ex4` wall time (medians).
+
+Each run is a fresh subprocess, as a learner types it: `python -m pytest -k exN` at the
+repository root. Two situations per exercise: the shipped stub (the first run a learner makes:
+for ex3 the seeded bug is found and shrunk, for ex4 it stops at NotImplementedError) and the
+solved file (every property runs all its examples), graded in a scratch copy of the exercise
+folder so the learner's files are never touched. Goal: median <= 2.5 s on the 2-core
+reference machine, of which `import torch` alone is ~1.6-1.9 s.
+
+PYTHONDONTWRITEBYTECODE is removed from the children's environment: with it set, pytest
+re-rewrites Hypothesis's modules (registered as a pytest plugin) on every run, ~0.6 s that a
+learner's normal Python never pays. One unmeasured warm-up run per situation fills the caches.
+
+Not a test (no timing assertion): run with `python -m tests.bench --only graders` or
+`python -m tests.bench_graders [--repeats N]`.
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import shutil
+import statistics
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[1]
+GOAL_S = 2.5
+SOLUTIONS = {"ex3": "graders/variants/ex3/solution.py", "ex4": "graders/variants/ex4/solution.py"}
+
+
+def _env() -> dict:
+    env = dict(os.environ)
+    env.pop("PYTHONDONTWRITEBYTECODE", None)
+    return env
+
+
+def _scratch_root(tmp: Path) -> Path:
+    """A root where the exercises are solved: real graders and reference, copied exercises."""
+    root = tmp / "solved"
+    root.mkdir()
+    for name in ("graders", "reference", "conftest.py", "pyproject.toml"):
+        (root / name).symlink_to(ROOT / name)
+    shutil.copytree(ROOT / "exercises", root / "exercises")
+    for exercise, solution in SOLUTIONS.items():
+        target = next((root / "exercises").glob(f"*/{exercise}_*.py"))
+        text = target.read_text(encoding="utf-8")
+        head = text[:text.index("\ndef ")]  # keep the metadata, replace the function
+        body = (ROOT / solution).read_text(encoding="utf-8")
+        body = body[body.index("\ndef "):]
+        target.write_text(head + "\n" + body, encoding="utf-8")
+    return root
+
+
+def time_runs(cwd: Path, exercise: str, repeats: int) -> tuple[list[float], int]:
+    cmd = [sys.executable, "-m", "pytest", "-k", exercise]
+    times, code = [], 0
+    for i in range(repeats + 1):
+        start = time.perf_counter()
+        code = subprocess.run(cmd, cwd=cwd, env=_env(), stdout=subprocess.DEVNULL,
+                              stderr=subprocess.DEVNULL).returncode
+        if i:  # the first run warms the bytecode caches
+            times.append(time.perf_counter() - start)
+    return times, code
+
+
+def bench(repeats: int = 5) -> list[tuple[str, float]]:
+    """Print one row per situation; return (label, median seconds)."""
+    repeats = max(repeats, 5)
+    rows = []
+    with tempfile.TemporaryDirectory(prefix="z2r-bench-graders-") as tmp:
+        solved = _scratch_root(Path(tmp))
+        for exercise in ("ex3", "ex4"):
+            for label, cwd, want in (("stub", ROOT, 1), ("solved", solved, 0)):
+                times, code = time_runs(cwd, exercise, repeats)
+                med = statistics.median(times)
+                verdict = "ok" if med <= GOAL_S else "OVER"
+                note = "" if code == want else f"  (exit {code}, expected {want}!)"
+                name = f"pytest -k {exercise} ({label})"
+                print(f"{name:<34} median {med:7.2f} s  (n={len(times)}, min {min(times):.2f}, "
+                      f"max {max(times):.2f})  <= {GOAL_S:g} s  {verdict}{note}", flush=True)
+                rows.append((name, med))
+    return rows
+
+
+bench_graders = bench
+
+
+if __name__ == "__main__":
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--repeats", type=int, default=5)
+    bench(parser.parse_args().repeats)

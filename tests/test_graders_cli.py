@@ -1,0 +1,141 @@
+"""`python -m graders`: status, check (Gradescope JSON), predict routing; exit codes 0 / 1 / 2."""
+
+from __future__ import annotations
+
+import json
+import shutil
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+from graders import cli, grading
+from graders.metadata import ROOT
+
+SOLUTION3 = ROOT / "graders/variants/ex3/solution.py"
+WRONG3 = ROOT / "graders/variants/ex3/wrong_swapped.py"
+
+
+@pytest.fixture(autouse=True)
+def derandomized(monkeypatch):
+    monkeypatch.setenv("HYPOTHESIS_PROFILE", "ci")
+
+
+@pytest.fixture
+def root(tmp_path: Path) -> Path:
+    """A repository with only the property-graded exercises (no predict runs launched)."""
+    for name in ("ex3_bughunt_forward_noise.py", "ex4_completion_reverse_step.py"):
+        target = tmp_path / "exercises/suggested" / name
+        target.parent.mkdir(parents=True, exist_ok=True)
+        shutil.copy(ROOT / "exercises/suggested" / name, target)
+    return tmp_path
+
+
+def run(argv: list[str], capsys) -> tuple[int, str, str]:
+    code = cli.main(argv)
+    out, err = capsys.readouterr()
+    return code, out, err
+
+
+def test_status_lists_each_exercise_with_state_and_next_command(root, capsys):
+    code, out, _ = run(["--root", str(root), "status"], capsys)
+    assert code == 1
+    lines = out.splitlines()
+    assert lines[0].split() == ["id", "kind", "state", "next"]
+    assert lines[1].startswith("ex3  bughunt") and "not attempted" in lines[1]
+    assert "pytest -k ex3" in lines[1]
+    assert lines[2].startswith("ex4  completion") and "not attempted" in lines[2]
+    assert "0 of 2 exercises complete." in out
+
+
+def test_check_passes_a_solution_and_writes_gradescope_json(root, capsys, tmp_path):
+    target = tmp_path / "out" / "results.json"
+    target.parent.mkdir()
+    code, out, _ = run(["--root", str(root), "check", "ex3", "--impl", str(SOLUTION3),
+                        "--json", str(target)], capsys)
+    assert code == 0 and "ex3: passing" in out and f"wrote {target}" in out
+    data = json.loads(target.read_text())
+    assert data["score"] == data["max_score"] == 6
+    assert len(data["tests"]) == 6 and all(t["status"] == "passed" for t in data["tests"])
+    assert data["extra_data"]["ex3"]["state"] == "passing"
+    assert [p.name for p in target.parent.iterdir()] == ["results.json"]
+
+
+def test_check_json_to_stdout_keeps_stdout_pure(root, capsys):
+    code, out, err = run(["--root", str(root), "check", "--json", "-"], capsys)
+    assert code == 1
+    data = json.loads(out)
+    assert data["score"] == 0 and data["max_score"] == 13
+    assert {d["state"] for d in data["extra_data"].values()} == {"not_attempted"}
+    assert "ex3: not attempted" in err and "0 of 2 exercises complete" in err
+
+
+def test_check_a_wrong_implementation_fails_with_partial_credit(root, capsys):
+    code, out, _ = run(["--root", str(root), "check", "ex3", "--impl", str(WRONG3)], capsys)
+    assert code == 1 and "ex3: failing" in out and "coefficients are swapped" in out
+
+
+@pytest.mark.parametrize("argv, message", [
+    (["check", "ex9"], "no exercise 'ex9'; valid ids: ex3, ex4"),
+    (["check", "ex3", "ex4", "--impl", str(SOLUTION3)], "name exactly one exercise"),
+    (["check", "ex3", "--impl", "/no/such/file.py"], "no such file"),
+    (["predict", "ex3", "A"], "not predict-then-run"),
+    (["promote", "ex3"], "not available yet"),
+    (["grade-dir", "somewhere"], "not available yet"),
+    (["frobnicate"], "invalid choice"),
+    ([], "COMMAND"),
+    (["--time-limit", "0", "check"], "--time-limit must be a positive number"),
+])
+def test_bad_usage_exits_2_with_a_message(root, capsys, argv, message):
+    code, out, err = run(["--root", str(root), *argv], capsys)
+    assert code == 2
+    assert message in err
+    assert "Traceback" not in err + out
+
+
+def test_an_empty_exercise_folder_is_not_ok(tmp_path, capsys):
+    code, _, err = run(["--root", str(tmp_path), "check"], capsys)
+    assert code == 2 and "no exercises found" in err
+
+
+def test_predict_paths_say_not_available_while_graders_predict_is_missing(monkeypatch, capsys):
+    real = grading.importlib.import_module
+
+    def missing(name, *args):
+        if name == "graders.predict":
+            raise ModuleNotFoundError("No module named 'graders.predict'", name=name)
+        return real(name, *args)
+
+    monkeypatch.setattr(grading.importlib, "import_module", missing)
+    code, _, err = run(["predict", "ex1", "A"], capsys)
+    assert code == 2 and "not available yet" in err
+    code, _, err = run(["check", "ex1"], capsys)
+    assert code == 2 and "not available yet" in err
+
+
+def test_predict_routes_to_graders_predict(monkeypatch, capsys):
+    calls = []
+
+    class FakePredict:
+        @staticmethod
+        def predict(exercise, choice, again):
+            calls.append((exercise.id, choice, again))
+            return 0
+
+    monkeypatch.setattr(grading, "load_predict", lambda: FakePredict)
+    code, _, _ = run(["predict", "ex1", "B", "--again"], capsys)
+    assert code == 0 and calls == [("ex1", "B", True)]
+
+
+def test_an_unregistered_hypothesis_profile_is_a_broken_environment(root, monkeypatch, capsys):
+    monkeypatch.setenv("HYPOTHESIS_PROFILE", "no-such-profile")
+    code, _, err = run(["--root", str(root), "check", "ex3"], capsys)
+    assert code == 2 and "not a registered Hypothesis profile" in err
+
+
+def test_the_module_entry_point_runs_in_a_real_process(root):
+    proc = subprocess.run([sys.executable, "-m", "graders", "--root", str(root), "check", "ex3",
+                           "--impl", str(WRONG3)], capture_output=True, text=True, cwd=ROOT)
+    assert proc.returncode == 1, proc.stderr
+    assert "ex3: failing" in proc.stdout and "Traceback" not in proc.stderr

@@ -1,0 +1,127 @@
+"""Feedback that teaches: the failing property, the smallest case in the learner's terms, the
+likely misconception; the written answer passed on ungraded; bounded output; no fix given away
+in the bug hunt."""
+
+from __future__ import annotations
+
+import re
+from pathlib import Path
+
+import pytest
+
+from graders import grade
+from graders.metadata import ROOT
+
+V3, V4 = ROOT / "graders/variants/ex3", ROOT / "graders/variants/ex4"
+
+
+@pytest.fixture(autouse=True)
+def derandomized(monkeypatch):
+    monkeypatch.setenv("HYPOTHESIS_PROFILE", "ci")
+
+
+def test_the_seeded_bug_gets_the_power_sum_misconception_in_its_own_numbers():
+    result = grade("ex3")
+    text = result.report()
+    assert "signal and noise powers sum to 0.75 at acp = 0.5" in text
+    assert "keep x_t at unit variance" in text
+    assert "not attempted" in text.splitlines()[1]
+    power = next(t for t in result.tests if "power" in t.name)
+    assert "acp = 0.5" in power.output and "0.707107" in power.output and "0.5" in power.output
+    agree = next(t for t in result.tests if "agrees" in t.name)
+    assert "Smallest failing case found" in agree.output
+    assert re.search(r"noise × 0\.\d+ \(expected 0\.\d+\)", agree.output)
+
+
+def test_the_bug_hunt_feedback_never_prints_the_fix():
+    for impl in (None, V3 / "wrong_no_roots.py", V3 / "wrong_signal_no_root.py",
+                 V3 / "wrong_swapped.py"):
+        text = grade("ex3", impl).report().lower()
+        for fix in ("(1 - acp) ** 0.5", "sqrt(1 - acp)", "sqrt(1-acp)", "square root"):
+            assert fix not in text, (impl, fix)
+
+
+@pytest.mark.parametrize("variant, phrase", [
+    ("wrong_swapped", "coefficients are swapped"),
+    ("wrong_sign", "wrong sign"),
+    ("wrong_signal_no_root", "only the noise coefficient carried the bug"),
+    ("wrong_clamped", "no clipping"),
+    ("wrong_offset", "something is added"),
+    ("wrong_fresh_noise", "must use the noise it is given"),
+    ("wrong_in_place", "modifies its inputs in place"),
+    ("wrong_math_sqrt", "not for a tensor of acp values"),
+])
+def test_ex3_misconceptions(variant, phrase):
+    result = grade("ex3", V3 / f"{variant}.py")
+    assert any(phrase in m for m in result.extra_data["misconceptions"]), result.report()
+    first_failure = next(t for t in result.tests if not t.passed)
+    assert "Likely misconception" in first_failure.output
+
+
+@pytest.mark.parametrize("variant, phrase", [
+    ("wrong_swapped", "swapped"),
+    ("wrong_ddim", "DDIM"),
+    ("wrong_returns_x0", "returns x0 unchanged"),
+    ("wrong_prev_no_root", "uses acp_prev where its square root belongs"),
+    ("wrong_alpha_no_root", "uses alpha_t = 1 - beta_t where its square root belongs"),
+    ("wrong_acp_for_alpha", "uses acp_t (the cumulative product)"),
+    ("wrong_adds_noise", "no randomness"),
+    ("wrong_clamped", "not clipped"),
+    ("wrong_math_sqrt", "not for a batch of steps"),
+    ("wrong_epsilon_denominator", "nearly right"),
+])
+def test_ex4_misconceptions(variant, phrase):
+    result = grade("ex4", V4 / f"{variant}.py")
+    assert any(phrase in m for m in result.extra_data["misconceptions"]), result.report()
+
+
+def test_ex4_counterexamples_name_the_real_schedule_step():
+    result = grade("ex4", V4 / "wrong_ddim.py")
+    agree = next(t for t in result.tests if "agrees" in t.name)
+    assert re.search(r"T = \d+, t = \d+: beta_t = [\d.e-]+, acp_t = [\d.e-]+, acp_prev = ",
+                     agree.output)
+    assert "weights x0 by" in agree.output and "(expected" in agree.output
+
+
+def _with_answer(tmp_path: Path, sentence: str) -> Path:
+    source = (ROOT / "exercises/suggested/ex3_bughunt_forward_noise.py").read_text()
+    text = source.replace('WHY_LOSS_FALLS = ""', f"WHY_LOSS_FALLS = {sentence!r}")
+    assert text != source
+    path = tmp_path / "ex3.py"
+    path.write_text(text)
+    return path
+
+
+def test_the_written_answer_is_reminded_while_empty_and_passed_on_ungraded(tmp_path):
+    empty = grade("ex3")
+    assert "Reminder:" in empty.message and "WHY_LOSS_FALLS" in empty.message
+    assert empty.extra_data["reflection"]["answer"] == ""
+    sentence = "The model still learns to predict the noise it was given."
+    answered = grade("ex3", _with_answer(tmp_path, sentence))
+    assert answered.extra_data["reflection"] == {
+        "variable": "WHY_LOSS_FALLS", "question": answered.extra_data["reflection"]["question"],
+        "answer": sentence}
+    assert "Reminder:" not in answered.message
+    assert answered.score == empty.score and answered.state == empty.state  # ungraded
+
+
+def test_megabytes_of_learner_output_stay_bounded():
+    result = grade("ex3", V3 / "hostile_prints_megabytes.py")
+    assert result.passed
+    assert result.extra_data["printed_characters"] > 10_000_000
+    assert len(result.report()) < 12_000
+    assert "more characters not shown" in result.report()
+
+
+def test_a_hang_reports_the_limit_and_the_call(tmp_path):
+    result = grade("ex3", V3 / "hostile_hangs.py", time_limit=0.2)
+    text = result.report()
+    assert "did not return within 0.2 s" in text and "forward_noise(x0 = [" in text
+    assert result.state == "failing"
+    assert sum("not run: an earlier call did not return in time" in t.output
+               for t in result.tests) >= 4  # the remaining checks are not waited out again
+
+
+def test_the_same_failure_reads_the_same_twice_under_the_ci_profile():
+    first = grade("ex4", V4 / "wrong_offset.py").report()
+    assert grade("ex4", V4 / "wrong_offset.py").report() == first

@@ -1,0 +1,174 @@
+"""graders.metadata: discovery and metadata read without running the files, stdlib only."""
+
+from __future__ import annotations
+
+import ast
+import subprocess
+import sys
+import textwrap
+from pathlib import Path
+
+import pytest
+
+from graders.metadata import (
+    ROOT,
+    ExerciseNotFound,
+    MetadataError,
+    find_exercises,
+    get_exercise,
+    read_literal,
+    read_literals,
+    set_literal,
+)
+
+GOOD = textwrap.dedent('''\
+    """A test exercise."""
+    import os
+
+    EXERCISE = {
+        "id": "ex3",
+        "title": "A title",
+        "kind": "bughunt",
+        "points": 2,
+        "function": "forward_noise",
+        "prompt": "Do *this*.",
+        "hint": "Think.",
+    }
+
+    PROMOTION = None
+
+    os.environ["Z2R_METADATA_TEST_RAN"] = "1"  # must never run while reading
+
+
+    def forward_noise(x0, noise, acp):
+        return x0
+    ''')
+
+
+def make_root(tmp_path: Path, files: dict[str, str]) -> Path:
+    for rel, text in files.items():
+        path = tmp_path / "exercises" / rel
+        path.parent.mkdir(parents=True, exist_ok=True)
+        path.write_text(text, encoding="utf-8")
+    return tmp_path
+
+
+def test_the_repository_exercises_are_found_in_order_with_valid_metadata():
+    exercises = find_exercises(ROOT)
+    ids = [e.id for e in exercises]
+    assert ids == sorted(ids, key=lambda i: int(i[2:]))
+    assert {"ex3", "ex4"} <= set(ids)
+    by_id = {e.id: e for e in exercises}
+    assert by_id["ex3"].kind == "bughunt" and by_id["ex3"].function == "forward_noise"
+    assert by_id["ex4"].kind == "completion"
+    assert by_id["ex4"].function == "reverse_posterior_mean"
+    for exercise in exercises:
+        assert exercise.title and exercise.prompt and exercise.points > 0
+        assert exercise.status in ("suggested", "promoted")
+        assert exercise.promotion is None or isinstance(exercise.promotion, dict)
+    assert by_id["ex3"].reflection["variable"] == "WHY_LOSS_FALLS"
+
+
+def test_reading_metadata_never_runs_the_file(tmp_path, monkeypatch):
+    monkeypatch.delenv("Z2R_METADATA_TEST_RAN", raising=False)
+    root = make_root(tmp_path, {"suggested/ex3_bughunt_x.py": GOOD})
+    [exercise] = find_exercises(root)
+    assert exercise.meta["prompt"] == "Do *this*."
+    import os
+    assert "Z2R_METADATA_TEST_RAN" not in os.environ
+
+
+def test_metadata_module_is_pure_stdlib_and_loads_from_its_file():
+    # The page renderer loads graders/metadata.py by path, without graders/__init__ or torch.
+    code = textwrap.dedent(f"""
+        import importlib.util, sys
+        spec = importlib.util.spec_from_file_location("m", {str(ROOT / "graders/metadata.py")!r})
+        m = importlib.util.module_from_spec(spec); sys.modules["m"] = m
+        spec.loader.exec_module(m)
+        found = m.find_exercises({str(ROOT)!r})
+        assert found and "torch" not in sys.modules and "hypothesis" not in sys.modules
+        print(",".join(e.id for e in found))
+        """)
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
+                         cwd="/", check=True).stdout
+    assert "ex3" in out and "ex4" in out
+
+
+def test_an_id_in_both_folders_is_an_error_naming_both(tmp_path):
+    root = make_root(tmp_path, {"suggested/ex3_bughunt_x.py": GOOD,
+                                "promoted/ex3_bughunt_x.py": GOOD})
+    with pytest.raises(MetadataError) as err:
+        find_exercises(root)
+    assert "suggested/ex3_bughunt_x.py" in str(err.value)
+    assert "promoted/ex3_bughunt_x.py" in str(err.value)
+
+
+def test_a_promoted_exercise_is_found_there(tmp_path):
+    root = make_root(tmp_path, {"promoted/ex3_bughunt_x.py": GOOD})
+    exercise = get_exercise("ex3", root)
+    assert exercise.status == "promoted"
+    assert exercise.relpath(root) == "exercises/promoted/ex3_bughunt_x.py"
+
+
+def test_unknown_ids_list_the_valid_ones_and_short_forms_work(tmp_path):
+    root = make_root(tmp_path, {"suggested/ex3_bughunt_x.py": GOOD})
+    with pytest.raises(ExerciseNotFound, match="valid ids: ex3"):
+        get_exercise("ex9", root)
+    assert get_exercise("3", root).id == "ex3"
+    assert get_exercise("EX3", root).id == "ex3"
+
+
+def test_a_syntax_error_in_the_learners_code_does_not_hide_the_metadata(tmp_path):
+    broken = GOOD.replace("return x0", "return (x0")
+    root = make_root(tmp_path, {"suggested/ex3_bughunt_x.py": broken})
+    with pytest.raises(SyntaxError):
+        ast.parse(broken)
+    [exercise] = find_exercises(root)
+    assert exercise.title == "A title" and exercise.promotion is None
+
+
+@pytest.mark.parametrize("change, message", [
+    (('"kind": "bughunt"', '"kind": "quiz"'), "'kind' must be one of"),
+    (('"points": 2', '"points": 0'), "'points' must be a positive number"),
+    (('"id": "ex3"', '"id": "ex4"'), "the file name says 'ex3'"),
+    (('"function": "forward_noise",', ''), "needs 'function'"),
+    (('"title": "A title",', ''), "missing 'title'"),
+    (('"points": 2', '"points": len("ab")'), "must be a plain literal"),
+])
+def test_malformed_metadata_is_rejected_with_the_file_and_what_to_fix(tmp_path, change, message):
+    root = make_root(tmp_path, {"suggested/ex3_bughunt_x.py": GOOD.replace(*change)})
+    with pytest.raises(MetadataError, match=message) as err:
+        find_exercises(root)
+    assert "ex3_bughunt_x.py" in str(err.value)
+
+
+def test_a_file_without_metadata_is_rejected(tmp_path):
+    root = make_root(tmp_path, {"suggested/ex3_bughunt_x.py": "def forward_noise(): pass\n"})
+    with pytest.raises(MetadataError, match="no top-level EXERCISE"):
+        find_exercises(root)
+
+
+def test_predict_metadata_needs_choices(tmp_path):
+    text = GOOD.replace('"kind": "bughunt"', '"kind": "predict"')
+    root = make_root(tmp_path, {"suggested/ex3_bughunt_x.py": text})
+    with pytest.raises(MetadataError, match="needs 'choices'"):
+        find_exercises(root)
+    text = text.replace('"hint": "Think.",', '"hint": "Think.", "choices": {"A": "a", "B": "b"},')
+    root = make_root(tmp_path, {"suggested/ex3_bughunt_x.py": text})
+    assert find_exercises(root)[0].choices == {"A": "a", "B": "b"}
+
+
+def test_set_literal_rewrites_only_that_assignment_atomically(tmp_path):
+    path = make_root(tmp_path, {"suggested/ex3_bughunt_x.py": GOOD}) / \
+        "exercises/suggested/ex3_bughunt_x.py"
+    record = {"promoted_at": "2026-01-01T00:00:00Z", "evidence": ["stub fails", "a" * 120]}
+    set_literal(path, "PROMOTION", record)
+    assert read_literal(path, "PROMOTION") == record
+    before, after = GOOD.splitlines(), path.read_text().splitlines()
+    assert after[:before.index("PROMOTION = None")] == before[:before.index("PROMOTION = None")]
+    assert after[-2:] == before[-2:]
+    set_literal(path, "PROMOTION", None)
+    assert path.read_text() == GOOD
+    set_literal(path, "NEW_NAME", [1, 2])
+    assert read_literals(path, ["NEW_NAME"])["NEW_NAME"][0] == [1, 2]
+    assert sorted(p.name for p in path.parent.iterdir()) == ["ex3_bughunt_x.py"]

@@ -1,0 +1,54 @@
+"""The Hypothesis profiles: `ci` is reproducible and writes nothing; grading settings are quiet
+and derive from the profile HYPOTHESIS_PROFILE names."""
+
+from __future__ import annotations
+
+import pytest
+from hypothesis import Phase, Verbosity, settings
+
+from graders.profiles import (
+    GRADING_EXAMPLES,
+    ProfileError,
+    activate_from_env,
+    grading_settings,
+    profile_name,
+)
+
+
+def test_ci_profile_is_derandomized_without_a_database():
+    ci = settings.get_profile("ci")
+    assert ci.derandomize is True and ci.database is None and ci.deadline is None
+    for name in ("learner", "thorough"):
+        assert settings.get_profile(name).database is None
+
+
+def test_grading_settings_follow_the_chosen_profile(monkeypatch):
+    monkeypatch.setenv("HYPOTHESIS_PROFILE", "ci")
+    s = grading_settings()
+    assert s.derandomize and s.max_examples == GRADING_EXAMPLES["ci"]
+    assert s.verbosity == Verbosity.quiet and not s.report_multiple_bugs
+    assert Phase.shrink in s.phases and Phase.explain not in s.phases
+    assert grading_settings(0.5).max_examples == GRADING_EXAMPLES["ci"] // 2
+    monkeypatch.delenv("HYPOTHESIS_PROFILE")
+    assert profile_name() == "learner"
+    assert not grading_settings().derandomize
+    assert grading_settings().max_examples == GRADING_EXAMPLES["learner"]
+
+
+def test_an_unknown_profile_is_refused_by_name(monkeypatch):
+    monkeypatch.setenv("HYPOTHESIS_PROFILE", "nope")
+    with pytest.raises(ProfileError, match="'nope' is not a registered Hypothesis profile"):
+        grading_settings()
+
+
+def test_activate_from_env_loads_the_profile_for_the_session(monkeypatch):
+    before = settings.get_current_profile_name()
+    try:
+        monkeypatch.setenv("HYPOTHESIS_PROFILE", "thorough")
+        assert activate_from_env() == "thorough"
+        assert settings.get_current_profile_name() == "thorough"
+        assert settings().max_examples == settings.get_profile("thorough").max_examples
+        monkeypatch.delenv("HYPOTHESIS_PROFILE")
+        assert activate_from_env() is None
+    finally:
+        settings.load_profile(before)
