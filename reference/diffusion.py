@@ -1,32 +1,30 @@
 """DDPM from scratch: a ring toy, then a diffusion policy for PushT (chapter 1.4).
 
-Run everything:   python reference/diffusion.py --seed 0 --device cpu
-Only the toy:     python reference/diffusion.py --toy-only
-Break it:         python reference/diffusion.py --break few_steps   (or wrong_schedule)
+    python reference/diffusion.py --seed 0 --device cpu   [--toy-only] [--break few_steps]
 
-The file reads top to bottom in seven regions. `core` is the method; `toy` shows why it
-matters; `data`, `train` and `eval` turn it into a policy; `setup` and `report` are plumbing.
-"""
+Seven regions, top to bottom: `core` is the method, `toy` shows why it matters, `data`,
+`train` and `eval` turn it into a policy; `setup` and `report` are plumbing."""
 
 # --- region: setup ---
 from __future__ import annotations
 
 import argparse
 import dataclasses
-import json
 import math
-import os
+import shutil
+import signal
+import subprocess
 import sys
 import time
 from pathlib import Path
 
+import numpy as np
 import torch
 from torch import nn
 
 if __package__ in (None, ""):  # run as a script: make `reference.pusht` importable
     sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
-
-BREAKS = ("few_steps", "wrong_schedule")
+from reference.outputs import provenance, write_json_atomic  # noqa: E402  (plumbing)
 
 
 def arg(default, help: str, **kw):
@@ -39,7 +37,9 @@ class Args:
     seed: int = arg(0, "seed for every random draw (data, init, batches, sampler noise)")
     denoising_steps: int = arg(100, "T: diffusion steps, used for training and for sampling")
     model_dim: int = arg(128, "hidden width of the denoiser (and of the regression baseline)")
-    lr: float = arg(1e-3, "Adam learning rate for the policy (constant: a decay under-trains)")
+    # 3e-3, not the published 1e-3: measured at seed 0, 1e-3 leaves the policy under-trained
+    # after 300 epochs (24 % success against 60 % at 3e-3, same time).
+    lr: float = arg(3e-3, "Adam learning rate for the policy (constant: a decay under-trains)")
     epochs: int = arg(300, "passes over the demonstration frames")
     batch_size: int = arg(128, "policy training batch size")
     num_demos: int = arg(100, "expert demonstrations to generate")
@@ -51,7 +51,8 @@ class Args:
     # The models are tiny: a GPU would spend more time on transfers than it saves.
     device: str = arg("cpu", "torch device (this teaching version runs on the CPU)",
                       choices=("cpu",))
-    break_mode: str = arg("", "an ablation to run", flag="--break", choices=BREAKS)
+    break_mode: str = arg("", "an ablation to run", flag="--break",
+                          choices=("few_steps", "wrong_schedule"))
     rerun: bool = arg(False, "also write a .rrd recording (needs the optional rerun-sdk)")
     toy_only: bool = arg(False, "run only the ring toy (setup, core, toy, report)",
                          flag="--toy-only")
@@ -78,11 +79,9 @@ def parse_args(argv: list[str] | None = None) -> Args:
 
 
 def progress(label: str, done: int, total: int) -> None:
-    """Show how far a long phase has got: redrawn in place on a terminal, every 25 % in a log."""
-    tty = sys.stderr.isatty()
-    if tty or done == total or done % max(1, total // 4) == 0:
-        print(f"\r  {label}: {done}/{total}", end="\n" if done == total or not tty else "",
-              file=sys.stderr, flush=True)
+    """Long phases report every quarter, on stderr (stdout keeps the results)."""
+    if done == total or done % max(1, total // 4) == 0:
+        print(f"  {label}: {done}/{total}", file=sys.stderr, flush=True)
 # --- endregion: setup ---
 
 
@@ -160,15 +159,15 @@ class Denoiser(nn.Module):
             nn.Linear(hidden, hidden), nn.SiLU(),
             nn.Linear(hidden, x_dim))
         self.register_buffer("temb", time_embedding(torch.arange(steps)))  # one row per t
-        if cond_dim:  # min-max stats travel with the checkpoint; constant dims get range 1
+        if cond_dim:  # min-max to [-1, 1] as obs * scale + shift; constant dims get range 1
             span = obs_high - obs_low
-            self.register_buffer("obs_low", obs_low.float())
-            self.register_buffer("obs_span", torch.where(span > 1e-8, span, torch.ones_like(span)))
+            scale = 2 / torch.where(span > 1e-8, span, torch.ones_like(span))
+            self.register_buffer("obs_scale", scale.float())  # buffers: a checkpoint carries them
+            self.register_buffer("obs_shift", (-1 - obs_low * scale).float())
 
     def forward(self, x: torch.Tensor, t: torch.Tensor, obs: torch.Tensor | None = None):
-        parts = [x, self.temb[t]]
-        if obs is not None:
-            parts.append(2 * (obs - self.obs_low) / self.obs_span - 1)  # to [-1, 1]
+        parts = [x, self.temb[t]] if obs is None else [x, self.temb[t],
+                                                      obs * self.obs_scale + self.obs_shift]
         return self.net(torch.cat(parts, dim=1))
 
 
@@ -187,14 +186,16 @@ def p_sample_loop(model: Denoiser, sched: Schedule, noise: torch.Tensor,
     """Ancestral DDPM sampling. `noise` (T+1, batch, x_dim) holds every random draw:
     noise[0] is the starting x_T ~ N(0, I), noise[k] the z injected at the k-th step.
     Sampling is a deterministic function of it, so a caller controls the randomness."""
+    # Plain Python floats for the per-step scalars: tensor ops on 0-d tensors cost
+    # microseconds each, and this loop runs T times per sample.
+    beta, acp, acp_prev, sigma = (v.tolist() for v in (sched.beta, sched.acp, sched.acp_prev,
+                                                       sched.sigma))
     x = noise[0]
     for k, t in enumerate(reversed(range(sched.steps)), start=1):
-        t_batch = torch.full((len(x),), t, dtype=torch.long)
-        eps = model(x, t_batch, obs)
-        acp_t = sched.acp[t]
-        x0_hat = ((x - (1 - acp_t).sqrt() * eps) / acp_t.sqrt()).clamp(-X0_CLIP, X0_CLIP)
-        mean = posterior_mean(x, x0_hat, sched.beta[t], acp_t, sched.acp_prev[t])
-        x = mean + sched.sigma[t] * noise[k] if t > 0 else mean  # at t = 0: mean = x0_hat
+        eps = model(x, torch.full((len(x),), t), obs)
+        x0_hat = ((x - (1 - acp[t]) ** 0.5 * eps) / acp[t] ** 0.5).clamp(-X0_CLIP, X0_CLIP)
+        mean = posterior_mean(x, x0_hat, beta[t], acp[t], acp_prev[t])
+        x = mean + sigma[t] * noise[k] if t > 0 else mean  # at t = 0: mean = x0_hat
         if trace is not None:
             trace.append(x.clone())
     return x
@@ -232,7 +233,7 @@ def fit_ring(model: nn.Module, loss_of, seed: int) -> list[float]:
     """Train `model` on minibatches of ring points; `loss_of(batch, gen)` defines the objective."""
     gen = torch.Generator().manual_seed(seed)
     ring = make_ring(N_TOY, gen)
-    opt = torch.optim.Adam(model.parameters(), lr=TOY_LR)
+    opt = torch.optim.Adam(model.parameters(), lr=TOY_LR, fused=True)  # fused: ~20 % faster
     losses = []
     for _ in range(TOY_ITERS):
         loss = loss_of(ring[torch.randint(0, N_TOY, (TOY_BATCH,), generator=gen)], gen)
@@ -293,21 +294,31 @@ def run_toy(args: Args, kind: str, recorder=None) -> dict:
 
 
 # --- region: data ---
-def load_demonstrations(args: Args, out: Path) -> dict:
-    """Expert demonstrations, generated fresh every run and read back through LeRobotDataset.
+def start_demos(args: Args, out: Path) -> subprocess.Popen | None:
+    """Generate fresh expert demonstrations in a second process, on the other core, while the
+    toy trains (its log: demos.log). Never reuse a leftover folder: one made with other
+    arguments would silently train the policy on the wrong data."""
+    if args.data:
+        return None
+    shutil.rmtree(out / "demos", ignore_errors=True)
+    cmd = [sys.executable, "-m", "reference.pusht.demos", "--episodes", str(args.num_demos),
+           "--seed", str(args.seed), "--out", str(out / "demos")]
+    with open(out / "demos.log", "w") as log:
+        return subprocess.Popen(cmd, cwd=Path(__file__).resolve().parents[1], stdout=log,
+                                stderr=subprocess.STDOUT)
 
-    Never reuse a leftover folder: one made with other arguments would silently train the
-    policy on the wrong data. Actions (std ~0.3) are standardised to zero mean and unit std,
-    because the sampler starts from N(0, I); observations are min-max normalised in the model.
-    """
-    from reference.pusht.demos import load_demos, write_demos
-    root = Path(args.data) if args.data else out / "demos"
-    if not args.data:
-        if root.exists():
-            import shutil
-            shutil.rmtree(root)
-        write_demos(root, args.num_demos, args.seed, progress=lambda d, n: progress("demos", d, n))
-    demos = load_demos(root)  # a ValueError says how to make a dataset
+
+def load_demonstrations(args: Args, out: Path, job: subprocess.Popen | None = None) -> dict:
+    """Read the demonstrations back through LeRobotDataset. Actions (std ~0.3) are standardised
+    to zero mean and unit std, because the sampler starts from N(0, I); observations are
+    min-max normalised inside the model."""
+    from reference.pusht.demos import load_demos
+    job = job or start_demos(args, out)
+    if job and job.wait() != 0:
+        raise RuntimeError(f"demo generation failed, see {out / 'demos.log'}")
+    if job:
+        print((out / "demos.log").read_text().strip().splitlines()[-1])  # its one-line summary
+    demos = load_demos(Path(args.data) if args.data else out / "demos")  # else: ValueError
     obs = torch.from_numpy(demos["obs"])
     act = torch.from_numpy(demos["action"])
     mean, std = act.mean(0), act.std(0)
@@ -328,7 +339,7 @@ def train_policy(args: Args, demos: dict, sched: Schedule) -> tuple[Denoiser, li
     """Behaviour cloning with one change: the loss is the diffusion loss on the (standardised)
     action, conditioned on the observation. Adam at a constant learning rate."""
     model = make_policy(args, demos, init_seed=args.seed)
-    opt = torch.optim.Adam(model.parameters(), lr=args.lr)
+    opt = torch.optim.Adam(model.parameters(), lr=args.lr, fused=True)
     gen = torch.Generator().manual_seed(args.seed + 2)  # batch order and noise: its own stream
     obs, act = demos["obs"], demos["act"]
     epoch_losses = []
@@ -375,8 +386,6 @@ def evaluate(model: Denoiser, sched: Schedule, demos: dict, args: Args, episodes
     """Roll out every evaluation episode in lockstep: per control step, one batched reverse
     loop for all episodes still running. Each episode draws its sampler noise from its own
     seeded generator, so the trained and the untrained policy see exactly the same noise."""
-    import numpy as np
-
     from reference.pusht import PushTEnv
     episodes = list(range(args.eval_episodes)) if episodes is None else list(episodes)
     seeds = [10_000 + args.seed + e for e in episodes]  # demos use seed + i: disjoint
@@ -400,6 +409,8 @@ def evaluate(model: Denoiser, sched: Schedule, demos: dict, args: Args, episodes
             if not done:
                 still.append(i)
         running = still
+        progress(f"eval control steps ({len(running)} episodes running)", step + 1,
+                 PushTEnv.MAX_STEPS)
         if not running:
             break
     wins = int(success.sum())
@@ -409,46 +420,23 @@ def evaluate(model: Denoiser, sched: Schedule, demos: dict, args: Args, episodes
 
 
 # --- region: report ---
-def open_recorder(args: Args, out: Path):
-    if not args.rerun:
-        return None
-    try:
-        from reference.recording import Recorder
-        return Recorder(out / "diffusion.rrd")
-    except ImportError:
-        print("--rerun: rerun-sdk is not installed; run  .venv/bin/pip install 'rerun-sdk==0.41.0'"
-              "  (or: pip install -e '.[rerun]'). Continuing without a recording.", file=sys.stderr)
-        return None
-
-
-def rounded(value):
-    """Six significant digits: stable across runs, small enough to read."""
-    if isinstance(value, float):
-        return float(f"{value:.6g}")
-    if isinstance(value, dict):
-        return {k: rounded(v) for k, v in value.items()}
-    return [rounded(v) for v in value] if isinstance(value, list) else value
-
-
-def write_json_atomic(path: Path, data: dict) -> None:
-    """Write to a temporary sibling, then rename: an interrupted run leaves the old file or none."""
-    tmp = path.with_name(f".{path.name}.tmp{os.getpid()}")
-    try:
-        tmp.write_text(json.dumps(rounded(data), indent=2, sort_keys=True) + "\n")
-        os.replace(tmp, path)
-    finally:
-        tmp.unlink(missing_ok=True)
-
-
-def provenance(wall_time: float) -> dict:
-    import hashlib
-    import platform
-
-    import numpy
-    source = Path(__file__).read_bytes()
-    return {"code_sha256": hashlib.sha256(source).hexdigest(), "wall_time_s": round(wall_time, 2),
-            "python": platform.python_version(), "torch": torch.__version__,
-            "numpy": numpy.__version__}
+def run_policy(args: Args, out: Path, job, kind: str, recorder) -> dict:
+    """data -> train -> eval: the trained policy against an untrained one of the same shape."""
+    demos = load_demonstrations(args, out, job)
+    sched = make_schedule(args.denoising_steps, kind)
+    t0 = time.perf_counter()
+    policy, losses = train_policy(args, demos, sched)
+    print(f"train ({time.perf_counter() - t0:.1f} s): final loss {losses[-1]:.3f}")
+    if recorder:
+        recorder.losses("policy/loss", losses)
+    t0 = time.perf_counter()
+    trained = evaluate(policy, sched, demos, args, on_step=recorder and recorder.rollout)
+    untrained = evaluate(make_policy(args, demos, init_seed=args.seed + 3), sched, demos, args)
+    print(f"eval ({time.perf_counter() - t0:.1f} s): success {trained['success_rate']:.0%} "
+          f"trained vs {untrained['success_rate']:.0%} untrained")
+    return {"demo_episodes": demos["episodes"], "demo_frames": len(demos["obs"]),
+            "final_train_loss": losses[-1], **trained,
+            **{f"baseline_{k}": v for k, v in untrained.items()}}
 
 
 def main(argv: list[str] | None = None) -> dict:
@@ -457,29 +445,24 @@ def main(argv: list[str] | None = None) -> dict:
     torch.set_num_threads(1)  # tiny models: one thread is faster and bit-reproducible
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
-    recorder = open_recorder(args, out)
+    recorder = None
+    if args.rerun:  # optional: rerun-sdk is imported only when asked for
+        from reference.outputs import open_recorder
+        recorder = open_recorder(out / "diffusion.rrd")
     kind = "wrong_schedule" if args.break_mode == "wrong_schedule" else "cosine"
     config = {f.name: getattr(args, f.name) for f in dataclasses.fields(Args)
               if f.name not in ("out", "data", "device", "rerun")}
-    metrics = {"config": config, **run_toy(args, kind, recorder)}
-    if not args.toy_only:
-        demos = load_demonstrations(args, out)
-        sched = make_schedule(args.denoising_steps, kind)
-        t0 = time.perf_counter()
-        policy, losses = train_policy(args, demos, sched)
-        print(f"train ({time.perf_counter() - t0:.1f} s): final loss {losses[-1]:.3f}")
-        if recorder:
-            recorder.losses("policy/loss", losses)
-        t0 = time.perf_counter()
-        trained = evaluate(policy, sched, demos, args, on_step=recorder and recorder.rollout)
-        untrained = evaluate(make_policy(args, demos, init_seed=args.seed + 3), sched, demos, args)
-        print(f"eval ({time.perf_counter() - t0:.1f} s): success {trained['success_rate']:.0%} "
-              f"trained vs {untrained['success_rate']:.0%} untrained")
-        metrics |= {"demo_episodes": demos["episodes"], "demo_frames": len(demos["obs"]),
-                    "final_train_loss": losses[-1], **trained,
-                    **{f"baseline_{k}": v for k, v in untrained.items()}}
-    metrics["provenance"] = provenance(time.perf_counter() - start)
-    write_json_atomic(out / "metrics.json", metrics)
+    job = None if args.toy_only else start_demos(args, out)
+    try:
+        metrics = {"config": config, **run_toy(args, kind, recorder)}
+        if not args.toy_only:
+            metrics |= run_policy(args, out, job, kind, recorder)
+    finally:
+        if job and job.poll() is None:  # interrupted: let the demo writer clean up after itself
+            job.send_signal(signal.SIGINT)
+            job.wait()
+    metrics["provenance"] = provenance(Path(__file__), time.perf_counter() - start)
+    write_json_atomic(out / "metrics.json", metrics)  # sorted, rounded, all or nothing
     print(f"wrote {out / 'metrics.json'} ({metrics['provenance']['wall_time_s']} s)")
     return metrics
 
@@ -487,6 +470,9 @@ def main(argv: list[str] | None = None) -> dict:
 if __name__ == "__main__":
     try:
         main()
-    except ValueError as err:  # e.g. --data is not a dataset: one clear line, no traceback
+    except (ValueError, RuntimeError) as err:  # e.g. --data is no dataset: one clear line
         sys.exit(f"error: {err}")
+    except KeyboardInterrupt:
+        print("interrupted: no metrics.json was written", file=sys.stderr)
+        sys.exit(130)
 # --- endregion: report ---

@@ -11,6 +11,7 @@ import pytest
 import torch
 
 from reference import diffusion as d
+from reference import outputs
 
 ROOT = Path(__file__).resolve().parents[1]
 SMOKE = ["--denoising_steps", "10", "--model_dim", "32", "--epochs", "2", "--num_demos", "3",
@@ -129,13 +130,15 @@ def test_stale_demos_folder_is_never_reused(tmp_path):
 def test_interrupted_run_leaves_old_metrics_intact(tmp_path):
     (tmp_path / "metrics.json").write_text('{"old": true}\n')
     proc = subprocess.Popen([sys.executable, "reference/diffusion.py", "--out", str(tmp_path)],
-                            cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.DEVNULL)
-    time.sleep(4)  # inside the toy or the demo phase
+                            cwd=ROOT, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
+    time.sleep(4)  # inside the toy, while the demo writer runs in its own process
     proc.send_signal(signal.SIGINT)
-    proc.wait(timeout=60)
-    assert proc.returncode != 0
+    _, err = proc.communicate(timeout=60)
+    assert proc.returncode == 130 and "interrupted" in err and "Traceback" not in err
     assert (tmp_path / "metrics.json").read_text() == '{"old": true}\n'
     assert not list(tmp_path.glob(".metrics.json.tmp*"))
+    left = sorted(p.name for p in tmp_path.iterdir())
+    assert left == ["demos.log", "metrics.json"], f"no half-written demos may remain: {left}"
 
 
 def test_write_json_atomic_leaves_no_half_file(tmp_path, monkeypatch):
@@ -145,8 +148,21 @@ def test_write_json_atomic_leaves_no_half_file(tmp_path, monkeypatch):
     def boom(*a, **k):
         raise KeyboardInterrupt
 
-    monkeypatch.setattr(d.os, "replace", boom)
+    monkeypatch.setattr(outputs.os, "replace", boom)
     with pytest.raises(KeyboardInterrupt):
-        d.write_json_atomic(target, {"x": 1.0})
+        outputs.write_json_atomic(target, {"x": 1.0})
     assert target.read_text() == "old"
     assert [p.name for p in tmp_path.iterdir()] == ["metrics.json"], "no temporary file left"
+
+
+def test_rerun_flag_records_or_says_how_to_install(tmp_path):
+    res = run(["--toy-only", "--rerun", "--denoising_steps", "5", "--model_dim", "16", "--out",
+               str(tmp_path)], tmp_path)
+    assert (tmp_path / "metrics.json").exists()
+    try:
+        import rerun  # noqa: F401  (the optional extra)
+    except ImportError:
+        assert "rerun-sdk is not installed" in res.stderr and "pip install" in res.stderr
+        assert not (tmp_path / "diffusion.rrd").exists()
+    else:
+        assert (tmp_path / "diffusion.rrd").stat().st_size > 10_000
