@@ -48,9 +48,14 @@ def browser():
         b.close()
 
 
+EXPECTED: dict[str, str] = {}
+
+
 @pytest.fixture(scope="module")
 def real_page(tmp_path_factory) -> str:
     out = tmp_path_factory.mktemp("site")
+    # Read right before the build: the file may be edited while the tests run.
+    EXPECTED.update(fingerprints_by_hand(ROOT / "reference" / "diffusion.py"))
     return build(ROOT, out).path.as_uri()
 
 
@@ -73,7 +78,8 @@ def shot(locator_or_page, name: str, **kw) -> Path:
 
 
 def assert_fingerprints(page) -> None:
-    expected = fingerprints_by_hand(ROOT / "reference" / "diffusion.py")
+    expected = EXPECTED
+    assert list(expected) == ["setup", "core", "toy", "data", "train", "eval", "report"]
     shown = page.locator("code.fp-full").all_inner_texts()
     assert shown == list(expected.values())
     for panel in page.locator("figure.code-panel").all():
@@ -83,9 +89,12 @@ def assert_fingerprints(page) -> None:
         assert panel.is_visible()
 
 
-def block_position(page, index: int) -> tuple[float, float]:
-    return page.locator("svg.pusht g.block").nth(index).evaluate(
-        "g => { const m = g.getCTM(); return [m.e, m.f]; }")
+def replay_state(page) -> list[list[float]]:
+    """Where SVG animation has put each table's block and pusher right now (screen matrix)."""
+    return page.locator("svg.pusht").evaluate_all("""svgs => svgs.map(s => {
+        const b = s.querySelector("g.block").getCTM();
+        const p = s.querySelector("circle.pusher").getCTM();
+        return [s.getCurrentTime(), b.a, b.b, b.e, b.f, p.e, p.f]; })""")
 
 
 def test_without_javascript_every_panel_reads(browser, real_page):
@@ -107,13 +116,15 @@ def test_without_javascript_every_panel_reads(browser, real_page):
         tables = page.locator("svg.pusht")
         assert tables.count() == 2 and all(t.is_visible() for t in tables.all())
         assert page.locator("svg.pusht .target").count() == 2
-        before = [block_position(page, i) for i in range(2)]
+        before = replay_state(page)
         pusht = page.locator(".pusht-panel")
         first = shot(pusht, "nojs-pusht-a.png")
         time.sleep(1.5)
-        after = [block_position(page, i) for i in range(2)]
+        after = replay_state(page)
         second = shot(pusht, "nojs-pusht-b.png")
-        assert before != after, "the SMIL replay did not move the block"
+        for old, new in zip(before, after, strict=True):  # the clock runs, the scene moves
+            assert new[0] > old[0] + 1.0, (old, new)
+            assert new[1:] != old[1:], "the SMIL replay moved neither the block nor the pusher"
         assert first.read_bytes() != second.read_bytes()
         assert_fingerprints(page)
         for reveal in page.locator("details.reveal").all():
