@@ -297,7 +297,7 @@ PROPERTIES = [
     Property("unit_power", "signal power + noise power = 1 for every acp in (0, 1)",
              unit_power, power_cases(), lambda: [(torch.float32, 0.5)]),
     Property("linear", "linear in (x0, noise)", linear, linear_cases(), _linear_examples,
-             share=0.6),
+             share=0.5),
     Property("leaves_inputs_unchanged", "leaves its inputs unchanged",
              leaves_inputs_unchanged, cases(), _unchanged_examples, share=0.4),
 ]

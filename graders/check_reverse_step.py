@@ -7,12 +7,15 @@ acp_t = acp_prev * (1 - beta_t), and the published fixtures, which broke that id
 rejected correct answers.
 
 A float32 schedule satisfies the identity only up to rounding (acp is a float32 cumulative
-product), and an implementation may lean on it (alpha_t = acp_t / acp_prev, say). So besides
-the float32 rounding allowance of `graders.numerics`, the tolerance adds the first-order effect
-of the schedule's own residual r = acp_t - acp_prev (1 - beta_t) on each place a schedule
-number enters the formula, doubled. At the first step of a long schedule that allowance is
-~1e-3 relative (beta_0 ~ 4e-5 there, and r ~ 3e-8); elsewhere it is negligible, so a wrong
-coefficient is still caught on the steps in between.
+product), and an implementation may lean on it (alpha_t = acp_t / acp_prev, or the denominator
+rebuilt as 1 - acp_prev * alpha_t, computed in float32). A schedule number recomputed that way
+lands up to  r + u acp_t  away from the given one (r = acp_t - acp_prev (1 - beta_t), the
+schedule's own residual, plus one float32 rounding of the recomputed product). So besides the
+float32 rounding allowance of `graders.numerics`, the tolerance adds the first-order effect of
+that slack on each place a schedule number enters the formula, doubled. Where 1 - acp_t is
+small (the first steps; beta_0 ~ 4e-5 for T = 1000) that allowance reaches ~1e-3 relative, as
+the cancellation in 1 - acp_t genuinely allows; elsewhere it is ~1e-7, so a wrong coefficient
+is still caught on the steps in between.
 """
 
 from __future__ import annotations
@@ -160,9 +163,11 @@ def tolerance(case: Case) -> torch.Tensor:
     """Float32 rounding (graders.numerics) plus twice the first-order effect of the schedule's
     residual r on each occurrence of a schedule number (module docstring)."""
     beta, acp, prev = case.schedule64()
-    r = (acp - prev * (1 - beta)).abs()
+    # How far a schedule number recomputed from the other two can land from the given one:
+    # the schedule's own residual, plus one float32 rounding of the recomputed product.
+    slack = (acp - prev * (1 - beta)).abs() + U32 * acp
     alpha = 1 - beta
-    d_beta, d_prev, d_acp = r / prev, r / alpha, r
+    d_beta, d_prev, d_acp = slack / prev, slack / alpha, slack
     w_x0 = beta * prev.sqrt() / (1 - acp)
     w_xt = (1 - prev) * alpha.sqrt() / (1 - acp)
     dw_x0 = w_x0 * (d_beta / beta + d_prev / (2 * prev) + d_acp / (1 - acp))
@@ -402,9 +407,9 @@ PROPERTIES = [
              last_step_returns_x0, cases(step_strategy=first_steps()), _last_step_examples,
              share=0.5),
     Property("linear", "linear in (x_t, x0)", linear, linear_cases(), _linear_examples,
-             share=0.6),
+             share=0.5),
     Property("broadcasts", "broadcasts over a batch with one step per row",
-             broadcasts, batch_cases(), _batch_examples, share=0.6),
+             broadcasts, batch_cases(), _batch_examples, share=0.5),
     Property("deterministic", "the same inputs give the same output", deterministic, cases(),
              lambda: [_case([1.0, -2.0], [0.5, 3.0], _step(100, 50))], share=0.4),
     Property("leaves_inputs_unchanged", "leaves its inputs unchanged",

@@ -61,7 +61,9 @@ def shapes(draw: Any, max_dims: int = 3) -> tuple[int, ...]:
 def tensor_from(draw: Any, shape: tuple[int, ...], dtype: torch.dtype,
                 elements: st.SearchStrategy = ELEMENTS) -> torch.Tensor:
     n = math.prod(shape)
-    flat = draw(st.lists(elements, min_size=n, max_size=n))
+    # a fixed-size tuple, not st.lists(min_size=n, max_size=n): the same values, drawn about
+    # twice as fast (no length bookkeeping), and the grading budget is mostly generation
+    flat = draw(st.tuples(*[elements] * n))
     return torch.tensor(flat, dtype=dtype).reshape(shape)
 
 

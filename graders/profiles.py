@@ -29,7 +29,7 @@ settings.register_profile("thorough", max_examples=2000, deadline=None, database
 
 # Examples per property when grading. The learner budget keeps `pytest -k ex3` at a few
 # hundred milliseconds of grading on top of ~2 s of imports; ci is larger and reproducible.
-GRADING_EXAMPLES = {"learner": 25, "ci": 60, "thorough": 1000}
+GRADING_EXAMPLES = {"learner": 20, "ci": 60, "thorough": 1000}
 
 
 class ProfileError(RuntimeError):

@@ -44,13 +44,23 @@ def pytest_collect_file(file_path: Path, parent: pytest.Collector) -> pytest.Col
     return None
 
 
+_FOUND = pytest.StashKey[tuple]()
+
+
+def _discovered(config: pytest.Config) -> tuple[list[Exercise], str]:
+    """find_exercises once per session (every exercise file asks)."""
+    if _FOUND not in config.stash:
+        try:
+            config.stash[_FOUND] = (find_exercises(Path(config.rootpath)), "")
+        except MetadataError as err:
+            config.stash[_FOUND] = ([], str(err))
+    return config.stash[_FOUND]
+
+
 class ExerciseFile(pytest.File):
     def collect(self) -> Any:
-        root = Path(self.config.rootpath)
-        try:
-            exercises = find_exercises(root)
-        except MetadataError as err:
-            problem = str(err)
+        exercises, problem = _discovered(self.config)
+        if problem:
             exercise = None
         else:
             problem = ""
