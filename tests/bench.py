@@ -1,7 +1,8 @@
 """`make bench`: speed and memory of the reference, the graders and the page, as medians.
 
 Not a test: numbers depend on the (shared, 2-core) machine, so they are printed, with the goal
-beside each, and never asserted in `make test`. Run: python -m tests.bench [--repeats N] [--only PART]
+beside each, and never asserted in `make test`.
+Run: python -m tests.bench [--repeats N] [--only PART]
 """
 
 from __future__ import annotations
@@ -64,10 +65,10 @@ def bench_reference(repeats: int) -> None:
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--repeats", type=int, default=3)
-    parser.add_argument("--only", choices=["reference", "graders", "predict", "site"])
+    parser.add_argument("--only", choices=["reference", "graders", "predict", "site", "batch"])
     args = parser.parse_args()
     parts = {"reference": bench_reference}
-    for name in ("graders", "predict", "site"):  # each part's own benchmark, when it exists
+    for name in ("graders", "predict", "site", "batch"):  # each part's own benchmark
         try:
             parts[name] = importlib.import_module(f"tests.bench_{name}").bench
         except ModuleNotFoundError:

@@ -40,6 +40,15 @@ def bench_check(repeats: int = 7) -> float:
     return _median_seconds(["check"], repeats)
 
 
+def bench(repeats: int = 7) -> None:
+    """The `make bench` entry: one row per command, medians of at least 7 runs."""
+    for name, measure in (("build", bench_build), ("check", bench_check)):
+        seconds = measure(max(repeats, 7))
+        verdict = "ok" if seconds <= GOALS[name] else "OVER"
+        print(f"{'site_render ' + name:<34} median {seconds:7.2f} s  (n={max(repeats, 7)})  "
+              f"<= {GOALS[name]:g} s   {verdict}", flush=True)
+
+
 def main() -> int:
     results = {"build": bench_build(), "check": bench_check()}
     ok = True
