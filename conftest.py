@@ -6,4 +6,8 @@ project's own suite, `make test`) collects nothing from exercises/. Both load th
 profile named by HYPOTHESIS_PROFILE (graders/profiles.py; CI exports HYPOTHESIS_PROFILE=ci).
 """
 
-from graders.pytest_plugin import pytest_collect_file, pytest_configure  # noqa: F401
+from graders.pytest_plugin import (  # noqa: F401  (pytest finds hooks by name)
+    pytest_collect_file,
+    pytest_configure,
+    pytest_terminal_summary,
+)

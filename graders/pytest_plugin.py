@@ -45,6 +45,7 @@ def pytest_collect_file(file_path: Path, parent: pytest.Collector) -> pytest.Col
 
 
 _FOUND = pytest.StashKey[tuple]()
+_GRADED = pytest.StashKey[list]()
 
 
 def _discovered(config: pytest.Config) -> tuple[list[Exercise], str]:
@@ -94,6 +95,7 @@ class ExerciseItem(pytest.Item):
         except Exception as err:  # profile errors and the like: the environment, not the learner
             raise ExerciseCannotRun(f"{self.name} could not be graded: "
                                     f"{type(err).__name__}: {err}") from None
+        self.config.stash.setdefault(_GRADED, []).append(result)
         self.user_properties.append(("state", result.state))
         self.user_properties.append(("score", f"{result.score:g}/{result.max_score:g}"))
         if not result.passed:
@@ -138,6 +140,22 @@ class _Crash:
     def __init__(self, message: str):
         self.message = message
         self.path, self.lineno = "", 0
+
+
+def pytest_terminal_summary(terminalreporter: Any, exitstatus: int,
+                            config: pytest.Config) -> None:
+    """One line per graded exercise, and what a passing run would otherwise hide (the
+    reminder to write the one-sentence answer)."""
+    results = config.stash.get(_GRADED, [])
+    if not results:
+        return
+    terminalreporter.section("exercises")
+    for result in results:
+        terminalreporter.write_line(result.summary())
+        reminder = next((part for part in result.message.split("\n\n")
+                         if part.startswith("Reminder:")), "")
+        if result.passed and reminder:
+            terminalreporter.write_line(f"  {reminder}")
 
 
 def pytest_configure(config: pytest.Config) -> None:

@@ -98,6 +98,9 @@ def check_output(out: Any, shape: Sequence[int], dtype: Any, name: str, inputs: 
     if not isinstance(out, torch.Tensor):
         raise PropertyFailure(f"{name} returned {type(out).__name__} ({_short(out)}) for "
                               f"{inputs}; it must return a torch tensor")
+    if out.layout != torch.strided or out.device.type != "cpu":
+        raise PropertyFailure(f"{name} returned a {out.layout} tensor on {out.device} for "
+                              f"{inputs}; return an ordinary (dense) CPU tensor like its inputs")
     if tuple(out.shape) != tuple(shape):
         raise PropertyFailure(f"{name} returned shape {tuple(out.shape)} for {inputs}; "
                               f"expected shape {tuple(shape)}")
@@ -177,7 +180,7 @@ def run_suite(suite: Suite, exercise: Exercise, impl_path: Path | None = None, *
         tests = [TestResult(p.title, 0.0, share, "failed", f"not run: {text}")
                  for p in suite.properties]
         extra["failed_checks"] = [p.key for p in suite.properties]
-        return result("failing", tests, f"{exercise.id} could not be graded: {text}")
+        return result("failing", tests, f"Your file cannot be graded yet: {text}")
 
     try:
         suite.probe(learner)

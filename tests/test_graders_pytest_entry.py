@@ -8,6 +8,7 @@ import shutil
 import tomllib
 
 import pytest
+from hypothesis import settings
 
 # Imported here, before any in-process pytester run: pytester restores sys.modules after each
 # run, and torch's C extension cannot be imported a second time in one process.
@@ -33,6 +34,15 @@ def solved(name: str, solution: str) -> str:
     return text[:text.index("\ndef ")] + "\n" + body[body.index("\ndef "):]
 
 
+@pytest.fixture(autouse=True)
+def keep_hypothesis_profile():
+    """The inner runs' conftest loads the HYPOTHESIS_PROFILE profile for the whole process:
+    put the outer session's back afterwards."""
+    before = settings.get_current_profile_name()
+    yield
+    settings.load_profile(before)
+
+
 @pytest.fixture
 def repo(pytester: pytest.Pytester) -> pytest.Pytester:
     pytester.makepyprojecttoml('[tool.pytest.ini_options]\naddopts = "-p no:cacheprovider"\n'
@@ -49,7 +59,12 @@ def repo(pytester: pytest.Pytester) -> pytest.Pytester:
 def test_k_selects_exactly_one_exercise_and_a_solved_one_passes(repo):
     result = repo.runpytest("-k", "ex3")
     result.assert_outcomes(passed=1, deselected=1)
-    result.stdout.fnmatch_lines(["*exercises/suggested/ex3_bughunt_forward_noise.py .*"])
+    result.stdout.fnmatch_lines([
+        "*exercises/suggested/ex3_bughunt_forward_noise.py .*",
+        "*= exercises =*",
+        "ex3: passing, 6 of 6 checks pass (6/6 points)",
+        "  Reminder: Why does the training loss still fall*WHY_LOSS_FALLS*",  # still shown
+    ])
 
 
 def test_a_stub_fails_with_the_report_and_is_never_a_skip(repo):
