@@ -12,8 +12,6 @@ import argparse
 import dataclasses
 import math
 import shutil
-import signal
-import subprocess
 import sys
 import time
 from pathlib import Path
@@ -82,6 +80,29 @@ def progress(label: str, done: int, total: int) -> None:
     """Long phases report every quarter, on stderr (stdout keeps the results)."""
     if done == total or done % max(1, total // 4) == 0:
         print(f"  {label}: {done}/{total}", file=sys.stderr, flush=True)
+
+
+class Adam:
+    """Adam (Kingma & Ba) in a few lines, the same update as torch.optim.Adam. Written out
+    because torch.optim's first step imports torch._dynamo: a second of start-up for a toy
+    that trains in two (`--toy-only`, the predict-then-run exercises)."""
+
+    def __init__(self, params, lr: float, betas=(0.9, 0.999), eps: float = 1e-8):
+        self.params, self.lr, self.betas, self.eps, self.t = list(params), lr, betas, eps, 0
+        self.m = [torch.zeros_like(p) for p in self.params]  # running mean of the gradient
+        self.v = [torch.zeros_like(p) for p in self.params]  # ... and of its square
+
+    @torch.no_grad()
+    def step(self, loss: torch.Tensor) -> None:
+        for p in self.params:
+            p.grad = None
+        loss.backward()
+        self.t += 1
+        (b1, b2), fix1, fix2 = self.betas, 1 - self.betas[0] ** self.t, 1 - self.betas[1] ** self.t
+        for p, m, v in zip(self.params, self.m, self.v, strict=True):
+            m.lerp_(p.grad, 1 - b1)
+            v.mul_(b2).addcmul_(p.grad, p.grad, value=1 - b2)
+            p.addcdiv_(m, (v / fix2).sqrt_().add_(self.eps), value=-self.lr / fix1)
 # --- endregion: setup ---
 
 
@@ -154,10 +175,9 @@ class Denoiser(nn.Module):
     def __init__(self, x_dim: int, hidden: int, steps: int, cond_dim: int = 0,
                  obs_low: torch.Tensor | None = None, obs_high: torch.Tensor | None = None):
         super().__init__()
-        self.net = nn.Sequential(
-            nn.Linear(x_dim + TIME_DIM + cond_dim, hidden), nn.SiLU(),
-            nn.Linear(hidden, hidden), nn.SiLU(),
-            nn.Linear(hidden, x_dim))
+        self.inp = nn.Linear(x_dim + TIME_DIM + cond_dim, hidden)
+        self.mid = nn.Linear(hidden, hidden)
+        self.out = nn.Linear(hidden, x_dim)
         self.register_buffer("temb", time_embedding(torch.arange(steps)))  # one row per t
         if cond_dim:  # min-max to [-1, 1] as obs * scale + shift; constant dims get range 1
             span = obs_high - obs_low
@@ -168,7 +188,8 @@ class Denoiser(nn.Module):
     def forward(self, x: torch.Tensor, t: torch.Tensor, obs: torch.Tensor | None = None):
         parts = [x, self.temb[t]] if obs is None else [x, self.temb[t],
                                                       obs * self.obs_scale + self.obs_shift]
-        return self.net(torch.cat(parts, dim=1))
+        h = nn.functional.silu(self.inp(torch.cat(parts, dim=1)))
+        return self.out(nn.functional.silu(self.mid(h)))
 
 
 def diffusion_loss(model: Denoiser, x0: torch.Tensor, sched: Schedule,
@@ -194,8 +215,10 @@ def p_sample_loop(model: Denoiser, sched: Schedule, noise: torch.Tensor,
     for k, t in enumerate(reversed(range(sched.steps)), start=1):
         eps = model(x, torch.full((len(x),), t), obs)
         x0_hat = ((x - (1 - acp[t]) ** 0.5 * eps) / acp[t] ** 0.5).clamp(-X0_CLIP, X0_CLIP)
-        mean = posterior_mean(x, x0_hat, beta[t], acp[t], acp_prev[t])
-        x = mean + sigma[t] * noise[k] if t > 0 else mean  # at t = 0: mean = x0_hat
+        if t > 0:
+            x = posterior_mean(x, x0_hat, beta[t], acp[t], acp_prev[t]) + sigma[t] * noise[k]
+        else:  # acp_prev = 1: the posterior mean is x0_hat (float32 rounding aside), no noise
+            x = x0_hat
         if trace is not None:
             trace.append(x.clone())
     return x
@@ -233,13 +256,11 @@ def fit_ring(model: nn.Module, loss_of, seed: int) -> list[float]:
     """Train `model` on minibatches of ring points; `loss_of(batch, gen)` defines the objective."""
     gen = torch.Generator().manual_seed(seed)
     ring = make_ring(N_TOY, gen)
-    opt = torch.optim.Adam(model.parameters(), lr=TOY_LR, fused=True)  # fused: ~20 % faster
+    opt = Adam(model.parameters(), lr=TOY_LR)
     losses = []
     for _ in range(TOY_ITERS):
         loss = loss_of(ring[torch.randint(0, N_TOY, (TOY_BATCH,), generator=gen)], gen)
-        opt.zero_grad()
-        loss.backward()
-        opt.step()
+        opt.step(loss)
         losses.append(loss.item())
     return losses
 
@@ -294,30 +315,18 @@ def run_toy(args: Args, kind: str, recorder=None) -> dict:
 
 
 # --- region: data ---
-def start_demos(args: Args, out: Path) -> subprocess.Popen | None:
-    """Generate fresh expert demonstrations in a second process, on the other core, while the
-    toy trains (its log: demos.log). Never reuse a leftover folder: one made with other
-    arguments would silently train the policy on the wrong data."""
-    if args.data:
-        return None
-    shutil.rmtree(out / "demos", ignore_errors=True)
-    cmd = [sys.executable, "-m", "reference.pusht.demos", "--episodes", str(args.num_demos),
-           "--seed", str(args.seed), "--out", str(out / "demos")]
-    with open(out / "demos.log", "w") as log:
-        return subprocess.Popen(cmd, cwd=Path(__file__).resolve().parents[1], stdout=log,
-                                stderr=subprocess.STDOUT)
+def load_demonstrations(args: Args, out: Path) -> dict:
+    """Expert demonstrations, generated fresh every run and read back through LeRobotDataset.
 
-
-def load_demonstrations(args: Args, out: Path, job: subprocess.Popen | None = None) -> dict:
-    """Read the demonstrations back through LeRobotDataset. Actions (std ~0.3) are standardised
-    to zero mean and unit std, because the sampler starts from N(0, I); observations are
-    min-max normalised inside the model."""
-    from reference.pusht.demos import load_demos
-    job = job or start_demos(args, out)
-    if job and job.wait() != 0:
-        raise RuntimeError(f"demo generation failed, see {out / 'demos.log'}")
-    if job:
-        print((out / "demos.log").read_text().strip().splitlines()[-1])  # its one-line summary
+    Never reuse a leftover folder: one made with other arguments would silently train the
+    policy on the wrong data. Actions (std ~0.3) are standardised to zero mean and unit std,
+    because the sampler starts from N(0, I); observations are min-max normalised in the model.
+    """
+    from reference.pusht.demos import load_demos, write_demos
+    if not args.data:
+        shutil.rmtree(out / "demos", ignore_errors=True)
+        write_demos(out / "demos", args.num_demos, args.seed,
+                    progress=lambda *done_total: progress("demos", *done_total))
     demos = load_demos(Path(args.data) if args.data else out / "demos")  # else: ValueError
     obs = torch.from_numpy(demos["obs"])
     act = torch.from_numpy(demos["action"])
@@ -339,7 +348,7 @@ def train_policy(args: Args, demos: dict, sched: Schedule) -> tuple[Denoiser, li
     """Behaviour cloning with one change: the loss is the diffusion loss on the (standardised)
     action, conditioned on the observation. Adam at a constant learning rate."""
     model = make_policy(args, demos, init_seed=args.seed)
-    opt = torch.optim.Adam(model.parameters(), lr=args.lr, fused=True)
+    opt = Adam(model.parameters(), lr=args.lr)
     gen = torch.Generator().manual_seed(args.seed + 2)  # batch order and noise: its own stream
     obs, act = demos["obs"], demos["act"]
     epoch_losses = []
@@ -348,9 +357,7 @@ def train_policy(args: Args, demos: dict, sched: Schedule) -> tuple[Denoiser, li
         batches = order.split(args.batch_size)
         for idx in batches:
             loss = diffusion_loss(model, act[idx], sched, gen, obs[idx])
-            opt.zero_grad()
-            loss.backward()
-            opt.step()
+            opt.step(loss)
             total += loss.item()
         epoch_losses.append(total / len(batches))
         progress("train", epoch + 1, args.epochs)
@@ -420,9 +427,9 @@ def evaluate(model: Denoiser, sched: Schedule, demos: dict, args: Args, episodes
 
 
 # --- region: report ---
-def run_policy(args: Args, out: Path, job, kind: str, recorder) -> dict:
+def run_policy(args: Args, out: Path, kind: str, recorder) -> dict:
     """data -> train -> eval: the trained policy against an untrained one of the same shape."""
-    demos = load_demonstrations(args, out, job)
+    demos = load_demonstrations(args, out)
     sched = make_schedule(args.denoising_steps, kind)
     t0 = time.perf_counter()
     policy, losses = train_policy(args, demos, sched)
@@ -452,15 +459,9 @@ def main(argv: list[str] | None = None) -> dict:
     kind = "wrong_schedule" if args.break_mode == "wrong_schedule" else "cosine"
     config = {f.name: getattr(args, f.name) for f in dataclasses.fields(Args)
               if f.name not in ("out", "data", "device", "rerun")}
-    job = None if args.toy_only else start_demos(args, out)
-    try:
-        metrics = {"config": config, **run_toy(args, kind, recorder)}
-        if not args.toy_only:
-            metrics |= run_policy(args, out, job, kind, recorder)
-    finally:
-        if job and job.poll() is None:  # interrupted: let the demo writer clean up after itself
-            job.send_signal(signal.SIGINT)
-            job.wait()
+    metrics = {"config": config, **run_toy(args, kind, recorder)}
+    if not args.toy_only:
+        metrics |= run_policy(args, out, kind, recorder)
     metrics["provenance"] = provenance(Path(__file__), time.perf_counter() - start)
     write_json_atomic(out / "metrics.json", metrics)  # sorted, rounded, all or nothing
     print(f"wrote {out / 'metrics.json'} ({metrics['provenance']['wall_time_s']} s)")

@@ -180,3 +180,19 @@ def test_wilson_interval():
     assert lo == 0 and 0.06 < hi < 0.08
     lo, hi = d.wilson_interval(25, 50)
     assert lo < 0.5 < hi and abs((lo + hi) / 2 - 0.5) < 1e-9
+
+
+def test_adam_matches_torch_optim_adam():
+    torch.manual_seed(0)
+    ours, theirs = torch.nn.Linear(5, 3), torch.nn.Linear(5, 3)
+    theirs.load_state_dict(ours.state_dict())
+    opt_ours = d.Adam(ours.parameters(), lr=1e-2)
+    opt_theirs = torch.optim.Adam(theirs.parameters(), lr=1e-2)
+    x, y = torch.randn(64, 5), torch.randn(64, 3)
+    for _ in range(200):
+        opt_ours.step(((ours(x) - y) ** 2).mean())
+        opt_theirs.zero_grad()
+        ((theirs(x) - y) ** 2).mean().backward()
+        opt_theirs.step()
+    for p, q in zip(ours.parameters(), theirs.parameters(), strict=True):
+        torch.testing.assert_close(p, q, rtol=1e-4, atol=1e-5)

@@ -131,14 +131,14 @@ def test_interrupted_run_leaves_old_metrics_intact(tmp_path):
     (tmp_path / "metrics.json").write_text('{"old": true}\n')
     proc = subprocess.Popen([sys.executable, "reference/diffusion.py", "--out", str(tmp_path)],
                             cwd=ROOT, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
-    time.sleep(4)  # inside the toy, while the demo writer runs in its own process
+    time.sleep(6)  # inside the toy or the demo phase
     proc.send_signal(signal.SIGINT)
     _, err = proc.communicate(timeout=60)
     assert proc.returncode == 130 and "interrupted" in err and "Traceback" not in err
     assert (tmp_path / "metrics.json").read_text() == '{"old": true}\n'
     assert not list(tmp_path.glob(".metrics.json.tmp*"))
     left = sorted(p.name for p in tmp_path.iterdir())
-    assert left == ["demos.log", "metrics.json"], f"no half-written demos may remain: {left}"
+    assert left == ["metrics.json"], f"no half-written demos may remain: {left}"
 
 
 def test_write_json_atomic_leaves_no_half_file(tmp_path, monkeypatch):
