@@ -36,7 +36,7 @@ class Args:
     denoising_steps: int = arg(100, "T: diffusion steps, used for training and for sampling")
     model_dim: int = arg(128, "hidden width of the denoiser (and of the regression baseline)")
     # 3e-3, not the published 1e-3: measured at seed 0, 1e-3 leaves the policy under-trained
-    # after 300 epochs (24 % success against 60 % at 3e-3, same time).
+    # after 300 epochs (26 % success against 64 % at 3e-3 on 50 episodes, same time).
     lr: float = arg(3e-3, "Adam learning rate for the policy (constant: a decay under-trains)")
     epochs: int = arg(300, "passes over the demonstration frames")
     batch_size: int = arg(128, "policy training batch size")
