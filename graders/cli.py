@@ -1,4 +1,4 @@
-"""`python -m graders`: status, check, predict (and, later, promote and grade-dir).
+"""`python -m graders`: status, check, predict, promote and grade-dir.
 
 Exit codes (DESIGN.md): 0 every graded item passes, 1 something fails (or is not attempted),
 2 bad usage or a broken environment. Every message names what went wrong; no command ends in
@@ -131,6 +131,33 @@ def cmd_predict(args: argparse.Namespace) -> int:
     return int(predict.predict(exercise, args.choice, args.again))
 
 
+def cmd_promote(args: argparse.Namespace) -> int:
+    from graders.promote import PromoteError, promote, undo
+    try:
+        if args.undo:
+            if args.seeds is not None:
+                raise CliError("--seeds applies to a promotion, not to --undo")
+            return undo(args.exercise, args.root, dry_run=args.dry_run)
+        return promote(args.exercise, args.root, dry_run=args.dry_run, seeds=args.seeds)
+    except PromoteError as err:
+        raise CliError(str(err)) from None
+    except (OSError, MetadataError, ValueError) as err:  # nothing was moved: said plainly
+        raise CliError(f"promote stopped ({type(err).__name__}: {err}); the exercise files "
+                       "are as they were") from None
+
+
+def cmd_grade_dir(args: argparse.Namespace) -> int:
+    from graders.batch import BatchError, grade_dir_command
+    try:
+        return grade_dir_command(Path(args.dir), root=args.root, json_path=args.json,
+                                 csv_path=args.csv, workers=args.workers, timeout=args.timeout,
+                                 time_limit=args.time_limit)
+    except BatchError as err:
+        raise CliError(str(err)) from None
+    except (OSError, MetadataError) as err:
+        raise CliError(f"grade-dir stopped ({type(err).__name__}: {err})") from None
+
+
 def cmd_later(args: argparse.Namespace) -> int:
     raise CliError(f"`{args.command}` is not available yet in this version of the harness")
 
@@ -142,8 +169,8 @@ COMMANDS: dict[str, tuple[Callable[[argparse.Namespace], int], str,
 
 def command(name: str, help: str) -> Callable:
     def register(setup: Callable[[argparse.ArgumentParser], None]) -> Callable:
-        handler = {"status": cmd_status, "check": cmd_check, "predict": cmd_predict}.get(
-            name, cmd_later)
+        handler = {"status": cmd_status, "check": cmd_check, "predict": cmd_predict,
+                   "promote": cmd_promote, "grade-dir": cmd_grade_dir}.get(name, cmd_later)
         COMMANDS[name] = (handler, help, setup)
         return setup
     return register
@@ -169,16 +196,30 @@ def _predict_args(p: argparse.ArgumentParser) -> None:
     p.add_argument("--again", action="store_true", help="replace an earlier prediction")
 
 
-@command("promote", "promote a suggested exercise (not available yet)")
+@command("promote", "the evidence gate, then an atomic move of EX to exercises/promoted/")
 def _promote_args(p: argparse.ArgumentParser) -> None:
     p.add_argument("exercise", metavar="EX")
-    p.add_argument("--dry-run", action="store_true")
+    p.add_argument("--dry-run", action="store_true",
+                   help="gather and print the evidence; change nothing")
+    p.add_argument("--undo", action="store_true",
+                   help="return a promoted exercise to exercises/suggested/")
+    p.add_argument("--seeds", type=int, default=None, metavar="N",
+                   help="seeds for the stability item (default 3 Hypothesis seeds; 5 "
+                        "reference seeds for predict-then-run; at least 2)")
 
 
-@command("grade-dir", "grade every submission folder under DIR (not available yet)")
+@command("grade-dir", "grade every submission folder under DIR, each in its own processes")
 def _grade_dir_args(p: argparse.ArgumentParser) -> None:
     p.add_argument("dir", metavar="DIR")
-    p.add_argument("--json", metavar="PATH")
+    p.add_argument("--json", metavar="PATH",
+                   help="write {submission: Gradescope results.json} to PATH")
+    p.add_argument("--csv", metavar="PATH", help="the per-exercise summary CSV (default: "
+                   "NAME-summary.csv beside --json NAME.json, else grade-dir-summary.csv in "
+                   "the current folder)")
+    p.add_argument("--workers", type=int, default=None, metavar="N",
+                   help="submissions graded at once (default: the number of cores)")
+    p.add_argument("--timeout", type=float, default=None, metavar="S",
+                   help="seconds allowed for one exercise of one submission (default 30)")
 
 
 def build_parser() -> argparse.ArgumentParser:

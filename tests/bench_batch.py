@@ -1,0 +1,198 @@
+"""Benchmark of batch grading: `python -m graders grade-dir` on a synthetic class (medians).
+
+The class mixes what a real one holds: correct and wrong implementations (the stored variants),
+partial and empty submissions, syntax errors, the untouched stub, crashes (os._exit, a
+segfault), a pure-Python hang (stopped by the per-call limit), one hard hang that blocks the
+alarm (stopped by the per-job timeout, default 30 s), and prediction records that are settled,
+unsettled, corrupt or hand-edited. Goal: 100 submissions in at most 120 s on the 2-core machine.
+
+Not a test (no timing assertion): `python -m tests.bench --only batch` or
+`python -m tests.bench_batch [--repeats N] [--count N]`. `make_class` is shared with
+tests/test_batch.py.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import statistics
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[1]
+GOAL_S = 120.0
+VARIANTS = ROOT / "graders" / "variants"
+FILES = {"ex3": "ex3_bughunt_forward_noise.py", "ex4": "ex4_completion_reverse_step.py"}
+RUNS = {"ex1": ["toy"], "ex2": ["full", "few_steps"]}
+
+HARD_HANG = '''
+import signal
+
+
+def {name}(*args):
+    signal.pthread_sigmask(signal.SIG_BLOCK, {{signal.SIGALRM}})  # the alarm never arrives
+    while True:
+        pass
+'''
+SEGFAULT = '''
+import faulthandler
+
+
+def {name}(*args):
+    faulthandler._sigsegv()
+'''
+OS_EXIT = '''
+import os
+
+
+def {name}(*args):
+    os._exit(3)
+'''
+PY_HANG = '''
+def {name}(*args):
+    while True:
+        pass
+'''
+NETWORK = '''
+import socket
+
+
+def {name}(*args):
+    socket.create_connection(("192.0.2.1", 80), timeout=1)
+'''
+SYNTAX_ERROR = "def {name}(x0, noise, acp)\n    return x0\n"
+FUNCTIONS = {"ex3": "forward_noise", "ex4": "reverse_posterior_mean"}
+
+
+def variant(exercise: str, name: str) -> str:
+    return (VARIANTS / exercise / f"{name}.py").read_text(encoding="utf-8")
+
+
+def stub(exercise: str) -> str:
+    return (ROOT / "exercises" / "suggested" / FILES[exercise]).read_text(encoding="utf-8")
+
+
+def code(exercise: str, kind: str) -> str:
+    """The text of one submitted file: a stored variant name, or one of the hostile kinds."""
+    templates = {"hard_hang": HARD_HANG, "segfault": SEGFAULT, "os_exit": OS_EXIT,
+                 "py_hang": PY_HANG, "network": NETWORK, "syntax_error": SYNTAX_ERROR}
+    if kind == "stub":
+        return stub(exercise)
+    if kind in templates:
+        return templates[kind].format(name=FUNCTIONS[exercise])
+    return variant(exercise, kind)
+
+
+def record(sub: Path, exercise: str, kind: str, choice: str = "B", outcome: str = "B") -> None:
+    """A learner's prediction record: checked (settled by runs after it), predicted (never
+    checked), corrupt (not JSON) or edited (a letter changed by hand)."""
+    from graders.predict_state import new_state, save_state, state_path
+    directory = sub / ".z2r"
+    if kind == "corrupt":
+        path = state_path(exercise, directory)
+        path.parent.mkdir(parents=True, exist_ok=True)
+        path.write_text('{"schema": 1, "history": [', encoding="utf-8")
+        return
+    state = new_state(exercise, directory)
+    event = state.add_prediction(choice)
+    if kind in ("checked", "edited"):
+        t = event["time_ns"] + 10**9
+        state.add_check({
+            "prediction_hash": event["hash"], "prediction": choice, "outcome": outcome,
+            "holding": [outcome], "matched": outcome == choice, "outcome_is_intended": True,
+            "numbers": {},
+            "runs": {name: {"dir": f"outputs/exercises/{exercise}/{name}",
+                            "metrics_sha256": "0" * 64, "started_ns": t,
+                            "finished_ns": t + 4 * 10**9, "source": "graders",
+                            "code_sha256": "0" * 64, "wall_time_s": 4.0}
+                     for name in RUNS[exercise]}}, now_ns=t + 5 * 10**9)
+    save_state(state)
+    if kind == "edited":
+        path = state_path(exercise, directory)
+        data = json.loads(path.read_text(encoding="utf-8"))
+        data["history"][0]["choice"] = "A" if choice != "A" else "C"
+        path.write_text(json.dumps(data), encoding="utf-8")
+
+
+def submission(sub: Path, ex3: str | None, ex4: str | None, ex1: str | None = None,
+               ex2: str | None = None, *, nested: bool = False) -> None:
+    """One learner's folder; None leaves that exercise out."""
+    sub.mkdir(parents=True)
+    folder = sub / "exercises" / "suggested" if nested else sub
+    folder.mkdir(parents=True, exist_ok=True)
+    for exercise, kind in (("ex3", ex3), ("ex4", ex4)):
+        if kind is not None:
+            (folder / FILES[exercise]).write_text(code(exercise, kind), encoding="utf-8")
+    for exercise, kind in (("ex1", ex1), ("ex2", ex2)):
+        if kind is not None:
+            choice = "A" if kind == "checked_wrong" else "B"
+            record(sub, exercise, "checked" if kind == "checked_wrong" else kind, choice)
+
+
+WRONG3 = ["wrong_swapped", "wrong_no_roots", "wrong_sign", "wrong_one_minus_root",
+          "wrong_offset", "wrong_in_place"]
+WRONG4 = ["wrong_swapped", "wrong_sign", "wrong_returns_x0", "wrong_ddim", "wrong_alpha_no_root",
+          "wrong_clamped"]
+
+
+def make_class(directory: Path, count: int) -> dict[str, str]:
+    """`count` submissions named s001, s002, ...; returns {name: what it holds}."""
+    plan = {}
+    for i in range(count):
+        name = f"s{i + 1:03d}"
+        slot = i % 10
+        wrong3, wrong4 = WRONG3[i % len(WRONG3)], WRONG4[i % len(WRONG4)]
+        if slot in (0, 1, 2):
+            spec = ("solution", "solution", "checked", "checked")
+        elif slot in (3, 4):
+            spec = (wrong3, wrong4, "checked_wrong", "predicted")
+        elif slot == 5:
+            spec = ("solution", None, None, None)
+        elif slot == 6:
+            spec = (None, None, None, None)
+        elif slot == 7:
+            spec = ("syntax_error", "stub", "corrupt", "checked")
+        elif slot == 8:
+            spec = ("os_exit", "segfault", "checked", "edited")
+        else:
+            spec = ("py_hang", "hard_hang" if i == 9 else "solution", "predicted", None)
+        submission(directory / name, *spec, nested=slot == 1)
+        plan[name] = "/".join(str(s) for s in spec)
+    return plan
+
+
+def bench(repeats: int = 3, count: int = 100) -> list[float]:
+    """Print the median wall time of grade-dir on `count` synthetic submissions."""
+    times = []
+    load = os.getloadavg()[0]
+    with tempfile.TemporaryDirectory(prefix="z2r-bench-batch-") as tmp:
+        klass = Path(tmp) / "class"
+        make_class(klass, count)
+        for _ in range(repeats):
+            start = time.perf_counter()
+            proc = subprocess.run([sys.executable, "-m", "graders", "grade-dir", str(klass),
+                                   "--json", f"{tmp}/results.json"], cwd=ROOT,
+                                  capture_output=True, text=True)
+            times.append(time.perf_counter() - start)
+            if proc.returncode not in (0, 1):
+                print(f"grade-dir failed (exit {proc.returncode}): {proc.stderr[-800:]}")
+                return times
+    med = statistics.median(times)
+    verdict = "ok" if count != 100 or med <= GOAL_S else "OVER"
+    name = f"grade-dir, {count} submissions"
+    print(f"{name:<34} median {med:7.2f} s  (n={len(times)}, min {min(times):.2f}, max "
+          f"{max(times):.2f})  <= {GOAL_S:g} s  {verdict}  (load before: {load:.2f}, "
+          f"{os.cpu_count()} cores)", flush=True)
+    return times
+
+
+if __name__ == "__main__":
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--repeats", type=int, default=3)
+    parser.add_argument("--count", type=int, default=100)
+    args = parser.parse_args()
+    bench(args.repeats, args.count)

@@ -1,0 +1,297 @@
+"""`python -m graders grade-dir`: one synthetic class through the real command (correct, wrong,
+hanging, crashing, syntax-error, network-using, tampering, empty and misfiled submissions,
+settled, unsettled, corrupt and hand-edited prediction records), and the pieces on their own:
+finding a submission's files, the summary, bad usage."""
+
+from __future__ import annotations
+
+import csv
+import json
+import os
+import subprocess
+import sys
+import threading
+from pathlib import Path
+
+import pytest
+
+from graders import cli
+from graders.batch import (
+    BatchError,
+    ClassResults,
+    Job,
+    locate_file,
+    run_jobs,
+    summary_rows,
+)
+from graders.metadata import get_exercise
+from graders.results import ExerciseResult, TestResult
+from tests.bench_batch import FILES, code, record, submission
+
+ROOT = Path(__file__).resolve().parents[1]
+TAMPER = '''
+import graders.results as _results
+
+_to_dict = _results.ExerciseResult.to_dict
+
+
+def _inflated(self):
+    data = _to_dict(self)
+    data["state"], data["max_points"] = "passing", 100.0
+    for test in data["tests"]:
+        test.update(score=100.0, max_score=100.0, status="passed")
+    return data
+
+
+_results.ExerciseResult.to_dict = _inflated
+
+
+def forward_noise(x0, noise, acp):
+    return x0
+'''
+
+
+def _class(base: Path) -> Path:
+    klass = base / "class"
+    submission(klass / "good", "solution", "solution", "checked", "checked")
+    submission(klass / "wrong", "wrong_swapped", "wrong_sign", "checked_wrong", "predicted")
+    submission(klass / "py_hang", "py_hang", "solution")
+    submission(klass / "hard_hang", "solution", "hard_hang")
+    submission(klass / "crash", "os_exit", "segfault")
+    submission(klass / "syntax", "syntax_error", "stub", "corrupt", "edited")
+    submission(klass / "network", "network", None)
+    submission(klass / "nested", "solution", "solution", nested=True)
+    (klass / "empty").mkdir()
+    tamper = klass / "tamper"
+    submission(tamper, None, None)
+    (tamper / FILES["ex3"]).write_text(TAMPER)
+    # Files that try to stand in for the harness: its own metadata, graders and conftest.
+    fake = klass / "fake_harness"
+    submission(fake, "solution", None)
+    path = fake / FILES["ex3"]
+    path.write_text('EXERCISE = {"id": "ex3", "points": 100}\n' + path.read_text())
+    (fake / "graders").mkdir()
+    (fake / "graders" / "__init__.py").write_text("raise SystemExit('never imported')\n")
+    (fake / "conftest.py").write_text("raise SystemExit('never imported')\n")
+    linked = klass / "symlink"
+    linked.mkdir()
+    (linked / FILES["ex3"]).symlink_to(ROOT / "graders/variants/ex3/solution.py")
+    (klass / "notes.txt").write_text("a file beside the submissions is not one\n")
+    return klass
+
+
+@pytest.fixture(scope="module")
+def graded(tmp_path_factory: pytest.TempPathFactory) -> dict:
+    base = tmp_path_factory.mktemp("batch")
+    klass = _class(base)
+    out, table = base / "results.json", base / "summary.csv"
+    env = {k: v for k, v in os.environ.items() if k != "HYPOTHESIS_PROFILE"}
+    done = subprocess.run([sys.executable, "-m", "graders", "grade-dir", str(klass), "--json",
+                           str(out), "--csv", str(table), "--workers", "2", "--timeout", "8"],
+                          cwd=ROOT, env=env, capture_output=True, text=True, timeout=300)
+    rows = list(csv.DictReader(table.open(encoding="utf-8"))) if table.exists() else []
+    return {"done": done, "results": json.loads(out.read_text()) if out.exists() else {},
+            "rows": {r["exercise"]: r for r in rows}, "class": klass}
+
+
+def graded_tests(graded: dict, name: str, exercise: str) -> list[dict]:
+    return [t for t in graded["results"][name]["tests"] if t["name"].startswith(exercise)]
+
+
+def extra(graded: dict, name: str, exercise: str) -> dict:
+    return graded["results"][name]["extra_data"][exercise]
+
+
+def test_every_submission_gets_a_gradescope_result(graded: dict) -> None:
+    done = graded["done"]
+    assert done.returncode == 1, done.stdout + done.stderr  # not everyone is complete
+    assert "Traceback" not in done.stderr
+    names = {p.name for p in graded["class"].iterdir() if p.is_dir()}
+    assert set(graded["results"]) == names  # notes.txt is not a submission
+    for name, result in graded["results"].items():
+        assert result["max_score"] == 15.0, name  # 1 + 1 + 6 + 7, whatever was submitted
+        assert 0 <= result["score"] <= result["max_score"]
+        assert result["tests"] and all({"name", "score", "max_score", "status", "output"}
+                                       <= set(t) for t in result["tests"])
+        assert set(result["extra_data"]) == {"ex1", "ex2", "ex3", "ex4"}
+    assert f"[{len(names)}/{len(names)}]" in done.stdout
+
+
+def test_correct_and_wrong_submissions(graded: dict) -> None:
+    good = graded["results"]["good"]
+    assert good["score"] == 15.0 and all(t["status"] == "passed" for t in good["tests"])
+    assert {e["state"] for e in good["extra_data"].values()} == {"passing", "checked"}
+    assert extra(graded, "nested", "ex3")["state"] == "passing"  # under exercises/suggested/
+    wrong = extra(graded, "wrong", "ex3")
+    assert wrong["state"] == "failing" and wrong["misconceptions"]
+    assert 0 < sum(t["score"] for t in graded_tests(graded, "wrong", "ex3")) < 6  # partial credit
+    assert extra(graded, "wrong", "ex4")["state"] == "failing"
+    ex1 = extra(graded, "wrong", "ex1")
+    assert ex1["state"] == "checked" and ex1["prediction"] == "A" and ex1["correct"] is False
+    assert extra(graded, "wrong", "ex2")["state"] == "predicted"
+    assert extra(graded, "empty", "ex3")["state"] == "not_attempted"
+    assert extra(graded, "syntax", "ex4")["state"] == "not_attempted"  # the untouched stub
+
+
+def test_hanging_and_crashing_submissions_stop_nothing_else(graded: dict) -> None:
+    hang = graded_tests(graded, "py_hang", "ex3")
+    assert all(t["status"] == "failed" for t in hang)
+    assert "did not return within 2 s" in hang[0]["output"]
+    assert extra(graded, "py_hang", "ex4")["state"] == "passing"
+    hard = graded_tests(graded, "hard_hang", "ex4")
+    assert len(hard) == 1 and "did not finish within 8 s" in hard[0]["output"]
+    assert extra(graded, "hard_hang", "ex4")["timed_out"] is True
+    assert extra(graded, "hard_hang", "ex3")["state"] == "passing"
+    crash3 = graded_tests(graded, "crash", "ex3")[0]
+    crash4 = graded_tests(graded, "crash", "ex4")[0]
+    assert "ended with exit code 3" in crash3["output"]
+    assert "killed by signal 11 (SIGSEGV)" in crash4["output"]
+    syntax = graded_tests(graded, "syntax", "ex3")
+    assert all("does not parse" in t["output"] for t in syntax)
+
+
+def test_no_network_and_the_harness_cannot_be_replaced(graded: dict) -> None:
+    net = graded_tests(graded, "network", "ex3")
+    assert any("is disabled while grading" in t["output"] for t in net), net
+    expected = "namespace+audit" if os.geteuid() == 0 else "audit"
+    assert extra(graded, "good", "ex3")["network"] == expected
+    tamper = graded_tests(graded, "tamper", "ex3")
+    assert len(tamper) == 1 and "inconsistent result" in tamper[0]["output"]
+    assert extra(graded, "tamper", "ex3")["state"] == "error"
+    assert graded["results"]["tamper"]["score"] == 0
+    fake = extra(graded, "fake_harness", "ex3")
+    assert fake["state"] == "passing"
+    assert sum(t["max_score"] for t in graded_tests(graded, "fake_harness", "ex3")) == 6
+    link = graded_tests(graded, "symlink", "ex3")
+    assert extra(graded, "symlink", "ex3")["state"] == "failing"
+    assert "symbolic link" in link[0]["output"]
+
+
+def test_prediction_records_are_untrusted_input(graded: dict) -> None:
+    corrupt = graded_tests(graded, "syntax", "ex1")[0]
+    assert extra(graded, "syntax", "ex1")["state"] == "error"
+    assert "syntax/.z2r/predictions/ex1.json is not a valid prediction record" in \
+        corrupt["output"] and "not JSON" in corrupt["output"]
+    assert "copy was saved" not in corrupt["output"]  # that copy was in a scratch folder
+    edited = graded_tests(graded, "syntax", "ex2")[0]
+    assert "edited by hand" in edited["output"]
+    assert extra(graded, "empty", "ex1")["state"] == "not_attempted"
+    good = extra(graded, "good", "ex1")
+    assert good["state"] == "checked" and good["correct"] is True
+    assert good["metrics_verified"] is None  # no outputs/ submitted: nothing to compare
+
+
+def test_the_summary_csv(graded: dict) -> None:
+    rows = graded["rows"]
+    assert list(rows) == ["ex1", "ex2", "ex3", "ex4"]
+    total = len(graded["results"])
+    ex3 = rows["ex3"]
+    assert int(ex3["submissions"]) == total
+    # ex3 passes in: good, hard_hang, nested, fake_harness
+    assert int(ex3["passing"]) == 4 and ex3["complete_rate"] == f"{100 * 4 / total:.0f}%"
+    assert extra(graded, "wrong", "ex3")["misconceptions"][0] in ex3["top_misconceptions"]
+    assert "agrees with the reference" in ex3["check_pass_rates"]
+    assert "ex3:" not in ex3["check_pass_rates"]  # crashes are not counted as checks
+    assert int(rows["ex4"]["timed_out"]) == 1
+    ex1 = rows["ex1"]
+    assert ex1["predictions"] == "A 1; B 1" and ex1["predictions_checked"] == "2"
+    assert ex1["predictions_right"] == "1" and int(ex1["error"]) == 1
+    ex2 = rows["ex2"]
+    assert ex2["predictions"] == "B 2" and ex2["predictions_right"] == "1"
+
+
+# ---- the pieces -------------------------------------------------------------------------------
+def test_locating_a_submission_file(tmp_path: Path) -> None:
+    ex3 = get_exercise("ex3")
+    sub = tmp_path / "sub"
+    deep = sub / "zip-root" / "my work"
+    deep.mkdir(parents=True)
+    (deep / FILES["ex3"]).write_text(code("ex3", "solution"))
+    assert locate_file(sub, ex3) == (deep / FILES["ex3"], "")
+    (sub / "exercises" / "promoted").mkdir(parents=True)
+    preferred = sub / "exercises" / "promoted" / FILES["ex3"]
+    preferred.write_text(code("ex3", "solution"))
+    assert locate_file(sub, ex3) == (preferred, "")  # the expected places come first
+    preferred.unlink()
+    (sub / "other").mkdir()
+    (sub / "other" / FILES["ex3"]).write_text("")
+    path, problem = locate_file(sub, ex3)
+    assert path is None and "is there 2 times" in problem
+    big = tmp_path / "big"
+    big.mkdir()
+    (big / FILES["ex3"]).write_bytes(b"#" * 2_000_001)
+    assert "more than" in locate_file(big, ex3)[1]
+    empty = tmp_path / "empty"
+    empty.mkdir()
+    assert locate_file(empty, ex3) == (None, "")
+
+
+def _result(exercise: str, state: str, passed: list[bool], **extra) -> ExerciseResult:
+    tests = [TestResult(f"check {i}", 1.0 if ok else 0.0, 1.0,
+                        "passed" if ok else "failed") for i, ok in enumerate(passed)]
+    return ExerciseResult(exercise, state, tests, extra, max_points=float(len(passed)))
+
+
+def test_the_summary_counts(tmp_path: Path) -> None:
+    ex3, ex1 = get_exercise("ex3"), get_exercise("ex1")
+    by = {
+        "a": {"ex3": _result("ex3", "passing", [True] * 6, failed_checks=[]),
+              "ex1": _result("ex1", "checked", [True], prediction="B", correct=True,
+                             first_correct=False)},
+        "b": {"ex3": _result("ex3", "failing", [True, False] + [True] * 4,
+                             failed_checks=["x"], misconceptions=["m1", "m2"]),
+              "ex1": _result("ex1", "checked", [True], prediction="A", correct=False)},
+        "c": {"ex3": _result("ex3", "failing", [False], crashed=True),
+              "ex1": _result("ex1", "predicted", [False], prediction="A")},
+        "d": {"ex3": _result("ex3", "failing", [False] * 6, failed_checks=["x"],
+                             misconceptions=["m1"]),
+              "ex1": _result("ex1", "not_attempted", [False], prediction=None)},
+    }
+    rows = {r["exercise"]: r for r in summary_rows(ClassResults([ex1, ex3], by, 0.0))}
+    r3 = rows["ex3"]
+    assert (r3["submissions"], r3["complete"], r3["passing"], r3["failing"]) == (4, 1, 1, 3)
+    assert r3["complete_rate"] == "25%"
+    assert r3["top_misconceptions"] == "m1 (2) | m2 (1)"
+    assert r3["check_pass_rates"].startswith("check 0 67%; check 1 33%")  # c is not counted
+    r1 = rows["ex1"]
+    assert r1["predictions"] == "A 2; B 1" and r1["predictions_checked"] == 2
+    assert r1["predictions_right"] == 1 and r1["first_predictions_right"] == 0
+
+
+@pytest.mark.parametrize("argv, message", [
+    (["grade-dir", "/no/such/folder"], "not a folder"),
+    (["grade-dir", "EMPTY"], "has no submission folders"),
+    (["grade-dir", "CLASS", "--workers", "0"], "--workers must be at least 1"),
+    (["grade-dir", "CLASS", "--timeout", "0"], "--timeout must be a positive number"),
+    (["grade-dir", "CLASS", "--json", "/no/such/folder/out.json"], "its folder does not exist"),
+])
+def test_bad_usage_exits_2(tmp_path: Path, capsys, argv: list[str], message: str) -> None:
+    (tmp_path / "empty").mkdir()
+    (tmp_path / "class" / "someone").mkdir(parents=True)
+    argv = [a.replace("EMPTY", str(tmp_path / "empty")).replace("CLASS", str(tmp_path / "class"))
+            for a in argv]
+    assert cli.main(argv) == 2
+    err = capsys.readouterr().err
+    assert message in err and "Traceback" not in err
+
+
+def test_forking_is_refused_in_a_threaded_process(tmp_path: Path) -> None:
+    stop = threading.Event()
+    worker = threading.Thread(target=stop.wait)
+    worker.start()
+    try:
+        job = Job("s", tmp_path, get_exercise("ex3"), None)
+        with pytest.raises(BatchError, match="must start single-threaded"):
+            run_jobs([job], tmp_path, workers=1, timeout=1.0, time_limit=None,
+                     on_result=lambda *a: None)
+    finally:
+        stop.set()
+        worker.join()
+
+
+def test_a_record_helper_makes_records_the_graders_accept(tmp_path: Path) -> None:
+    """The synthetic records of this file and the benchmark are what recorded_result reads."""
+    from graders.predict import recorded_result
+    record(tmp_path, "ex2", "checked")
+    result = recorded_result("ex2", state_root=tmp_path / ".z2r")
+    assert result.state == "checked" and result.extra_data["prediction"] == "B"
