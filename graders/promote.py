@@ -143,12 +143,14 @@ def _tree_sha256(base: Path, patterns: tuple[str, ...]) -> str:
 
 
 def identity(root: Path, exercise_id: str) -> dict:
-    return {
-        "graders": _tree_sha256(root / "graders", ("*.py",)),
-        "variants": _tree_sha256(root / "graders" / "variants" / exercise_id,
-                                 ("*.py", "*.py.txt")),
-        "reference": _tree_sha256(root / "reference", ("diffusion.py",)),
-    }
+    """What the evidence was measured with: the graders, the exercise's variants (when it has
+    any) and the reference program."""
+    found = {"graders": _tree_sha256(root / "graders", ("*.py",))}
+    variants = root / "graders" / "variants" / exercise_id
+    if variants.is_dir():
+        found["variants"] = _tree_sha256(variants, ("*.py", "*.py.txt"))
+    found["reference"] = _tree_sha256(root / "reference", ("diffusion.py",))
+    return found
 
 
 @contextlib.contextmanager
@@ -327,7 +329,7 @@ def code_evidence(exercise: Exercise, root: Path, seeds: list[int]) -> list[Item
         per_seed[seed] = seen
     isolated = len(variants) - len(plain)
     details = [f"Hypothesis seeds {', '.join(map(str, seeds))} (learner profile): the stub and "
-               f"{len(plain)} variants" + (f" ({isolated} isolated ones run once, in 2.)"
+               f"{len(plain)} variants" + (f" ({isolated} isolated ones run once, in item 2)"
                                            if isolated else "")]
     details += flips or ["every verdict is the same at every seed"]
     item3 = Item(3, "stable", "stable across Hypothesis seeds", not flips, details,
@@ -463,9 +465,12 @@ def predict_evidence(exercise: Exercise, seeds: list[int], work: Path) -> list[I
     except RunProblem as err:
         problems.append(f"the reference failed: {err}")
     details = [f"reference seeds {', '.join(map(str, seeds))}:"]
+    def label(key: str) -> str:  # "run.metric"; the run name only matters with several runs
+        return key.split(".", 1)[1] if len(ex.runs) == 1 else key
+
     for o in outcomes:
-        numbers = ", ".join(f"{k.split('.', 1)[1]} {v:.3g}" if isinstance(v, float) else
-                            f"{k.split('.', 1)[1]} {v}" for k, v in o.numbers(ex).items())
+        numbers = ", ".join(f"{label(k)} {v:.3g}" if isinstance(v, float) else
+                            f"{label(k)} {v}" for k, v in o.numbers(ex).items())
         details.append(f"  seed {o.seed}: holding {', '.join(o.holding) or 'none'} ({numbers})")
         if len(o.holding) != 1:
             problems.append(f"seed {o.seed}: {len(o.holding)} choices hold "
