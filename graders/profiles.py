@@ -22,10 +22,14 @@ from hypothesis import HealthCheck, Phase, Verbosity, settings
 ENV_VAR = "HYPOTHESIS_PROFILE"
 DEFAULT_PROFILE = "learner"
 
-settings.register_profile("learner", max_examples=100, deadline=None, database=None)
+# Every field that differs between profiles is set explicitly: a profile registered while
+# another is loaded (HYPOTHESIS_PROFILE=ci in CI) would otherwise inherit from it.
+settings.register_profile("learner", max_examples=100, derandomize=False, deadline=None,
+                          database=None)
 settings.register_profile("ci", max_examples=100, derandomize=True, database=None,
                           deadline=None, print_blob=True)
-settings.register_profile("thorough", max_examples=2000, deadline=None, database=None)
+settings.register_profile("thorough", max_examples=2000, derandomize=False, deadline=None,
+                          database=None)
 
 # Examples per property when grading. The learner budget keeps `pytest -k ex3` at a few
 # hundred milliseconds of grading on top of ~2 s of imports; ci is larger and reproducible.
