@@ -271,11 +271,9 @@ def predict_status(exercise, *, state_root: str | os.PathLike | None = None) -> 
     return "predicted", ex.check_command()
 
 
-def grade_predict(exercise, *, run: bool = True,
-                  state_root: str | os.PathLike | None = None,
-                  outputs_root: str | os.PathLike | None = None) -> ExerciseResult:
-    """Grade one predict-then-run exercise (see the module docstring). With run=False the
-    reference is never launched: only existing runs count (batch grading, tests)."""
+def _committed(exercise, state_root) -> ExerciseResult | tuple:
+    """(exercise, state, latest prediction), or the result that ends grading before a run:
+    an unknown exercise, a broken record, or no prediction yet."""
     try:
         ex = load_exercise(exercise)
     except LOAD_ERRORS as err:
@@ -285,8 +283,18 @@ def grade_predict(exercise, *, run: bool = True,
     except PredictStateError as err:
         return _result(ex, "error", str(err), {"error": "broken prediction record"})
     latest = state.latest_prediction if state else None
-    if latest is None:
-        return _not_attempted(ex)
+    return (ex, state, latest) if latest is not None else _not_attempted(ex)
+
+
+def grade_predict(exercise, *, run: bool = True,
+                  state_root: str | os.PathLike | None = None,
+                  outputs_root: str | os.PathLike | None = None) -> ExerciseResult:
+    """Grade one predict-then-run exercise (see the module docstring). With run=False the
+    reference is never launched: only existing runs count (batch grading, tests)."""
+    committed = _committed(exercise, state_root)
+    if isinstance(committed, ExerciseResult):
+        return committed
+    ex, state, latest = committed
     outputs = outputs_dir(outputs_root)
     dirs = {name: outputs / ex.id / name for name in ex.runs}
     try:
@@ -426,17 +434,10 @@ def recorded_result(exercise, *, state_root: str | os.PathLike | None = None,
     submitted `.z2r/`): complete when a check settled the latest prediction with runs that
     started after it. With `outputs_root`, each recorded metrics SHA-256 is compared with the
     file found there (extra_data `metrics_verified`: True, False, or None when absent)."""
-    try:
-        ex = load_exercise(exercise)
-    except LOAD_ERRORS as err:
-        return _error(exercise, f"error: {err}")
-    try:
-        state = load_state(ex.id, state_dir(state_root))
-    except PredictStateError as err:
-        return _result(ex, "error", str(err), {"error": "broken prediction record"})
-    latest = state.latest_prediction if state else None
-    if latest is None:
-        return _not_attempted(ex)
+    committed = _committed(exercise, state_root)
+    if isinstance(committed, ExerciseResult):
+        return committed
+    ex, state, latest = committed
     settled = [c for c in state.checks if c.get("prediction_hash") == latest["hash"]]
     record = settled[-1] if settled else None
     runs = record.get("runs") if record else None
