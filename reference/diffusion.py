@@ -471,7 +471,7 @@ def main(argv: list[str] | None = None) -> dict:
 if __name__ == "__main__":
     try:
         main()
-    except (ValueError, RuntimeError) as err:  # e.g. --data is no dataset: one clear line
+    except ValueError as err:  # e.g. --data is not a dataset: one clear line, no traceback
         sys.exit(f"error: {err}")
     except KeyboardInterrupt:
         print("interrupted: no metrics.json was written", file=sys.stderr)
