@@ -23,8 +23,10 @@ from graders.numerics import (
     as64,
     clone_args,
     dtype_name,
+    nearly,
     rows_shape,
     shapes,
+    tensor,
     tensor_from,
     worst_index,
 )
@@ -260,30 +262,28 @@ def leaves_inputs_unchanged(learner: LearnerFunction, case: Case) -> None:
                 "(x0 * c), do not modify the inputs (x0.mul_(c), x0 *= c).")
 
 
-def _t(data: Any, dtype: torch.dtype = torch.float32) -> torch.Tensor:
-    return torch.tensor(data, dtype=dtype)
-
-
 def _agreement_examples() -> list[Case]:
     f64 = torch.float64
-    return [Case(_t([0.0]), _t([1.0]), 0.5, "float"), Case(_t([1.0]), _t([0.0]), 0.25, "float"),
-            Case(_t([[1.0], [2.0]], f64), _t([[0.5], [-1.0]], f64), _t([[0.25], [0.64]], f64),
-                 "rows")]
+    return [Case(tensor([0.0]), tensor([1.0]), 0.5, "float"),
+            Case(tensor([1.0]), tensor([0.0]), 0.25, "float"),
+            Case(tensor([[1.0], [2.0]], f64), tensor([[0.5], [-1.0]], f64),
+                 tensor([[0.25], [0.64]], f64), "rows")]
 
 
 def _endpoint_examples() -> list[Case]:
-    return [Case(_t([2.0]), _t([3.0]), 1.0, "float"), Case(_t([2.0]), _t([3.0]), 0.0, "float")]
+    return [Case(tensor([2.0]), tensor([3.0]), 1.0, "float"),
+            Case(tensor([2.0]), tensor([3.0]), 0.0, "float")]
 
 
 def _linear_examples() -> list[tuple[Case, Case, float]]:
-    zero = Case(_t([0.0]), _t([0.0]), 0.5, "float")
-    big = Case(_t([1e4]), _t([-1e4]), 0.5, "float")
+    zero = Case(tensor([0.0]), tensor([0.0]), 0.5, "float")
+    big = Case(tensor([1e4]), tensor([-1e4]), 0.5, "float")
     return [(zero, zero, 2.0), (big, big, 2.0)]
 
 
 def _unchanged_examples() -> list[Case]:
-    return [Case(_t([1.0, 2.0]), _t([0.5, -0.5]), 0.5, "float"),
-            Case(_t([[1.0], [2.0]]), _t([[0.5], [-0.5]]), _t([[0.3], [0.6]]), "rows")]
+    return [Case(tensor([1.0, 2.0]), tensor([0.5, -0.5]), 0.5, "float"),
+            Case(tensor([[1.0], [2.0]]), tensor([[0.5], [-0.5]]), tensor([[0.3], [0.6]]), "rows")]
 
 
 PROPERTIES = [
@@ -319,10 +319,6 @@ def untouched(learner: LearnerFunction) -> bool:
     return True
 
 
-def _close(a: float, b: float, tol: float = 1e-5) -> bool:
-    return abs(a - b) <= tol * max(1.0, abs(b))
-
-
 def diagnose(learner: LearnerFunction, failed: set[str]) -> list[str]:
     if "leaves_inputs_unchanged" in failed:
         x0, noise = torch.tensor([1.0, 2.0]), torch.tensor([0.5, -0.5])
@@ -352,7 +348,7 @@ def diagnose(learner: LearnerFunction, failed: set[str]) -> list[str]:
         return [f"forward_noise(x0 = 0, noise = 0) returns {num(offset)}, not 0: something is "
                 "added that does not come from x0 or the noise."]
     big, small = at(1e4, 0.0), at(1.0, 0.0)
-    if big is not None and small is not None and not _close(big, 1e4 * small):
+    if big is not None and small is not None and not nearly(big, 1e4 * small):
         return [f"large inputs do not come back in proportion (at acp = 0.5, x0 = 1 gives "
                 f"{num(small)} but x0 = 10000 gives {num(big)}): the forward process has no "
                 "clipping; only the data, not x_t, lie in a small range."]
@@ -371,30 +367,30 @@ def diagnose(learner: LearnerFunction, failed: set[str]) -> list[str]:
             return notes
         a, b = got
         want_a, want_b = expected_coefficients(acp)
-        if _close(a, want_a, 1e-6) and _close(b, want_b, 1e-6):
+        if nearly(a, want_a, 1e-6) and nearly(b, want_b, 1e-6):
             continue
-        if _close(a, want_b) and _close(b, want_a):
+        if nearly(a, want_b) and nearly(b, want_a):
             notes.append("the two coefficients are swapped: acp is the share of the signal's "
                          "power that is kept, so as acp → 1 the output must become x0.")
-        elif _close(a, want_a) and _close(b, -want_b):
+        elif nearly(a, want_a) and nearly(b, -want_b):
             notes.append("the noise coefficient has the wrong sign: x_t is x0's share plus "
                          "the given noise, and the sampler undoes exactly that.")
-        elif _close(a, want_a, 1e-2) and _close(b, want_b, 1e-2):
+        elif nearly(a, want_a, 1e-2) and nearly(b, want_b, 1e-2):
             notes.append(f"the coefficients are nearly right but not quite (at acp = {num(acp)}:"
                          f" x0 × {num(a)} against {num(want_a)}, noise × {num(b)} against "
                          f"{num(want_b)}): look for a small constant added somewhere, or a "
                          "computation at lower precision.")
         else:
             power = a * a + b * b
-            if not _close(power, 1.0):
+            if not nearly(power, 1.0):
                 which = ("the noise coefficient must keep x_t at unit variance" if
-                         _close(a, want_a) else
+                         nearly(a, want_a) else
                          "only the noise coefficient carried the bug; the signal coefficient "
-                         "was right and must stay as it was" if _close(b, want_b) else
+                         "was right and must stay as it was" if nearly(b, want_b) else
                          "neither coefficient is right any more")
                 notes.append(f"signal and noise powers sum to {power:.3g} at acp = {num(acp)},"
                              f" not 1: {which}.")
-            elif not _close(a, want_a):
+            elif not nearly(a, want_a):
                 notes.append(f"the powers sum to 1 but the split is wrong: at acp = {num(acp)} "
                              f"x0 is scaled by {num(a)}, expected {num(want_a)}.")
         break

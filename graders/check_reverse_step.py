@@ -36,8 +36,10 @@ from graders.numerics import (
     U32,
     clone_args,
     dtype_name,
+    nearly,
     rows_shape,
     shapes,
+    tensor,
     tensor_from,
     worst_index,
 )
@@ -364,13 +366,10 @@ def _step(steps: int, t: int) -> Step:
     return Step(steps, t, beta[t], acp[t], prev[t])
 
 
-def _t(data: Any, dtype: torch.dtype = torch.float32) -> torch.Tensor:
-    return torch.tensor(data, dtype=dtype)
-
-
 def _case(x_t: list, x0: list, step: Step, form: str = "float",
           dtype: torch.dtype = torch.float32) -> Case:
-    return Case(_t(x_t, dtype), _t(x0, dtype), *_schedule_values(step, form, dtype), form, [step])
+    return Case(tensor(x_t, dtype), tensor(x0, dtype), *_schedule_values(step, form, dtype), form,
+                [step])
 
 
 def _agreement_examples() -> list[Case]:
@@ -392,9 +391,10 @@ def _linear_examples() -> list[tuple[Case, Case, float]]:
 
 def _batch_examples() -> list[Case]:
     chosen = [_step(100, t) for t in (0, 50, 99)]
-    columns = [_t([getattr(s, k) for s in chosen]).reshape(3, 1)
+    columns = [tensor([getattr(s, k) for s in chosen]).reshape(3, 1)
                for k in ("beta", "acp", "acp_prev")]
-    return [Case(_t([[1.0], [1.0], [1.0]]), _t([[0.5], [0.5], [0.5]]), *columns, "rows", chosen)]
+    return [Case(tensor([[1.0], [1.0], [1.0]]), tensor([[0.5], [0.5], [0.5]]), *columns, "rows",
+                 chosen)]
 
 
 PROPERTIES = [
@@ -424,10 +424,6 @@ def probe(learner: LearnerFunction) -> Any:
     beta, acp, prev = schedule(10)
     return learner(torch.tensor([0.5]), torch.tensor([0.25]), beta[5], acp[5], prev[5],
                    describe=lambda: "x_t = [0.5], x0 = [0.25], T = 10, t = 5")
-
-
-def _close(a: float, b: float, tol: float = 1e-5) -> bool:
-    return abs(a - b) <= tol * max(1.0, abs(b))
 
 
 def _scalar(out: Any) -> float | None:
@@ -485,29 +481,29 @@ def diagnose(learner: LearnerFunction, failed: set[str]) -> list[str]:
     small = _scalar(learner(zero(), torch.ones(1, dtype=torch.float64), b, a, p,
                             describe=lambda: f"x_t = [0], x0 = [1], {step.text()}"))
     want = expected_weights(step)
-    if big is not None and small is not None and not _close(big, 1e4 * small):
+    if big is not None and small is not None and not nearly(big, 1e4 * small):
         return [f"large values do not come back in proportion (x0 = 1 gives {num(small)} but "
                 f"x0 = 10000 gives {num(big)}): the mean is not clipped; the reverse loop clips "
                 "its estimate x0_hat before this step, not the mean."]
     if got is None:
         return []
     w0, w1 = got
-    if "agrees_with_reference" not in failed or (_close(w0, want[0]) and _close(w1, want[1])):
+    if "agrees_with_reference" not in failed or (nearly(w0, want[0]) and nearly(w1, want[1])):
         if "broadcasts" in failed:
             return [_BATCH_NOTE]
         return []
     ddim_xt = math.sqrt((1 - p) / (1 - a))
     patterns = [
-        _close(w0, want[1]) and _close(w1, want[0]),
-        _close(w0, 1.0) and _close(w1, 0.0),
-        _close(w0, 0.0) and _close(w1, 1.0),
-        _close(w1, ddim_xt) and _close(w0, math.sqrt(p) - ddim_xt * math.sqrt(a)),
-        _close(w0, b * p / (1 - a)) and _close(w1, want[1]),
-        _close(w0, want[0]) and _close(w1, (1 - p) * alpha / (1 - a)),
-        _close(w0, want[0]) and _close(w1, (1 - p) * math.sqrt(a) / (1 - a)),
-        _close(w0, b * math.sqrt(a) / (1 - a)) and _close(w1, want[1]),
-        _close(w0, b * math.sqrt(p) / (1 - p)) and _close(w1, math.sqrt(alpha)),
-        _close(w0, -want[0]) or _close(w1, -want[1]),
+        nearly(w0, want[1]) and nearly(w1, want[0]),
+        nearly(w0, 1.0) and nearly(w1, 0.0),
+        nearly(w0, 0.0) and nearly(w1, 1.0),
+        nearly(w1, ddim_xt) and nearly(w0, math.sqrt(p) - ddim_xt * math.sqrt(a)),
+        nearly(w0, b * p / (1 - a)) and nearly(w1, want[1]),
+        nearly(w0, want[0]) and nearly(w1, (1 - p) * alpha / (1 - a)),
+        nearly(w0, want[0]) and nearly(w1, (1 - p) * math.sqrt(a) / (1 - a)),
+        nearly(w0, b * math.sqrt(a) / (1 - a)) and nearly(w1, want[1]),
+        nearly(w0, b * math.sqrt(p) / (1 - p)) and nearly(w1, math.sqrt(alpha)),
+        nearly(w0, -want[0]) or nearly(w1, -want[1]),
     ]
     texts = [
         "the weights of x0 and x_t are swapped.",
@@ -526,7 +522,7 @@ def diagnose(learner: LearnerFunction, failed: set[str]) -> list[str]:
     for hit, text in zip(patterns, texts, strict=True):
         if hit:
             return [text]
-    if _close(w0, want[0], 1e-2) and _close(w1, want[1], 1e-2):
+    if nearly(w0, want[0], 1e-2) and nearly(w1, want[1], 1e-2):
         return [f"the weights are nearly right but not quite (x0 × {num(w0)} against "
                 f"{num(want[0])}, x_t × {num(w1)} against {num(want[1])} at {step.text()}): look "
                 "for a small constant added somewhere (an epsilon in a denominator?), or a "

@@ -92,3 +92,13 @@ def worst_index(err: torch.Tensor, tol: torch.Tensor) -> tuple[int, ...]:
         flat, i = divmod(flat, size)
         index.append(i)
     return tuple(reversed(index))
+
+
+def tensor(data: Any, dtype: torch.dtype = torch.float32) -> torch.Tensor:
+    """A tensor for a hand-written example (float32 unless said otherwise)."""
+    return torch.tensor(data, dtype=dtype)
+
+
+def nearly(a: float, b: float, tol: float = 1e-5) -> bool:
+    """a within tol of b: relative for |b| > 1, absolute below (diagnosing coefficients)."""
+    return abs(a - b) <= tol * max(1.0, abs(b))
