@@ -8,8 +8,8 @@ Seven regions, top to bottom: `core` is the method, `toy` shows why it matters, 
 # --- region: setup ---
 from __future__ import annotations
 
-import argparse
 import dataclasses
+import gc
 import math
 import shutil
 import sys
@@ -22,12 +22,8 @@ from torch import nn
 
 if __package__ in (None, ""):  # run as a script: make `reference.pusht` importable
     sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
-from reference.outputs import provenance, write_json_atomic  # noqa: E402  (plumbing)
-
-
-def arg(default, help: str, **kw):
-    """A command-line flag: its default and one line of help (the CLI is built from these)."""
-    return dataclasses.field(default=default, metadata={"help": help, **kw})
+from reference import plumbing  # noqa: E402  (command line, Adam, output files)
+from reference.plumbing import Adam, arg, cli_parser, flag_of, progress  # noqa: E402
 
 
 @dataclasses.dataclass
@@ -57,52 +53,15 @@ class Args:
 
 
 def parse_args(argv: list[str] | None = None) -> Args:
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    for f in dataclasses.fields(Args):
-        flag, help = f.metadata.get("flag", f"--{f.name}"), f.metadata["help"]
-        if f.type == "bool":
-            parser.add_argument(flag, dest=f.name, action="store_true", help=help)
-            continue
-        kind = {"int": int, "float": float, "str": str}[f.type]
-        parser.add_argument(flag, dest=f.name, type=kind, default=f.default, help=help,
-                            choices=f.metadata.get("choices"))
+    parser = cli_parser(Args, description=__doc__.splitlines()[0])
     args = Args(**vars(parser.parse_args(argv)))
     for f in dataclasses.fields(Args):  # every number but the seed counts something: > 0
         value = getattr(args, f.name)
         if f.type in ("int", "float") and f.name != "seed" and value <= 0:
-            parser.error(f"{f.metadata.get('flag', '--' + f.name)} must be positive, got {value}")
+            parser.error(f"{flag_of(f)} must be positive, got {value}")
     if args.break_mode == "few_steps":  # the ablation: two steps, for training and sampling
         args.denoising_steps = 2
     return args
-
-
-def progress(label: str, done: int, total: int) -> None:
-    """Long phases report every quarter, on stderr (stdout keeps the results)."""
-    if done == total or done % max(1, total // 4) == 0:
-        print(f"  {label}: {done}/{total}", file=sys.stderr, flush=True)
-
-
-class Adam:
-    """Adam (Kingma & Ba) in a few lines, the same update as torch.optim.Adam. Written out
-    because torch.optim's first step imports torch._dynamo: a second of start-up for a toy
-    that trains in two (`--toy-only`, the predict-then-run exercises)."""
-
-    def __init__(self, params, lr: float, betas=(0.9, 0.999), eps: float = 1e-8):
-        self.params, self.lr, self.betas, self.eps, self.t = list(params), lr, betas, eps, 0
-        self.m = [torch.zeros_like(p) for p in self.params]  # running mean of the gradient
-        self.v = [torch.zeros_like(p) for p in self.params]  # ... and of its square
-
-    @torch.no_grad()
-    def step(self, loss: torch.Tensor) -> None:
-        for p in self.params:
-            p.grad = None
-        loss.backward()
-        self.t += 1
-        (b1, b2), fix1, fix2 = self.betas, 1 - self.betas[0] ** self.t, 1 - self.betas[1] ** self.t
-        for p, m, v in zip(self.params, self.m, self.v, strict=True):
-            m.lerp_(p.grad, 1 - b1)
-            v.mul_(b2).addcmul_(p.grad, p.grad, value=1 - b2)
-            p.addcdiv_(m, (v / fix2).sqrt_().add_(self.eps), value=-self.lr / fix1)
 # --- endregion: setup ---
 
 
@@ -185,9 +144,11 @@ class Denoiser(nn.Module):
             self.register_buffer("obs_scale", scale.float())  # buffers: a checkpoint carries them
             self.register_buffer("obs_shift", (-1 - obs_low * scale).float())
 
-    def forward(self, x: torch.Tensor, t: torch.Tensor, obs: torch.Tensor | None = None):
-        parts = [x, self.temb[t]] if obs is None else [x, self.temb[t],
-                                                      obs * self.obs_scale + self.obs_shift]
+    def forward(self, x: torch.Tensor, t: torch.Tensor | int, obs: torch.Tensor | None = None):
+        """t: one step per row, or one int for the whole batch (as the sampler passes it)."""
+        parts = [x, self.temb[t].expand(len(x), -1)]
+        if obs is not None:
+            parts.append(obs * self.obs_scale + self.obs_shift)
         h = nn.functional.silu(self.inp(torch.cat(parts, dim=1)))
         return self.out(nn.functional.silu(self.mid(h)))
 
@@ -206,14 +167,15 @@ def p_sample_loop(model: Denoiser, sched: Schedule, noise: torch.Tensor,
                   obs: torch.Tensor | None = None, trace: list | None = None) -> torch.Tensor:
     """Ancestral DDPM sampling. `noise` (T+1, batch, x_dim) holds every random draw:
     noise[0] is the starting x_T ~ N(0, I), noise[k] the z injected at the k-th step.
-    Sampling is a deterministic function of it, so a caller controls the randomness."""
+    Sampling is a deterministic function of it, so a caller controls the randomness.
+    `model(x, t, obs)` gets the step as one int for the whole batch."""
     # Plain Python floats for the per-step scalars: tensor ops on 0-d tensors cost
     # microseconds each, and this loop runs T times per sample.
     beta, acp, acp_prev, sigma = (v.tolist() for v in (sched.beta, sched.acp, sched.acp_prev,
                                                        sched.sigma))
     x = noise[0]
     for k, t in enumerate(reversed(range(sched.steps)), start=1):
-        eps = model(x, torch.full((len(x),), t), obs)
+        eps = model(x, t, obs)
         x0_hat = ((x - (1 - acp[t]) ** 0.5 * eps) / acp[t] ** 0.5).clamp(-X0_CLIP, X0_CLIP)
         if t > 0:
             x = posterior_mean(x, x0_hat, beta[t], acp[t], acp_prev[t]) + sigma[t] * noise[k]
@@ -328,8 +290,7 @@ def load_demonstrations(args: Args, out: Path) -> dict:
         write_demos(out / "demos", args.num_demos, args.seed,
                     progress=lambda *done_total: progress("demos", *done_total))
     demos = load_demos(Path(args.data) if args.data else out / "demos")  # else: ValueError
-    obs = torch.from_numpy(demos["obs"])
-    act = torch.from_numpy(demos["action"])
+    obs, act = torch.from_numpy(demos["obs"]), torch.from_numpy(demos["action"])
     mean, std = act.mean(0), act.std(0)
     return {"obs": obs, "act": (act - mean) / std, "act_mean": mean, "act_std": std,
             "episodes": int(demos["episode_index"].max()) + 1}
@@ -454,21 +415,24 @@ def main(argv: list[str] | None = None) -> dict:
     out.mkdir(parents=True, exist_ok=True)
     recorder = None
     if args.rerun:  # optional: rerun-sdk is imported only when asked for
-        from reference.outputs import open_recorder
-        recorder = open_recorder(out / "diffusion.rrd")
+        recorder = plumbing.open_recorder(out / "diffusion.rrd")
     kind = "wrong_schedule" if args.break_mode == "wrong_schedule" else "cosine"
     config = {f.name: getattr(args, f.name) for f in dataclasses.fields(Args)
               if f.name not in ("out", "data", "device", "rerun")}
     metrics = {"config": config, **run_toy(args, kind, recorder)}
     if not args.toy_only:
         metrics |= run_policy(args, out, kind, recorder)
-    metrics["provenance"] = provenance(Path(__file__), time.perf_counter() - start)
-    write_json_atomic(out / "metrics.json", metrics)  # sorted, rounded, all or nothing
+    metrics["provenance"] = plumbing.provenance(Path(__file__), time.perf_counter() - start)
+    plumbing.write_json_atomic(out / "metrics.json", metrics)  # sorted, rounded, all or nothing
     print(f"wrote {out / 'metrics.json'} ({metrics['provenance']['wall_time_s']} s)")
     return metrics
 
 
 if __name__ == "__main__":
+    # No cycle collector: it would walk the ~400k objects torch and lerobot create on import
+    # over and over (0.5 s of a short run), to free a few thousand (measured). At exit,
+    # freeze() spares the interpreter a last sweep over all of them (0.7 s more).
+    gc.disable()
     try:
         main()
     except ValueError as err:  # e.g. --data is not a dataset: one clear line, no traceback
@@ -476,4 +440,5 @@ if __name__ == "__main__":
     except KeyboardInterrupt:
         print("interrupted: no metrics.json was written", file=sys.stderr)
         sys.exit(130)
+    gc.freeze()
 # --- endregion: report ---

@@ -291,6 +291,55 @@ def test_demos_are_reproducible(written):
         assert np.array_equal(a[key], b[key])
 
 
+def _parquet_contents(path: Path):
+    """A parquet file's table and its stored features, minus `datasets`' cache fingerprint."""
+    import pyarrow.parquet as pq
+
+    table = pq.read_table(path)
+    info = json.loads((table.schema.metadata or {}).get(b"huggingface", b"{}"))
+    info.pop("fingerprint", None)
+    return table.replace_schema_metadata(None), info
+
+
+def test_skipping_embed_images_stores_the_same_dataset(written, tmp_path, monkeypatch):
+    """The writer skips lerobot's per-frame embed_images (there are no images): a dataset
+    written with lerobot's own step holds the same files, value for value."""
+    from reference.pusht import demos
+
+    monkeypatch.setattr(demos, "_embed_images_if_any", lambda embed_images: embed_images)
+    theirs = demos.write_demos(tmp_path / "theirs", episodes=3, seed=40)
+    files = sorted(f.relative_to(theirs) for f in theirs.rglob("*") if f.is_file())
+    assert files == sorted(f.relative_to(written["a"]) for f in written["a"].rglob("*")
+                           if f.is_file())
+    assert any(f.suffix == ".parquet" and f.parts[0] == "data" for f in files)
+    for f in files:
+        ours_file, theirs_file = written["a"] / f, theirs / f
+        if f.suffix == ".parquet":
+            (ours, our_info), (their, their_info) = map(_parquet_contents, (ours_file, theirs_file))
+            assert ours.equals(their) and ours.schema == their.schema and our_info == their_info
+        else:
+            assert ours_file.read_bytes() == theirs_file.read_bytes(), f
+
+
+def test_embed_images_still_runs_when_there_are_images():
+    import datasets
+    from lerobot.datasets import lerobot_dataset
+
+    from reference.pusht import demos
+
+    calls = []
+    embed = demos._embed_images_if_any(lambda ds: calls.append(ds) or ds)
+    plain = datasets.Dataset.from_dict({"x": [1.0, 2.0]})
+    images = datasets.Dataset.from_dict({"x": [1.0]}).cast_column("x", datasets.Value("float32"))
+    images = images.add_column("img", [None]).cast_column("img", datasets.Image())
+    assert embed(plain) is plain and calls == []
+    assert embed(images) is images and calls == [images]
+    original = lerobot_dataset.embed_images
+    with demos._offline_lerobot():
+        assert lerobot_dataset.embed_images is not original
+    assert lerobot_dataset.embed_images is original, "restored on leaving"
+
+
 def test_write_refuses_existing_folder(written):
     from reference.pusht.demos import write_demos
 

@@ -97,7 +97,7 @@ def test_against_diffusers_ddpm_scheduler():
     torch.testing.assert_close(ours.acp, theirs.alphas_cumprod, rtol=1e-6, atol=0)
 
     def eps_model(x, t, obs=None):  # any smooth function of (x, t) will do for the comparison
-        t = t.float()[:, None] / steps
+        t = torch.as_tensor(t, dtype=torch.float32).reshape(-1, 1) / steps  # int or one per row
         return torch.tanh(x) * (0.5 + t) + 0.1 * torch.cos(3 * t)
 
     x_start = torch.randn(256, 2, generator=torch.Generator().manual_seed(3))
@@ -151,13 +151,21 @@ def test_denoiser_normaliser_guards_constant_dimensions():
     assert {"obs_scale", "obs_shift"} <= set(model.state_dict()), "a checkpoint carries them"
 
 
+def test_denoiser_takes_one_step_per_row_or_one_for_all():
+    torch.manual_seed(0)
+    model = d.Denoiser(2, 16, 5, cond_dim=3, obs_low=-torch.ones(3), obs_high=torch.ones(3))
+    x, obs = torch.randn(4, 2), torch.randn(4, 3)
+    torch.testing.assert_close(model(x, 3, obs), model(x, torch.full((4,), 3), obs),
+                               rtol=0, atol=0)
+
+
 def test_regions_are_the_seven_in_order():
     lines = REFERENCE.read_text().splitlines()
     marks = [(m.group(1), m.group(2)) for line in lines
              if (m := re.fullmatch(r"# --- (region|endregion): ([a-z0-9_]+) ---", line))]
     names = ["setup", "core", "toy", "data", "train", "eval", "report"]
     assert marks == [(k, n) for n in names for k in ("region", "endregion")]
-    assert len(lines) <= 480, "the reference is teaching material: keep it short (~450)"
+    assert len(lines) <= 450, "the reference is teaching material: keep it short"
 
 
 def test_parse_args_defaults_and_bad_values(capsys):

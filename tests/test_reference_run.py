@@ -11,7 +11,7 @@ import pytest
 import torch
 
 from reference import diffusion as d
-from reference import outputs
+from reference import plumbing
 
 ROOT = Path(__file__).resolve().parents[1]
 SMOKE = ["--denoising_steps", "10", "--model_dim", "32", "--epochs", "2", "--num_demos", "3",
@@ -58,7 +58,7 @@ def test_trained_and_untrained_see_the_same_noise(smoke_demos):
 
     class Spy(torch.nn.Module):  # a 'policy' that records the x_T it is given
         def forward(self, x, t, obs):
-            if int(t[0]) == sched.steps - 1:
+            if t == sched.steps - 1:  # the sampler passes the step as one int
                 seen.setdefault(self.name, []).append(x[:3].clone())
             return torch.zeros_like(x)
 
@@ -148,9 +148,9 @@ def test_write_json_atomic_leaves_no_half_file(tmp_path, monkeypatch):
     def boom(*a, **k):
         raise KeyboardInterrupt
 
-    monkeypatch.setattr(outputs.os, "replace", boom)
+    monkeypatch.setattr(plumbing.os, "replace", boom)
     with pytest.raises(KeyboardInterrupt):
-        outputs.write_json_atomic(target, {"x": 1.0})
+        plumbing.write_json_atomic(target, {"x": 1.0})
     assert target.read_text() == "old"
     assert [p.name for p in tmp_path.iterdir()] == ["metrics.json"], "no temporary file left"
 

@@ -83,19 +83,37 @@ def _offline_lerobot() -> Iterator[type]:
     os.environ.setdefault("HF_DATASETS_OFFLINE", "1")
     import datasets
     import datasets.config
-    from lerobot.datasets.lerobot_dataset import LeRobotDataset
+    from lerobot.datasets import lerobot_dataset
 
-    saved = datasets.config.HF_DATASETS_CACHE
+    saved = datasets.config.HF_DATASETS_CACHE, lerobot_dataset.embed_images
     bars_were_on = not datasets.utils.are_progress_bars_disabled()
     with tempfile.TemporaryDirectory(prefix="z2r-hf-datasets-") as cache:
         datasets.config.HF_DATASETS_CACHE = Path(cache)
         datasets.utils.disable_progress_bars()  # one "Map" bar per saved episode otherwise
+        lerobot_dataset.embed_images = _embed_images_if_any(saved[1])
         try:
-            yield LeRobotDataset
+            yield lerobot_dataset.LeRobotDataset
         finally:
-            datasets.config.HF_DATASETS_CACHE = saved
+            datasets.config.HF_DATASETS_CACHE, lerobot_dataset.embed_images = saved
             if bars_were_on:
                 datasets.utils.enable_progress_bars()
+
+
+def _embed_images_if_any(embed_images: Callable) -> Callable:
+    """lerobot's ``embed_images``, skipped for an episode that holds no images.
+
+    ``save_episode`` always runs it, and it maps a schema conversion over every frame one
+    by one: about 1 s of writing 30 state-only episodes (half the writer's time, measured)
+    for a step that changes no stored value. With an image feature it runs as usual.
+    """
+    import datasets
+
+    def embed(dataset):
+        if any(isinstance(f, datasets.Image) for f in dataset.features.values()):
+            return embed_images(dataset)
+        return dataset
+
+    return embed
 
 
 def write_demos(

@@ -1,8 +1,11 @@
-"""What `diffusion.py` writes: metrics.json (atomic, rounded, with provenance) and the optional
-rerun recording (`--rerun`, needs the `rerun` extra). Plumbing, kept out of the teaching file."""
+"""Everything `diffusion.py` needs that is not the method: its command line, progress lines,
+a small Adam, metrics.json (atomic, rounded, with provenance) and the optional rerun
+recording (`--rerun`, needs the `rerun` extra). Kept out of the teaching file."""
 
 from __future__ import annotations
 
+import argparse
+import dataclasses
 import hashlib
 import json
 import os
@@ -14,6 +17,70 @@ import numpy as np
 import torch
 
 
+# --- the command line, built from a dataclass of flags ---
+def arg(default, help: str, **kw):
+    """A command-line flag: its default, one line of help, and optionally `flag` (its name
+    when not `--<field>`) and `choices`."""
+    return dataclasses.field(default=default, metadata={"help": help, **kw})
+
+
+def flag_of(field: dataclasses.Field) -> str:
+    return field.metadata.get("flag", f"--{field.name}")
+
+
+def cli_parser(fields_of, description: str) -> argparse.ArgumentParser:
+    """An argparse parser with one flag per field of the dataclass `fields_of` (see `arg`):
+    bool fields are switches, the others take a value of the field's type."""
+    parser = argparse.ArgumentParser(description=description)
+    for f in dataclasses.fields(fields_of):
+        if f.type == "bool":
+            parser.add_argument(flag_of(f), dest=f.name, action="store_true",
+                                help=f.metadata["help"])
+            continue
+        kind = {"int": int, "float": float, "str": str}[f.type]
+        parser.add_argument(flag_of(f), dest=f.name, type=kind, default=f.default,
+                            help=f.metadata["help"], choices=f.metadata.get("choices"))
+    return parser
+
+
+def progress(label: str, done: int, total: int) -> None:
+    """Long phases report every quarter, on stderr (stdout keeps the results)."""
+    if done == total or done % max(1, total // 4) == 0:
+        print(f"  {label}: {done}/{total}", file=sys.stderr, flush=True)
+
+
+# --- the optimiser ---
+class Adam:
+    """Adam (Kingma & Ba), the same update as torch.optim.Adam. Written out because
+    torch.optim's first step imports torch._dynamo: a second of start-up for a toy that
+    trains in two. The parameters become views into one flat vector, so a step is a few
+    tensor operations however many weight tensors the model has (tiny models: ops cost)."""
+
+    def __init__(self, params, lr: float, betas=(0.9, 0.999), eps: float = 1e-8):
+        self.params, self.lr, self.betas, self.eps, self.t = list(params), lr, betas, eps, 0
+        self.flat = torch.cat([p.detach().flatten() for p in self.params])
+        start = 0
+        for p in self.params:  # from here on, p is a window onto self.flat
+            p.data = self.flat[start:start + p.numel()].view_as(p)
+            start += p.numel()
+        self.m = torch.zeros_like(self.flat)  # running mean of the gradient
+        self.v = torch.zeros_like(self.flat)  # ... and of its square
+
+    @torch.no_grad()
+    def step(self, loss: torch.Tensor) -> None:
+        """Backpropagate `loss` from fresh gradients, then take one Adam step."""
+        for p in self.params:
+            p.grad = None
+        loss.backward()
+        grad = torch.cat([p.grad.flatten() for p in self.params])
+        self.t += 1
+        (b1, b2), fix1, fix2 = self.betas, 1 - self.betas[0] ** self.t, 1 - self.betas[1] ** self.t
+        self.m.lerp_(grad, 1 - b1)
+        self.v.mul_(b2).addcmul_(grad, grad, value=1 - b2)
+        self.flat.addcdiv_(self.m, (self.v / fix2).sqrt_().add_(self.eps), value=-self.lr / fix1)
+
+
+# --- what a run writes ---
 def rounded(value):
     """Six significant digits: stable across runs, small enough to read."""
     if isinstance(value, float):
