@@ -78,6 +78,7 @@ def _offline_lerobot() -> Iterator[type]:
     ``datasets`` converts parquet files into Arrow files under its cache folder; pointing
     that at a fresh temporary folder means a reload never depends on (or is fooled by) a
     cache left from an earlier dataset at the same path, and nothing lands in ~/.cache.
+    Inside the block, lerobot skips its image embedding for episodes without images.
     """
     os.environ.setdefault("HF_HUB_OFFLINE", "1")
     os.environ.setdefault("HF_DATASETS_OFFLINE", "1")
@@ -103,7 +104,7 @@ def _embed_images_if_any(embed_images: Callable) -> Callable:
     """lerobot's ``embed_images``, skipped for an episode that holds no images.
 
     ``save_episode`` always runs it, and it maps a schema conversion over every frame one
-    by one: about 1 s of writing 30 state-only episodes (half the writer's time, measured)
+    by one: 0.9 s of writing 30 state-only episodes (half the writer's time, measured)
     for a step that changes no stored value. With an image feature it runs as usual.
     """
     import datasets
