@@ -330,8 +330,7 @@ def test_embed_images_still_runs_when_there_are_images():
     calls = []
     embed = demos._embed_images_if_any(lambda ds: calls.append(ds) or ds)
     plain = datasets.Dataset.from_dict({"x": [1.0, 2.0]})
-    images = datasets.Dataset.from_dict({"x": [1.0]}).cast_column("x", datasets.Value("float32"))
-    images = images.add_column("img", [None]).cast_column("img", datasets.Image())
+    images = datasets.Dataset.from_dict({"img": [None]}).cast_column("img", datasets.Image())
     assert embed(plain) is plain and calls == []
     assert embed(images) is images and calls == [images]
     original = lerobot_dataset.embed_images
