@@ -21,6 +21,7 @@ from graders.numerics import (
     REL_TOL,
     TINY,
     as64,
+    changed_argument,
     clone_args,
     dtype_name,
     nearly,
@@ -28,7 +29,8 @@ from graders.numerics import (
     shapes,
     tensor,
     tensor_from,
-    worst_index,
+    unit_responses,
+    worst_excess,
 )
 from graders.suite import Property, PropertyFailure, Suite, check_output, num, values
 from reference.diffusion import q_sample as reference_q_sample
@@ -102,15 +104,9 @@ def coefficients(learner: LearnerFunction, acp: float,
                  dtype: torch.dtype = torch.float64) -> tuple[float, float] | None:
     """(signal, noise) coefficients of the learner's function at this acp: its output for
     x0 = 1, noise = 0 and for x0 = 0, noise = 1 (meaningful when it is linear)."""
-    try:
-        out = learner(torch.tensor([1.0, 0.0], dtype=dtype), torch.tensor([0.0, 1.0], dtype=dtype),
-                      acp, describe=lambda: f"x0 = [1, 0], noise = [0, 1], acp = {num(acp)}")
-    except Exception:
-        return None
-    if not isinstance(out, torch.Tensor) or out.numel() != 2:
-        return None
-    a, b = (float(v) for v in out.detach().reshape(-1).tolist())
-    return a, b
+    return unit_responses(lambda: learner(
+        torch.tensor([1.0, 0.0], dtype=dtype), torch.tensor([0.0, 1.0], dtype=dtype), acp,
+        describe=lambda: f"x0 = [1, 0], noise = [0, 1], acp = {num(acp)}"))
 
 
 def expected_coefficients(acp: float) -> tuple[float, float]:
@@ -151,9 +147,9 @@ def agrees_with_reference(learner: LearnerFunction, case: Case) -> None:
     check_output(out, ref.shape, case.x0.dtype, NAME, case.inputs())
     tol = tolerance(case.x0, case.noise)
     err = (out.detach().double() - ref).abs()
-    if bool((err <= tol).all()):
+    i = worst_excess(err, tol)
+    if i is None:
         return
-    i = worst_index(err, tol)
     acp_here = float(torch.as_tensor(as64(case.acp)).broadcast_to(ref.shape)[i])
     line = coefficient_line(learner, acp_here)
     raise PropertyFailure(
@@ -231,8 +227,7 @@ def linear(learner: LearnerFunction, drawn: tuple[Case, Case, float]) -> None:
         outs.append(out.detach().double())
     f1, f2, f12, fs = outs
     tol = 3 * tolerance(first.x0, second.x0, first.noise, second.noise)
-    if not bool(((f12 - (f1 + f2)).abs() <= tol).all()):
-        i = worst_index((f12 - (f1 + f2)).abs(), tol)
+    if (i := worst_excess((f12 - (f1 + f2)).abs(), tol)) is not None:
         raise PropertyFailure(
             f"forward_noise is not linear in (x0, noise) at {first.acp_text()}: "
             f"at element {i}, f(x0 + y0, n + m) = {num(f12[i])} but f(x0, n) + f(y0, m) = "
@@ -241,8 +236,7 @@ def linear(learner: LearnerFunction, drawn: tuple[Case, Case, float]) -> None:
             f"{dtype_name(first.x0.dtype)}). x_t is a weighted sum of x0 and the noise, nothing "
             "else: no constant, no clipping, no other function of the values.")
     tol = 3 * abs(scale) * tolerance(first.x0, first.noise)
-    if not bool(((fs - scale * f1).abs() <= tol).all()):
-        i = worst_index((fs - scale * f1).abs(), tol)
+    if (i := worst_excess((fs - scale * f1).abs(), tol)) is not None:
         raise PropertyFailure(
             f"forward_noise does not scale with its inputs at {first.acp_text()}: at element {i},"
             f" f({num(scale)}·x0, {num(scale)}·noise) = {num(fs[i])} but {num(scale)}·f(x0, "
@@ -251,15 +245,14 @@ def linear(learner: LearnerFunction, drawn: tuple[Case, Case, float]) -> None:
 
 
 def leaves_inputs_unchanged(learner: LearnerFunction, case: Case) -> None:
-    before = clone_args(case.args)
-    learner(*case.args, describe=case.describe)
-    for name, old, new in zip(("x0", "noise", "acp"), before, case.args, strict=True):
-        if isinstance(old, torch.Tensor) and not torch.equal(old, new):
-            raise PropertyFailure(
-                f"forward_noise changed its argument {name} in place: before the call "
-                f"{values(old)}, after it {values(new)} (for {case.describe()}).\nThe training "
-                "loop reuses x0 and the noise after noising them: compute a new tensor "
-                "(x0 * c), do not modify the inputs (x0.mul_(c), x0 *= c).")
+    changed = changed_argument(learner, case.args, ("x0", "noise", "acp"), case.describe)
+    if changed is not None:
+        name, old, new = changed
+        raise PropertyFailure(
+            f"forward_noise changed its argument {name} in place: before the call "
+            f"{values(old)}, after it {values(new)} (for {case.describe()}).\nThe training "
+            "loop reuses x0 and the noise after noising them: compute a new tensor "
+            "(x0 * c), do not modify the inputs (x0.mul_(c), x0 *= c).")
 
 
 def _agreement_examples() -> list[Case]:

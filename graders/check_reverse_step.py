@@ -34,6 +34,7 @@ from graders.numerics import (
     REL_TOL,
     TINY,
     U32,
+    changed_argument,
     clone_args,
     dtype_name,
     nearly,
@@ -41,7 +42,8 @@ from graders.numerics import (
     shapes,
     tensor,
     tensor_from,
-    worst_index,
+    unit_responses,
+    worst_excess,
 )
 from graders.suite import Property, PropertyFailure, Suite, check_output, num, values
 from reference.diffusion import make_schedule
@@ -182,16 +184,10 @@ def weights(learner: LearnerFunction, step: Step,
             dtype: torch.dtype = torch.float64) -> tuple[float, float] | None:
     """(weight of x0, weight of x_t) in the learner's mean at this step: its output for
     x0 = 1, x_t = 0 and for x0 = 0, x_t = 1 (meaningful when it is linear)."""
-    try:
-        out = learner(torch.tensor([0.0, 1.0], dtype=dtype), torch.tensor([1.0, 0.0], dtype=dtype),
-                      step.beta, step.acp, step.acp_prev,
-                      describe=lambda: f"x_t = [0, 1], x0 = [1, 0], {step.text()}")
-    except Exception:
-        return None
-    if not isinstance(out, torch.Tensor) or out.numel() != 2:
-        return None
-    w_x0, w_xt = (float(v) for v in out.detach().reshape(-1).tolist())
-    return w_x0, w_xt
+    return unit_responses(lambda: learner(
+        torch.tensor([0.0, 1.0], dtype=dtype), torch.tensor([1.0, 0.0], dtype=dtype),
+        step.beta, step.acp, step.acp_prev,
+        describe=lambda: f"x_t = [0, 1], x0 = [1, 0], {step.text()}"))
 
 
 def expected_weights(step: Step) -> tuple[float, float]:
@@ -240,9 +236,9 @@ def _compare(learner: LearnerFunction, case: Case, out: Any, intro: str) -> None
     check_output(out, ref.shape, case.x_t.dtype, NAME, case.inputs())
     tol = tolerance(case)
     err = (out.detach().double() - ref).abs()
-    if bool((err <= tol).all()):
+    i = worst_excess(err, tol)
+    if i is None:
         return
-    i = worst_index(err, tol)
     row = case.steps[i[0]] if case.form == "rows" else case.steps[0]
     line = weights_line(learner, row)
     raise PropertyFailure(
@@ -298,8 +294,7 @@ def linear(learner: LearnerFunction, drawn: tuple[Case, Case, float]) -> None:
         outs.append(out.detach().double())
     f1, f2, f12, fs = outs
     tol = 3 * (tolerance(first) + tolerance(second))
-    if not bool(((f12 - (f1 + f2)).abs() <= tol).all()):
-        i = worst_index((f12 - (f1 + f2)).abs(), tol)
+    if (i := worst_excess((f12 - (f1 + f2)).abs(), tol)) is not None:
         raise PropertyFailure(
             f"{NAME} is not linear in (x_t, x0) at {first.schedule_text()}: f(x_t + y_t, "
             f"x0 + y0) = {num(f12[i])} but f(x_t, x0) + f(y_t, y0) = {num(f1[i] + f2[i])}\n"
@@ -307,8 +302,7 @@ def linear(learner: LearnerFunction, drawn: tuple[Case, Case, float]) -> None:
             f"y0 = {num(second.x0[i])}; {dtype_name(first.x_t.dtype)}). The mean is a weighted "
             "sum of x_t and x0: no constant, no clipping, no other function of the values.")
     tol = 3 * abs(scale) * tolerance(first)
-    if not bool(((fs - scale * f1).abs() <= tol).all()):
-        i = worst_index((fs - scale * f1).abs(), tol)
+    if (i := worst_excess((fs - scale * f1).abs(), tol)) is not None:
         raise PropertyFailure(
             f"{NAME} does not scale with its inputs at {first.schedule_text()}: "
             f"f({num(scale)}·x_t, {num(scale)}·x0) = {num(fs[i])} but {num(scale)}·f(x_t, x0)"
@@ -349,16 +343,15 @@ def deterministic(learner: LearnerFunction, case: Case) -> None:
 
 
 def leaves_inputs_unchanged(learner: LearnerFunction, case: Case) -> None:
-    before = clone_args(case.args)
-    learner(*case.args, describe=case.describe)
     names = ("x_t", "x0", "beta_t", "acp_t", "acp_prev")
-    for name, old, new in zip(names, before, case.args, strict=True):
-        if isinstance(old, torch.Tensor) and not torch.equal(old, new):
-            raise PropertyFailure(
-                f"{NAME} changed its argument {name} in place: before the call {values(old)}, "
-                f"after it {values(new)} (for {case.describe()}).\nThe sampler still needs its "
-                "inputs after this step: compute a new tensor instead of modifying one "
-                "(x_t * c, not x_t.mul_(c) or x_t *= c).")
+    changed = changed_argument(learner, case.args, names, case.describe)
+    if changed is not None:
+        name, old, new = changed
+        raise PropertyFailure(
+            f"{NAME} changed its argument {name} in place: before the call {values(old)}, "
+            f"after it {values(new)} (for {case.describe()}).\nThe sampler still needs its "
+            "inputs after this step: compute a new tensor instead of modifying one "
+            "(x_t * c, not x_t.mul_(c) or x_t *= c).")
 
 
 def _step(steps: int, t: int) -> Step:

@@ -1,4 +1,4 @@
-"""Generated inputs and float32-justified tolerances shared by the property graders.
+"""Generated inputs, float32-justified tolerances and the probes shared by the property graders.
 
 Why these tolerances. The chapter computes in float32, whose unit roundoff is u = 2**-24
 (about 6e-8): every float32 operation is exact up to a relative error u. Both graded functions
@@ -28,6 +28,7 @@ Schedule numbers (acp, beta) are float32 too, as the schedule stores them.
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 from typing import Any
 
 import torch
@@ -84,14 +85,43 @@ def clone_args(args: tuple) -> tuple:
     return tuple(a.clone() if isinstance(a, torch.Tensor) else a for a in args)
 
 
-def worst_index(err: torch.Tensor, tol: torch.Tensor) -> tuple[int, ...]:
-    """The element where the error exceeds its tolerance by the largest factor."""
+def worst_excess(err: torch.Tensor, tol: torch.Tensor) -> tuple[int, ...] | None:
+    """The element where the error exceeds its tolerance by the largest factor, or None when
+    every element is within its tolerance."""
+    if bool((err <= tol).all()):
+        return None
     flat = int(torch.argmax((err / tol).reshape(-1)))
     index = []
     for size in reversed(err.shape):  # by hand: torch.unravel_index imports sympy (~0.8 s)
         flat, i = divmod(flat, size)
         index.append(i)
     return tuple(reversed(index))
+
+
+def unit_responses(call: Callable[[], Any]) -> tuple[float, float] | None:
+    """The two numbers `call()` returns when it feeds the learner's function a pair of unit
+    inputs: its two coefficients, if the function is linear. None if it raises or returns
+    anything but a tensor of two elements (the properties report that themselves)."""
+    try:
+        out = call()
+    except Exception:
+        return None
+    if not isinstance(out, torch.Tensor) or out.numel() != 2:
+        return None
+    a, b = (float(v) for v in out.detach().reshape(-1).tolist())
+    return a, b
+
+
+def changed_argument(learner: Any, args: tuple, names: tuple[str, ...],
+                     describe: Callable[[], str]) -> tuple[str, torch.Tensor, torch.Tensor] | None:
+    """Call the learner once; the first tensor argument it modified in place, as (name,
+    before, after), or None."""
+    before = clone_args(args)
+    learner(*args, describe=describe)
+    for name, old, new in zip(names, before, args, strict=True):
+        if isinstance(old, torch.Tensor) and not torch.equal(old, new):
+            return name, old, new
+    return None
 
 
 def tensor(data: Any, dtype: torch.dtype = torch.float32) -> torch.Tensor:
