@@ -203,6 +203,17 @@ def _metadata_item(exercise: Exercise, number: int, extra: list[str]) -> Item:
                 facts={"problems": problems})
 
 
+def _unusable(exercise: Exercise, titles: tuple[str, str, str], why: str, fix: str,
+              unmeasured: str) -> list[Item]:
+    """The checklist when the exercise cannot be graded at all: items 1-3 fail with `why`,
+    the metadata is still read, the time budget is not measured."""
+    keys = ("stub_and_solution", "kill_matrix", "stable")
+    return [Item(n, key, title, False, [why], [fix])
+            for n, key, title in zip((1, 2, 3), keys, titles, strict=True)] + [
+        _metadata_item(exercise, 4, []),
+        Item(5, "time_budget", "learner check within its time budget", False, [unmeasured])]
+
+
 def _stub_defines(exercise: Exercise, params: tuple[str, ...]) -> list[str]:
     """Problems with the stub's function: it must be defined and take the graded parameters."""
     import ast
@@ -249,13 +260,10 @@ def code_evidence(exercise: Exercise, root: Path, seeds: list[int]) -> list[Item
         suite = suite_for(exercise)
         variants = find_variants(exercise.id, folder)
     except (GraderUnavailable, ValueError, MetadataError) as err:
-        fail = [Item(n, key, title, False, [str(err)], ["fix the grader or its variants first"])
-                for n, key, title in ((1, "stub_and_solution", "stub fails, solution passes"),
-                                      (2, "kill_matrix", "kill matrix"),
-                                      (3, "stable", "stable across seeds"))]
-        return fail + [_metadata_item(exercise, 4, []),
-                       Item(5, "time_budget", "learner check within its time budget", False,
-                            ["not measured: the grader is unusable"])]
+        return _unusable(exercise, ("stub fails, solution passes", "kill matrix",
+                                    "stable across seeds"),
+                         str(err), "fix the grader or its variants first",
+                         "not measured: the grader is unusable")
     solution = next((v for v in variants if v.kind == "solution"), None)
 
     # 1 and 2: the stub, then every variant (the solution among them), derandomized. The
@@ -379,13 +387,9 @@ def predict_evidence(exercise: Exercise, seeds: list[int], work: Path) -> list[I
     try:
         ex = load_exercise(exercise)
     except (ExerciseDefinitionError, MetadataError, OSError) as err:
-        fail = [Item(n, key, title, False, [str(err)], ["fix the exercise file first"])
-                for n, key, title in ((1, "stub_and_solution", "stub fails, solution passes"),
-                                      (2, "kill_matrix", "choices exclusive"),
-                                      (3, "stable", "one intended outcome at every seed"))]
-        return fail + [_metadata_item(exercise, 4, []),
-                       Item(5, "time_budget", "learner check within its time budget", False,
-                            ["not measured"])]
+        return _unusable(exercise, ("stub fails, solution passes", "choices exclusive",
+                                    "one intended outcome at every seed"),
+                         str(err), "fix the exercise file first", "not measured")
     intended = intended_choices(ex)
     letter = intended[0] if len(intended) == 1 else None
     meta_problems = []

@@ -254,6 +254,42 @@ def test_an_ambiguous_predict_outcome_is_refused(tmp_path: Path) -> None:
     assert snapshot(repo) == before
 
 
+def _assert_unusable(items: list, why: str, fix: str, unmeasured: str) -> None:
+    assert [(i.number, i.key) for i in items] == [
+        (1, "stub_and_solution"), (2, "kill_matrix"), (3, "stable"), (4, "metadata"),
+        (5, "time_budget")]
+    for item in items[:3]:
+        assert not item.ok and why in item.details[0] and item.fixes == [fix]
+    assert items[3].ok, "the metadata is still read and reported"
+    assert not items[4].ok and items[4].details == [unmeasured]
+
+
+def test_an_unusable_grader_or_exercise_fails_items_1_to_3(tmp_path: Path) -> None:
+    """In-process, no scratch repository: a malformed stored variant, and a predict exercise
+    that cannot be imported, each fail items 1-3 with the reason and leave 5 unmeasured."""
+    from graders.metadata import get_exercise, read_exercise
+
+    variants = tmp_path / "graders" / "variants" / "ex3"
+    variants.mkdir(parents=True)
+    (variants / "wrong_malformed.py").write_text('VARIANT = {"expect": "maybe"}\n')
+    items = promote_module.code_evidence(get_exercise("ex3"), tmp_path, seeds=[0, 1])
+    _assert_unusable(items, "VARIANT must be a dict", "fix the grader or its variants first",
+                     "not measured: the grader is unusable")
+    assert [i.title for i in items[:3]] == ["stub fails, solution passes", "kill matrix",
+                                            "stable across seeds"]
+
+    folder = tmp_path / "exercises" / "suggested"
+    folder.mkdir(parents=True)
+    broken = folder / FILES["ex1"]
+    broken.write_text((ROOT / "exercises" / "suggested" / FILES["ex1"]).read_text()
+                      + '\nraise RuntimeError("broken on import")\n')
+    items = promote_module.predict_evidence(read_exercise(broken, "suggested", tmp_path),
+                                            seeds=[0, 1], work=tmp_path / "work")
+    _assert_unusable(items, "broken on import", "fix the exercise file first", "not measured")
+    assert [i.title for i in items[:3]] == ["stub fails, solution passes", "choices exclusive",
+                                            "one intended outcome at every seed"]
+
+
 def test_bad_usage_exits_2(shared_repo: Path) -> None:
     for args, message in ((["promote", "ex9"], "no exercise 'ex9'"),
                           (["promote", "ex2", "--seeds", "1"], "--seeds must be at least 2"),
