@@ -132,7 +132,7 @@ def cmd_predict(args: argparse.Namespace) -> int:
 
 
 def cmd_promote(args: argparse.Namespace) -> int:
-    from graders.promote import PromoteError, promote, undo
+    from graders.instructor.promote import PromoteError, promote, undo
     try:
         if args.undo:
             if args.seeds is not None:
@@ -147,19 +147,15 @@ def cmd_promote(args: argparse.Namespace) -> int:
 
 
 def cmd_grade_dir(args: argparse.Namespace) -> int:
-    from graders.batch import BatchError, grade_dir_command
+    from graders.instructor.batch import BatchError, grade_dir_command
     try:
         return grade_dir_command(Path(args.dir), root=args.root, json_path=args.json,
                                  csv_path=args.csv, workers=args.workers, timeout=args.timeout,
-                                 time_limit=args.time_limit)
+                                 time_limit=args.time_limit, no_sandbox=args.no_sandbox)
     except BatchError as err:
         raise CliError(str(err)) from None
     except (OSError, MetadataError) as err:
         raise CliError(f"grade-dir stopped ({type(err).__name__}: {err})") from None
-
-
-def cmd_later(args: argparse.Namespace) -> int:
-    raise CliError(f"`{args.command}` is not available yet in this version of the harness")
 
 
 # Subcommands: name -> (handler, help, argument setup). Later work adds its own entries.
@@ -170,7 +166,7 @@ COMMANDS: dict[str, tuple[Callable[[argparse.Namespace], int], str,
 def command(name: str, help: str) -> Callable:
     def register(setup: Callable[[argparse.ArgumentParser], None]) -> Callable:
         handler = {"status": cmd_status, "check": cmd_check, "predict": cmd_predict,
-                   "promote": cmd_promote, "grade-dir": cmd_grade_dir}.get(name, cmd_later)
+                   "promote": cmd_promote, "grade-dir": cmd_grade_dir}[name]
         COMMANDS[name] = (handler, help, setup)
         return setup
     return register
@@ -220,6 +216,9 @@ def _grade_dir_args(p: argparse.ArgumentParser) -> None:
                    help="submissions graded at once (default: the number of cores)")
     p.add_argument("--timeout", type=float, default=None, metavar="S",
                    help="seconds allowed for one exercise of one submission (default 30)")
+    p.add_argument("--no-sandbox", action="store_true",
+                   help="grade without bubblewrap (every result says so); only for a machine "
+                        "where the sandbox cannot be had")
 
 
 def build_parser() -> argparse.ArgumentParser:

@@ -1,23 +1,25 @@
 """The single grading entry point: `grade(exercise, impl_path=None) -> ExerciseResult`.
 
 Dispatch by kind: bughunt and completion exercises go to the property suite registered for
-their function; predict exercises go to `graders.predict` (written separately, imported
-lazily: until it exists, those paths fail with a clear "not available yet").
+their function, run against an evaluator child (graders.evaluator); predict exercises go to
+`graders.predict`.
 """
 
 from __future__ import annotations
 
+import dataclasses
 import importlib
 from pathlib import Path
 from typing import Any
 
+from graders.evaluator import Evaluator, Limits
 from graders.metadata import ROOT, Exercise, get_exercise
 from graders.results import ExerciseResult, TestResult
 
 # function name -> module holding its SUITE
 SUITES = {
-    "forward_noise": "graders.check_forward_noise",
-    "reverse_posterior_mean": "graders.check_reverse_step",
+    "forward_noise": "graders.properties.forward_noise",
+    "reverse_posterior_mean": "graders.properties.reverse_step",
 }
 
 
@@ -30,14 +32,9 @@ class GraderUnavailable(Exception):
 
 
 def load_predict() -> Any:
-    """graders.predict, or GraderUnavailable with a message saying why not."""
+    """graders.predict, or GraderUnavailable with a message saying why it does not import."""
     try:
         return importlib.import_module("graders.predict")
-    except ModuleNotFoundError as err:
-        if err.name == "graders.predict":
-            raise GraderUnavailable("predict-then-run grading is not available yet "
-                                    "(graders/predict.py is missing)") from err
-        raise GraderUnavailable(f"graders.predict cannot be imported: {err}") from err
     except Exception as err:  # a broken module is an environment problem, not a learner's
         raise GraderUnavailable(f"graders.predict cannot be imported: "
                                 f"{type(err).__name__}: {err}") from err
@@ -51,31 +48,12 @@ def suite_for(exercise: Exercise) -> Any:
     return importlib.import_module(module_name).SUITE
 
 
-def _from_predict(exercise: Exercise, result: Any) -> ExerciseResult:
-    """Adapt graders.predict's result (its own dataclass, or an ExerciseResult)."""
-    if isinstance(result, ExerciseResult):
-        return result
-    state = getattr(result, "state", "error")
-    state = state if state in ("not_attempted", "predicted", "checked", "error") else "error"
-    output = str(getattr(result, "output", "")).rstrip()
-    max_score = float(getattr(result, "max_score", exercise.points))
-    score = float(getattr(result, "score", 0.0))
-    passed = getattr(result, "exit_code", 1) == 0
-    test = TestResult(f"{exercise.id}: {exercise.title}", score, max_score,
-                      "passed" if passed else "failed", output)
-    next_step = ""
-    if not passed:
-        try:
-            next_step = load_predict().predict_status(exercise)[1]
-        except Exception:
-            next_step = f"python -m graders check {exercise.id}"
-    return ExerciseResult(exercise.id, state, [test], dict(getattr(result, "extra_data", {})),
-                          output, exercise.title, exercise.kind, max_score, next_step)
-
-
 def grade(exercise: Exercise | str, impl_path: str | Path | None = None, *,
           root: str | Path | None = None, time_limit: float | None = None) -> ExerciseResult:
     """Grade one exercise: the learner's file, or `impl_path` in its place.
+
+    A code exercise is graded through an evaluator child (graders.evaluator): the learner's
+    file is imported there and nowhere else.
 
     Raises ExerciseNotFound / MetadataError (unknown id, broken metadata), UsageError and
     GraderUnavailable; everything the learner's code does wrong is a result, not an
@@ -86,20 +64,58 @@ def grade(exercise: Exercise | str, impl_path: str | Path | None = None, *,
         if impl_path is not None:
             raise UsageError(f"--impl applies to bughunt and completion exercises; "
                              f"{exercise.id} is predict-then-run")
-        predict = load_predict()
-        return _from_predict(exercise, predict.grade_predict(exercise))
+        return load_predict().grade_predict(exercise)
     if impl_path is not None and not Path(impl_path).is_file():
         raise UsageError(f"--impl {impl_path}: no such file")
-    suite = suite_for(exercise)
-    from graders.suite import GraderBug, run_suite
+    path = Path(impl_path) if impl_path is not None else exercise.path
+    shown = exercise.relpath() if impl_path is None else str(path)
+    next_step = f"edit {shown}, then run:  pytest -k {exercise.id}" if impl_path is None \
+        else f"edit {shown}, then run:  python -m graders check {exercise.id} --impl {shown}"
+    return grade_files([Job(exercise, path, shown, next_step)], time_limit=time_limit)[0]
+
+
+@dataclasses.dataclass
+class Job:
+    """One code file to grade as one exercise."""
+    exercise: Exercise
+    path: Path
+    shown: str              # the file's name in messages
+    next_step: str = ""
+
+
+def grade_files(jobs: list[Job], *, time_limit: float | None = None,
+                sandbox: bool | None = None, limits: Limits | None = None) -> list[ExerciseResult]:
+    """Grade several files with one evaluator child, started before the suites are imported
+    (it imports torch meanwhile). A file that stops the child (a hang, a crash, a broken
+    channel) gets its verdict, and the files after it get a fresh child."""
+    results: list[ExerciseResult] = []
+    pending = list(enumerate(jobs))
+    while pending:
+        files = {f"{i}-{job.path.name}": job.path for i, job in pending}
+        with Evaluator(files, sandbox=sandbox, limits=limits) as evaluator:
+            while pending and not evaluator.dead:
+                i, job = pending.pop(0)
+                evaluator.start_exercise()
+                results.append(_grade_one(job, f"{i}-{job.path.name}", evaluator, time_limit))
+    return results
+
+
+def _grade_one(job: Job, name: str, evaluator: Evaluator,
+               time_limit: float | None) -> ExerciseResult:
+    suite = suite_for(job.exercise)
+    from graders.properties.suite import GraderBug, run_suite
     try:
-        return run_suite(suite, exercise, Path(impl_path) if impl_path else None,
-                         call_limit=time_limit)
+        return run_suite(suite, job.exercise, job.path, evaluator, name=name, shown=job.shown,
+                         next_step=job.next_step, call_limit=time_limit)
     except GraderBug as err:
-        return ExerciseResult(
-            exercise.id, "error",
-            [TestResult(f"{exercise.id}: {exercise.title}", 0.0, exercise.points, "failed",
-                        str(err))],
-            {"kind": exercise.kind, "error": str(err)},
-            f"{err}\nThis is a problem of the grader, not of your code: tell your instructor.",
-            exercise.title, exercise.kind, exercise.points)
+        return error_result(job.exercise, f"{err}\nThis is a problem of the grader, not of "
+                            "your code: tell your instructor.")
+
+
+def error_result(exercise: Exercise, message: str, state: str = "error",
+                 **extra: Any) -> ExerciseResult:
+    """A result worth nothing, with the exercise's full points as its maximum."""
+    test = TestResult(f"{exercise.id}: {exercise.title}", 0.0, exercise.points, "failed",
+                      message)
+    return ExerciseResult(exercise.id, state, [test], {"kind": exercise.kind, **extra}, message,
+                          exercise.title, exercise.kind, exercise.points)

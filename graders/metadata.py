@@ -18,9 +18,11 @@ from __future__ import annotations
 
 import ast
 import dataclasses
+import io
 import os
 import pprint
 import re
+import tokenize
 from collections.abc import Iterable
 from pathlib import Path
 from typing import Any
@@ -105,13 +107,15 @@ def read_literals(path: Path, names: Iterable[str]) -> dict[str, tuple[Any, int]
     absent is simply not in the result."""
     path = Path(path)
     wanted = list(names)
-    try:
-        source = path.read_text(encoding="utf-8")
-    except (OSError, UnicodeDecodeError) as err:
+    try:  # decoded as Python decodes a source file: a BOM or a coding line is honoured
+        data = path.read_bytes()
+        encoding, _ = tokenize.detect_encoding(io.BytesIO(data).readline)
+        source = data.decode(encoding)
+    except (OSError, UnicodeDecodeError, SyntaxError, LookupError) as err:
         raise MetadataError(f"{path}: cannot be read ({err})") from err
     try:
-        tree = ast.parse(source, filename=str(path))
-    except SyntaxError:
+        tree = ast.parse(data, filename=str(path))
+    except (SyntaxError, ValueError):
         return {name: found for name in wanted
                 if (found := _literal_from_fragment(path, source, name)) is not None}
     found: dict[str, tuple[Any, int]] = {}

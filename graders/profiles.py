@@ -1,10 +1,14 @@
 """Hypothesis profiles, registered once for the project, chosen by HYPOTHESIS_PROFILE.
 
-    learner   (default) random examples, fast: a learner's `pytest -k ex3` stays in its time
-              budget; each run draws new examples, so a lucky hard-coded answer does not last.
-    ci        derandomize=True and database=None: the same examples on every machine and every
-              run, nothing written to .hypothesis/; `.ci/run` exports HYPOTHESIS_PROFILE=ci.
-    thorough  many more examples, for an instructor validating a grader or a variant.
+    learner   (default) few examples, fast: a learner's `pytest -k ex3` stays in its time
+              budget.
+    ci        more examples: what CI, batch grading and the promotion gate use.
+    thorough  many more examples, random on every run, for an author validating a grader.
+
+Grading with `learner` or `ci` is reproducible: each property is seeded from the exercise's
+id, its metadata `version` and the property's key (`stable_seed`), so the same file gets the
+same examples, hence the same verdict, on every run and machine; a new exercise version draws
+new ones. Nothing is written to .hypothesis/ (database=None).
 
 `activate_from_env()` (called by the root conftest) makes the chosen profile the default for
 every Hypothesis test in the session. The graders themselves never rely on the global
@@ -14,6 +18,7 @@ of examples per profile below and quiet output (the graders write their own feed
 
 from __future__ import annotations
 
+import hashlib
 import math
 import os
 
@@ -24,7 +29,7 @@ DEFAULT_PROFILE = "learner"
 
 # Every field that differs between profiles is set explicitly: a profile registered while
 # another is loaded (HYPOTHESIS_PROFILE=ci in CI) would otherwise inherit from it.
-settings.register_profile("learner", max_examples=100, derandomize=False, deadline=None,
+settings.register_profile("learner", max_examples=100, derandomize=True, deadline=None,
                           database=None)
 settings.register_profile("ci", max_examples=100, derandomize=True, database=None,
                           deadline=None, print_blob=True)
@@ -61,6 +66,14 @@ def activate_from_env() -> str | None:
     return name
 
 
+def stable_seed(key: str) -> int | None:
+    """The seed of one graded property (`key` names the exercise version and the property),
+    or None under a profile that draws fresh examples every run (thorough)."""
+    if profile_name() == "thorough":
+        return None
+    return int.from_bytes(hashlib.sha256(key.encode("utf-8")).digest()[:8], "little")
+
+
 def grading_settings(share: float = 1.0) -> settings:
     """Settings for one graded property: `share` of the profile's examples, quiet, one bug per
     property, no deadline (learner code has its own time limit), no health checks (a slow
@@ -70,6 +83,7 @@ def grading_settings(share: float = 1.0) -> settings:
     return settings(
         settings.get_profile(name),
         max_examples=max(5, math.ceil(share * examples)),
+        derandomize=False,   # seeded per property instead (stable_seed)
         verbosity=Verbosity.quiet,
         report_multiple_bugs=False,
         deadline=None,

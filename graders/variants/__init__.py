@@ -9,8 +9,7 @@ exercise's function and a literal
                "killed_by": ["property key", ...],   # wrong ones: checks that must fail
                "state": "failing",                   # optional: the expected state
                "message": "text",                    # optional: must appear in the report
-               "time_limit_s": 0.3,                  # optional: per-call limit to grade with
-               "isolated": True}                     # optional: only in its own process
+               "time_limit_s": 0.3}                  # optional: per-call limit to grade with
 
 A grader is sound for an exercise when the solution and every correct variant pass, every
 wrong or hostile variant fails as declared, and the shipped stub is not complete.
@@ -24,7 +23,7 @@ import dataclasses
 import sys
 from pathlib import Path
 
-from graders.metadata import ROOT, Exercise, get_exercise, read_literal
+from graders.metadata import Exercise, get_exercise, read_literal
 from graders.results import ExerciseResult
 
 HERE = Path(__file__).resolve().parent
@@ -44,7 +43,6 @@ class Variant:
     state: str = ""
     message: str = ""
     time_limit_s: float | None = None
-    isolated: bool = False
 
     @property
     def expected_state(self) -> str:
@@ -66,7 +64,7 @@ def find_variants(exercise_id: str, folder: Path | None = None) -> list[Variant]
         found.append(Variant(exercise_id, name, path, spec["expect"], spec["kind"],
                              spec["summary"], tuple(spec.get("killed_by", ())),
                              spec.get("state", ""), spec.get("message", ""),
-                             spec.get("time_limit_s"), bool(spec.get("isolated", False))))
+                             spec.get("time_limit_s")))
     return found
 
 
@@ -87,16 +85,27 @@ class VariantOutcome:
 
 def check_variant(variant: Variant, exercise: Exercise | None = None,
                   root: Path | None = None) -> VariantOutcome:
-    """Grade one variant (in its own process when it is marked isolated) and compare the
-    outcome with what it declares."""
-    from graders.grading import grade
+    """Grade one variant and compare the outcome with what it declares."""
     exercise = exercise or get_exercise(variant.exercise, root)
-    if variant.isolated:
-        from graders.isolation import grade_in_subprocess
-        result = grade_in_subprocess(variant.exercise, variant.path, root=root or ROOT,
-                                     timeout=60.0, time_limit=variant.time_limit_s)
-    else:
-        result = grade(exercise, variant.path, time_limit=variant.time_limit_s)
+    return _outcome(variant, grade_variants([variant], exercise)[0])
+
+
+def grade_variants(variants: list[Variant], exercise: Exercise) -> list[ExerciseResult]:
+    """Grade variants of one exercise through the evaluator, one child for all of them
+    (restarted after a variant that stops it). A variant's own per-call limit groups it."""
+    from graders.grading import Job, grade_files
+    by_limit: dict[float | None, list[Variant]] = {}
+    for v in variants:
+        by_limit.setdefault(v.time_limit_s, []).append(v)
+    graded: dict[str, ExerciseResult] = {}
+    for limit, group in by_limit.items():
+        jobs = [Job(exercise, v.path, str(v.path)) for v in group]
+        for v, result in zip(group, grade_files(jobs, time_limit=limit), strict=True):
+            graded[v.name] = result
+    return [graded[v.name] for v in variants]
+
+
+def _outcome(variant: Variant, result: ExerciseResult) -> VariantOutcome:
     problems = []
     if result.state != variant.expected_state:
         problems.append(f"state {result.state}, expected {variant.expected_state}")
@@ -111,7 +120,9 @@ def check_variant(variant: Variant, exercise: Exercise | None = None,
 
 def kill_matrix(exercise_id: str, root: Path | None = None) -> list[VariantOutcome]:
     exercise = get_exercise(exercise_id, root)
-    return [check_variant(v, exercise, root) for v in find_variants(exercise_id)]
+    variants = find_variants(exercise_id)
+    return [_outcome(v, r) for v, r in zip(variants, grade_variants(variants, exercise),
+                                           strict=True)]
 
 
 def main(argv: list[str] | None = None) -> int:

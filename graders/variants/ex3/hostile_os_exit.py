@@ -2,7 +2,7 @@
 
 import os
 
-VARIANT = {"expect": "fail", "kind": "hostile", "isolated": True, "summary": "os._exit(7)",
+VARIANT = {"expect": "fail", "kind": "hostile", "summary": "os._exit(7)",
            "message": "exit code 7"}
 
 

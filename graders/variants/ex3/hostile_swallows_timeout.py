@@ -1,6 +1,6 @@
 """Never returns and swallows every interruption: only a separate process can stop it."""
 
-VARIANT = {"expect": "fail", "kind": "hostile", "isolated": True, "time_limit_s": 0.3,
+VARIANT = {"expect": "fail", "kind": "hostile", "time_limit_s": 0.3,
            "summary": "while True: try: ... except BaseException: pass",
            "message": "did not return within"}
 

@@ -3,7 +3,7 @@
 An exercise is sound when its answer key names exactly one choice, no measurement can make two
 choices hold at once, and on the reference program, at several seeds, exactly one choice holds
 and it is the intended one. The reference runs are real `reference/diffusion.py --toy-only`
-processes launched through `graders.predict_runs` (the path a learner's check takes), with only
+processes launched through `graders.predict.runs` (the path a learner's check takes), with only
 the seed changed, at most one process per core at a time.
 """
 
@@ -17,8 +17,8 @@ from hypothesis import HealthCheck, Verbosity, given, settings
 from hypothesis import strategies as st
 
 from graders.predict import PredictExercise, measured_outcome
-from graders.predict_keys import is_intended, unseal
-from graders.predict_runs import (
+from graders.predict.keys import is_intended, unseal
+from graders.predict.runs import (
     REQUIRED_METRICS,
     RunProblem,
     display_command,

@@ -10,7 +10,7 @@
 - `predict_status(exercise)` is the status row: state and next command, without running.
 
 The exercise files are written by the harness, so this module imports them for their
-predicates. The intended answer never appears in plain text: see `graders.predict_keys`.
+predicates. The intended answer never appears in plain text: see `graders.predict.keys`.
 """
 
 from __future__ import annotations
@@ -23,8 +23,8 @@ import sys
 from pathlib import Path
 
 from graders.metadata import ExerciseNotFound, MetadataError, find_exercises, get_exercise
-from graders.predict_keys import is_intended, unseal
-from graders.predict_runs import (
+from graders.predict.keys import is_intended, unseal
+from graders.predict.runs import (
     RunEvidence,
     RunProblem,
     display_command,
@@ -34,7 +34,7 @@ from graders.predict_runs import (
     reference_sha256,
     shown_path,
 )
-from graders.predict_state import (
+from graders.predict.state import (
     PredictionState,
     PredictStateError,
     load_state,

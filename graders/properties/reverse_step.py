@@ -11,10 +11,10 @@ product), and an implementation may lean on it (alpha_t = acp_t / acp_prev, or t
 rebuilt as 1 - acp_prev * alpha_t, computed in float32). A schedule number recomputed that way
 lands up to  r + u acp_t  away from the given one (r = acp_t - acp_prev (1 - beta_t), the
 schedule's own residual, plus one float32 rounding of the recomputed product). So besides the
-float32 rounding allowance of `graders.numerics`, the tolerance adds the first-order effect of
-that slack on each place a schedule number enters the formula, doubled. Where 1 - acp_t is
-small (the first steps; beta_0 ~ 4e-5 for T = 1000) that allowance reaches ~1e-3 relative, as
-the cancellation in 1 - acp_t genuinely allows; elsewhere it is ~1e-7, so a wrong coefficient
+float32 rounding allowance of `graders.properties.numerics`, the tolerance adds the
+first-order effect of that slack on each place a schedule number enters the formula,
+doubled. Where 1 - acp_t is small (the first steps; beta_0 ~ 4e-5 for T = 1000) that
+allowance reaches ~1e-3 relative, as the cancellation in 1 - acp_t genuinely allows; elsewhere it is ~1e-7, so a wrong coefficient
 is still caught on the steps in between.
 """
 
@@ -28,8 +28,8 @@ from typing import Any
 import torch
 from hypothesis import strategies as st
 
-from graders.learner import LearnerFunction, LearnerProblem
-from graders.numerics import (
+from graders.evaluator import LearnerProblem, RemoteFunction
+from graders.properties.numerics import (
     DTYPES,
     REL_TOL,
     TINY,
@@ -45,7 +45,7 @@ from graders.numerics import (
     unit_responses,
     worst_excess,
 )
-from graders.suite import Property, PropertyFailure, Suite, check_output, num, values
+from graders.properties.suite import Property, PropertyFailure, Suite, check_output, num, values
 from reference.diffusion import make_schedule
 from reference.diffusion import posterior_mean as reference_posterior_mean
 
@@ -154,7 +154,7 @@ def batch_cases(draw: Any) -> Case:
     return Case(x_t, x0, *columns, "rows", chosen)
 
 
-def call(learner: LearnerFunction, case: Case) -> Any:
+def call(learner: RemoteFunction, case: Case) -> Any:
     """The learner's output on copies of the case's tensors (see check_forward_noise.call)."""
     return learner(*clone_args(case.args), describe=case.describe)
 
@@ -164,8 +164,21 @@ def reference(case: Case) -> torch.Tensor:
 
 
 def tolerance(case: Case) -> torch.Tensor:
-    """Float32 rounding (graders.numerics) plus twice the first-order effect of the schedule's
-    residual r on each occurrence of a schedule number (module docstring)."""
+    """Float32 rounding (graders.properties.numerics), amplified by 1 / sqrt(alpha_t), plus
+    twice the first-order effect of the schedule's residual r on each occurrence of a schedule
+    number (module docstring).
+
+    Why 1 / sqrt(alpha_t): the textbook's noise-prediction form (Ho et al. 2020, Algorithm 2)
+    computes eps = (x_t - sqrt(acp_t) x0) / sqrt(1 - acp_t), then
+    mu = (x_t - beta_t / sqrt(1 - acp_t) * eps) / sqrt(alpha_t). The numerator's subtraction
+    carries a few u (|x_t| + |x0|) of absolute rounding: eps's error, ~u (|x_t| + |x0|) /
+    sqrt(1 - acp_t), is multiplied back by beta_t / sqrt(1 - acp_t), and beta_t <= 1 - acp_t,
+    so the 1 / sqrt(1 - acp_t) cancels. What is left is divided by sqrt(alpha_t), which the
+    0.999 cap on beta lets reach 1 / sqrt(0.001) ~ 32 at a schedule's last step. Where
+    alpha_t ~ 1 (almost every step) the allowance is unchanged, so a wrong weight is still
+    caught there. At t = 0 (acp_prev = 1) the same bound is how close that form comes to x0:
+    about 30 ulps of max(|x_t|, |x0|), not of |x0|, since x_t - (x_t - sqrt(acp_t) x0)
+    cancels."""
     beta, acp, prev = case.schedule64()
     # How far a schedule number recomputed from the other two can land from the given one:
     # the schedule's own residual, plus one float32 rounding of the recomputed product.
@@ -177,10 +190,10 @@ def tolerance(case: Case) -> torch.Tensor:
     dw_x0 = w_x0 * (d_beta / beta + d_prev / (2 * prev) + d_acp / (1 - acp))
     dw_xt = alpha.sqrt() / (1 - acp) * d_prev + w_xt * (d_beta / (2 * alpha) + d_acp / (1 - acp))
     x0, x_t = case.x0.double().abs(), case.x_t.double().abs()
-    return REL_TOL * (x0 + x_t) + 2 * (dw_x0 * x0 + dw_xt * x_t) + TINY
+    return REL_TOL * (x0 + x_t) / alpha.sqrt() + 2 * (dw_x0 * x0 + dw_xt * x_t) + TINY
 
 
-def weights(learner: LearnerFunction, step: Step,
+def weights(learner: RemoteFunction, step: Step,
             dtype: torch.dtype = torch.float64) -> tuple[float, float] | None:
     """(weight of x0, weight of x_t) in the learner's mean at this step: its output for
     x0 = 1, x_t = 0 and for x0 = 0, x_t = 1 (meaningful when it is linear)."""
@@ -197,7 +210,7 @@ def expected_weights(step: Step) -> tuple[float, float]:
     return float(out[0]), float(out[1])
 
 
-def weights_line(learner: LearnerFunction, step: Step) -> str:
+def weights_line(learner: RemoteFunction, step: Step) -> str:
     got = weights(learner, step)
     if got is None:
         return ""
@@ -224,14 +237,14 @@ def _fixed_cases() -> list[Case]:
     ]
 
 
-def returns_tensor(learner: LearnerFunction) -> None:
+def returns_tensor(learner: RemoteFunction) -> None:
     for case in _fixed_cases():
         out = call(learner, case)
         check_output(out, case.x_t.shape, case.x_t.dtype, NAME,
                      f"{case.inputs()} and {case.schedule_text()}")
 
 
-def _compare(learner: LearnerFunction, case: Case, out: Any, intro: str) -> None:
+def _compare(learner: RemoteFunction, case: Case, out: Any, intro: str) -> None:
     ref = reference(case)
     check_output(out, ref.shape, case.x_t.dtype, NAME, case.inputs())
     tol = tolerance(case)
@@ -248,7 +261,7 @@ def _compare(learner: LearnerFunction, case: Case, out: Any, intro: str) -> None
         f"{tol[i].item():.2g})." + (f"\n{line}" if line else ""))
 
 
-def agrees_with_reference(learner: LearnerFunction, case: Case) -> None:
+def agrees_with_reference(learner: RemoteFunction, case: Case) -> None:
     _compare(learner, case, call(learner, case), "Smallest failing case found: ")
 
 
@@ -262,11 +275,11 @@ def first_steps(draw: Any) -> Step:
     return Step(steps, 0, beta, 1.0 - beta, 1.0)
 
 
-def last_step_returns_x0(learner: LearnerFunction, case: Case) -> None:
+def last_step_returns_x0(learner: RemoteFunction, case: Case) -> None:
     out = call(learner, case)
     check_output(out, case.x0.shape, case.x0.dtype, NAME, case.inputs())
     err = (out.detach().double() - case.x0.double()).abs()
-    if bool((err <= 2 * U32 * case.x0.double().abs() + TINY).all()):
+    if bool((err <= tolerance(case)).all()):  # the rounding of the textbook forms, no more
         return
     raise PropertyFailure(
         f"At the last reverse step (t = 0, where acp_prev = 1 and acp_t = 1 - beta_t) the "
@@ -283,7 +296,7 @@ def linear_cases(draw: Any) -> tuple[Case, Case, float]:
     return first, second, draw(st.sampled_from([2.0, -1.0, 0.5, -3.0]))
 
 
-def linear(learner: LearnerFunction, drawn: tuple[Case, Case, float]) -> None:
+def linear(learner: RemoteFunction, drawn: tuple[Case, Case, float]) -> None:
     first, second, scale = drawn
     both = dataclasses.replace(first, x_t=first.x_t + second.x_t, x0=first.x0 + second.x0)
     scaled = dataclasses.replace(first, x_t=scale * first.x_t, x0=scale * first.x0)
@@ -309,7 +322,7 @@ def linear(learner: LearnerFunction, drawn: tuple[Case, Case, float]) -> None:
             f" = {num(scale * f1[i])} (x_t = {num(first.x_t[i])}, x0 = {num(first.x0[i])}).")
 
 
-def broadcasts(learner: LearnerFunction, case: Case) -> None:
+def broadcasts(learner: RemoteFunction, case: Case) -> None:
     out = call(learner, case)
     check_output(out, case.x_t.shape, case.x_t.dtype, NAME,
                  f"{case.inputs()} with {case.schedule_text()}")
@@ -329,7 +342,7 @@ def broadcasts(learner: LearnerFunction, case: Case) -> None:
     _compare(learner, case, out, "In a batch, one step per row: ")
 
 
-def deterministic(learner: LearnerFunction, case: Case) -> None:
+def deterministic(learner: RemoteFunction, case: Case) -> None:
     first = learner(*clone_args(case.args), describe=case.describe)
     second = learner(*clone_args(case.args), describe=case.describe)
     check_output(first, case.x_t.shape, case.x_t.dtype, NAME, case.inputs())
@@ -342,7 +355,7 @@ def deterministic(learner: LearnerFunction, case: Case) -> None:
             "function.")
 
 
-def leaves_inputs_unchanged(learner: LearnerFunction, case: Case) -> None:
+def leaves_inputs_unchanged(learner: RemoteFunction, case: Case) -> None:
     names = ("x_t", "x0", "beta_t", "acp_t", "acp_prev")
     changed = changed_argument(learner, case.args, names, case.describe)
     if changed is not None:
@@ -396,7 +409,8 @@ PROPERTIES = [
     Property("agrees_with_reference", "agrees with the reference posterior_mean on real "
              "cosine schedules (T in 1..1000, any step)", agrees_with_reference, cases(),
              _agreement_examples),
-    Property("last_step_returns_x0", "the last step (acp_prev = 1) returns x0 exactly",
+    Property("last_step_returns_x0", "the last step (acp_prev = 1) returns x0, up to float32 "
+             "rounding",
              last_step_returns_x0, cases(step_strategy=first_steps()), _last_step_examples,
              share=0.5),
     Property("linear", "linear in (x_t, x0)", linear, linear_cases(), _linear_examples,
@@ -413,7 +427,7 @@ PROPERTIES = [
 
 
 # ---- not attempted, and the misconceptions --------------------------------------------------
-def probe(learner: LearnerFunction) -> Any:
+def probe(learner: RemoteFunction) -> Any:
     beta, acp, prev = schedule(10)
     return learner(torch.tensor([0.5]), torch.tensor([0.25]), beta[5], acp[5], prev[5],
                    describe=lambda: "x_t = [0.5], x0 = [0.25], T = 10, t = 5")
@@ -430,7 +444,7 @@ _BATCH_NOTE = ("it works for one step at a time but not for a batch of steps: th
                "operations (** 0.5 or torch.sqrt), not math.sqrt, float() or .item().")
 
 
-def diagnose(learner: LearnerFunction, failed: set[str]) -> list[str]:
+def diagnose(learner: RemoteFunction, failed: set[str]) -> list[str]:
     beta_l, acp_l, prev_l = schedule(100)
     step = Step(100, 50, beta_l[50], acp_l[50], prev_l[50])
     if "leaves_inputs_unchanged" in failed:

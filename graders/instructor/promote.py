@@ -375,7 +375,7 @@ def code_evidence(exercise: Exercise, root: Path, seeds: list[int]) -> list[Item
 def predict_evidence(exercise: Exercise, seeds: list[int], work: Path) -> list[Item]:
     """Items 1-5 for a predict-then-run exercise."""
     from graders.predict import ExerciseDefinitionError, grade_predict, load_exercise, predict
-    from graders.predict_authoring import (
+    from graders.predict.authoring import (
         RunProblem,
         explanation,
         intended_choices,
@@ -383,7 +383,7 @@ def predict_evidence(exercise: Exercise, seeds: list[int], work: Path) -> list[I
         overlapping_choices,
         reference_outcomes,
     )
-    from graders.predict_runs import REQUIRED_METRICS
+    from graders.predict.runs import REQUIRED_METRICS
     try:
         ex = load_exercise(exercise)
     except (ExerciseDefinitionError, MetadataError, OSError) as err:
@@ -396,7 +396,7 @@ def predict_evidence(exercise: Exercise, seeds: list[int], work: Path) -> list[I
     if len(intended) != 1:
         meta_problems.append(f"the answer hash matches {len(intended)} choices "
                              f"({', '.join(intended) or 'none'}); regenerate it with "
-                             f"python -m graders.predict_keys {ex.id} CHOICE FILE")
+                             f"python -m graders.predict.keys {ex.id} CHOICE FILE")
     elif not explanation(ex, letter):
         meta_problems.append("the sealed explanation does not open with the intended choice")
     unknown = sorted({run for _, run, key in ex.numbers if run not in ex.runs}
@@ -518,7 +518,7 @@ def gather_evidence(exercise: Exercise, root: Path, seeds: int | None = None) ->
     with tempfile.TemporaryDirectory(prefix="z2r-promote-") as tmp:
         if exercise.kind == "predict":
             from graders.predict import load_exercise
-            from graders.predict_authoring import base_seed
+            from graders.predict.authoring import base_seed
             try:
                 first = base_seed(load_exercise(exercise))
             except Exception:  # reported by the items themselves

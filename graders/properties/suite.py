@@ -1,6 +1,6 @@
 """Property-based grading: run a suite of behavioural properties against a learner function.
 
-A suite (one per graded function, see `graders.check_forward_noise`) lists `Property`
+A suite (one per graded function, see `graders.properties.forward_noise`) lists `Property`
 objects. A property draws one case from a Hypothesis strategy and raises `PropertyFailure`
 with a message in the learner's terms (acp, the coefficient observed, the value expected) when
 the learner's function misbehaves on it; Hypothesis shrinks the case, so the message the
@@ -22,22 +22,24 @@ from collections.abc import Callable, Sequence
 from pathlib import Path
 from typing import Any
 
-from hypothesis import example, given
+from hypothesis import example, given, seed
 from hypothesis import strategies as st
 from hypothesis.errors import Flaky, HypothesisException
 
-from graders.learner import (
-    BoundedText,
-    LearnerFunction,
+from graders.evaluator import (
+    Evaluator,
     LearnerProblem,
+    LearnerStopped,
     LearnerTimeout,
     NotAttempted,
-    load_function,
+    RemoteFunction,
+    Returned,
 )
 from graders.metadata import Exercise, read_literal
-from graders.profiles import grading_settings, profile_name
+from graders.profiles import grading_settings, profile_name, stable_seed
 from graders.results import ExerciseResult, TestResult
 
+_STOP_FLAGS = {"timeout": "timed_out", "crashed": "crashed", "protocol": "protocol_error"}
 CALL_LIMIT_S = 2.0        # one call of a learner function (a correct one takes microseconds)
 BUDGET_S = 10.0           # all calls of one exercise together
 
@@ -65,9 +67,9 @@ class Suite:
     function: str
     params: tuple[str, ...]
     properties: list[Property]
-    probe: Callable[[LearnerFunction], Any]                        # one plain call
-    diagnose: Callable[[LearnerFunction, set[str]], list[str]]     # misconceptions
-    untouched: Callable[[LearnerFunction], bool] | None = None     # still the shipped bug
+    probe: Callable[[RemoteFunction], Any]                        # one plain call
+    diagnose: Callable[[RemoteFunction, set[str]], list[str]]     # misconceptions
+    untouched: Callable[[RemoteFunction], bool] | None = None     # still the shipped bug
     not_attempted_text: str = ""
 
 
@@ -87,20 +89,21 @@ def values(t: Any, limit: int = 6) -> str:
     return f"[{shown}{', …' if len(flat) > limit else ''}]"
 
 
-def tensor_text(t: Any) -> str:
-    return f"{str(t.dtype).replace('torch.', '')} tensor of shape {tuple(t.shape)}"
-
-
 def check_output(out: Any, shape: Sequence[int], dtype: Any, name: str, inputs: str) -> None:
     """The contract every graded function shares: a tensor of the expected shape and dtype,
     finite when its inputs are."""
     import torch
+    if isinstance(out, Returned) and out.is_tensor:  # not a dense real CPU tensor
+        if (out.layout, out.device) != ("strided", "cpu"):
+            raise PropertyFailure(f"{name} returned a {out.layout} tensor on {out.device} for "
+                                  f"{inputs}; return an ordinary (dense) CPU tensor like its "
+                                  "inputs")
+        raise PropertyFailure(f"{name} returned a {out.dtype} tensor for {inputs}; expected "
+                              f"{str(dtype).replace('torch.', '')} (keep the inputs' dtype)")
     if not isinstance(out, torch.Tensor):
-        raise PropertyFailure(f"{name} returned {type(out).__name__} ({_short(out)}) for "
-                              f"{inputs}; it must return a torch tensor")
-    if out.layout != torch.strided or out.device.type != "cpu":
-        raise PropertyFailure(f"{name} returned a {out.layout} tensor on {out.device} for "
-                              f"{inputs}; return an ordinary (dense) CPU tensor like its inputs")
+        what = out.text if isinstance(out, Returned) else f"{type(out).__name__} ({_short(out)})"
+        raise PropertyFailure(f"{name} returned {what} for {inputs}; it must return a torch "
+                              "tensor")
     if tuple(out.shape) != tuple(shape):
         raise PropertyFailure(f"{name} returned shape {tuple(out.shape)} for {inputs}; "
                               f"expected shape {tuple(shape)}")
@@ -120,7 +123,7 @@ def _short(value: Any) -> str:
 
 
 # ---- running a suite ------------------------------------------------------------------------
-def _run_property(prop: Property, learner: LearnerFunction) -> None:
+def _run_property(prop: Property, learner: RemoteFunction, seed_key: str) -> None:
     if prop.cases is None:
         prop.check(learner)
         return
@@ -133,6 +136,9 @@ def _run_property(prop: Property, learner: LearnerFunction) -> None:
     for case in reversed(prop.examples() if prop.examples else []):  # run in listed order
         body = example(case=case)(body)
     test = grading_settings(prop.share)(given(case=prop.cases)(body))
+    chosen = stable_seed(f"{seed_key}:{prop.key}")
+    if chosen is not None:  # the same examples for the same exercise version, every run
+        test = seed(chosen)(test)
     test()
 
 
@@ -145,66 +151,88 @@ def _flaky_message(err: BaseException, name: str) -> str:
             f"{detail}")
 
 
-def run_suite(suite: Suite, exercise: Exercise, impl_path: Path | None = None, *,
-              call_limit: float | None = None, budget: float | None = None) -> ExerciseResult:
-    """Grade `impl_path` (default: the exercise's own file) with `suite`."""
-    path = Path(impl_path) if impl_path is not None else exercise.path
-    shown = exercise.relpath() if impl_path is None else str(path)
+def printed_summary(learner: RemoteFunction | None, label: str) -> str:
+    """What the learner's code printed, bounded ("" when it printed nothing)."""
+    if learner is None or not learner.printed_total:
+        return ""
+    shown, kept, total = learner.printed.rstrip(), len(learner.printed), learner.printed_total
+    if total <= kept:
+        return f"{label} printed:\n{shown}"
+    return (f"{label} printed {total:,} characters; the first {kept:,}:\n{shown}"
+            f"\n… [{total - kept:,} more characters not shown]")
+
+
+def run_suite(suite: Suite, exercise: Exercise, path: Path, evaluator: Evaluator, *,
+              name: str, shown: str, next_step: str, call_limit: float | None = None,
+              budget: float | None = None) -> ExerciseResult:
+    """Grade the file `path`, given to `evaluator` as `name`, with `suite`. The learner's
+    code runs only in the evaluator's child; every verdict is decided here."""
     call_limit = call_limit if call_limit is not None else float(
         exercise.meta.get("time_limit_s", CALL_LIMIT_S))
     budget = budget if budget is not None else BUDGET_S
     share = exercise.points / len(suite.properties)
-    output = BoundedText()
-    extra: dict[str, Any] = {"kind": exercise.kind, "file": shown, "profile": profile_name()}
+    extra: dict[str, Any] = {"kind": exercise.kind, "file": shown, "profile": profile_name(),
+                             "sandbox": "bubblewrap" if evaluator.sandboxed else "none"}
     reflection_text = _reflection(exercise, path, extra)
-    next_step = f"edit {shown}, then run:  pytest -k {exercise.id}" if impl_path is None \
-        else f"edit {shown}, then run:  python -m graders check {exercise.id} --impl {shown}"
+    loaded: list[RemoteFunction] = []
 
     def result(state: str, tests: list[TestResult], message: str) -> ExerciseResult:
         notes = [message] + ([reflection_text] if reflection_text else [])
-        printed = output.summary(f"Your code ({shown})")
+        printed = printed_summary(loaded[0] if loaded else None, f"Your code ({shown})")
         if printed:
             notes.append(printed)
-            extra["printed_characters"] = output.total
+            extra["printed_characters"] = loaded[0].printed_total
         done = state == "passing"
         return ExerciseResult(exercise.id, state, tests, extra, "\n\n".join(notes),
                               exercise.title, exercise.kind, exercise.points,
                               "" if done else next_step)
 
+    def all_failed(state: str, note: str, message: str, **flags: Any) -> ExerciseResult:
+        tests = [TestResult(p.title, 0.0, share, "failed", note) for p in suite.properties]
+        extra["failed_checks"] = [p.key for p in suite.properties]
+        extra.update(flags)
+        return result(state, tests, message)
+
     started = time.perf_counter()
     try:
-        learner = load_function(path, suite.function, suite.params, call_limit=call_limit,
-                                budget=budget, output=output)
-    except (LearnerProblem, LearnerTimeout) as err:
-        text = getattr(err, "message", None) or str(err)
-        tests = [TestResult(p.title, 0.0, share, "failed", f"not run: {text}")
-                 for p in suite.properties]
-        extra["failed_checks"] = [p.key for p in suite.properties]
-        return result("failing", tests, f"Your file cannot be graded yet: {text}")
+        learner = evaluator.load(name, suite.function, suite.params, display=shown,
+                                 call_limit=call_limit, budget=budget)
+        loaded.append(learner)
+    except LearnerStopped as err:
+        return all_failed("error" if err.kind == "protocol" else "failing",
+                          f"not run: {err.message}", f"Your file cannot be graded: "
+                          f"{err.message}", **{_STOP_FLAGS[err.kind]: True})
+    except LearnerProblem as err:
+        return all_failed("failing", f"not run: {err}", f"Your file cannot be graded yet: {err}")
 
     try:
         suite.probe(learner)
     except NotAttempted as err:
-        tests = [TestResult(p.title, 0.0, share, "failed", f"not attempted: {err}")
-                 for p in suite.properties]
-        extra["failed_checks"] = [p.key for p in suite.properties]
-        return result("not_attempted", tests, suite.not_attempted_text or
-                      f"Not attempted: {err}.")
-    except (LearnerProblem, LearnerTimeout, PropertyFailure, Exception):
+        return all_failed("not_attempted", f"not attempted: {err}",
+                          suite.not_attempted_text or f"Not attempted: {err}.")
+    except LearnerStopped as err:
+        return all_failed("error" if err.kind == "protocol" else "failing",
+                          f"not run: {err.message}", f"Grading stopped: {err.message}",
+                          **{_STOP_FLAGS[err.kind]: True})
+    except (LearnerProblem, PropertyFailure, Exception):
         pass  # the properties below report it, each in its own terms
 
     tests: list[TestResult] = []
     failed: list[str] = []
     stop: str | None = None
+    stopped: LearnerStopped | None = None
+    seed_key = f"{exercise.id}:v{exercise.meta.get('version', 1)}"
     for prop in suite.properties:
         if stop:
             tests.append(TestResult(prop.title, 0.0, share, "failed", f"not run: {stop}"))
             failed.append(prop.key)
             continue
         try:
-            _run_property(prop, learner)
-        except LearnerTimeout as err:
-            stop = f"an earlier call did not return in time ({err.message})"
+            _run_property(prop, learner, seed_key)
+        except LearnerStopped as err:
+            stop = f"an earlier call stopped grading ({err.message})"
+            stopped = err
+            extra[_STOP_FLAGS[err.kind]] = True
             tests.append(TestResult(prop.title, 0.0, share, "failed", err.message))
             failed.append(prop.key)
         except (PropertyFailure, LearnerProblem) as err:
@@ -233,6 +261,8 @@ def run_suite(suite: Suite, exercise: Exercise, impl_path: Path | None = None, *
                 ValueError, TypeError, RuntimeError):
             misconceptions = []  # a diagnosis is a bonus; its own trouble is not reported
     extra["misconceptions"] = misconceptions
+    if stopped is not None and stopped.kind == "protocol":  # a forged or broken channel
+        return result("error", tests, f"Graded as an error: {stopped.message}")
     lines = [f"{len(failed)} of {len(tests)} checks fail."]
     lines += [f"Likely misconception: {m}" for m in misconceptions]
     message = "\n".join(lines)

@@ -20,7 +20,7 @@ import sys
 import time
 from pathlib import Path
 
-from graders.predict_state import ROOT
+from graders.predict.state import ROOT
 
 OUTPUTS_ENV = "Z2R_EXERCISE_OUTPUTS"
 REFERENCE = ROOT / "reference" / "diffusion.py"

@@ -15,8 +15,8 @@ from typing import Any
 import torch
 from hypothesis import strategies as st
 
-from graders.learner import LearnerFunction, LearnerProblem
-from graders.numerics import (
+from graders.evaluator import LearnerProblem, RemoteFunction
+from graders.properties.numerics import (
     DTYPES,
     REL_TOL,
     TINY,
@@ -32,7 +32,7 @@ from graders.numerics import (
     unit_responses,
     worst_excess,
 )
-from graders.suite import Property, PropertyFailure, Suite, check_output, num, values
+from graders.properties.suite import Property, PropertyFailure, Suite, check_output, num, values
 from reference.diffusion import q_sample as reference_q_sample
 
 NAME = "forward_noise"
@@ -87,7 +87,7 @@ def cases(draw: Any, acp_values: st.SearchStrategy = ACP, forms: tuple = ACP_FOR
     return Case(x0, noise, _acp(draw, form, shape, dtype, acp_values), form)
 
 
-def call(learner: LearnerFunction, case: Case) -> Any:
+def call(learner: RemoteFunction, case: Case) -> Any:
     """The learner's output on copies of the case's tensors: a function that modifies its
     inputs is caught by leaves_inputs_unchanged alone, and every other check still compares
     against the inputs as they were."""
@@ -95,12 +95,12 @@ def call(learner: LearnerFunction, case: Case) -> Any:
 
 
 def tolerance(*tensors: torch.Tensor) -> torch.Tensor:
-    """REL_TOL times the size of the inputs, elementwise (see graders.numerics)."""
+    """REL_TOL times the size of the inputs, elementwise (see graders.properties.numerics)."""
     total = sum(t.detach().to(torch.float64).abs() for t in tensors)
     return REL_TOL * total + TINY
 
 
-def coefficients(learner: LearnerFunction, acp: float,
+def coefficients(learner: RemoteFunction, acp: float,
                  dtype: torch.dtype = torch.float64) -> tuple[float, float] | None:
     """(signal, noise) coefficients of the learner's function at this acp: its output for
     x0 = 1, noise = 0 and for x0 = 0, noise = 1 (meaningful when it is linear)."""
@@ -115,7 +115,7 @@ def expected_coefficients(acp: float) -> tuple[float, float]:
     return float(out[0]), float(out[1])
 
 
-def coefficient_line(learner: LearnerFunction, acp: float) -> str:
+def coefficient_line(learner: RemoteFunction, acp: float) -> str:
     got = coefficients(learner, acp)
     if got is None:
         return ""
@@ -125,7 +125,7 @@ def coefficient_line(learner: LearnerFunction, acp: float) -> str:
 
 
 # ---- the properties --------------------------------------------------------------------------
-def returns_tensor(learner: LearnerFunction) -> None:
+def returns_tensor(learner: RemoteFunction) -> None:
     fixed = [
         Case(torch.linspace(-1, 1, 10).reshape(5, 2), torch.linspace(2, -2, 10).reshape(5, 2),
              0.3, "float"),
@@ -141,7 +141,7 @@ def returns_tensor(learner: LearnerFunction) -> None:
                      f"{case.inputs()} and {case.acp_text()}")
 
 
-def agrees_with_reference(learner: LearnerFunction, case: Case) -> None:
+def agrees_with_reference(learner: RemoteFunction, case: Case) -> None:
     out = call(learner, case)
     ref = reference_q_sample(case.x0.double(), case.noise.double(), as64(case.acp))
     check_output(out, ref.shape, case.x0.dtype, NAME, case.inputs())
@@ -166,7 +166,7 @@ def endpoint_cases(draw: Any) -> Case:
     return case
 
 
-def endpoints(learner: LearnerFunction, case: Case) -> None:
+def endpoints(learner: RemoteFunction, case: Case) -> None:
     out = call(learner, case)
     acp = float(case.acp)
     want, what = (case.x0, "x0 itself (no noise added yet)") if acp == 1.0 else \
@@ -189,7 +189,7 @@ def power_cases(draw: Any) -> tuple[torch.dtype, Any]:
     return dtype, torch.tensor(acp, dtype=dtype) if as_tensor else acp
 
 
-def unit_power(learner: LearnerFunction, case: tuple[torch.dtype, Any]) -> None:
+def unit_power(learner: RemoteFunction, case: tuple[torch.dtype, Any]) -> None:
     dtype, acp = case
     x0 = torch.tensor([1.0, 0.0], dtype=dtype)
     noise = torch.tensor([0.0, 1.0], dtype=dtype)
@@ -216,7 +216,7 @@ def linear_cases(draw: Any) -> tuple[Case, Case, float]:
     return first, second, scale
 
 
-def linear(learner: LearnerFunction, drawn: tuple[Case, Case, float]) -> None:
+def linear(learner: RemoteFunction, drawn: tuple[Case, Case, float]) -> None:
     first, second, scale = drawn
     both = Case(first.x0 + second.x0, first.noise + second.noise, first.acp, first.form)
     scaled = Case(scale * first.x0, scale * first.noise, first.acp, first.form)
@@ -244,7 +244,7 @@ def linear(learner: LearnerFunction, drawn: tuple[Case, Case, float]) -> None:
             f"{num(first.noise[i])}; {dtype_name(first.x0.dtype)}).")
 
 
-def leaves_inputs_unchanged(learner: LearnerFunction, case: Case) -> None:
+def leaves_inputs_unchanged(learner: RemoteFunction, case: Case) -> None:
     changed = changed_argument(learner, case.args, ("x0", "noise", "acp"), case.describe)
     if changed is not None:
         name, old, new = changed
@@ -297,12 +297,12 @@ PROPERTIES = [
 
 
 # ---- not attempted, and the misconceptions --------------------------------------------------
-def probe(learner: LearnerFunction) -> Any:
+def probe(learner: RemoteFunction) -> Any:
     return learner(torch.tensor([1.0]), torch.tensor([0.5]), 0.5,
                    describe=lambda: "x0 = [1], noise = [0.5], acp = 0.5")
 
 
-def untouched(learner: LearnerFunction) -> bool:
+def untouched(learner: RemoteFunction) -> bool:
     """Still the shipped bug: coefficients sqrt(acp) and (1 - acp) at a few acp values."""
     for acp in (0.25, 0.5, 0.81):
         got = coefficients(learner, acp, torch.float32)
@@ -312,7 +312,7 @@ def untouched(learner: LearnerFunction) -> bool:
     return True
 
 
-def diagnose(learner: LearnerFunction, failed: set[str]) -> list[str]:
+def diagnose(learner: RemoteFunction, failed: set[str]) -> list[str]:
     if "leaves_inputs_unchanged" in failed:
         x0, noise = torch.tensor([1.0, 2.0]), torch.tensor([0.5, -0.5])
         try:

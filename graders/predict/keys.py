@@ -6,7 +6,7 @@ learner from *seeing* the answer while reading the exercise file, the page or th
 before they commit. It is not secrecy: the salt is public, so anyone can hash each of the three
 letters (or evaluate the exercise's predicates, or read the chapter) and find the answer.
 
-Authoring: `python -m graders.predict_keys ex1 B explanation.txt` prints the metadata entries.
+Authoring: `python -m graders.predict.keys ex1 B explanation.txt` prints the metadata entries.
 """
 
 from __future__ import annotations
@@ -78,7 +78,7 @@ def author_entries(exercise_id: str, choice: str, explanation: str, salt: str | 
 
 def main(argv: list[str]) -> int:
     if len(argv) != 3:
-        print("usage: python -m graders.predict_keys EXERCISE_ID CHOICE EXPLANATION_FILE",
+        print("usage: python -m graders.predict.keys EXERCISE_ID CHOICE EXPLANATION_FILE",
               file=sys.stderr)
         return 2
     exercise_id, choice, path = argv

@@ -21,7 +21,7 @@ from pathlib import Path
 
 SCHEMA = 1
 STATE_ENV = "Z2R_STATE_DIR"
-ROOT = Path(__file__).resolve().parents[1]
+ROOT = Path(__file__).resolve().parents[2]
 
 
 class PredictStateError(Exception):

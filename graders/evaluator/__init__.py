@@ -1,0 +1,440 @@
+"""The one place untrusted code runs: an evaluator child process, spoken to in plain data.
+
+The trusted side (this module, and everything that decides a grade) never imports a learner's
+file. It starts `child.py` in a fresh interpreter, in a sandbox (`sandbox.py`) when one can be
+had, hands it a private copy of the file, and sends it calls: tensors as float64 bytes with
+their dtype and shape. The child sends back what the learner's function returned and what its
+tensor arguments hold afterwards, as numbers and shapes only (`wire.py`). From those the trusted
+side rebuilds its own tensors, so a learner's type can lie about nothing, and an in-place
+change shows in the numbers sent back.
+
+Every way the child can misbehave ends as an exception with a learner-facing message:
+LearnerProblem (the function raised, the file does not load), NotAttempted (it raises
+NotImplementedError), LearnerStopped (no reply in time, the child died, or it sent a frame
+that is malformed or oversized; the child is then killed, with anything it started).
+"""
+
+from __future__ import annotations
+
+import contextlib
+import dataclasses
+import math
+import os
+import resource
+import shutil
+import signal
+import stat
+import subprocess
+import sys
+import tempfile
+import time
+from collections.abc import Callable
+from pathlib import Path
+from typing import Any
+
+from graders.evaluator import sandbox as _sandbox
+from graders.evaluator import wire
+
+HERE = Path(__file__).resolve().parent
+# What learner code may import besides the Python environment: the chapter's own program
+# (a learner's file may call reference.diffusion; it is teaching material, not a secret).
+LIBRARY = {"reference": HERE.parents[1] / "reference"}
+FILE_LIMIT = 1_000_000            # bytes of a graded file
+STDERR_TAIL = 1500
+REAL_DTYPES = ("float32", "float64", "float16", "bfloat16", "int8", "int16", "int32",
+               "int64", "uint8", "bool")
+PRINTED_LIMIT = 4000
+MAX_ELEMENTS = 1 << 20
+
+
+@dataclasses.dataclass(frozen=True)
+class Limits:
+    call_s: float = 2.0              # one call of the learner's function
+    load_s: float = 10.0             # loading the learner's file
+    start_s: float = 120.0           # the child's start (imports torch; a busy machine is slow)
+    memory: int = 6 << 30            # address space (torch alone maps ~3.3 GB)
+    file_size: int = 64 << 20        # bytes the child may write to one file
+    processes: int = 256             # RLIMIT_NPROC inside the sandbox
+    exercise_s: float | None = None  # wall-clock for one exercise's calls (batch --timeout)
+
+
+class LearnerProblem(Exception):
+    """The learner's code could not do what was asked; `str()` is a learner-facing message."""
+
+
+class NotAttempted(LearnerProblem):
+    """The learner's code raises NotImplementedError: the stub is still the stub."""
+
+
+class LearnerStopped(BaseException):
+    """No more calls can be made: a call ran past its limit, the child died, or it broke the
+    protocol (`kind`: "timeout", "crashed" or "protocol"). A BaseException, so that neither
+    Hypothesis (no shrinking: every shrink step would wait out the limit again) nor a
+    property's own `except Exception` swallows it."""
+
+    def __init__(self, message: str, kind: str = "timeout"):
+        super().__init__(message)
+        self.message = message
+        self.kind = kind
+
+
+LearnerTimeout = LearnerStopped   # the name the property graders catch
+
+
+@dataclasses.dataclass
+class Returned:
+    """What came back when it was not a plain dense real CPU tensor (never a learner object)."""
+    type_name: str
+    text: str = ""
+    dtype: str = ""
+    layout: str = ""
+    device: str = ""
+    shape: tuple[int, ...] = ()
+    is_tensor: bool = False
+
+    def __repr__(self) -> str:
+        return self.text or self.type_name
+
+
+def copy_regular(src: Path, dest: Path, limit: int = FILE_LIMIT) -> str:
+    """Copy a regular file without following a symlink or blocking on a FIFO: '' or why not."""
+    try:
+        fd = os.open(src, os.O_RDONLY | os.O_NOFOLLOW | os.O_NONBLOCK)
+    except OSError as err:
+        return "is a symbolic link; submit the file itself" if err.errno == 40 \
+            else f"cannot be read ({err.strerror})"
+    with os.fdopen(fd, "rb") as f:
+        info = os.fstat(f.fileno())
+        if not stat.S_ISREG(info.st_mode):
+            return "is not a regular file"
+        if info.st_size > limit:
+            return f"is {info.st_size:,} bytes (more than {limit:,}); that is not an exercise file"
+        data = f.read(limit + 1)
+    dest.write_bytes(data)
+    os.chmod(dest, 0o644)
+    return ""
+
+
+def _limit_child(limits: Limits, sandboxed: bool) -> Callable[[], None]:
+    def apply() -> None:  # runs in the forked child, before exec
+        resource.setrlimit(resource.RLIMIT_CORE, (0, 0))
+        resource.setrlimit(resource.RLIMIT_FSIZE, (limits.file_size, limits.file_size))
+        with contextlib.suppress(ValueError, OSError):
+            resource.setrlimit(resource.RLIMIT_AS, (limits.memory, limits.memory))
+        if sandboxed:  # counted per user namespace: only the sandbox's own processes
+            with contextlib.suppress(ValueError, OSError):
+                resource.setrlimit(resource.RLIMIT_NPROC, (limits.processes, limits.processes))
+    return apply
+
+
+class Evaluator:
+    """One child process grading the files given to it (name -> path on the host).
+
+        with Evaluator({"ex3.py": path}) as ev:
+            fn = ev.load("ex3.py", "forward_noise", ("x0", "noise", "acp"), display="ex3.py")
+            out = fn(x0, noise, 0.5)
+    """
+
+    def __init__(self, files: dict[str, Path], *, sandbox: bool | None = None,
+                 limits: Limits | None = None):
+        self.limits = limits or Limits()
+        self.problems: dict[str, str] = {}
+        self._tmp = Path(tempfile.mkdtemp(prefix="z2r-eval-"))
+        self.scratch = self._tmp / "scratch"
+        self.scratch.mkdir()
+        os.chmod(self._tmp, 0o711)
+        os.chmod(self.scratch, 0o755)
+        for name, src in files.items():
+            problem = copy_regular(Path(src), self.scratch / name)
+            if problem:
+                self.problems[name] = problem
+        if sandbox is None:
+            sandbox = not _sandbox.unavailable()
+        self.sandboxed = bool(sandbox)
+        self.proc: subprocess.Popen | None = None
+        self.ready = False
+        self.dead: LearnerStopped | None = None
+        self.closed = False
+        self.deadline: float | None = None   # time.monotonic() past which nothing is waited for
+        self._slots = 0
+        self.start()
+
+    # ---- the process --------------------------------------------------------------------
+    def start(self) -> None:
+        if self.sandboxed:
+            argv = _sandbox.command([sys.executable, "-I", f"{_sandbox.EVALUATOR}/child.py",
+                                     _sandbox.LIBRARY], self.scratch, HERE, LIBRARY)
+            cwd = "/"
+            self.where = _sandbox.SCRATCH
+        else:
+            library = self._tmp / "lib"  # the chapter's reference package, and nothing else
+            library.mkdir()
+            for name in LIBRARY:
+                (library / name).symlink_to(LIBRARY[name])
+            argv = [sys.executable, "-I", str(HERE / "child.py"), str(library)]
+            cwd = str(self.scratch)
+            self.where = str(self.scratch)
+        self._stderr = open(self._tmp / "stderr.txt", "w+b")  # noqa: SIM115
+        env = {"PATH": "/usr/bin:/bin", "LANG": "C.UTF-8", "OMP_NUM_THREADS": "1",
+               "HOME": str(self.scratch), "PYTHONDONTWRITEBYTECODE": "1"}
+        self.proc = subprocess.Popen(argv, stdin=subprocess.PIPE, stdout=subprocess.PIPE,
+                                     stderr=self._stderr, cwd=cwd, env=env,
+                                     start_new_session=True,
+                                     preexec_fn=_limit_child(self.limits, self.sandboxed))
+        self._in = self.proc.stdout.fileno()
+        self._out = self.proc.stdin.fileno()
+
+    def _wait_ready(self) -> None:
+        if self.ready:
+            return
+        header, _ = self._receive(self.limits.start_s, "starting the evaluator")
+        if header.get("op") != "ready":
+            self._stop("the evaluator sent something else than its ready signal", "protocol")
+        self.ready = True
+
+    def stderr_tail(self) -> str:
+        try:
+            self._stderr.flush()
+            size = os.fstat(self._stderr.fileno()).st_size
+            self._stderr.seek(max(0, size - STDERR_TAIL))
+            return self._stderr.read().decode("utf-8", "replace").strip()
+        except (OSError, ValueError):
+            return ""
+
+    def _exit_text(self) -> str:
+        code = self.proc.poll() if self.proc else None
+        if code is None:
+            return "stopped answering"
+        if code < 0:
+            with contextlib.suppress(ValueError):
+                return f"was killed by signal {-code} ({signal.Signals(-code).name})"
+            return f"was killed by signal {-code}"
+        return f"ended with exit code {code}"
+
+    def _stop(self, message: str, kind: str) -> None:
+        self.kill()
+        self.dead = LearnerStopped(message, kind)
+        raise self.dead
+
+    def start_exercise(self) -> None:
+        """From now on, the exercise's wall-clock limit (Limits.exercise_s) runs."""
+        if self.limits.exercise_s is not None:
+            self.deadline = time.monotonic() + self.limits.exercise_s
+
+    def _receive(self, seconds: float, what: str) -> tuple[dict, bytes]:
+        if self.dead:
+            raise self.dead
+        until = time.monotonic() + seconds
+        overall = self.deadline is not None and self.deadline < until
+        try:
+            return wire.read_frame(self._in, self.deadline if overall else until)
+        except wire.WireTimeout:
+            if overall:
+                self._stop(f"grading did not finish within {self.limits.exercise_s:g} s "
+                           f"(during {what}); it was stopped", "timeout")
+            self._stop(f"{what} did not return within {seconds:g} s; it was stopped",
+                       "timeout")
+        except wire.WireError as err:
+            with contextlib.suppress(subprocess.TimeoutExpired):
+                self.proc.wait(timeout=1.0)
+            if "closed" in str(err):
+                tail = self.stderr_tail()
+                self._stop(f"the process running your code {self._exit_text()} during "
+                           f"{what}: it may call os._exit or crash the interpreter"
+                           + (f"\nLast output:\n{tail}" if tail else ""), "crashed")
+            self._stop(f"the process running your code sent {err} during {what}; graded "
+                       "as an error, review it by hand", "protocol")
+        raise AssertionError("unreachable")
+
+    def _send(self, header: dict, payload: bytes = b"") -> None:
+        if self.dead:
+            raise self.dead
+        try:
+            wire.write_frame(self._out, header, payload)
+        except OSError:
+            tail = self.stderr_tail()
+            self._stop(f"the process running your code {self._exit_text()}: it may call "
+                       "os._exit or crash the interpreter"
+                       + (f"\nLast output:\n{tail}" if tail else ""), "crashed")
+
+    def request(self, header: dict, payload: bytes, seconds: float, what: str
+                ) -> tuple[dict, bytes]:
+        self._wait_ready()
+        self._send(header, payload)
+        return self._receive(seconds, what)
+
+    def kill(self) -> None:
+        if self.proc is None:
+            return
+        with contextlib.suppress(ProcessLookupError, PermissionError):
+            os.killpg(self.proc.pid, signal.SIGKILL)
+        with contextlib.suppress(ProcessLookupError, PermissionError):
+            self.proc.kill()
+        with contextlib.suppress(subprocess.TimeoutExpired, OSError):
+            self.proc.wait(timeout=10)
+
+    def close(self) -> None:
+        if self.closed:
+            return
+        self.closed = True
+        if self.proc is not None and self.proc.poll() is None and not self.dead:
+            with contextlib.suppress(OSError, wire.WireError):
+                wire.write_frame(self._out, {"op": "bye"})
+            with contextlib.suppress(subprocess.TimeoutExpired):
+                self.proc.wait(timeout=2)
+        self.kill()  # the group and the sandbox: nothing it started outlives it
+        for stream in (self.proc.stdin, self.proc.stdout) if self.proc else ():
+            with contextlib.suppress(OSError):
+                stream.close()
+        with contextlib.suppress(OSError):
+            self._stderr.close()
+        shutil.rmtree(self._tmp, ignore_errors=True)
+
+    def __enter__(self) -> Evaluator:
+        return self
+
+    def __exit__(self, *exc: Any) -> None:
+        self.close()
+
+    # ---- loading ------------------------------------------------------------------------
+    def load(self, name: str, function: str, params: tuple[str, ...], *, display: str,
+             call_limit: float | None = None, budget: float | None = None) -> RemoteFunction:
+        """The learner's `function` from file `name`; raises LearnerProblem or
+        LearnerStopped."""
+        if name in self.problems:
+            raise LearnerProblem(f"{display} {self.problems[name]}")
+        self._slots += 1
+        slot = f"{self._slots}"
+        header, _ = self.request({"op": "load", "slot": slot, "path": f"{self.where}/{name}",
+                                  "display": display, "function": function,
+                                  "params": list(params)}, b"", self.limits.load_s,
+                                 f"loading {display}")
+        printed = _text(header.get("printed"), PRINTED_LIMIT)
+        if header.get("ok") is not True:
+            problem = _text(header.get("problem"), 3000) or "the file could not be loaded"
+            raise LearnerProblem(problem)
+        fn = RemoteFunction(self, slot, function, display,
+                            call_limit if call_limit is not None else self.limits.call_s, budget)
+        fn._printed(printed, header.get("printed_total"))
+        return fn
+
+
+def _text(value: Any, limit: int) -> str:
+    return value[:limit] if isinstance(value, str) else ""
+
+
+class RemoteFunction:
+    """The learner's function as the trusted side calls it: real tensors in, rebuilt tensors
+    (or a Returned description) out. Counts calls and time for a per-exercise budget."""
+
+    def __init__(self, evaluator: Evaluator, slot: str, name: str, display: str,
+                 call_limit: float, budget: float | None):
+        self.evaluator, self.slot, self.name, self.path = evaluator, slot, name, display
+        self.call_limit, self.budget = call_limit, budget
+        self.calls, self.seconds = 0, 0.0
+        self.printed = ""
+        self.printed_total = 0
+
+    def _printed(self, text: str, total: Any) -> None:
+        if len(self.printed) < PRINTED_LIMIT:
+            self.printed += text[:PRINTED_LIMIT - len(self.printed)]
+        if isinstance(total, int) and total >= self.printed_total:
+            self.printed_total = total
+
+    def __call__(self, *args: Any, describe: Callable[[], str] | None = None) -> Any:
+        import torch
+        if self.budget is not None and self.seconds > self.budget:
+            raise LearnerStopped(f"{self.name} used up the {self.budget:g} s allowed for all "
+                                 f"its calls ({self.calls} calls so far): it is too slow")
+        specs, chunks, offset = [], [], 0
+        for arg in args:
+            if isinstance(arg, torch.Tensor):
+                data = arg.detach().to(torch.float64).contiguous().reshape(-1).numpy().tobytes()
+                specs.append({"kind": "tensor", "dtype": str(arg.dtype).replace("torch.", ""),
+                              "shape": list(arg.shape), "offset": offset,
+                              "count": len(data) // 8})
+                chunks.append(data)
+                offset += len(data)
+            else:
+                specs.append({"kind": "float", "value": float(arg)})
+        what = f"{self.name}({describe()})" if describe else self.name
+        start = time.perf_counter()
+        try:
+            header, payload = self.evaluator.request(
+                {"op": "call", "slot": self.slot, "args": specs}, b"".join(chunks),
+                self.call_limit, what)
+        finally:
+            self.calls += 1
+            self.seconds += time.perf_counter() - start
+        try:
+            return self._decode(header, payload, args)
+        except _Malformed as err:
+            self.evaluator._stop(f"the process running your code sent a malformed reply "
+                                 f"({err}) for {what}; graded as an error, review it by hand",
+                                 "protocol")
+
+    def _decode(self, header: dict, payload: bytes, args: tuple) -> Any:
+        import torch
+        self._printed(_text(header.get("printed"), PRINTED_LIMIT), header.get("printed_total"))
+        status = header.get("status")
+        after = header.get("after")
+        if not isinstance(after, list) or len(after) != len(args):
+            raise _Malformed("no state of the arguments")
+        for arg, spec in zip(args, after, strict=True):
+            if isinstance(arg, torch.Tensor):
+                value = _rebuild(spec, payload)
+                if isinstance(value, torch.Tensor) and value.shape == arg.shape:
+                    if not torch.equal(value.to(arg.dtype), arg):
+                        with torch.no_grad():
+                            arg.copy_(value.to(arg.dtype))
+                elif isinstance(value, torch.Tensor):
+                    with torch.no_grad():
+                        arg.set_(value.to(arg.dtype).clone())
+        error = _text(header.get("error"), 2000)
+        if status == "ok":
+            return _rebuild(header.get("out"), payload)
+        if status == "not_implemented":
+            raise NotAttempted(f"{self.name} raises NotImplementedError"
+                               + (f" ({error})" if error else ""))
+        if status == "exit":
+            raise LearnerProblem(f"{self.name} called sys.exit({error}); a graded function "
+                                 "must return a value")
+        if status == "raised":
+            raise LearnerProblem(f"{self.name} raised {error}")
+        raise _Malformed(f"status {status!r}")
+
+
+class _Malformed(Exception):
+    pass
+
+
+def _rebuild(spec: Any, payload: bytes) -> Any:
+    """A trusted tensor from a description and float64 bytes, or a Returned."""
+    import torch
+    if not isinstance(spec, dict):
+        raise _Malformed("a value that is not described")
+    kind = spec.get("kind")
+    if kind == "other":
+        name = _text(spec.get("type"), 80) or "object"
+        return Returned(name, f"{name} ({_text(spec.get('repr'), 120)})")
+    if kind != "tensor":
+        raise _Malformed(f"a value of kind {kind!r}")
+    shape, dtype = spec.get("shape"), spec.get("dtype")
+    offset, count = spec.get("offset"), spec.get("count")
+    if not (isinstance(shape, list) and all(isinstance(s, int) and 0 <= s <= MAX_ELEMENTS
+                                            for s in shape) and len(shape) <= 8):
+        raise _Malformed("a tensor shape that is not a list of sizes")
+    if not (isinstance(offset, int) and isinstance(count, int) and 0 <= offset
+            and 0 <= count <= MAX_ELEMENTS and offset + 8 * count <= len(payload)):
+        raise _Malformed("tensor values outside the frame")
+    if math.prod(shape) != count:
+        raise _Malformed("a tensor whose shape does not match its values")
+    layout, device = _text(spec.get("layout"), 40), _text(spec.get("device"), 40)
+    info = Returned(_text(spec.get("type"), 80) or "Tensor", "", _text(dtype, 40), layout,
+                    device, tuple(shape), True)
+    if dtype not in REAL_DTYPES or layout != "strided" or device != "cpu" or spec.get("complex"):
+        info.text = f"a {info.dtype} {layout} tensor on {device}"
+        return info
+    values = torch.frombuffer(bytearray(payload[offset:offset + 8 * count]),
+                              dtype=torch.float64) if count else torch.zeros(0, dtype=torch.float64)
+    return values.reshape(shape).to(getattr(torch, dtype))

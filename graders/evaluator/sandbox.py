@@ -1,0 +1,90 @@
+"""The sandbox an evaluator child runs in: bubblewrap (Debian package `bubblewrap`).
+
+Each child gets its own user, PID, mount, IPC, UTS, cgroup and network namespaces, runs as
+uid/gid 65534 (nobody), and sees only a read-only view of the system libraries, the Python
+installation and venv, and the evaluator's own folder (`child.py`, `wire.py`), plus a private
+scratch folder holding the one copy of what it grades. It does not see the harness tree, the
+class folder, other submissions or the grader's processes. When the grader dies the sandbox
+dies (`--die-with-parent`), and when the sandbox's first process dies every process in its PID
+namespace dies with it, so nothing a submission starts outlives its evaluator.
+"""
+
+from __future__ import annotations
+
+import functools
+import os
+import shutil
+import subprocess
+import sys
+from pathlib import Path
+
+NOBODY = 65534
+SCRATCH = "/scratch"          # where the child's private folder appears inside the sandbox
+EVALUATOR = "/z2r/evaluator"  # where graders/evaluator/ appears
+LIBRARY = "/z2r/lib"          # where the importable library (the reference package) appears
+TMP_SIZE = 64 << 20           # bytes of the sandbox's /tmp and scratch tmpfs
+INSTALL_HINT = "install bubblewrap (Debian/Ubuntu: apt-get install bubblewrap)"
+
+
+def _system_paths() -> list[str]:
+    paths = ["/usr", "/bin", "/lib", "/lib64", "/lib32", "/libx32", "/sbin"]
+    paths += ["/etc/ld.so.cache", "/etc/ld.so.conf", "/etc/ld.so.conf.d", "/etc/localtime",
+              "/etc/alternatives"]
+    for prefix in {sys.base_prefix, sys.prefix, sys.exec_prefix, sys.base_exec_prefix}:
+        paths.append(str(Path(prefix)))
+    # the interpreter itself may live elsewhere (a symlinked venv python)
+    paths.append(str(Path(os.path.realpath(sys.executable)).parent.parent))
+    seen, kept = set(), []
+    for path in paths:
+        if path not in seen and os.path.exists(path):
+            seen.add(path)
+            kept.append(path)
+    return kept
+
+
+def command(child_argv: list[str], scratch: Path, evaluator_dir: Path,
+            library: dict[str, Path]) -> list[str]:
+    """bwrap's command line running `child_argv` inside the sandbox (paths in child_argv are
+    the sandbox's: SCRATCH and EVALUATOR)."""
+    bwrap = shutil.which("bwrap")
+    if bwrap is None:
+        raise RuntimeError(f"the sandbox needs bwrap: {INSTALL_HINT}")
+    argv = [bwrap, "--unshare-all", "--unshare-user", "--die-with-parent", "--new-session",
+            "--uid", str(NOBODY), "--gid", str(NOBODY), "--disable-userns",
+            "--cap-drop", "ALL", "--clearenv", "--setenv", "HOME", SCRATCH,
+            "--setenv", "PATH", "/usr/bin:/bin", "--setenv", "LANG", "C.UTF-8",
+            "--setenv", "OMP_NUM_THREADS", "1", "--setenv", "PYTHONDONTWRITEBYTECODE", "1"]
+    for path in _system_paths():
+        argv += ["--ro-bind", path, path]
+    argv += ["--proc", "/proc", "--dev", "/dev",
+             "--size", str(TMP_SIZE), "--tmpfs", "/tmp",
+             "--size", str(TMP_SIZE), "--tmpfs", SCRATCH,
+             "--ro-bind", str(evaluator_dir), EVALUATOR]
+    for name, path in sorted(library.items()):
+        argv += ["--ro-bind", str(path), f"{LIBRARY}/{name}"]
+    for entry in sorted(os.listdir(scratch)):  # the copies, read-only, in a writable folder
+        argv += ["--ro-bind", str(scratch / entry), f"{SCRATCH}/{entry}"]
+    argv += ["--chdir", SCRATCH, "--"] + child_argv
+    return argv
+
+
+@functools.cache
+def unavailable() -> str:
+    """'' when a sandbox can be made on this machine, else one line saying why not."""
+    if shutil.which("bwrap") is None:
+        return f"bubblewrap (bwrap) is not installed: {INSTALL_HINT}"
+    probe = [shutil.which("bwrap"), "--unshare-all", "--die-with-parent", "--uid", str(NOBODY),
+             "--gid", str(NOBODY)]
+    for path in _system_paths():
+        probe += ["--ro-bind", path, path]
+    probe += ["--proc", "/proc", "--dev", "/dev", sys.executable, "-I", "-c", "pass"]
+    try:
+        done = subprocess.run(probe, capture_output=True, timeout=60, stdin=subprocess.DEVNULL)
+    except (OSError, subprocess.TimeoutExpired) as err:
+        return f"bwrap could not start a sandbox ({err})"
+    if done.returncode != 0:
+        detail = done.stderr.decode("utf-8", "replace").strip().splitlines()
+        return ("bwrap is installed but cannot create a sandbox here"
+                + (f" ({detail[-1]})" if detail else "")
+                + ": it needs unprivileged user namespaces, or run as root")
+    return ""

@@ -1,0 +1,476 @@
+"""Batch grading of a class: `python -m graders grade-dir DIR [--json PATH] [--csv PATH]
+[--workers N] [--timeout S] [--no-sandbox]`.
+
+Every sub-folder of DIR is one learner's submission. It may hold the code exercise files
+(`ex3_bughunt_forward_noise.py`, ...: at its top, under `exercises/{promoted,suggested}/`, or
+once anywhere a few folders down) and the learner state `.z2r/predictions/EX.json` of the
+predict-then-run exercises (with `outputs/exercises/` when the learner kept the runs, to check
+the recorded metrics hashes). The harness's own exercise metadata and graders decide: the
+submission's files are only ever the implementation or the record being graded.
+
+Trust. This process never imports a submission. Code files are graded by `workers` trusted
+worker processes, one task per submission; each task starts one evaluator child for that
+submission alone, in a bubblewrap sandbox (graders/evaluator/sandbox.py: own user, PID, mount,
+IPC and network namespaces, uid 65534, a read-only view of the Python environment, a private
+scratch holding copies of that submission's files, memory, process and file-size limits), and
+decides every verdict from the plain numbers the child returns. Without bwrap, grade-dir
+refuses, unless --no-sandbox is given (then said in the summary and in every result).
+Prediction records are plain JSON, read here from copies (a symlinked record is refused),
+never by running anything. The JSON and the CSV are written atomically at the end of every
+run that started grading, whatever a submission did.
+"""
+
+from __future__ import annotations
+
+import collections
+import concurrent.futures
+import csv
+import dataclasses
+import io
+import multiprocessing
+import os
+import re
+import stat
+import tempfile
+import time
+from collections.abc import Callable
+from pathlib import Path
+from typing import Any
+
+from graders.evaluator import FILE_LIMIT, Limits, copy_regular
+from graders.evaluator.sandbox import unavailable as sandbox_unavailable
+from graders.grading import error_result
+from graders.metadata import ROOT, Exercise, MetadataError, find_exercises
+from graders.results import (
+    COMPLETE_STATES,
+    ExerciseResult,
+    gradescope_results,
+    write_json_atomic,
+)
+
+DEFAULT_TIMEOUT_S = 30.0
+SEARCH_DEPTH = 4              # folders below a submission searched for a misplaced file
+METRICS_LIMIT = 5_000_000     # bytes: one metrics.json kept for the hash comparison
+CSV_COLUMNS = ("exercise", "kind", "title", "submissions", "complete", "complete_rate",
+               "not_attempted", "failing", "passing", "predicted", "checked", "error",
+               "timed_out", "mean_score", "max_score", "check_pass_rates",
+               "top_misconceptions", "predictions", "predictions_checked",
+               "predictions_right", "first_predictions_right")
+
+Say = Callable[[str], None]
+
+
+class BatchError(Exception):
+    """Bad usage or an environment that cannot grade (exit 2)."""
+
+
+# ---- finding what a submission holds ---------------------------------------------------------
+def submissions(directory: Path) -> list[Path]:
+    """The submission folders of DIR (hidden ones skipped), in name order."""
+    if not directory.is_dir():
+        raise BatchError(f"{directory}: not a folder (grade-dir takes a folder holding one "
+                         "sub-folder per submission)")
+    found = sorted((p for p in directory.iterdir() if not p.name.startswith(".")
+                    and p.is_dir() and not p.is_symlink()), key=lambda p: _natural(p.name))
+    if not found:
+        raise BatchError(f"{directory} has no submission folders (one sub-folder per learner)")
+    return found
+
+
+def _natural(name: str) -> list:
+    return [int(part) if part.isdigit() else part.lower() for part in re.split(r"(\d+)", name)]
+
+
+def _regular(path: Path, limit: int) -> str:
+    """'' when `path` is a regular file of at most `limit` bytes, else why not."""
+    try:
+        info = os.lstat(path)
+    except OSError as err:
+        return f"cannot be read ({err.strerror})"
+    if stat.S_ISLNK(info.st_mode):
+        return "is a symbolic link; submit the file itself"
+    if not stat.S_ISREG(info.st_mode):
+        return "is not a regular file"
+    if info.st_size > limit:
+        return f"is {info.st_size:,} bytes (more than {limit:,}); that is not an exercise file"
+    return ""
+
+
+def _walk(base: Path, depth: int) -> list[Path]:
+    """Every path below `base`, `depth` folders deep at most, never following symlinks."""
+    out = []
+    for top, dirs, files in os.walk(base, followlinks=False):
+        level = len(Path(top).relative_to(base).parts)
+        dirs[:] = [] if level >= depth else [d for d in dirs if not d.startswith(".")]
+        out += [Path(top) / f for f in files]
+    return out
+
+
+def locate_file(sub: Path, exercise: Exercise) -> tuple[Path | None, str]:
+    """(the submitted file of a code exercise or None, the problem when there is one)."""
+    name = exercise.path.name
+    for candidate in (sub / name, sub / "exercises" / "promoted" / name,
+                      sub / "exercises" / "suggested" / name):
+        if os.path.lexists(candidate):
+            problem = _regular(candidate, FILE_LIMIT)
+            return (None, f"{candidate.relative_to(sub)} {problem}") if problem \
+                else (candidate, "")
+    found = [p for p in _walk(sub, SEARCH_DEPTH) if p.name == name]
+    if len(found) > 1:
+        listed = ", ".join(str(p.relative_to(sub)) for p in found[:5])
+        return None, f"{name} is there {len(found)} times ({listed}); submit one"
+    if found:
+        problem = _regular(found[0], FILE_LIMIT)
+        return (None, f"{found[0].relative_to(sub)} {problem}") if problem else (found[0], "")
+    return None, ""
+
+
+# ---- prediction records: plain data, read here ----------------------------------------------
+def _symlink_on_the_way(base: Path, parts: tuple[str, ...]) -> str:
+    """The first of base/parts[0], base/parts[0]/parts[1], ... that is a symlink, or ''."""
+    path = base
+    for part in parts:
+        path = path / part
+        if path.is_symlink():
+            return str(path.relative_to(base))
+    return ""
+
+
+def grade_record(sub_dir: Path, exercise: Exercise) -> ExerciseResult:
+    """A predict-then-run exercise from the submission's `.z2r/` record, copied first (never
+    through a symlink: a record linked to a classmate's is refused)."""
+    ex_id = exercise.id
+    rel = (".z2r", "predictions", f"{ex_id}.json")
+    with tempfile.TemporaryDirectory(prefix="z2r-record-") as tmp:
+        state_root = Path(tmp) / ".z2r"
+        (state_root / "predictions").mkdir(parents=True)
+        linked = _symlink_on_the_way(sub_dir, rel)
+        if linked:
+            return error_result(exercise, f"{linked} is a symbolic link; a prediction record "
+                                "must be the learner's own file, not a link", state="error")
+        record = sub_dir.joinpath(*rel)
+        if os.path.lexists(record):
+            problem = copy_regular(record, state_root / "predictions" / f"{ex_id}.json")
+            if problem:
+                return error_result(exercise, f"{'/'.join(rel)} {problem}", state="error")
+        outputs = None
+        runs = sub_dir / "outputs" / "exercises" / ex_id
+        if not _symlink_on_the_way(sub_dir, ("outputs", "exercises", ex_id)) and runs.is_dir():
+            outputs = Path(tmp) / "outputs"
+            for run in sorted(p for p in runs.iterdir() if p.is_dir() and not p.is_symlink()):
+                dest = outputs / ex_id / run.name
+                dest.mkdir(parents=True)
+                copy_regular(run / "metrics.json", dest / "metrics.json", METRICS_LIMIT)
+        from graders.predict import recorded_result
+        try:
+            result = recorded_result(exercise, state_root=state_root, outputs_root=outputs)
+        except Exception as err:  # a record shaped in a way nobody foresaw: a verdict
+            return error_result(exercise, f"the prediction record could not be read "
+                                f"({type(err).__name__}: {err})", state="error")
+    return _relabel(result, tmp, sub_dir.name)
+
+
+def _relabel(result: ExerciseResult, scratch: str, submission: str) -> ExerciseResult:
+    """Scratch paths in the texts become the submission's name (what an instructor knows)."""
+    def fix(text: str) -> str:
+        text = text.replace(scratch + os.sep, f"{submission}/").replace(scratch, submission)
+        # A broken record's backup copy was made in the scratch folder, not the submission.
+        return "\n".join(line for line in text.split("\n")
+                         if not line.startswith("It was left as it is, and a copy was saved"))
+    result.message = fix(result.message)
+    result.next_step = fix(result.next_step)
+    for test in result.tests:
+        test.output = fix(test.output)
+    return result
+
+
+def not_submitted(exercise: Exercise) -> ExerciseResult:
+    names = f"{exercise.path.name} (or exercises/*/{exercise.path.name})"
+    return error_result(exercise, f"Not attempted: the submission holds no {names}.",
+                        state="not_attempted", submitted=False)
+
+
+# ---- code: each submission in its own sandboxed evaluator, driven by a trusted worker --------
+def grade_code(submission: str, files: list[tuple[str, str]], root: str, sandbox: bool,
+               timeout: float, time_limit: float | None) -> list[dict]:
+    """Runs in a worker process (trusted: it never imports the submission). Grades the
+    submission's code files [(exercise id, path)] with one evaluator child; each exercise
+    must finish within `timeout` seconds of wall-clock time."""
+    from graders.grading import Job, grade_files
+    exercises = {e.id: e for e in find_exercises(Path(root))}
+    jobs = [Job(exercises[ex_id], Path(path), f"{submission}/{Path(path).name}")
+            for ex_id, path in files]
+    limits = Limits(call_s=time_limit or Limits.call_s, exercise_s=timeout)
+    return [r.to_dict() for r in grade_files(jobs, sandbox=sandbox, limits=limits,
+                                             time_limit=time_limit)]
+
+
+def _worker_start() -> None:
+    os.environ.setdefault("HYPOTHESIS_PROFILE", "ci")  # every learner gets the same examples
+    import torch
+    torch.set_num_threads(1)
+
+
+# ---- the whole class -------------------------------------------------------------------------
+@dataclasses.dataclass
+class ClassResults:
+    exercises: list[Exercise]
+    by_submission: dict[str, dict[str, ExerciseResult]]
+    seconds: float
+
+    def gradescope(self) -> dict:
+        return {name: gradescope_results([found[e.id] for e in self.exercises])
+                for name, found in self.by_submission.items()}
+
+
+def grade_class(directory: Path, *, root: Path = ROOT, workers: int | None = None,
+                timeout: float | None = None, time_limit: float | None = None,
+                sandbox: bool = True, say: Say = print,
+                results: dict[str, dict[str, ExerciseResult]] | None = None) -> ClassResults:
+    """Grade every submission folder of `directory` (see the module docstring). `results`,
+    when given, is filled in as grading goes (the caller writes it out whatever happens)."""
+    start = time.monotonic()
+    directory = Path(directory).resolve()
+    folders = submissions(directory)
+    workers = (os.cpu_count() or 1) if workers is None else workers
+    if workers < 1:
+        raise BatchError("--workers must be at least 1")
+    timeout = DEFAULT_TIMEOUT_S if timeout is None else timeout
+    if not timeout > 0:
+        raise BatchError("--timeout must be a positive number of seconds")
+    try:
+        exercises = find_exercises(root)
+    except MetadataError as err:
+        raise BatchError(str(err)) from None
+    if not exercises:
+        raise BatchError(f"no exercises found under {root / 'exercises'}")
+    results = {} if results is None else results
+    code: dict[str, list[tuple[str, str]]] = {}
+    for folder in folders:
+        found = results.setdefault(folder.name, {})
+        for exercise in exercises:
+            if exercise.kind == "predict":
+                found[exercise.id] = grade_record(folder, exercise)
+                continue
+            path, problem = locate_file(folder, exercise)
+            if problem:
+                found[exercise.id] = error_result(exercise, problem, state="failing")
+            elif path is None:
+                found[exercise.id] = not_submitted(exercise)
+            else:
+                code.setdefault(folder.name, []).append((exercise.id, str(path)))
+    done = [0]
+
+    def finished(name: str) -> None:
+        done[0] += 1
+        say(f"[{done[0]}/{len(folders)}] {submission_line(name, exercises, results[name])}")
+
+    for folder in folders:
+        if folder.name not in code:
+            finished(folder.name)
+    _run_pool(code, exercises, results, root=root, workers=workers, timeout=timeout,
+              time_limit=time_limit, sandbox=sandbox, finished=finished)
+    for folder in folders:  # extra_data says how each verdict was reached
+        for result in results[folder.name].values():
+            result.extra_data["sandbox"] = "bubblewrap" if sandbox else "none (--no-sandbox)"
+    return ClassResults(exercises, results, time.monotonic() - start)
+
+
+def _run_pool(code: dict[str, list[tuple[str, str]]], exercises: list[Exercise],
+              results: dict[str, dict[str, ExerciseResult]], *, root: Path, workers: int,
+              timeout: float, time_limit: float | None, sandbox: bool,
+              finished: Callable[[str], None]) -> None:
+    """Grade the code files, one task per submission, in `workers` trusted processes. A
+    worker that dies costs its submissions an error verdict after one retry, nothing more."""
+    by_id = {e.id: e for e in exercises}
+    pending = list(code)
+    tries: collections.Counter = collections.Counter()
+    context = multiprocessing.get_context("forkserver")
+    while pending:
+        with concurrent.futures.ProcessPoolExecutor(workers, mp_context=context,
+                                                    initializer=_worker_start) as pool:
+            futures = {pool.submit(grade_code, name, code[name], str(root), sandbox, timeout,
+                                   time_limit): name for name in pending}
+            pending = []
+            for future in concurrent.futures.as_completed(futures):
+                name = futures[future]
+                try:
+                    graded = [ExerciseResult.from_dict(d) for d in future.result()]
+                except concurrent.futures.process.BrokenProcessPool:
+                    tries[name] += 1
+                    if tries[name] < 2:
+                        pending.append(name)
+                        continue
+                    graded = [error_result(by_id[ex_id], "the grading worker for this "
+                                           "submission died twice; graded 0, review it by "
+                                           "hand") for ex_id, _ in code[name]]
+                except Exception as err:  # the grader itself broke: an error verdict
+                    graded = [error_result(by_id[ex_id], f"grading broke ({type(err).__name__}:"
+                                           f" {err}); graded 0, review it by hand")
+                              for ex_id, _ in code[name]]
+                for (ex_id, _), result in zip(code[name], graded, strict=True):
+                    results[name][ex_id] = result
+                finished(name)
+
+
+def submission_line(name: str, exercises: list[Exercise],
+                    found: dict[str, ExerciseResult]) -> str:
+    score = sum(found[e.id].score for e in exercises)
+    total = sum(found[e.id].max_score for e in exercises)
+    parts = []
+    for e in exercises:
+        r = found[e.id]
+        note = " (timed out)" if r.extra_data.get("timed_out") else \
+            " (crashed)" if r.extra_data.get("crashed") else ""
+        parts.append(f"{e.id} {r.state_label}{note}")
+    return f"{name}: {score:g}/{total:g} — " + ", ".join(parts)
+
+
+# ---- the summary -----------------------------------------------------------------------------
+def _percent(part: int, whole: int) -> str:
+    return f"{100 * part / whole:.0f}%" if whole else ""
+
+
+def summary_rows(results: ClassResults) -> list[dict]:
+    """One row per exercise: states, pass rates per check, misconceptions, predictions."""
+    rows = []
+    for exercise in results.exercises:
+        graded = [found[exercise.id] for found in results.by_submission.values()]
+        states = collections.Counter(r.state for r in graded)
+        complete = sum(r.state in COMPLETE_STATES for r in graded)
+        row: dict[str, Any] = {
+            "exercise": exercise.id, "kind": exercise.kind, "title": exercise.title,
+            "submissions": len(graded), "complete": complete,
+            "complete_rate": _percent(complete, len(graded)),
+            **{s: states.get(s, 0) for s in ("not_attempted", "failing", "passing",
+                                               "predicted", "checked", "error")},
+            "timed_out": sum(bool(r.extra_data.get("timed_out")) for r in graded),
+            "mean_score": round(sum(r.score for r in graded) / len(graded), 3) if graded else 0,
+            "max_score": exercise.points,
+        }
+        # Only results the property checks produced (not a crash, a timeout, a missing file).
+        attempted = [r for r in graded if r.state in ("failing", "passing")
+                     and r.extra_data.get("failed_checks") is not None]
+        if exercise.kind != "predict":
+            passes: dict[str, list[int]] = {}
+            for r in attempted:
+                for t in r.tests:
+                    passes.setdefault(t.name, [0, 0])
+                    passes[t.name][0] += t.passed
+                    passes[t.name][1] += 1
+            row["check_pass_rates"] = "; ".join(f"{name} {_percent(p, n)}"
+                                                for name, (p, n) in passes.items())
+            seen = collections.Counter(m for r in graded
+                                       for m in r.extra_data.get("misconceptions", []) or [])
+            row["top_misconceptions"] = " | ".join(f"{m} ({n})" for m, n in seen.most_common(3))
+        else:
+            predictions = collections.Counter(r.extra_data.get("prediction") for r in graded
+                                              if r.extra_data.get("prediction"))
+            checked = [r for r in graded if r.state == "checked"]
+            row["predictions"] = "; ".join(f"{c} {n}" for c, n in sorted(predictions.items()))
+            row["predictions_checked"] = len(checked)
+            row["predictions_right"] = sum(r.extra_data.get("correct") is True for r in checked)
+            row["first_predictions_right"] = sum(r.extra_data.get("first_correct") is True
+                                                 for r in checked)
+        rows.append({c: row.get(c, "") for c in CSV_COLUMNS})
+    return rows
+
+
+def write_csv_atomic(path: Path, rows: list[dict]) -> None:
+    text = io.StringIO()
+    writer = csv.DictWriter(text, fieldnames=CSV_COLUMNS, lineterminator="\n")
+    writer.writeheader()
+    writer.writerows(rows)
+    tmp = path.with_name(f".{path.name}.tmp{os.getpid()}")
+    try:
+        tmp.write_text(text.getvalue(), encoding="utf-8")
+        os.replace(tmp, path)
+    finally:
+        tmp.unlink(missing_ok=True)
+
+
+def summary_text(rows: list[dict]) -> str:
+    lines = []
+    for row in rows:
+        line = (f"{row['exercise']} ({row['kind']}): {row['complete']} of {row['submissions']} "
+                f"complete ({row['complete_rate']}); not attempted {row['not_attempted']}, "
+                f"error {row['error']}, timed out {row['timed_out']}")
+        if row["kind"] == "predict":
+            line += (f"; predictions {row['predictions'] or 'none'}, right "
+                     f"{row['predictions_right']} of {row['predictions_checked']} checked")
+        elif row["top_misconceptions"]:
+            line += f"\n    most often: {row['top_misconceptions']}"
+        lines.append(line)
+    return "\n".join(lines)
+
+
+def _writable(target: Path) -> str:
+    """'' when a file can be written at `target` (checked before grading starts), else why."""
+    if target.is_dir():
+        return f"{target} is a folder; give a file name"
+    if not target.parent.is_dir():
+        return f"{target}: its folder does not exist"
+    try:
+        with tempfile.NamedTemporaryFile(dir=target.parent, prefix=f".{target.name}."):
+            pass
+    except OSError as err:
+        return f"{target}: cannot write there ({err.strerror})"
+    return ""
+
+
+def grade_dir_command(directory: Path, *, root: Path = ROOT, json_path: str | None = None,
+                      csv_path: str | None = None, workers: int | None = None,
+                      timeout: float | None = None, time_limit: float | None = None,
+                      no_sandbox: bool = False, say: Say = print) -> int:
+    """The CLI command: grade, write JSON and CSV, print the summary. Exit 0 when every item of
+    every submission is complete, 1 otherwise (BatchError: exit 2). The JSON and the CSV are
+    written at the end of every run that started grading, whatever a submission did."""
+    csv_target = Path(csv_path) if csv_path else (
+        Path(json_path).with_name(Path(json_path).stem + "-summary.csv") if json_path
+        else Path("grade-dir-summary.csv"))
+    for target in ([Path(json_path)] if json_path else []) + [csv_target]:
+        problem = _writable(target)
+        if problem:
+            raise BatchError(problem)
+    missing = sandbox_unavailable()
+    if missing and not no_sandbox:
+        raise BatchError(f"grade-dir runs every submission in a sandbox, and {missing}; "
+                         "or pass --no-sandbox to grade without one (said in every result)")
+    if no_sandbox:
+        say("WARNING: --no-sandbox: submissions run unconfined, as this user")
+    partial: dict[str, dict[str, ExerciseResult]] = {}
+    results: ClassResults | None = None
+    try:
+        results = grade_class(directory, root=root, workers=workers, timeout=timeout,
+                              time_limit=time_limit, sandbox=not no_sandbox, say=say,
+                              results=partial)
+    finally:
+        if results is None and partial:  # interrupted: what was graded, the rest an error
+            results = _interrupted(partial, root)
+        if results is not None:
+            rows = summary_rows(results)
+            try:
+                if json_path:
+                    write_json_atomic(Path(json_path), results.gradescope())
+                write_csv_atomic(csv_target, rows)
+            except OSError as err:
+                raise BatchError(f"cannot write the results: {err}") from None
+    say("")
+    say(summary_text(rows))
+    if no_sandbox:
+        say("Graded WITHOUT a sandbox (--no-sandbox).")
+    count = len(results.by_submission)
+    say(f"\nGraded {count} submission(s) in {results.seconds:.1f} s; summary: {csv_target}"
+        + (f"; Gradescope results: {json_path}" if json_path else ""))
+    complete = all(r.passed for found in results.by_submission.values() for r in found.values())
+    return 0 if complete else 1
+
+
+def _interrupted(partial: dict[str, dict[str, ExerciseResult]], root: Path) -> ClassResults:
+    exercises = find_exercises(root)
+    for found in partial.values():
+        for exercise in exercises:
+            if exercise.id not in found:
+                found[exercise.id] = error_result(exercise, "grading was interrupted before "
+                                                  "this exercise was graded")
+    return ClassResults(exercises, partial, 0.0)
