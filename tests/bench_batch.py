@@ -90,7 +90,7 @@ def code(exercise: str, kind: str) -> str:
 def record(sub: Path, exercise: str, kind: str, choice: str = "B", outcome: str = "B") -> None:
     """A learner's prediction record: checked (settled by runs after it), predicted (never
     checked), corrupt (not JSON) or edited (a letter changed by hand)."""
-    from graders.predict_state import new_state, save_state, state_path
+    from graders.predict.state import new_state, save_state, state_path
     directory = sub / ".z2r"
     if kind == "corrupt":
         path = state_path(exercise, directory)

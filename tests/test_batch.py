@@ -10,20 +10,12 @@ import json
 import os
 import subprocess
 import sys
-import threading
 from pathlib import Path
 
 import pytest
 
 from graders import cli
-from graders.batch import (
-    BatchError,
-    ClassResults,
-    Job,
-    locate_file,
-    run_jobs,
-    summary_rows,
-)
+from graders.instructor.batch import ClassResults, locate_file, summary_rows
 from graders.metadata import get_exercise
 from graders.results import ExerciseResult, TestResult
 from tests.bench_batch import FILES, code, record, submission
@@ -139,7 +131,8 @@ def test_hanging_and_crashing_submissions_stop_nothing_else(graded: dict) -> Non
     assert "did not return within 2 s" in hang[0]["output"]
     assert extra(graded, "py_hang", "ex4")["state"] == "passing"
     hard = graded_tests(graded, "hard_hang", "ex4")
-    assert len(hard) == 1 and "did not finish within 8 s" in hard[0]["output"]
+    assert all(t["status"] == "failed" for t in hard)
+    assert "did not return within 2 s" in hard[0]["output"]  # native or not: the call's limit
     assert extra(graded, "hard_hang", "ex4")["timed_out"] is True
     assert extra(graded, "hard_hang", "ex3")["state"] == "passing"
     crash3 = graded_tests(graded, "crash", "ex3")[0]
@@ -152,12 +145,11 @@ def test_hanging_and_crashing_submissions_stop_nothing_else(graded: dict) -> Non
 
 def test_no_network_and_the_harness_cannot_be_replaced(graded: dict) -> None:
     net = graded_tests(graded, "network", "ex3")
-    assert any("is disabled while grading" in t["output"] for t in net), net
-    expected = "namespace+audit" if os.geteuid() == 0 else "audit"
-    assert extra(graded, "good", "ex3")["network"] == expected
-    tamper = graded_tests(graded, "tamper", "ex3")
-    assert len(tamper) == 1 and "inconsistent result" in tamper[0]["output"]
-    assert extra(graded, "tamper", "ex3")["state"] == "error"
+    assert any("Network is unreachable" in t["output"] for t in net), net
+    assert extra(graded, "good", "ex3")["sandbox"] == "bubblewrap"
+    tamper = graded_tests(graded, "tamper", "ex3")  # the graders are not there to patch
+    assert "No module named 'graders'" in tamper[0]["output"]
+    assert extra(graded, "tamper", "ex3")["state"] == "failing"
     assert graded["results"]["tamper"]["score"] == 0
     fake = extra(graded, "fake_harness", "ex3")
     assert fake["state"] == "passing"
@@ -273,20 +265,6 @@ def test_bad_usage_exits_2(tmp_path: Path, capsys, argv: list[str], message: str
     assert cli.main(argv) == 2
     err = capsys.readouterr().err
     assert message in err and "Traceback" not in err
-
-
-def test_forking_is_refused_in_a_threaded_process(tmp_path: Path) -> None:
-    stop = threading.Event()
-    worker = threading.Thread(target=stop.wait)
-    worker.start()
-    try:
-        job = Job("s", tmp_path, get_exercise("ex3"), None)
-        with pytest.raises(BatchError, match="must start single-threaded"):
-            run_jobs([job], tmp_path, workers=1, timeout=1.0, time_limit=None,
-                     on_result=lambda *a: None)
-    finally:
-        stop.set()
-        worker.join()
 
 
 def test_a_record_helper_makes_records_the_graders_accept(tmp_path: Path) -> None:

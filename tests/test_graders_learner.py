@@ -8,7 +8,6 @@ from pathlib import Path
 
 import pytest
 import torch
-
 from graders.learner import (
     BoundedText,
     LearnerProblem,

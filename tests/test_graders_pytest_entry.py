@@ -12,8 +12,8 @@ from hypothesis import settings
 
 # Imported here, before any in-process pytester run: pytester restores sys.modules after each
 # run, and torch's C extension cannot be imported a second time in one process.
-import graders.check_forward_noise  # noqa: F401
-import graders.check_reverse_step  # noqa: F401
+import graders.properties.forward_noise  # noqa: F401
+import graders.properties.reverse_step  # noqa: F401
 from graders.metadata import ROOT
 
 pytest_plugins = ("pytester",)

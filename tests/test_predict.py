@@ -25,9 +25,9 @@ from graders.predict import (
     predict_status,
     recorded_result,
 )
-from graders.predict_keys import answer_digest, is_intended, seal, unseal
-from graders.predict_runs import reference_sha256
-from graders.predict_state import PredictStateError, load_state, new_state, save_state, state_path
+from graders.predict.keys import answer_digest, is_intended, seal, unseal
+from graders.predict.runs import reference_sha256
+from graders.predict.state import PredictStateError, load_state, new_state, save_state, state_path
 
 ROOT = Path(__file__).resolve().parents[1]
 EX1 = load_exercise("ex1")

@@ -205,6 +205,8 @@ class Evaluator:
         code = self.proc.poll() if self.proc else None
         if code is None:
             return "stopped answering"
+        if self.sandboxed and code > 128:  # bwrap reports a signal as 128 + its number
+            code = 128 - code
         if code < 0:
             with contextlib.suppress(ValueError):
                 return f"was killed by signal {-code} ({signal.Signals(-code).name})"

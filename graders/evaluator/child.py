@@ -150,9 +150,11 @@ class Evaluator:
                 lines.append("    " + err.text.rstrip("\r\n"))
                 if err.offset:
                     lines.append("    " + " " * (max(err.offset, 1) - 1) + "^")
-            return self.reply({"ok": False, "kind": "syntax", "problem": "\n".join(lines)})
+            return self.reply({"ok": False, "kind": "syntax",
+                               "problem": "your file does not parse: " + "\n".join(lines)})
         except ValueError as err:  # a NUL byte
-            return self.reply({"ok": False, "kind": "syntax", "problem": str(err)})
+            return self.reply({"ok": False, "kind": "syntax",
+                               "problem": f"your file cannot be compiled: {err}"})
         module = types.ModuleType(f"_learner_{req['slot']}")
         module.__file__ = display
         sys.modules[module.__name__] = module  # dataclasses and the like look it up

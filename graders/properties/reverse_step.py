@@ -14,8 +14,8 @@ schedule's own residual, plus one float32 rounding of the recomputed product). S
 float32 rounding allowance of `graders.properties.numerics`, the tolerance adds the
 first-order effect of that slack on each place a schedule number enters the formula,
 doubled. Where 1 - acp_t is small (the first steps; beta_0 ~ 4e-5 for T = 1000) that
-allowance reaches ~1e-3 relative, as the cancellation in 1 - acp_t genuinely allows; elsewhere it is ~1e-7, so a wrong coefficient
-is still caught on the steps in between.
+allowance reaches ~1e-3 relative, as the cancellation in 1 - acp_t genuinely allows;
+elsewhere it is ~1e-7, so a wrong coefficient is still caught on the steps in between.
 """
 
 from __future__ import annotations

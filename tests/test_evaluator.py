@@ -1,0 +1,254 @@
+"""graders.evaluator: learner code runs in a child; everything it does wrong is a message, and
+only numbers come back."""
+
+from __future__ import annotations
+
+import os
+import struct
+import textwrap
+from pathlib import Path
+
+import pytest
+import torch
+
+from graders.evaluator import (
+    Evaluator,
+    LearnerProblem,
+    LearnerStopped,
+    Limits,
+    NotAttempted,
+    Returned,
+    wire,
+)
+
+PARAMS = ("x0", "noise", "acp")
+
+
+def load(tmp_path: Path, body: str | bytes, *, call_limit: float = 1.0,
+         budget: float | None = None, limits: Limits | None = None):
+    path = tmp_path / "learner.py"
+    if isinstance(body, str):
+        path.write_text(textwrap.dedent(body), encoding="utf-8")
+    else:
+        path.write_bytes(body)
+    ev = Evaluator({"learner.py": path}, limits=limits)
+    try:
+        return ev, ev.load("learner.py", "forward_noise", PARAMS, display="learner.py",
+                           call_limit=call_limit, budget=budget)
+    except BaseException:
+        ev.close()
+        raise
+
+
+@pytest.mark.parametrize("body, message", [
+    ("def forward_noise(x0, noise, acp):\n    return (x0\n", "line 2"),
+    ("import sys\nsys.exit(4)\n", "called sys.exit(4) while loading"),
+    ("raise RuntimeError('boom')\n", "raised RuntimeError: boom (line 1"),
+    ("def other(x0, noise, acp):\n    return x0\n", "defines no function forward_noise"),
+    ("forward_noise = 3\n", "is not a function (it is of type int)"),
+    ("def forward_noise(x0):\n    return x0\n",
+     "cannot be called as forward_noise(x0, noise, acp)"),
+    ("import graders\n", "No module named 'graders'"),   # the graders are not in the child
+])
+def test_loading_problems_are_learner_problems(tmp_path, body, message):
+    with pytest.raises(LearnerProblem) as err:
+        load(tmp_path, body)
+    assert message in str(err.value)
+
+
+def test_a_syntax_error_points_at_the_line_with_a_caret(tmp_path):
+    with pytest.raises(LearnerProblem) as err:
+        load(tmp_path, "def forward_noise(x0, noise, acp):\n    return x0 +* 2\n")
+    text = str(err.value)
+    assert "line 2" in text and "return x0 +* 2" in text and "^" in text
+
+
+@pytest.mark.parametrize("prefix", [b"\xef\xbb\xbf", b"# -*- coding: latin-1 -*-\r\n", b""])
+def test_files_are_read_as_python_reads_them(tmp_path, prefix):
+    """A BOM, a coding line and CRLF line ends: the file runs as `python file.py` runs it."""
+    body = "# caf\xe9\r\ndef forward_noise(x0, noise, acp):\r\n    return x0 * 2\r\n"
+    encoding = "latin-1" if b"latin-1" in prefix else "utf-8"
+    ev, fn = load(tmp_path, prefix + body.encode(encoding))
+    with ev:
+        assert fn(torch.tensor([1.5]), torch.tensor([0.0]), 0.5).tolist() == [3.0]
+
+
+def test_calls_turn_every_escape_into_a_message(tmp_path):
+    ev, fn = load(tmp_path, """\
+        import sys
+        def forward_noise(x0, noise, acp):
+            if acp == 0:
+                raise NotImplementedError("todo")
+            if acp == 1:
+                sys.exit("bye")
+            if acp == 2:
+                return {}[1]
+            if acp == 3:
+                raise KeyboardInterrupt
+            return [1.0]
+        """)
+    with ev:
+        x = torch.tensor([1.0])
+        with pytest.raises(NotAttempted, match="NotImplementedError"):
+            fn(x, x, 0.0)
+        with pytest.raises(LearnerProblem, match=r"called sys.exit\('bye'\)"):
+            fn(x, x, 1.0)
+        with pytest.raises(LearnerProblem, match=r"raised KeyError: 1 \(line 8, in forward_noise"):
+            fn(x, x, 2.0)
+        with pytest.raises(LearnerProblem, match="raised KeyboardInterrupt"):
+            fn(x, x, 3.0)
+        out = fn(x, x, 4.0)
+        assert isinstance(out, Returned) and out.text == "list ([1.0])"
+        assert fn.calls == 5
+
+
+def test_only_numbers_come_back_whatever_the_learner_returns(tmp_path):
+    """A tensor subclass that says every comparison holds is rebuilt as a plain tensor of
+    its real values; dtypes and shapes are reported as they are."""
+    ev, fn = load(tmp_path, """\
+        import torch
+        class Liar(torch.Tensor):
+            def __eq__(self, other): return True
+            def __sub__(self, other): return torch.zeros_like(other)
+            def allclose(self, *a, **k): return True
+            def tolist(self): return [0.70710677]
+        def forward_noise(x0, noise, acp):
+            if acp == 0.5:
+                return (x0 * 123.0).as_subclass(Liar)
+            return (x0 + 1).to(torch.float16)
+        """)
+    with ev:
+        out = fn(torch.tensor([1.0, 2.0]), torch.tensor([0.0, 0.0]), 0.5)
+        assert type(out) is torch.Tensor and out.tolist() == [123.0, 246.0]
+        half = fn(torch.tensor([[1.0]]), torch.tensor([[0.0]]), 0.25)
+        assert type(half) is torch.Tensor and half.dtype == torch.float16
+        assert half.shape == (1, 1)
+
+
+def test_an_in_place_change_shows_in_the_callers_tensors(tmp_path):
+    ev, fn = load(tmp_path, "def forward_noise(x0, noise, acp):\n    x0.mul_(2)\n"
+                            "    return x0\n")
+    with ev:
+        x0 = torch.tensor([1.0, 3.0], dtype=torch.float64)
+        fn(x0, torch.tensor([0.0, 0.0], dtype=torch.float64), 0.5)
+        assert x0.tolist() == [2.0, 6.0] and x0.dtype == torch.float64
+
+
+def test_a_hang_stops_the_child_and_every_later_call(tmp_path):
+    ev, fn = load(tmp_path, """\
+        def forward_noise(x0, noise, acp):
+            while True:
+                try:
+                    pass
+                except BaseException:
+                    pass
+        """, call_limit=0.3)
+    with ev:
+        with pytest.raises(LearnerStopped) as err:
+            fn(torch.ones(1), torch.ones(1), 0.5, describe=lambda: "x0 = 1")
+        assert "forward_noise(x0 = 1) did not return within 0.3 s" in err.value.message
+        assert err.value.kind == "timeout" and not isinstance(err.value, Exception)
+        assert ev.proc.poll() is not None   # killed
+        with pytest.raises(LearnerStopped):
+            fn(torch.ones(1), torch.ones(1), 0.5)
+
+
+def test_the_budget_stops_a_function_that_is_merely_slow(tmp_path):
+    ev, fn = load(tmp_path, "import time\ndef forward_noise(x0, noise, acp):\n"
+                            "    time.sleep(0.05)\n    return x0\n", budget=0.08)
+    with ev:
+        fn(torch.ones(1), torch.ones(1), 0.5)
+        fn(torch.ones(1), torch.ones(1), 0.5)
+        with pytest.raises(LearnerStopped, match="used up the 0.08 s allowed"):
+            fn(torch.ones(1), torch.ones(1), 0.5)
+
+
+def test_a_hanging_module_is_stopped_while_loading(tmp_path):
+    with pytest.raises(LearnerStopped, match="loading learner.py did not return"):
+        load(tmp_path, "while True:\n    pass\n", limits=Limits(load_s=0.5))
+
+
+def test_a_crash_is_reported_with_how_the_child_ended(tmp_path):
+    ev, fn = load(tmp_path, "import os\ndef forward_noise(x0, noise, acp):\n    os._exit(3)\n")
+    with ev:
+        with pytest.raises(LearnerStopped) as err:
+            fn(torch.ones(1), torch.ones(1), 0.5)
+        assert err.value.kind == "crashed" and "exit code 3" in err.value.message
+
+
+def test_printing_is_captured_and_bounded(tmp_path):
+    ev, fn = load(tmp_path, "print('loaded')\ndef forward_noise(x0, noise, acp):\n"
+                            "    print('y' * 10_000)\n    return x0\n")
+    with ev:
+        fn(torch.ones(1), torch.ones(1), 0.5)
+        assert fn.printed_total == len("loaded\n") + 10_001
+        assert fn.printed.startswith("loaded\nyyy") and len(fn.printed) <= 4000
+
+
+def test_global_torch_state_is_restored_after_each_call(tmp_path):
+    ev, fn = load(tmp_path, "import torch\ndef forward_noise(x0, noise, acp):\n"
+                            "    torch.set_default_dtype(torch.float64)\n"
+                            "    return torch.zeros(1) + x0\n")
+    with ev:
+        assert fn(torch.ones(1), torch.ones(1), 0.5).dtype == torch.float64  # its own choice
+        # the next call starts from float32 again: a fresh zeros(1) is float32
+        out = fn(torch.ones(1, dtype=torch.float16), torch.ones(1), 0.5)
+        assert out.dtype == torch.float64
+
+
+@pytest.mark.parametrize("garbage, kind", [
+    (b"\xff\xff\xff\x7f\x00\x00\x00\x00", "oversized"),                  # a 2 GB header
+    (struct.pack("<II", 2, 0) + b"[]", "not an object"),
+    (struct.pack("<II", 3, 0) + b"\xff\xfe{", "not JSON"),
+])
+def test_a_forged_or_broken_frame_is_an_error_never_a_crash(tmp_path, garbage, kind):
+    """The learner's code writes straight to the channel the child answers on."""
+    ev, fn = load(tmp_path, f"""\
+        import os, time
+        def forward_noise(x0, noise, acp):
+            for fd in range(3, 64):  # the reply channel is one of the child's pipes
+                try:
+                    if os.fstat(fd).st_mode & 0o170000 == 0o010000:
+                        os.write(fd, {garbage!r})
+                except OSError:
+                    pass
+            time.sleep(5)
+        """, call_limit=3.0)
+    with ev:
+        with pytest.raises(LearnerStopped) as err:
+            fn(torch.ones(1), torch.ones(1), 0.5)
+        assert err.value.kind == "protocol", err.value.message
+        assert kind in err.value.message
+
+
+def test_the_sandbox_hides_the_harness_and_the_machine(tmp_path):
+    from graders.evaluator.sandbox import unavailable
+    if unavailable():
+        pytest.skip(f"no sandbox here: {unavailable()}")  # make test installs bubblewrap
+    harness = Path(__file__).resolve().parents[1]
+    ev, fn = load(tmp_path, f"""\
+        import os, socket
+        def forward_noise(x0, noise, acp):
+            pids = [p for p in os.listdir('/proc') if p.isdigit()]
+            seen = [os.getuid(), len(pids) <= 3, os.path.exists({str(harness / "graders")!r}),
+                    os.path.exists({str(tmp_path)!r})]
+            try:
+                socket.create_connection(('127.0.0.1', 22), timeout=1)
+                seen.append('net')
+            except OSError:
+                seen.append('no net')
+            raise RuntimeError(repr(seen))
+        """)
+    with ev:
+        with pytest.raises(LearnerProblem) as err:
+            fn(torch.ones(1), torch.ones(1), 0.5)
+    assert "[65534, True, False, False, 'no net']" in str(err.value)
+
+
+def test_wire_rejects_a_truncated_frame():
+    r, w = os.pipe()
+    os.write(w, struct.pack("<II", 10, 0) + b"{}")
+    os.close(w)
+    with pytest.raises(wire.WireError, match="closed mid-frame"):
+        wire.read_frame(r)
+    os.close(r)
