@@ -21,11 +21,12 @@ $(STAMP): requirements.lock
 run: $(STAMP)
 	$(PY) reference/diffusion.py --seed 0 --device cpu --out outputs/ch1.4-diffusion
 
-# Debian's chromium for the real-browser page test (root: apt; otherwise it must be there).
+# Debian's chromium for the real-browser page test, and bubblewrap for the graders' sandbox
+# (root: apt; otherwise they must be there).
 browser:
-	@command -v chromium >/dev/null || { [ "$$(id -u)" = 0 ] && \
-	  apt-get update -qq && DEBIAN_FRONTEND=noninteractive apt-get install -y -qq chromium >/dev/null; } \
-	  || { echo "chromium is missing: apt-get install chromium (the page test needs it)"; exit 2; }
+	@{ command -v chromium >/dev/null && command -v bwrap >/dev/null; } || { [ "$$(id -u)" = 0 ] && \
+	  apt-get update -qq && DEBIAN_FRONTEND=noninteractive apt-get install -y -qq chromium bubblewrap >/dev/null; } \
+	  || { echo "missing: apt-get install chromium bubblewrap (the page test and the graders' sandbox need them)"; exit 2; }
 
 test: $(STAMP) browser
 	$(PY) -m pytest tests -q

@@ -71,6 +71,10 @@ def stable_seed(key: str) -> int | None:
     or None under a profile that draws fresh examples every run (thorough)."""
     if profile_name() == "thorough":
         return None
+    import hypothesis.core
+    forced = hypothesis.core.global_force_seed  # --hypothesis-seed, the promotion gate's seeds
+    if forced is not None:
+        key = f"{key}:seed={forced}"
     return int.from_bytes(hashlib.sha256(key.encode("utf-8")).digest()[:8], "little")
 
 

@@ -164,9 +164,11 @@ def gradescope_results(results: list[ExerciseResult]) -> dict:
         for test in items:
             name = test.name if test.name.startswith(f"{result.exercise}") \
                 else f"{result.exercise}: {test.name}"
+            # Gradescope's status follows the points: below the maximum is "failed" (a check
+            # that held in a not-attempted exercise earns nothing, so it is not "passed")
+            status = "passed" if test.passed and test.score >= test.max_score else "failed"
             tests.append({"name": name, "score": test.score, "max_score": test.max_score,
-                          "status": test.status, "output": test.output,
-                          "visibility": "visible"})
+                          "status": status, "output": test.output, "visibility": "visible"})
     done = sum(r.passed for r in results)
     output = "\n".join([f"{done} of {len(results)} exercises complete."]
                        + [r.summary() for r in results])

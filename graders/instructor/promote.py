@@ -233,18 +233,19 @@ def _stub_defines(exercise: Exercise, params: tuple[str, ...]) -> list[str]:
 
 def _check_seconds(root: Path, exercise: Exercise, impls: list[Path | None]
                    ) -> list[tuple[float, int, str]]:
-    """Wall time of the learner's check as a learner runs it (a fresh process, learner
-    profile): `python -m graders check EX [--impl FILE]`, one process per file, side by side
-    (one core each on the 2-core machine). (seconds, exit code, stderr tail) per file."""
+    """CPU time of the learner's check as a learner runs it (a fresh process, learner
+    profile): `python -m graders check EX [--impl FILE]`, one process per file, with its
+    evaluator child counted. CPU seconds, not wall-clock: the same on an idle and on a busy
+    machine, so the gate's verdict does not depend on what else runs. (seconds, exit code,
+    stderr tail) per file."""
     env = {**os.environ, "HYPOTHESIS_PROFILE": "learner", "PYTHONDONTWRITEBYTECODE": "1"}
     from concurrent.futures import ThreadPoolExecutor
 
     def one(impl: Path | None) -> tuple[float, int, str]:
         cmd = [sys.executable, "-m", "graders", "--root", str(root), "check", exercise.id]
         cmd += ["--impl", str(impl)] if impl is not None else []
-        start = time.perf_counter()
-        proc = run_interruptibly(cmd, cwd=root, env=env, timeout=120.0)
-        return time.perf_counter() - start, proc.returncode, proc.stderr[-500:]
+        proc = run_interruptibly(cmd, cwd=root, env=env, timeout=300.0)
+        return proc.cpu_seconds, proc.returncode, proc.stderr[-500:]
 
     with ThreadPoolExecutor(max_workers=len(impls)) as pool:
         return list(pool.map(one, impls))
@@ -253,7 +254,7 @@ def _check_seconds(root: Path, exercise: Exercise, impls: list[Path | None]
 def code_evidence(exercise: Exercise, root: Path, seeds: list[int]) -> list[Item]:
     """Items 1-5 for a bughunt or completion exercise."""
     from graders.grading import GraderUnavailable, grade, suite_for
-    from graders.variants import check_variant, find_variants
+    from graders.variants import outcome_of, find_variants
     folder = root / "graders" / "variants"
     rel_folder = f"graders/variants/{exercise.id}"
     try:
@@ -266,16 +267,12 @@ def code_evidence(exercise: Exercise, root: Path, seeds: list[int]) -> list[Item
                          "not measured: the grader is unusable")
     solution = next((v for v in variants if v.kind == "solution"), None)
 
-    # 1 and 2: the stub, then every variant (the solution among them), derandomized. The
-    # isolated ones run in their own processes: started first, in threads, they overlap.
-    from concurrent.futures import ThreadPoolExecutor
-    with hypothesis_run("ci"), ThreadPoolExecutor(max_workers=2) as pool:
-        isolated_runs = {v.name: pool.submit(check_variant, v, exercise, root)
-                         for v in variants if v.isolated}
+    # 1 and 2: the stub, then every variant (the solution among them), through the evaluator.
+    from graders.variants import grade_variants
+    with hypothesis_run("ci"):
         stub = grade(exercise)
-        local = {v.name: check_variant(v, exercise, root) for v in variants if not v.isolated}
-        outcomes = [isolated_runs[v.name].result() if v.isolated else local[v.name]
-                    for v in variants]
+        outcomes = [outcome_of(v, r) for v, r in zip(variants, grade_variants(variants, exercise),
+                                                   strict=True)]
     by_name = {o.variant.name: o for o in outcomes}
     sol = by_name.get(solution.name) if solution else None
     details = [f"shipped stub: {stub.state_label}, {_score(stub)} (ci profile)"]
@@ -317,7 +314,6 @@ def code_evidence(exercise: Exercise, root: Path, seeds: list[int]) -> list[Item
                               for o in outcomes))
 
     # 3: the same verdicts with the learner profile at several explicit seeds.
-    plain = [v for v in variants if not v.isolated]
     per_seed: dict[int, dict[str, str]] = {}
     flips: list[str] = []
     solution_seconds: list[float] = []
@@ -327,18 +323,16 @@ def code_evidence(exercise: Exercise, root: Path, seeds: list[int]) -> list[Item
             if seen["(stub)"] != stub.state:
                 flips.append(f"seed {seed}: the stub is {seen['(stub)']}, derandomized it is "
                              f"{stub.state}")
-            for variant in plain:
-                outcome, seconds = _timed(lambda v=variant: check_variant(v, exercise, root))
-                seen[variant.name] = outcome.result.state
-                if variant.kind == "solution":
-                    solution_seconds.append(seconds)
+            results, seconds = _timed(lambda: grade_variants(variants, exercise))
+            solution_seconds.append(seconds)
+            for variant, result in zip(variants, results, strict=True):
+                outcome = outcome_of(variant, result)
+                seen[variant.name] = result.state
                 if not outcome.ok:
                     flips.append(f"seed {seed}: {variant.name}: {'; '.join(outcome.problems)}")
         per_seed[seed] = seen
-    isolated = len(variants) - len(plain)
     details = [f"Hypothesis seeds {', '.join(map(str, seeds))} (learner profile): the stub and "
-               f"{len(plain)} variants" + (f" ({isolated} isolated ones run once, in item 2)"
-                                           if isolated else "")]
+               f"{len(variants)} variants"]
     details += flips or ["every verdict is the same at every seed"]
     item3 = Item(3, "stable", "stable across Hypothesis seeds", not flips, details,
                  [f"{f.split(': ', 1)[0]}: the verdict depends on the examples drawn; add an "
@@ -358,12 +352,13 @@ def code_evidence(exercise: Exercise, root: Path, seeds: list[int]) -> list[Item
     slow = [(label, s) for label, s, _, _ in runs if s > budget]
     odd = [f"{label}: exit code {code}, expected {want}" for label, _, code, want in runs
            if code != want]
-    details = [f"python -m graders check {exercise.id} on {label}: {s:.1f} s (exit {code})"
+    details = [f"python -m graders check {exercise.id} on {label}: {s:.1f} s of CPU "
+               f"(exit {code})"
                for label, s, code, _ in runs]
     if solution_seconds:
-        details.append(f"grading the solution in process: {max(solution_seconds):.2f} s at most")
+        details.append(f"grading all variants at one seed: {max(solution_seconds):.1f} s at most")
     details += [f"budget {budget:g} s (EXERCISE['check_budget_s'] overrides it)"] + odd
-    fixes = [f"{label} took {s:.1f} s > {budget:g} s: make the checks cheaper (fewer or "
+    fixes = [f"{label} took {s:.1f} CPU s > {budget:g} s: make the checks cheaper (fewer or "
              "smaller cases) or set a larger EXERCISE['check_budget_s'] if that is intended"
              for label, s in slow]
     fixes += [f"{o}: {errors[o.split(':')[0]].strip() or 'see its report'}" for o in odd]
@@ -541,9 +536,15 @@ def run_interruptibly(cmd: list[str], *, cwd: Path, env: dict | None = None,
         proc = subprocess.Popen(cmd, cwd=cwd, env=env, stdout=out, stderr=err,
                                 stdin=subprocess.DEVNULL, start_new_session=True)
         deadline = time.monotonic() + timeout
+        cpu = 0.0
         try:
-            while proc.poll() is None:
+            while proc.returncode is None:
                 _signals.check()
+                pid, status, usage = os.wait4(proc.pid, os.WNOHANG)
+                if pid:  # its CPU time includes every process it waited for (its evaluator)
+                    proc.returncode = os.waitstatus_to_exitcode(status)
+                    cpu = usage.ru_utime + usage.ru_stime
+                    break
                 if time.monotonic() > deadline:
                     raise subprocess.TimeoutExpired(cmd, timeout)
                 time.sleep(0.02)
@@ -554,9 +555,11 @@ def run_interruptibly(cmd: list[str], *, cwd: Path, env: dict | None = None,
                 proc.wait()
         out.seek(0)
         err.seek(0)
-        return subprocess.CompletedProcess(cmd, proc.returncode,
+        done = subprocess.CompletedProcess(cmd, proc.returncode,
                                            out.read().decode("utf-8", "replace"),
                                            err.read().decode("utf-8", "replace"))
+        done.cpu_seconds = cpu  # type: ignore[attr-defined]
+        return done
 
 
 def page_item(tree: Path, exercise_id: str, rel: str, status: str, number: int = 6) -> Item:

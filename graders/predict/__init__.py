@@ -283,7 +283,14 @@ def _committed(exercise, state_root) -> ExerciseResult | tuple:
     except PredictStateError as err:
         return _result(ex, "error", str(err), {"error": "broken prediction record"})
     latest = state.latest_prediction if state else None
-    return (ex, state, latest) if latest is not None else _not_attempted(ex)
+    if latest is None:
+        return _not_attempted(ex)
+    bad = [p.get("choice") for p in state.predictions if p.get("choice") not in ex.choices]
+    if bad:  # a hand-made record: only the exercise's own letters can be predicted
+        return _result(ex, "error", f"the prediction record holds the choice {bad[0]!r}, which "
+                       f"is not one of {', '.join(ex.choices)}: it was not made by "
+                       f"`python -m graders predict`", {"error": "unknown choice"})
+    return ex, state, latest
 
 
 def grade_predict(exercise, *, run: bool = True,
@@ -457,8 +464,11 @@ def recorded_result(exercise, *, state_root: str | os.PathLike | None = None,
                     "metrics_sha256")
         verified = all(found.values()) if len(found) == len(runs) else (
             False if not all(found.values()) else None)
-    extra = _extra(state, latest, record) | {"metrics_verified": verified}
+    extra = _extra(state, latest, record) | {"metrics_verified": verified,
+                                             "self_reported": True}
     message = (f"Prediction {latest['choice']} committed {latest['time']}, settled by the check "
                f"of {record['time']}: outcome {record.get('outcome') or 'none'} "
-               f"({'matched' if record.get('outcome') == latest['choice'] else 'did not match'}).")
+               f"({'matched' if record.get('outcome') == latest['choice'] else 'did not match'})."
+               "\nThis record is self-reported: it is the learner's own file, read as it was "
+               "submitted (nothing was re-run).")
     return _result(ex, "checked", message, extra)

@@ -87,7 +87,7 @@ def check_variant(variant: Variant, exercise: Exercise | None = None,
                   root: Path | None = None) -> VariantOutcome:
     """Grade one variant and compare the outcome with what it declares."""
     exercise = exercise or get_exercise(variant.exercise, root)
-    return _outcome(variant, grade_variants([variant], exercise)[0])
+    return outcome_of(variant, grade_variants([variant], exercise)[0])
 
 
 def grade_variants(variants: list[Variant], exercise: Exercise) -> list[ExerciseResult]:
@@ -105,7 +105,7 @@ def grade_variants(variants: list[Variant], exercise: Exercise) -> list[Exercise
     return [graded[v.name] for v in variants]
 
 
-def _outcome(variant: Variant, result: ExerciseResult) -> VariantOutcome:
+def outcome_of(variant: Variant, result: ExerciseResult) -> VariantOutcome:
     problems = []
     if result.state != variant.expected_state:
         problems.append(f"state {result.state}, expected {variant.expected_state}")
@@ -121,7 +121,7 @@ def _outcome(variant: Variant, result: ExerciseResult) -> VariantOutcome:
 def kill_matrix(exercise_id: str, root: Path | None = None) -> list[VariantOutcome]:
     exercise = get_exercise(exercise_id, root)
     variants = find_variants(exercise_id)
-    return [_outcome(v, r) for v, r in zip(variants, grade_variants(variants, exercise),
+    return [outcome_of(v, r) for v, r in zip(variants, grade_variants(variants, exercise),
                                            strict=True)]
 
 
