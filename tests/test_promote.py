@@ -19,7 +19,7 @@ from pathlib import Path
 
 import pytest
 
-from graders import promote as promote_module
+from graders.instructor import promote as promote_module
 from graders.metadata import read_literal, set_literal
 
 ROOT = Path(__file__).resolve().parents[1]

@@ -33,6 +33,7 @@ import io
 import json
 import os
 import re
+import resource
 import shutil
 import signal
 import subprocess
@@ -177,10 +178,19 @@ def _score(result: Any) -> str:
     return f"{result.score:g}/{result.max_score:g}"
 
 
+def _cpu_seconds() -> float:
+    """CPU time of this process and of every child it has waited for (the toy runs, the
+    evaluators): unlike wall-clock time, the same on an idle and on a busy machine."""
+    own, kids = resource.getrusage(resource.RUSAGE_SELF), resource.getrusage(
+        resource.RUSAGE_CHILDREN)
+    return own.ru_utime + own.ru_stime + kids.ru_utime + kids.ru_stime
+
+
 def _timed(fn: Callable[[], Any]) -> tuple[Any, float]:
-    start = time.perf_counter()
+    """fn's value and the CPU seconds it took (see _cpu_seconds)."""
+    start = _cpu_seconds()
     value = fn()
-    return value, time.perf_counter() - start
+    return value, _cpu_seconds() - start
 
 
 def _metadata_item(exercise: Exercise, number: int, extra: list[str]) -> Item:
@@ -254,7 +264,7 @@ def _check_seconds(root: Path, exercise: Exercise, impls: list[Path | None]
 def code_evidence(exercise: Exercise, root: Path, seeds: list[int]) -> list[Item]:
     """Items 1-5 for a bughunt or completion exercise."""
     from graders.grading import GraderUnavailable, grade, suite_for
-    from graders.variants import outcome_of, find_variants
+    from graders.variants import find_variants, outcome_of
     folder = root / "graders" / "variants"
     rel_folder = f"graders/variants/{exercise.id}"
     try:
@@ -492,8 +502,8 @@ def predict_evidence(exercise: Exercise, seeds: list[int], work: Path) -> list[I
         ok = check_seconds <= budget
         item5 = Item(5, "time_budget", f"learner check within its time budget ({budget:g} s)",
                      ok, [f"python -m graders check {ex.id} (runs the toy): "
-                          f"{check_seconds:.1f} s"],
-                     [] if ok else [f"the check took {check_seconds:.1f} s: keep the runs "
+                          f"{check_seconds:.1f} s of CPU"],
+                     [] if ok else [f"the check took {check_seconds:.1f} CPU s: keep the runs "
                                     "--toy-only and small, or set EXERCISE['check_budget_s']"])
     return [item1, item2, item3, item4, item5]
 
