@@ -99,21 +99,6 @@ def test_an_empty_exercise_folder_is_not_ok(tmp_path, capsys):
     assert code == 2 and "no exercises found" in err
 
 
-def test_predict_paths_say_not_available_while_graders_predict_is_missing(monkeypatch, capsys):
-    real = grading.importlib.import_module
-
-    def missing(name, *args):
-        if name == "graders.predict":
-            raise ModuleNotFoundError("No module named 'graders.predict'", name=name)
-        return real(name, *args)
-
-    monkeypatch.setattr(grading.importlib, "import_module", missing)
-    code, _, err = run(["predict", "ex1", "A"], capsys)
-    assert code == 2 and "not available yet" in err
-    code, _, err = run(["check", "ex1"], capsys)
-    assert code == 2 and "not available yet" in err
-
-
 def test_predict_routes_to_graders_predict(monkeypatch, capsys):
     calls = []
 

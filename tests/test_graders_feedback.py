@@ -118,8 +118,8 @@ def test_a_hang_reports_the_limit_and_the_call(tmp_path):
     text = result.report()
     assert "did not return within 0.2 s" in text and "forward_noise(x0 = [" in text
     assert result.state == "failing"
-    assert sum("not run: an earlier call did not return in time" in t.output
-               for t in result.tests) >= 4  # the remaining checks are not waited out again
+    assert sum(t.output.startswith("not run: ") for t in result.tests) >= 4  # not waited
+    assert result.extra_data["timed_out"] is True                         # out again
 
 
 def test_the_same_failure_reads_the_same_twice_under_the_ci_profile():

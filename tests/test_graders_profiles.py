@@ -12,11 +12,12 @@ from graders.profiles import (
     activate_from_env,
     grading_settings,
     profile_name,
+    stable_seed,
 )
 
 
 def test_ci_profile_is_derandomized_without_a_database():
-    ci = settings.get_profile("ci")
+    ci = settings.get_profile("ci")  # the project's own Hypothesis tests under CI
     assert ci.derandomize is True and ci.database is None and ci.deadline is None
     for name in ("learner", "thorough"):
         assert settings.get_profile(name).database is None
@@ -25,14 +26,38 @@ def test_ci_profile_is_derandomized_without_a_database():
 def test_grading_settings_follow_the_chosen_profile(monkeypatch):
     monkeypatch.setenv("HYPOTHESIS_PROFILE", "ci")
     s = grading_settings()
-    assert s.derandomize and s.max_examples == GRADING_EXAMPLES["ci"]
+    assert s.max_examples == GRADING_EXAMPLES["ci"] and s.database is None
     assert s.verbosity == Verbosity.quiet and not s.report_multiple_bugs
     assert Phase.shrink in s.phases and Phase.explain not in s.phases
     assert grading_settings(0.5).max_examples == GRADING_EXAMPLES["ci"] // 2
     monkeypatch.delenv("HYPOTHESIS_PROFILE")
     assert profile_name() == "learner"
-    assert not grading_settings().derandomize
     assert grading_settings().max_examples == GRADING_EXAMPLES["learner"]
+
+
+def test_grading_is_seeded_by_exercise_version_except_when_thorough(monkeypatch):
+    import hypothesis.core
+    for name in ("learner", "ci"):
+        monkeypatch.setenv("HYPOTHESIS_PROFILE", name)
+        assert stable_seed("ex3:v1:linear") == stable_seed("ex3:v1:linear") is not None
+        assert stable_seed("ex3:v1:linear") != stable_seed("ex3:v2:linear")
+        monkeypatch.setattr(hypothesis.core, "global_force_seed", 7)  # the gate's seeds
+        seeded = stable_seed("ex3:v1:linear")
+        monkeypatch.setattr(hypothesis.core, "global_force_seed", None)
+        assert seeded != stable_seed("ex3:v1:linear")
+    monkeypatch.setenv("HYPOTHESIS_PROFILE", "thorough")
+    assert stable_seed("ex3:v1:linear") is None
+
+
+def test_the_same_file_gets_the_same_verdict_and_report_every_run(monkeypatch):
+    from graders import grade
+    monkeypatch.setenv("HYPOTHESIS_PROFILE", "learner")
+    path = "graders/variants/ex4/correct_epsilon_algorithm2.py"
+    first = grade("ex4", path)
+    assert first.state == "passing"
+    assert grade("ex4", path).report() == first.report()
+    wrong = "graders/variants/ex4/wrong_acp_for_prev.py"
+    assert grade("ex4", wrong).report() == grade("ex4", wrong).report()
 
 
 def test_an_unknown_profile_is_refused_by_name(monkeypatch):

@@ -368,7 +368,8 @@ def _script(tmp_path: Path, repo: Path, body: str) -> Path:
     script.write_text(textwrap.dedent(f"""
         import os, signal, sys
         sys.path.insert(0, {str(repo)!r})
-        from graders import cli, promote
+        from graders import cli
+        from graders.instructor import promote
 
         def passing_evidence(exercise, root, seeds=None):
             items = [promote.Item(n, key, key, True) for n, key in enumerate(

@@ -163,7 +163,7 @@ def reference(case: Case) -> torch.Tensor:
     return reference_posterior_mean(case.x_t.double(), case.x0.double(), *case.schedule64())
 
 
-def tolerance(case: Case) -> torch.Tensor:
+def tolerance(case: Case, schedule_slack: bool = True) -> torch.Tensor:
     """Float32 rounding (graders.properties.numerics), amplified by 1 / sqrt(alpha_t), plus
     twice the first-order effect of the schedule's residual r on each occurrence of a schedule
     number (module docstring).
@@ -178,7 +178,10 @@ def tolerance(case: Case) -> torch.Tensor:
     alpha_t ~ 1 (almost every step) the allowance is unchanged, so a wrong weight is still
     caught there. At t = 0 (acp_prev = 1) the same bound is how close that form comes to x0:
     about 30 ulps of max(|x_t|, |x0|), not of |x0|, since x_t - (x_t - sqrt(acp_t) x0)
-    cancels."""
+    cancels.
+
+    `schedule_slack=False` drops the residual's allowance: for a constructed last step, where
+    acp_t = 1 - beta_t and acp_prev = 1 hold exactly, so the identity costs nothing there."""
     beta, acp, prev = case.schedule64()
     # How far a schedule number recomputed from the other two can land from the given one:
     # the schedule's own residual, plus one float32 rounding of the recomputed product.
@@ -190,7 +193,8 @@ def tolerance(case: Case) -> torch.Tensor:
     dw_x0 = w_x0 * (d_beta / beta + d_prev / (2 * prev) + d_acp / (1 - acp))
     dw_xt = alpha.sqrt() / (1 - acp) * d_prev + w_xt * (d_beta / (2 * alpha) + d_acp / (1 - acp))
     x0, x_t = case.x0.double().abs(), case.x_t.double().abs()
-    return REL_TOL * (x0 + x_t) / alpha.sqrt() + 2 * (dw_x0 * x0 + dw_xt * x_t) + TINY
+    rounding = REL_TOL * (x0 + x_t) / alpha.sqrt() + TINY
+    return rounding + 2 * (dw_x0 * x0 + dw_xt * x_t) if schedule_slack else rounding
 
 
 def weights(learner: RemoteFunction, step: Step,
@@ -279,7 +283,7 @@ def last_step_returns_x0(learner: RemoteFunction, case: Case) -> None:
     out = call(learner, case)
     check_output(out, case.x0.shape, case.x0.dtype, NAME, case.inputs())
     err = (out.detach().double() - case.x0.double()).abs()
-    if bool((err <= tolerance(case)).all()):  # the rounding of the textbook forms, no more
+    if bool((err <= tolerance(case, schedule_slack=False)).all()):  # rounding, no more
         return
     raise PropertyFailure(
         f"At the last reverse step (t = 0, where acp_prev = 1 and acp_t = 1 - beta_t) the "
