@@ -6,7 +6,7 @@ from __future__ import annotations
 import re
 from pathlib import Path
 
-from site_render import prose
+from site_render import answers, claims, prose
 from site_render.project import (
     STATUSES,
     Chapter,
@@ -172,8 +172,44 @@ def check_wallclock(chapter: Chapter, regions: dict[str, list[Region]]) -> list[
     return problems
 
 
+def declared_constants(meta: dict) -> set[str]:
+    return {str(c.get("value")) for c in meta.get("constants", []) if isinstance(c, dict)}
+
+
+def check_constants(chapter: Chapter) -> list[Problem]:
+    """Each declared constant of the method must stand in the code that defines it: a number in
+    the prose's math is then either that constant or refused."""
+    rel = "chapter/chapter.toml"
+    toml_lines = chapter.path(rel).read_text(encoding="utf-8").splitlines()
+    problems = []
+    for i, spec in enumerate(chapter.meta.get("constants", []), start=1):
+        value = str(spec.get("value", "")) if isinstance(spec, dict) else ""
+        line = next((n for n, text in enumerate(toml_lines, start=1)
+                     if re.match(rf'\s*value\s*=\s*"{re.escape(value)}"', text)), 0)
+        source, text = (spec.get("source"), spec.get("text")) if isinstance(spec, dict) else \
+            (None, None)
+        if not value or not isinstance(source, str) or not isinstance(text, str):
+            problems.append(Problem(rel, line, f"[[constants]] entry {i}: needs value, source "
+                                    "(a repo-relative file) and text (the code that defines it)"))
+            continue
+        if value not in text:
+            problems.append(Problem(rel, line, f"constant {value}: its text {text!r} does not "
+                                    "contain the value"))
+            continue
+        try:
+            code = chapter.path(source).read_text(encoding="utf-8")
+        except OSError:
+            problems.append(Problem(rel, line, f"constant {value}: source {source} not found"))
+            continue
+        if text not in code:
+            problems.append(Problem(rel, line, (
+                f"constant {value}: {text!r} is no longer in {source}: the code changed the "
+                "constant, so the math that quotes it is stale (update both)")))
+    return problems
+
+
 def check_prose(chapter: Chapter, regions: dict[str, list[Region]], broken: set[str],
-                figures: dict) -> list[Problem]:
+                figures: dict, figures_complete: bool = True) -> list[Problem]:
     rel = chapter.rel("prose")
     try:
         text = chapter.path(rel).read_text(encoding="utf-8")
@@ -184,8 +220,14 @@ def check_prose(chapter: Chapter, regions: dict[str, list[Region]], broken: set[
     names = {f: None if f in broken else [r.name for r in regions[f]]
              for f in chapter.region_files}
     plain = set(chapter.meta.get("prose", {}).get("plain_numbers", []))
-    problems = prose.scan_prose(tokens, rel, figures, names, plain)
     meta = chapter.meta
+    problems = prose.scan_prose(tokens, rel, figures, names, plain, declared_constants(meta))
+    if figures_complete:  # predicates over a missing figure file would only repeat that
+        toml_text = chapter.path("chapter/chapter.toml").read_text(encoding="utf-8")
+        problems += claims.check_claims(meta, tokens, figures, rel, toml_text)
+        steps = figures.get("ring", {}).get("config", {}).get("steps") or [None]
+        problems += claims.check_step_words(tokens, figures, rel, max(steps) if steps[0] else
+                                            None)
     texts = [(f"objective {i}", o.get("text", "")) for i, o in
              enumerate(meta.get("objectives", []), start=1)]
     texts += [(f"reading pointer {p.get('what', i)}", p.get("why", "")) for i, p in
@@ -215,6 +257,8 @@ def run_checks(root: Path | None = None) -> list[Problem]:
     problems += check_ledger(chapter, regions)
     problems += unreadable + check_figures(chapter, regions, figures)
     problems += check_wallclock(chapter, regions)
-    problems += check_prose(chapter, regions, broken, figures)
+    problems += check_constants(chapter)
+    problems += answers.folds(chapter.meta, regions)[1]
+    problems += check_prose(chapter, regions, broken, figures, not unreadable)
     return problems
 

@@ -22,13 +22,17 @@ PANELS = ("objectives", "ring", "pusht", "wallclock", "exercises", "reading")
 INCLUDE = re.compile(r"\{\{#include\s+([^\s#{}]+)#([a-z0-9_]+)\s*\}\}")
 PANEL = re.compile(r"\{\{#panel\s+([a-z0-9_]+)\s*\}\}")
 REF = re.compile(r"\{\{\s*([a-z][a-z0-9_]*)((?:\.[a-z0-9_]+)+)\s*(?:\|\s*([a-z0-9_]+)\s*)?\}\}")
-FORMATS = ("pct", "pct1", "f1", "f2", "f3", "int", "range_pct", "text")
+FORMATS = ("pct", "pct1", "f1", "f2", "f3", "int", "range_pct", "range_f2", "range_int", "text")
+RANGES = ("range_pct", "range_f2", "range_int")
 # Numbers that read as measurements when typed into prose by hand.
 MEASURED_LOOKING = re.compile(
     r"(?<!\w)(?<!\d\.)(\d+(?:\.\d+)?\s*%"                            # 25 %, 0.5%
     r"|\d+(?:\.\d+)?\s*(?:ms|s|sec|seconds?|min|minutes?|h|hours?)\b"  # 3 s, 4 min
     r"|\d+/\d+"                                                         # 8/8
     r"|\d+\.\d+)(?!\w|\.\d)")                                           # 0.97 (and 0.97.)
+# The same inside LaTeX: a decimal, a percentage (95\%) or a fraction typed as a/b. Whole
+# numbers (T, 2, 10^{-6}) are not refused; a decimal must be a declared constant of the method.
+MATH_MEASURED = re.compile(r"(?<![\w.])(\d+(?:\.\d+)?(?=\s*\\?%)|\d+/\d+|\d+\.\d+)(?![\w.]\d)")
 
 
 @dataclasses.dataclass(frozen=True)
@@ -173,7 +177,7 @@ def resolve_ref(raw: str, figures: dict[str, dict]) -> tuple[object, str]:
     if fmt and fmt not in FORMATS:
         raise ValueError(f"{raw}: unknown format {fmt!r} (known: {', '.join(FORMATS)})")
     ok = isinstance(node, (int, float, str)) and not isinstance(node, bool) or (
-        fmt == "range_pct" and isinstance(node, list) and len(node) == 2)
+        fmt in RANGES and isinstance(node, list) and len(node) == 2)
     if not ok:
         raise ValueError(f"{raw}: {name}.{path} is a {type(node).__name__}, not a single value")
     format_value(node, fmt)  # raises on a value/format mismatch
@@ -193,9 +197,15 @@ def format_value(value, fmt: str) -> str:
             if float(value) != int(value):
                 raise ValueError(f"{value} is not a whole number")
             return str(int(value))
-        if fmt == "range_pct":
+        if fmt in RANGES:  # [min, max] over seeds (or an interval); one number when they agree
             lo, hi = value
-            return f"{lo * 100:.0f}\u2013{hi * 100:.0f}{nbsp}%"
+            if fmt == "range_pct":
+                lo, hi, unit = f"{lo * 100:.0f}", f"{hi * 100:.0f}", f"{nbsp}%"
+            elif fmt == "range_f2":
+                lo, hi, unit = f"{lo:.2f}", f"{hi:.2f}", ""
+            else:
+                lo, hi, unit = format_value(lo, "int"), format_value(hi, "int"), ""
+            return f"{lo}{unit}" if lo == hi else f"{lo}\u2013{hi}{unit}"
         if fmt == "text" or isinstance(value, (int, str)):
             return str(value)
         return f"{value:.2f}"
@@ -205,9 +215,11 @@ def format_value(value, fmt: str) -> str:
 
 def scan_prose(tokens: list[Token], rel: str, figures: dict[str, dict],
                region_names: dict[str, list[str] | None],
-               plain_numbers: set[str]) -> list[Problem]:
+               plain_numbers: set[str], constants: set[str] | None = None) -> list[Problem]:
     """Everything wrong with the prose: directives that do not resolve, references to figure
-    values that do not exist, and measured-looking numbers typed by hand."""
+    values that do not exist, and measured-looking numbers typed by hand, in the text or inside
+    math (where only the declared constants of the method may stand)."""
+    constants = constants or set()
     problems = []
     for item in walk(tokens):
         token, line = item.token, item.line
@@ -224,8 +236,16 @@ def scan_prose(tokens: list[Token], rel: str, figures: dict[str, dict],
                     resolve_ref(token.content, figures)
                 except ValueError as err:
                     problems.append(Problem(rel, line, str(err)))
-        elif token.type == "math_block" and not token.meta["closed"]:
-            problems.append(Problem(rel, line, "display math opened with $$ is never closed"))
+        elif token.type in ("math_block", "math_inline"):
+            if token.type == "math_block" and not token.meta["closed"]:
+                problems.append(Problem(rel, line, "display math opened with $$ is never closed"))
+            for match in MATH_MEASURED.finditer(token.content):
+                if match.group(1) not in constants:
+                    problems.append(Problem(rel, line, (
+                        f"{match.group(1)!r} inside math ${token.content.strip()[:50]}$ reads "
+                        "as a measurement: take it from the figure data ({{ ring.… }}), or, if "
+                        "it is a constant of the method, declare it in chapter.toml "
+                        "[[constants]] with the code that defines it"), blocking=False))
         elif token.type == "text":
             for match in MEASURED_LOOKING.finditer(token.content):
                 if match.group(1) not in plain_numbers:
