@@ -15,13 +15,15 @@ from pygments.formatters import HtmlFormatter
 from pygments.lexers import get_lexer_by_name
 from pygments.util import ClassNotFound
 
-from site_render import panels, prose
+from site_render import answers, mathfont, panels, prose
 from site_render.check import run_checks
+from site_render.claims import CLAIM
 from site_render.exercises import ExerciseView, load_exercises
 from site_render.project import (
     ROOT,
     ChapterError,
     current_regions,
+    learner_minutes,
     load_chapter,
     load_figure,
     read_ledger,
@@ -56,8 +58,32 @@ def _slug(text: str) -> str:
     return re.sub(r"[^a-z0-9]+", "-", text.lower()).strip("-") or "section"
 
 
-def code_panel(rel: str, region: Region) -> Markup:
-    body = highlight(region.body, get_lexer_by_name("python"), FORMATTER)
+def _python(code: str) -> str:
+    # stripnl=False: a chunk that starts with blank lines must keep them (folds split regions)
+    return highlight(code, get_lexer_by_name("python", stripnl=False), FORMATTER)
+
+
+def code_panel(rel: str, region: Region, folds: list[answers.Fold] | None = None) -> Markup:
+    """A region as a code panel; the lines of each fold (an exercise's answer) sit in a closed
+    <details> in place. Every line of the region is in the panel, in order."""
+    lines = region.body.splitlines(keepends=True)
+    parts, at = [], 0
+    for fold in folds or []:
+        if fold.first > at:
+            parts.append(f'<pre class="hl"><code>{_python("".join(lines[at:fold.first]))}'
+                         '</code></pre>')
+        first, last = fold.file_lines(region)
+        parts.append(
+            f'<details class="answer" data-exercise="{escape(fold.exercise)}">'
+            f'<summary>Folded: <code>{escape(fold.signature)}</code> is the answer to '
+            f'<a href="#exercise-{escape(fold.exercise)}">{escape(fold.exercise)}</a> '
+            f'(lines {first}\u2013{last}). Open it once you have solved the exercise.</summary>'
+            f'<pre class="hl"><code>{_python("".join(lines[fold.first:fold.last + 1]))}'
+            '</code></pre></details>')
+        at = fold.last + 1
+    if at < len(lines) or not parts:
+        parts.append(f'<pre class="hl"><code>{_python("".join(lines[at:]))}</code></pre>')
+    body = "".join(parts)
     title = f"{Path(rel).name}#{region.name}"
     return Markup(
         f'<figure class="code-panel" id="code-{escape(region.name)}" '
@@ -65,15 +91,17 @@ def code_panel(rel: str, region: Region) -> Markup:
         f'<figcaption><span class="code-title">{escape(title)}</span> '
         f'<span class="code-meta">{escape(rel)}, lines {region.first_line}\u2013{region.last_line}'
         f' \u00b7 sha256 <code class="fp" title="{region.sha256}">{region.sha256[:SHORT]}</code>'
-        f'</span></figcaption><pre class="hl"><code>{body}</code></pre></figure>')
+        f'</span></figcaption><div class="code-body">{body}</div></figure>')
 
 
 class _Renderer:
     """markdown-it render rules for the chapter's additions; errors carry file:line."""
 
     def __init__(self, rel: str, figures: dict, regions: dict[str, dict[str, Region]],
-                 panel_html: dict[str, Markup]):
+                 panel_html: dict[str, Markup],
+                 folds: dict[tuple[str, str], list[answers.Fold]] | None = None):
         self.rel, self.figures, self.regions, self.panels = rel, figures, regions, panel_html
+        self.folds = folds or {}
         self.mathml: dict[int, str] = {}
 
     def prepare(self, tokens, region_names, plain_numbers) -> None:
@@ -87,8 +115,8 @@ class _Renderer:
             if token.type in ("math_inline", "math_block"):
                 display = "block" if token.type == "math_block" else "inline"
                 try:
-                    self.mathml[id(token)] = latex2mathml.converter.convert(token.content,
-                                                                            display=display)
+                    self.mathml[id(token)] = tidy_mathml(latex2mathml.converter.convert(
+                        token.content, display=display))
                 except Exception as err:  # latex2mathml raises many kinds; all mean bad LaTeX
                     raise BuildError(f"{self.rel}:{item.line}: LaTeX {token.content!r} does not "
                                      f"convert to MathML: {err}") from None
@@ -112,19 +140,21 @@ class _Renderer:
             if region is None:
                 self.fail(f"include {file}#{name} does not resolve (see `python -m site_render "
                           "check`)")
-            return code_panel(file, region) + "\n"
+            return code_panel(file, region, self.folds.get((file, name))) + "\n"
         if (m := prose.PANEL.fullmatch(token.content)) and m.group(1) in self.panels:
             return self.panels[m.group(1)] + "\n"
         self.fail(f"unknown directive {token.content!r}")
 
     def figure_ref(self, tokens, idx, options, env) -> str:
         token = tokens[idx]
+        if claim := CLAIM.fullmatch(token.content.strip()):  # checked by `check`, not shown
+            return f'<span class="claim" data-claim="{escape(claim.group(1))}"></span>'
         try:
             value, fmt = prose.resolve_ref(token.content, self.figures)
         except ValueError as err:
             self.fail(str(err))
         source = token.content.strip("{} ").split("|")[0].strip()
-        return (f'<span class="fig" title="{escape(source)}, from the blessed figure data">'
+        return (f'<span class="fig" data-source="{escape(source)}">'
                 f'{escape(prose.format_value(value, fmt))}</span>')
 
     def math(self, tokens, idx, options, env) -> str:
@@ -135,6 +165,22 @@ class _Renderer:
     def heading_open(self, tokens, idx, options, env) -> str:
         token = tokens[idx]
         return f'<{token.tag} id="{_slug(tokens[idx + 1].content)}">'
+
+
+_ACCENTS = {"&#x0005E;": "&#x002C6;", "&#x0007E;": "&#x002DC;"}  # ^ ~ as accents: ˆ ˜
+
+
+def tidy_mathml(mathml: str) -> str:
+    """latex2mathml's accents as a math font expects them: the spacing ASCII ^ and ~ become the
+    modifier letters, marked as accents, so the browser centres them with the font's
+    top-accent attachment instead of setting them as a raised character beside the base."""
+    def fix(match: re.Match) -> str:
+        opening, base, mo_attrs, char = match.groups()
+        if "accent=" not in opening:
+            opening = opening[:-1] + ' accent="true">'
+        return f'{opening}{base}<mo{mo_attrs}>{_ACCENTS.get(char, char)}</mo></mover>'
+    return re.sub(r'(<mover[^>]*>)(<mi>[^<]*</mi>|<mrow><mi>[^<]*</mi></mrow>)'
+                  r'<mo([^>]*)>(&#x0005E;|&#x0007E;|&#x000AF;)</mo></mover>', fix, mathml)
 
 
 def _render_markdown(md, text: str) -> Markup:
@@ -150,17 +196,19 @@ def _plain_math(tokens, idx, options, env) -> str:
     token = tokens[idx]
     block = token.type == "math_block"
     try:
-        mathml = latex2mathml.converter.convert(token.content,
-                                                display="block" if block else "inline")
+        mathml = tidy_mathml(latex2mathml.converter.convert(
+            token.content, display="block" if block else "inline"))
     except Exception:
         mathml = f"<code>{escape(token.content)}</code>"
     return f'<div class="math">{mathml}</div>\n' if block else mathml
 
 
-def _exercise_html(views: list[ExerciseView], plain_md) -> list[dict]:
+def _exercise_html(views: list[ExerciseView], plain_md, times: dict | None = None) -> list[dict]:
     out = []
     for v in views:
+        minutes, why = (times or {}).get(v.id, (None, ""))
         out.append({"view": v, "prompt": _render_markdown(plain_md, v.prompt),
+                    "minutes": minutes, "minutes_why": why,
                     "hint": _render_markdown(plain_md, v.hint) if v.hint else "",
                     "choices": [(key, Markup(plain_md.renderInline(text)))
                                 for key, text in v.choices]})
@@ -186,11 +234,14 @@ def build(root: Path = ROOT, out_dir: Path | None = None) -> BuildResult:
     for name in ("math_inline", "math_block"):
         plain_md.add_render_rule(name, lambda _renderer, *args: _plain_math(*args))
     panel_html = {}
-    for name, render in (("ring", panels.ring_panel), ("pusht", panels.pusht_panel)):
+    for name, figure, render in (("ring", "ring", panels.ring_panel),
+                                 ("pusht", "pusht", panels.pusht_panel),
+                                 ("ring_seeds", "ring", panels.ring_seeds_panel),
+                                 ("results", "pusht", panels.results_panel)):
         try:
-            panel_html[name] = render(figures[name])
+            panel_html[name] = render(figures[figure])
         except (KeyError, IndexError, TypeError, ValueError) as err:
-            raise BuildError(f"{chapter.figure_rel(name)}: not the shape the {name} panel reads "
+            raise BuildError(f"{chapter.figure_rel(figure)}: not the shape the {name} panel reads "
                              f"({type(err).__name__}: {err}): re-run "
                              f"`{meta['figures']['command']}`") from None
     panel_html |= {
@@ -198,14 +249,20 @@ def build(root: Path = ROOT, out_dir: Path | None = None) -> BuildResult:
                                             meta["wallclock"]["measure"]),
         "objectives": panels.objectives_panel(meta.get("objectives", [])),
         "reading": panels.reading_panel(meta["reading"]),
+        "prerequisites": panels.prerequisites_panel(meta.get("prerequisites", [])),
     }
     env = jinja2.Environment(loader=jinja2.FileSystemLoader(TEMPLATES),
                              autoescape=True, undefined=jinja2.StrictUndefined)
     panel_html["exercises"] = Markup(env.get_template("exercises.html.j2").render(
-        exercises=_exercise_html(views, plain_md), note=exercise_error or exercise_note))
+        exercises=_exercise_html(views, plain_md, learner_minutes(chapter)),
+        note=exercise_error or exercise_note))
     md = prose.make_markdown(highlight=_highlight)
+    folds, fold_problems = answers.folds(meta, regions)
+    if fold_problems:
+        raise BuildError("\n".join(map(str, fold_problems)))
     renderer = _Renderer(prose_rel, figures, {f: {r.name: r for r in found}
-                                              for f, found in regions.items()}, panel_html)
+                                              for f, found in regions.items()}, panel_html,
+                         folds)
     renderer.install(md)
     tokens = md.parse(text)
     renderer.prepare(tokens, {f: [r.name for r in found] for f, found in regions.items()},
@@ -220,12 +277,22 @@ def build(root: Path = ROOT, out_dir: Path | None = None) -> BuildResult:
         ledger = read_ledger(chapter)
     except ChapterError:
         ledger = {}
+    try:
+        font_css, font_sha = mathfont.font_face(re.findall(r"<math\b.*?</math>", body, re.S))
+    except mathfont.MathFontError as err:
+        raise BuildError(f"math font: {err}") from None
     html = env.get_template("page.html.j2").render(
         meta=meta, body=body, toc=toc, warnings=warnings, short=SHORT,
+        font={"family": mathfont.FAMILY, "file": mathfont.FONT_FILE, "package": mathfont.PACKAGE,
+              "sha256": font_sha},
+        ledger_table=panels.wallclock_ledger(meta["wallclock"]["tiers"], rows,
+                                             meta["wallclock"]["measure"]),
+        reviews=[(v.id, v.title, v.status) for v in views],
         regions=[(rel, r, ledger.get(rel, {}).get(r.name) == r.sha256)
                  for rel, found in regions.items() for r in found],
         figures=[(chapter.figure_rel(n), figures[n]["provenance"]) for n in chapter.figure_names],
-        css=Markup((TEMPLATES / "page.css").read_text() + FORMATTER.get_style_defs(".hl")),
+        css=Markup(font_css + (TEMPLATES / "page.css").read_text() +
+                   FORMATTER.get_style_defs(".hl")),
         head_js=Markup((TEMPLATES / "head.js").read_text()),
         js=Markup((TEMPLATES / "page.js").read_text()))
     out_dir = out_dir or root / "build" / "site"

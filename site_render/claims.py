@@ -257,7 +257,9 @@ def sentences(tokens: list[Token]) -> list[Sentence]:
                 current.words += " "
             elif child.type == "figure_ref":
                 claim = CLAIM.fullmatch(child.content.strip())
-                if claim:
+                if claim and not current.text.strip() and out and out[-1].line >= base:
+                    out[-1].claims.append(claim.group(1))  # right after a full stop: that one
+                elif claim:
                     current.claims.append(claim.group(1))
                 else:
                     current.refs.append(child.content)

@@ -55,10 +55,31 @@ def _stats_line(stats: dict) -> str:
             " on the ring")
 
 
+def steps_control(name: str, steps: list[int], default: int, what: str) -> str:
+    """A row of radio buttons that picks one of the views that follow it: plain HTML and CSS
+    (`:checked ~`), so it works with JavaScript off. The views must be the `.views` sibling
+    right after it, one child per step count, in the same order."""
+    parts = []
+    for k in steps:
+        ident = f"{name}-steps-{k}"
+        checked = " checked" if k == default else ""
+        parts.append(f'<input type="radio" class="steps-radio" name="{name}-steps" id="{ident}" '
+                     f'value="{k}"{checked}><label for="{ident}">{k}</label>')
+    return (f'<p class="steps-label" id="{name}-steps-label">{escape(what)}</p>'
+            + "".join(parts))
+
+
+def _seeds_label(seeds: list) -> str:
+    seeds = [int(s) for s in seeds]
+    if seeds == list(range(seeds[0], seeds[-1] + 1)) and len(seeds) > 2:
+        return f"seeds {seeds[0]}\u2013{seeds[-1]}"
+    return "seeds " + ", ".join(map(str, seeds))
+
+
 def ring_panel(ring: dict) -> Markup:
-    """Small multiples, one per step count (all visible without JavaScript); with JavaScript
-    a 2 / 10 / 100 control shows one of them at full size."""
+    """One view per step count, picked by a 2 / 10 / 100 control that needs no JavaScript."""
     steps = list(ring["config"]["steps"])
+    seeds = ring["config"]["seeds"]
     shared = (f'<svg class="defs" width="0" height="0" aria-hidden="true"><defs>'
               f'<g id="ring-target-pts" class="cloud target">'
               f'{_circles(ring["target"]["points"])}</g>'
@@ -68,35 +89,83 @@ def ring_panel(ring: dict) -> Markup:
     views = []
     for k in steps:
         run = ring["diffusion"][f"steps_{k}"]
+        spread = ring["across"]["diffusion"][f"steps_{k}"]["ring_hit"]
         label = f"{k} denoising steps"
         views.append(
-            f'<figure class="ring-view" data-steps="{k}">'
+            f'<figure class="ring-view view" data-steps="{k}">'
             f'<svg viewBox="0 0 {RING_SIZE} {RING_SIZE}" role="img" aria-label="{escape(label)}: '
             f'{len(run["points"])} diffusion samples over the ring">'
             f'{frame}<use href="#ring-target-pts"/>'
             f'<g class="cloud diffusion" data-steps="{k}">{_circles(run["points"])}</g>'
             f'<use href="#ring-regression-pts"/></svg>'
             f'<figcaption><b>{escape(label)}</b><br><span class="swatch diffusion"></span> '
-            f'diffusion: {escape(_stats_line(run))}</figcaption></figure>')
-    control = "".join(
-        f'<button type="button" data-steps-button="{k}" aria-pressed="false">{k}</button>'
-        for k in steps)
+            f'diffusion: {escape(_stats_line(run))} (on the ring at {_seeds_label(seeds)}: '
+            f'{format_value(spread, "range_pct")})</figcaption></figure>')
     kept, total = len(ring["target"]["points"]), ring["target"]["n_samples"]
     legend = "".join(f'<li><span class="swatch {key}"></span> {escape(text)}</li>'
                      for key, text in CLOUDS)
     regress = ring["regression"]
     return Markup(
-        f'<figure class="panel ring-panel" data-ring data-default="{steps[-1]}">'
-        f'<div class="steps-control needs-js" role="group" aria-label="denoising steps">'
-        f'denoising steps: {control}</div>{shared}'
-        f'<div class="ring-views">{"".join(views)}</div>'
+        f'<figure class="panel ring-panel" data-ring>'
+        f'<div class="switch" role="radiogroup" aria-labelledby="ring-steps-label">'
+        f'{steps_control("ring", steps, steps[-1], "Denoising steps:")}{shared}'
+        f'<div class="views ring-views">{"".join(views)}</div></div>'
         f'<ul class="legend">{legend}</ul>'
         f'<figcaption>The ring: {kept} of {total} real samples per cloud, drawn by the reference '
-        f'code at seed {ring["provenance"]["seed"]}; the numbers use all {total}. '
+        f'code at seed {ring["config"]["picture_seed"]}; the numbers use all {total}. '
         f'<span class="swatch regression"></span> regression (any step count): '
         f'{escape(_stats_line(regress))}. Spokes mark the {SECTORS} sectors '
         f'<code>ring_stats</code> counts; the dashed circle is the unit ring.</figcaption>'
         f'</figure>')
+
+
+def ring_seeds_panel(ring: dict) -> Markup:
+    """Every seed's ring statistics: the evidence behind the toy's claims."""
+    steps = list(ring["config"]["steps"])
+    head = ("<th>seed</th><th>regression: mean radius</th>"
+            f"<th>regression, width {ring['config']['wide_model_dim']}: mean radius</th>"
+            "<th>Gaussian blob: on the ring</th>"
+            + "".join(f"<th>diffusion, {k} steps: on the ring (sectors)</th>" for k in steps))
+    rows = []
+    for seed, run in ring["seeds"].items():
+        cells = [f"<td>{escape(seed)}</td>",
+                 f"<td>{format_value(run['regression']['mean_radius'], 'f2')}</td>",
+                 f"<td>{format_value(run['regression_wide']['mean_radius'], 'f2')}</td>",
+                 f"<td>{format_value(run['blob']['ring_hit'], 'pct')}</td>"]
+        for k in steps:
+            d = run["diffusion"][f"steps_{k}"]
+            cells.append(f"<td>{format_value(d['ring_hit'], 'pct')} "
+                         f"({d['modes_covered']}/{SECTORS})</td>")
+        rows.append(f'<tr data-seed="{escape(seed)}">{"".join(cells)}</tr>')
+    return Markup(f'<table class="seeds ring-seeds"><thead><tr>{head}</tr></thead>'
+                  f'<tbody>{"".join(rows)}</tbody></table>')
+
+
+def results_panel(pusht: dict) -> Markup:
+    """The published chapter's results table: untrained and trained success with 95 % Wilson
+    intervals and mean return, per seed and pooled over every held-out episode."""
+    full = pusht["config"]["full_steps"]
+    episodes = pusht["config"]["eval_episodes"]
+
+    def cells(run: dict) -> str:
+        return (f'<td>{run["successes"]}/{run["episodes"]}</td>'
+                f'<td>{format_value(run["success_rate"], "pct")} '
+                f'<span class="ci">({format_value(run["success_ci95"], "range_pct")})</span></td>'
+                f'<td>{format_value(run["mean_return"], "f1")}</td>')
+    rows = [f'<tr data-seed="{escape(seed)}"><td>{escape(seed)}</td>{cells(run["untrained"])}'
+            f'{cells(run[full])}</tr>' for seed, run in pusht["seeds"].items()]
+    pooled = pusht["pooled"]
+    rows.append(f'<tr class="pooled" data-seed="pooled"><td>pooled</td>{cells(pooled["untrained"])}'
+                f'{cells(pooled[full])}</tr>')
+    sub = "<th>solved</th><th>success (95 % interval)</th><th>mean return</th>"
+    return Markup(
+        '<table class="seeds results"><thead><tr><th rowspan="2">seed</th>'
+        '<th colspan="3">untrained denoiser</th><th colspan="3">trained policy</th></tr>'
+        f'<tr>{sub}{sub}</tr></thead><tbody>{"".join(rows)}</tbody>'
+        f'<caption>PushT at the default configuration, {episodes} held-out episodes per seed '
+        f'({_seeds_label(pusht["config"]["seeds"])}); the pooled row counts all '
+        f'{pooled[full]["episodes"]} episodes. Return is summed per episode: closer to zero is '
+        'better.</caption></table>')
 
 
 # ---------------------------------------------------------------- PushT
@@ -173,39 +242,68 @@ def _rollout_svg(rollout: dict, geometry: dict, frames_total: int, label: str) -
 
 
 def pusht_panel(pusht: dict) -> Markup:
+    """One recorded replay per step count, all from the same held-out start, picked by the
+    same JavaScript-free control as the ring's."""
     geometry, policies = pusht["geometry"], pusht["policies"]
+    steps = list(pusht["config"]["steps"])
     hz = geometry["control_hz"]
-    frames_total = max(len(p["rollout"]["block"]) for p in policies.values()) + hz  # + 1 s hold
+    keys = [f"steps_{k}" for k in steps]
+    frames_total = max(len(policies[k]["rollout"]["block"]) for k in keys) + hz  # + 1 s hold
     shown = pusht["shown_episode"]
+    pooled = pusht["pooled"]
+    seeds = _seeds_label(pusht["config"]["seeds"])
     cards = []
-    titles = {"full": "the full step budget", "few_steps": "--break few_steps"}
-    for key in ("full", "few_steps"):
+    for k, key in zip(steps, keys, strict=True):
         policy = policies[key]
         rollout = policy["rollout"]
-        steps = rollout["control_steps"]
-        outcome = (f"solved in {steps} control steps" if rollout["success"] else
-                   f"not solved in {steps} control steps; the block ends "
+        n = rollout["control_steps"]
+        outcome = (f"solved in {n} control steps" if rollout["success"] else
+                   f"not solved in {n} control steps; the block ends "
                    f"{format_value(rollout['final_pos_err'] * 100, 'f1')} cm and "
                    f"{format_value(rollout['final_yaw_err'], 'f2')} rad from the target")
-        label = f"{policy['denoising_steps']} denoising steps, {titles[key]}"
+        label = f"{k} denoising steps (trained and sampled with {k})"
         cards.append(
-            f'<figure class="pusht-view" data-policy="{key}">'
+            f'<figure class="pusht-view view" data-steps="{k}" data-policy="{key}">'
             f'{_rollout_svg(rollout, geometry, frames_total, label)}'
             f'<figcaption><b>{escape(label)}</b><br>This episode: {escape(outcome)}.<br>'
-            f'All {policy["episodes"]} held-out episodes: {policy["successes"]} solved, '
-            f'{format_value(policy["success_rate"], "pct")} (95{chr(160)}% interval '
-            f'{format_value(policy["success_ci95"], "range_pct")}).</figcaption></figure>')
+            f'All {policy["episodes"]} held-out episodes at seed {shown["run_seed"]}: '
+            f'{policy["successes"]} solved, {format_value(policy["success_rate"], "pct")} '
+            f'(95{chr(160)}% interval {format_value(policy["success_ci95"], "range_pct")}); '
+            f'{seeds} pooled: {format_value(pooled[key]["success_rate"], "pct")} of '
+            f'{pooled[key]["episodes"]} (interval '
+            f'{format_value(pooled[key]["success_ci95"], "range_pct")}).</figcaption></figure>')
     return Markup(
-        f'<figure class="panel pusht-panel"><div class="pusht-views">{"".join(cards)}</div>'
+        f'<figure class="panel pusht-panel">'
+        f'<div class="switch" role="radiogroup" aria-labelledby="pusht-steps-label">'
+        f'{steps_control("pusht", steps, steps[-1], "Denoising steps:")}'
+        f'<div class="views pusht-views">{"".join(cards)}</div></div>'
         f'<figcaption>PushT, recorded: held-out episode {shown["episode"]} (seed {shown["seed"]}), '
         f'{escape(shown["rule"])}. Dashed: the target pose; faint outline: the start; the red '
-        f'line: the pusher\'s path; the bar under each table is the clock ({hz} control steps per '
+        f'line: the pusher\'s path; the bar under the table is the clock ({hz} control steps per '
         f'second, replayed in real time). The replay is SVG animation, no script; the poster '
         f'under it shows the same run without motion.</figcaption></figure>')
 
 
 # ---------------------------------------------------------------- small tables
 def wallclock_panel(tiers: list[dict], rows: dict[str, object], measure: str) -> Markup:
+    """What a learner needs: how long the default run takes where it was measured. Tiers not
+    measured yet, commits and how to measure are in the colophon (wallclock_ledger)."""
+    body = []
+    for tier in tiers:
+        row = rows.get(tier["id"])
+        if row is not None and row.status == "MEASURED":
+            body.append(f'<tr data-tier="{escape(tier["id"])}"><td>{escape(tier["label"])}</td>'
+                        f'<td>~{escape(row.minutes)} min</td></tr>')
+    if not body:
+        return Markup('<p class="wallclock-none">The default run has not been timed on any '
+                      'kind of machine yet.</p>')
+    return Markup(
+        '<table class="wallclock"><thead><tr><th>machine</th><th>expected wall-clock of '
+        f'<code>make run</code></th></tr></thead><tbody>{"".join(body)}</tbody></table>')
+
+
+def wallclock_ledger(tiers: list[dict], rows: dict[str, object], measure: str) -> Markup:
+    """The colophon's view: every tier, measured or not, with where and how."""
     body = []
     for tier in tiers:
         row = rows.get(tier["id"])
@@ -219,9 +317,18 @@ def wallclock_panel(tiers: list[dict], rows: dict[str, object], measure: str) ->
         body.append(f'<tr data-tier="{escape(tier["id"])}"><td>{escape(tier["label"])}</td>'
                     f'<td>{value}</td><td>{status}</td><td>{when}</td></tr>')
     return Markup(
-        '<table class="wallclock"><thead><tr><th>hardware tier</th><th>expected wall-clock</th>'
-        f'<th>status</th><th>measured on / how to measure</th></tr></thead><tbody>{"".join(body)}'
-        '</tbody></table>')
+        '<table class="wallclock-ledger"><thead><tr><th>hardware tier</th><th>wall-clock</th>'
+        f'<th>status</th><th>measured on / how to measure</th></tr></thead><tbody>'
+        f'{"".join(body)}</tbody></table>')
+
+
+def prerequisites_panel(prerequisites: list[dict]) -> Markup:
+    if not prerequisites:
+        return Markup("")
+    items = "".join(f'<li><a href="{escape(p["href"])}">Chapter {escape(p["number"])}</a>: '
+                    f'{escape(p["why"])}</li>' for p in prerequisites)
+    return Markup(f'<aside class="prerequisites"><p><b>Before this chapter</b></p>'
+                  f'<ul>{items}</ul></aside>')
 
 
 def objectives_panel(objectives: list[dict]) -> Markup:

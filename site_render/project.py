@@ -206,3 +206,57 @@ def write_wallclock(chapter: Chapter, rows: list[WallclockRow]) -> None:
         writer.writerow(row.as_dict())
     write_text_atomic(chapter.path(chapter.rel("wallclock")), out.getvalue())
 
+
+
+# ---------------------------------------------------------------- learner time per exercise
+CHECKTIME_FIELDS = ["exercise", "check_seconds", "commit", "date"]
+
+
+def read_checktimes(chapter: Chapter) -> dict[str, float]:
+    """Measured seconds of `python -m graders check EX` (chapter/checktime.csv, written by
+    `python -m site_render measure --checks`); {} when not measured yet."""
+    rel = "chapter/checktime.csv"
+    try:
+        text = chapter.path(rel).read_text(encoding="utf-8")
+    except FileNotFoundError:
+        return {}
+    reader = csv.DictReader(io.StringIO(text))
+    if reader.fieldnames != CHECKTIME_FIELDS:
+        raise ChapterError(f"{rel}:1: header must be {','.join(CHECKTIME_FIELDS)}")
+    out = {}
+    for record in reader:
+        try:
+            out[record["exercise"].strip()] = float(record["check_seconds"])
+        except (TypeError, ValueError):
+            raise ChapterError(f"{rel}:{reader.line_num}: check_seconds must be a number"
+                               ) from None
+    return out
+
+
+def write_checktimes(chapter: Chapter, rows: list[dict[str, str]]) -> None:
+    out = io.StringIO()
+    writer = csv.DictWriter(out, CHECKTIME_FIELDS, lineterminator="\n")
+    writer.writeheader()
+    for row in rows:
+        writer.writerow(row)
+    write_text_atomic(chapter.path("chapter/checktime.csv"), out.getvalue())
+
+
+def learner_minutes(chapter: Chapter) -> dict[str, tuple[int, str]]:
+    """Estimated learner time per exercise: the declared reading-and-thinking minutes plus the
+    declared number of runs times the measured check time, rounded up to whole minutes. An
+    exercise whose check time is not measured gets no estimate."""
+    try:
+        measured = read_checktimes(chapter)
+    except ChapterError:
+        return {}
+    out = {}
+    for ex, effort in chapter.meta.get("exercises", {}).get("effort", {}).items():
+        if ex not in measured or not isinstance(effort, dict):
+            continue
+        reading, runs = effort.get("reading_minutes", 0), effort.get("runs", 1)
+        total = reading + runs * measured[ex] / 60
+        out[ex] = (max(1, int(-(-total // 1))),
+                   f"{reading} min to read and think, plus {runs} run(s) of the check at "
+                   f"{measured[ex]:.1f} s each (measured)")
+    return out

@@ -18,11 +18,14 @@ from markdown_it.rules_block import StateBlock
 from markdown_it.rules_inline import StateInline
 from markdown_it.token import Token
 
-PANELS = ("objectives", "ring", "pusht", "wallclock", "exercises", "reading")
+PANELS = ("objectives", "prerequisites", "ring", "ring_seeds", "pusht", "results",
+          "wallclock", "exercises", "reading")
 INCLUDE = re.compile(r"\{\{#include\s+([^\s#{}]+)#([a-z0-9_]+)\s*\}\}")
 PANEL = re.compile(r"\{\{#panel\s+([a-z0-9_]+)\s*\}\}")
 REF = re.compile(r"\{\{\s*([a-z][a-z0-9_]*)((?:\.[a-z0-9_]+)+)\s*(?:\|\s*([a-z0-9_]+)\s*)?\}\}")
-FORMATS = ("pct", "pct1", "f1", "f2", "f3", "int", "range_pct", "range_f2", "range_int", "text")
+CLAIM_MARK = re.compile(r"\{\{\s*claim:\s*[a-z0-9_]+\s*\}\}")
+FORMATS = ("pct", "pct1", "f1", "f2", "f3", "int", "range_pct", "range_f2", "range_int",
+           "text")
 RANGES = ("range_pct", "range_f2", "range_int")
 # Numbers that read as measurements when typed into prose by hand.
 MEASURED_LOOKING = re.compile(
@@ -169,6 +172,9 @@ def resolve_ref(raw: str, figures: dict[str, dict]) -> tuple[object, str]:
     node: object = figures[name]
     walked = []
     for key in path.split("."):
+        if isinstance(node, list) and key.isdigit() and int(key) < len(node):
+            node, walked = node[int(key)], walked + [key]
+            continue
         if not isinstance(node, dict) or key not in node:
             options = ", ".join(sorted(node)) if isinstance(node, dict) else "none: not an object"
             raise ValueError(f"{raw}: {name}.{'.'.join(walked + [key])} is not in the figure data "
@@ -226,6 +232,8 @@ def scan_prose(tokens: list[Token], rel: str, figures: dict[str, dict],
         if token.type == "directive":
             problems += _check_directive(token.content, rel, line, region_names)
         elif token.type == "figure_ref":
+            if CLAIM_MARK.fullmatch(token.content.strip()):
+                continue  # a claim marker: site_render.claims checks it
             if not token.meta["closed"]:
                 problems.append(Problem(rel, line, f"unclosed '{{{{' in {token.content[:40]!r}"))
             elif token.content.startswith("{{#"):

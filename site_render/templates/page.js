@@ -1,22 +1,6 @@
 // Progressive enhancement only: every panel reads without this script.
 (function () {
   "use strict";
-  // The ring: one view at a time, picked by the 2 / 10 / 100 control.
-  document.querySelectorAll("[data-ring]").forEach(function (panel) {
-    var buttons = panel.querySelectorAll("[data-steps-button]");
-    var views = panel.querySelectorAll(".ring-view");
-    function show(steps) {
-      views.forEach(function (v) { v.classList.toggle("shown", v.dataset.steps === steps); });
-      buttons.forEach(function (b) {
-        b.setAttribute("aria-pressed", String(b.dataset.stepsButton === steps));
-      });
-      panel.dataset.shown = steps;
-    }
-    buttons.forEach(function (b) {
-      b.addEventListener("click", function () { show(b.dataset.stepsButton); });
-    });
-    show(panel.dataset.default);
-  });
   // Predict-then-run: the run instructions open only after a choice is committed.
   document.querySelectorAll("fieldset.predict").forEach(function (box) {
     var id = box.dataset.exercise;
