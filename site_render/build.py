@@ -160,7 +160,7 @@ class _Renderer:
     def math(self, tokens, idx, options, env) -> str:
         token = tokens[idx]
         mathml = self.mathml[id(token)]
-        return f'<div class="math">{mathml}</div>\n' if token.type == "math_block" else mathml
+        return _display(mathml) if token.type == "math_block" else mathml
 
     def heading_open(self, tokens, idx, options, env) -> str:
         token = tokens[idx]
@@ -200,7 +200,15 @@ def _plain_math(tokens, idx, options, env) -> str:
             token.content, display="block" if block else "inline"))
     except Exception:
         mathml = f"<code>{escape(token.content)}</code>"
-    return f'<div class="math">{mathml}</div>\n' if block else mathml
+    return _display(mathml) if block else mathml
+
+
+def _display(mathml: str) -> str:
+    """Display math in a box that knows the equation's estimated width (--ems), so the CSS can
+    shrink the equation on a narrow screen instead of letting it overflow or scroll."""
+    ems = mathfont.em_width(mathml) * 1.15  # the estimate runs a little short of the real width
+    style = f' style="--ems: {ems:.1f}"' if ems else ""
+    return f'<div class="math"{style}>{mathml}</div>\n'
 
 
 def _exercise_html(views: list[ExerciseView], plain_md, times: dict | None = None) -> list[dict]:

@@ -83,3 +83,41 @@ def font_face(mathml: list[str]) -> tuple[str, str]:
     css = (f'@font-face {{ font-family: "{FAMILY}"; font-style: normal; font-weight: 400; '
            f'src: url(data:font/woff;base64,{encoded}) format("woff"); }}\n')
     return css, hashlib.sha256(data).hexdigest()
+
+
+# ---------------------------------------------------------------- fitting display math
+_SCRIPTS = {"msub": 1, "msup": 1, "msubsup": 2, "munder": 1, "mover": 1, "munderover": 2}
+
+
+def _width(node) -> float:
+    """A generous estimate of an element's width in em: glyphs ~0.6 em, operators with their
+    spacing ~0.9 em, scripts at 0.71 of their base's size."""
+    tag = node.tag.rsplit("}", 1)[-1]
+    kids = list(node)
+    if tag in ("mi", "mn", "mtext"):
+        return 0.62 * len((node.text or "").strip() or " ")
+    if tag == "mo":
+        return 0.9 if (node.text or "").strip() not in "()[]{}" else 0.45
+    if tag == "mspace":
+        return 0.3
+    if tag == "mfrac" and len(kids) == 2:
+        return max(_width(kids[0]), _width(kids[1])) * 0.9 + 0.3
+    if tag == "msqrt":
+        return sum(_width(k) for k in kids) + 1.0
+    if tag in _SCRIPTS and kids:
+        scripts = [_width(k) * 0.71 for k in kids[1:]]
+        if tag.startswith("mu") or tag == "mover":  # above and below: the widest counts
+            return max([_width(kids[0])] + scripts)
+        return _width(kids[0]) + max(scripts, default=0)
+    return sum(_width(k) for k in kids)
+
+
+def em_width(mathml: str) -> float:
+    """Estimated width of a MathML fragment in em (0 when it does not parse)."""
+    import xml.etree.ElementTree as ElementTree
+
+    try:
+        root = ElementTree.fromstring(mathml)
+    except ElementTree.ParseError:
+        return 0.0
+    return round(_width(root), 1)
