@@ -25,10 +25,9 @@ class Fold:
 
 
 def _function_span(region: Region, name: str) -> tuple[int, int, str] | None:
-    try:
-        tree = ast.parse(region.body)
-    except SyntaxError:
-        return None
+    """(first, last, def line) of a top-level definition; None if absent; SyntaxError if the
+    region does not parse on its own."""
+    tree = ast.parse(region.body)
     for node in tree.body:
         if isinstance(node, (ast.FunctionDef, ast.AsyncFunctionDef, ast.ClassDef)) and \
                 node.name == name:
@@ -68,7 +67,14 @@ def folds(meta: dict, regions: dict[str, list[Region]],
         if region is None:
             problems.append(Problem(rel, 0, f"{where}: {file} has no region {name!r}"))
             continue
-        span = _function_span(region, function)
+        try:
+            span = _function_span(region, function)
+        except SyntaxError as err:
+            problems.append(Problem(rel, 0, (
+                f"{where}: {target} does not parse as Python on its own (line "
+                f"{region.first_line + (err.lineno or 1) - 1} of {file}: {err.msg}), so the "
+                f"lines that answer {exercise} cannot be found")))
+            continue
         if span is None:
             problems.append(Problem(rel, 0, (
                 f"{where}: no top-level def or class {function!r} in {target} (the lines that "

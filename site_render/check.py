@@ -201,7 +201,7 @@ def check_constants(chapter: Chapter) -> list[Problem]:
         except OSError:
             problems.append(Problem(rel, line, f"constant {value}: source {source} not found"))
             continue
-        if text not in code:
+        if not re.search(re.escape(text) + r"(?!\d)", code):  # 0.2 is not 0.25
             problems.append(Problem(rel, line, (
                 f"constant {value}: {text!r} is no longer in {source}: the code changed the "
                 "constant, so the math that quotes it is stale (update both)")))

@@ -219,6 +219,13 @@ class Sentence:
     claims: list[str]         # claim ids bound to this sentence
     words: str = ""           # only the prose words (no math, code or references)
 
+    def add(self, text: str, words: bool, line: int) -> None:
+        if not self.text.strip() and text.strip():
+            self.line = line  # a sentence starts where its first word is
+        self.text += text
+        if words:
+            self.words += text
+
 
 _END = re.compile(r"[.!?](?=\s|$)")
 
@@ -245,16 +252,12 @@ def sentences(tokens: list[Token]) -> list[Sentence]:
             if child.type == "text":
                 pos = 0
                 for match in _END.finditer(child.content):
-                    piece = child.content[pos:match.end()]
-                    current.text += piece
-                    current.words += piece
+                    current.add(child.content[pos:match.end()], True, line)
                     out.append(current)
                     current, pos = start(line), match.end()
-                current.text += child.content[pos:]
-                current.words += child.content[pos:]
+                current.add(child.content[pos:], True, line)
             elif child.type in ("softbreak", "hardbreak"):
-                current.text += " "
-                current.words += " "
+                current.add(" ", True, line)
             elif child.type == "figure_ref":
                 claim = CLAIM.fullmatch(child.content.strip())
                 if claim and not current.text.strip() and out and out[-1].line >= base:
@@ -263,11 +266,12 @@ def sentences(tokens: list[Token]) -> list[Sentence]:
                     current.claims.append(claim.group(1))
                 else:
                     current.refs.append(child.content)
-                    current.text += "{" + child.content.strip("{} ").split("|")[0].strip() + "}"
+                    shown = child.content.strip("{} ").split("|")[0].strip()
+                    current.add("{" + shown + "}", False, line)
             elif child.type == "code_inline":
-                current.text += f"`{child.content}`"
+                current.add(f"`{child.content}`", False, line)
             elif child.type == "math_inline":
-                current.text += f"${child.content}$"
+                current.add(f"${child.content}$", False, line)
         if current is not None and (current.text.strip() or current.claims):
             out.append(current)
     for s in out:

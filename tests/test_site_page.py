@@ -345,21 +345,63 @@ def test_the_page_is_self_contained_and_shows_every_fingerprint(project):
                             "Break it", "Read the real thing", "Exercises", "What's next"]
 
 
+def panel_code_text(page: str, region: str) -> str:
+    """The code a panel holds, folded lines included, in page order (summaries left out)."""
+    panel = re.search(rf'<figure class="code-panel" id="code-{region}".*?</figure>', page,
+                      re.S).group(0)
+    chunks = re.findall(r'<pre class="hl"><code>(.*?)</code></pre>', panel, re.S)
+    parser = PageText()
+    parser.feed("".join(f'<div class="probe">{c}</div>' for c in chunks))
+    return parser.text("probe")
+
+
 def test_code_panels_show_the_region_text_exactly(project):
     page, _ = built(project)
     chapter = load_chapter(project)
-    core = next(r for r in current_regions(chapter)[REF] if r.name == "core")
-    panel = re.search(r'<figure class="code-panel" id="code-core".*?<pre class="hl"><code>(.*?)'
-                      r"</code></pre>", page, re.S).group(1)
-    parser = PageText()
-    parser.feed(f'<div class="probe">{panel}</div>')
-    text = parser.text("probe")
-    assert text == core.body
-    assert hashlib.sha256(text.encode()).hexdigest() == core.sha256
+    for region in current_regions(chapter)[REF]:
+        if f'id="code-{region.name}"' not in page:
+            continue
+        text = panel_code_text(page, region.name)
+        assert text == region.body, region.name
+        assert hashlib.sha256(text.encode()).hexdigest() == region.sha256
+
+
+def test_answer_lines_are_folded_closed_and_named_but_still_in_the_panel(project):
+    page, _ = built(project)
+    core = next(r for r in current_regions(load_chapter(project))[REF] if r.name == "core")
+    folds = re.findall(r'<details class="answer" data-exercise="(ex\d)"( open)?><summary>(.*?)'
+                       r'</summary><pre class="hl"><code>(.*?)</code></pre></details>', page, re.S)
+    assert [f[0] for f in folds] == ["ex3", "ex4"]
+    for exercise, opened, summary, code in folds:
+        assert not opened  # closed: the learner opens it
+        assert f'href="#exercise-{exercise}"' in summary and "answer to" in summary
+        parser = PageText()
+        parser.feed(f'<div class="probe">{code}</div>')
+        text = parser.text("probe")
+        assert text in core.body
+        name = {"ex3": "q_sample", "ex4": "posterior_mean"}[exercise]
+        assert text.startswith(f"def {name}(") and f"def {name}(" in summary
+    # Outside the folds, the page shows neither formula's code.
+    unfolded = re.sub(r'<details class="answer".*?</details>', "", page, flags=re.S)
+    assert "def q_sample" not in unfolded and "def posterior_mean" not in unfolded
+    assert panel_code_text(page, "core") == core.body  # the include still covers it all
+
+
+def test_an_answer_declaration_that_does_not_resolve_fails_the_check(project):
+    edit(project / "chapter/chapter.toml", 'function = "q_sample"', 'function = "q_sampel"')
+    (msg,) = messages(project)
+    assert msg.startswith("chapter/chapter.toml: [[answers]] entry 1: no top-level def or class "
+                          "'q_sampel' in reference/diffusion.py#core")
+    with pytest.raises(BuildError, match="q_sampel"):
+        build(project, project / "site")
+    edit(project / "chapter/chapter.toml", 'function = "q_sampel"', 'function = "q_sample"')
+    edit(project / "chapter/chapter.toml", 'exercise = "ex4"', 'exercise = "ex9"')
+    (msg,) = messages(project)
+    assert "exercise 'ex9' is not in [exercises] order" in msg
 
 
 def test_code_with_markup_characters_shows_literally(project):
-    hostile = '    probe = "a < b && c > d </script><script>alert(1)</script> &amp;"\n'
+    hostile = 'probe = "a < b && c > d </script><script>alert(1)</script> &amp;"\n'
     line = first_code_line(project, "core")
     edit(project / REF, line + "\n", line + "\n" + hostile)
     restamp(project)
@@ -374,11 +416,15 @@ def test_code_with_markup_characters_shows_literally(project):
 def test_every_measured_number_in_the_prose_comes_from_the_figure_data(project):
     ring = project / "chapter/figures/ring.json"
     data = json.loads(ring.read_text())
-    data["diffusion"]["steps_100"]["ring_hit"] = 0.123
+    data["across"]["diffusion"]["steps_100"]["ring_hit"] = [0.123, 0.456]
+    data["regression"]["mean_radius"] = 0.0789
     ring.write_text(json.dumps(data))
     page, _ = built(project)
-    assert page.count('title="ring.diffusion.steps_100.ring_hit, from the blessed figure data">'
-                      "12\u00a0%</span>") >= 2
+    assert page.count('<span class="fig" data-source="ring.across.diffusion.steps_100.ring_hit">'
+                      "12\u201346\u00a0%</span>") >= 3
+    assert '<span class="fig" data-source="ring.regression.mean_radius">0.08</span>' in page
+    main = page.split('<footer id="colophon"')[0]
+    assert "blessed" not in main
 
 
 def test_build_never_blesses_and_shows_drift_in_a_banner(project):
@@ -393,14 +439,24 @@ def test_build_never_blesses_and_shows_drift_in_a_banner(project):
     assert run_checks(project)  # still failing: the build did not paper over it
 
 
-def test_wall_clock_table_renders_measured_and_pending(project):
+def test_wall_clock_learner_table_and_the_colophon_ledger(project):
     page, _ = built(project)
-    row = re.search(r'<tr data-tier="cpu-2core">(.*?)</tr>', page, re.S).group(1)
+    main, colophon = page.split('<footer id="colophon"', 1)
+    learner = re.search(r'<table class="wallclock">(.*?)</table>', main, re.S).group(1)
+    assert re.findall(r'data-tier="([^"]+)"', learner) == ["cpu-2core"]  # measured tiers only
+    assert "~7.5 min" in learner
+    for developer in ("PENDING", "MEASURED", "abc1234", "not yet measured", "measure --tier"):
+        assert developer not in main, developer
+    row = re.search(r'<tr data-tier="cpu-2core">(.*?)</tr>', colophon, re.S).group(1)
     assert "~7.5 min (measured)" in row and "MEASURED" in row and "abc1234" in row
     for tier in ("cpu-laptop", "gpu-cuda"):  # a PENDING row, and a tier with no row at all
-        row = re.search(rf'<tr data-tier="{tier}">(.*?)</tr>', page, re.S).group(1)
+        row = re.search(rf'<tr data-tier="{tier}">(.*?)</tr>', colophon, re.S).group(1)
         assert "not yet measured" in row and "PENDING" in row
         assert f"measure --tier {tier}" in row
+    chapter = load_chapter(project)
+    write_wallclock(chapter, [WallclockRow(0, "cpu-2core", "", "", "", "", "PENDING")])
+    page, _ = built(project)
+    assert "has not been timed on any kind of machine yet" in page.split('id="colophon"')[0]
 
 
 def test_the_ring_and_pusht_panels_carry_real_samples_and_rollouts(project):
@@ -416,12 +472,47 @@ def test_the_ring_and_pusht_panels_carry_real_samples_and_rollouts(project):
         assert page.count(f'<use href="#ring-{cloud}-pts"/>') == 3
     assert page.count('viewBox="0 0 460 460"') == 3
     pusht = json.loads((project / "chapter/figures/pusht.json").read_text())
-    assert page.count('<svg class="pusht"') == 2
-    for key in ("full", "few_steps"):
+    assert page.count('<svg class="pusht"') == 3
+    starts = set()
+    for key in ("steps_2", "steps_10", "steps_100"):
         frames = len(pusht["policies"][key]["rollout"]["block"])
         values = re.search(rf'data-policy="{key}".*?type="translate" dur="[^"]+" '
                            r'repeatCount="indefinite" values="([^"]+)"', page, re.S).group(1)
         assert len(values.split(";")) >= frames
+        starts.add(values.split(";")[0])
+    assert len(starts) == 1  # the same held-out start for every step count
+
+
+@pytest.mark.parametrize("panel", ["ring", "pusht"])
+def test_the_steps_controls_are_radio_buttons_that_need_no_script(project, panel):
+    page, _ = built(project)
+    radios = re.findall(rf'<input type="radio" class="steps-radio" name="{panel}-steps" '
+                        rf'id="{panel}-steps-(\d+)" value="\d+"( checked)?>', page)
+    assert [k for k, _ in radios] == ["2", "10", "100"]
+    assert [k for k, c in radios if c] == ["100"]  # the full budget shows first
+    views = re.search(rf'<div class="views {panel}-views">(.*)', page, re.S).group(1)
+    assert re.findall(r'class="(?:ring|pusht)-view view" data-steps="(\d+)"', views)[:3] == \
+        ["2", "10", "100"]
+    for k in ("2", "10", "100"):
+        assert f'<label for="{panel}-steps-{k}">{k}</label>' in page
+
+
+def test_results_table_per_seed_and_pooled_from_the_figure_data(project):
+    pusht_file = project / "chapter/figures/pusht.json"
+    data = json.loads(pusht_file.read_text())
+    page, _ = built(project)
+    table = re.search(r'<table class="seeds results">(.*?)</table>', page, re.S).group(1)
+    rows = re.findall(r'<tr (?:class="pooled" )?data-seed="([^"]+)">(.*?)</tr>', table, re.S)
+    assert [seed for seed, _ in rows] == [*data["seeds"], "pooled"]
+    for seed, cells in rows:
+        run = data["pooled"] if seed == "pooled" else data["seeds"][seed]
+        for key in ("untrained", "steps_100"):
+            lo, hi = run[key]["success_ci95"]
+            assert f'{run[key]["successes"]}/{run[key]["episodes"]}' in cells
+            assert f"({lo * 100:.0f}\u2013{hi * 100:.0f}\u00a0%)" in cells
+            assert f'{run[key]["mean_return"]:.1f}' in cells
+    ring = re.search(r'<table class="seeds ring-seeds">(.*?)</table>', page, re.S).group(1)
+    assert re.findall(r'<tr data-seed="([^"]+)">', ring) == list(data["seeds"])
 
 
 FAKE_METADATA = '''
@@ -458,8 +549,10 @@ def test_exercises_render_from_metadata_with_status_and_a_closed_reveal(project)
     ex1 = page.index('id="exercise-ex1"')
     ex3 = page.index('id="exercise-ex3"')
     assert ex1 < ex3  # chapter.toml order, not discovery order
-    assert re.search(r'id="exercise-ex1".*?badge candidate', page, re.S)
-    assert re.search(r'id="exercise-ex3".*?badge official', page, re.S)
+    main, colophon = page.split('<footer id="colophon"', 1)
+    assert "candidate" not in main.split('id="exercise-ex1"')[1]  # review state: colophon only
+    assert "<code>ex1</code> Predict: candidate (suggested, not yet reviewed)" in colophon
+    assert "<code>ex3</code> Bug &lt;hunt&gt;: official (promoted)" in colophon
     assert "Bug &lt;hunt&gt;" in page and "diffusion &lt;wins&gt;" in page
     assert "<math" in page[ex3:]
     assert "Not written yet: ex2, ex4." in page
