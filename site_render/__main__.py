@@ -1,4 +1,4 @@
-"""python -m site_render build [--out DIR] | check | bless | measure --tier ID
+"""python -m site_render build [--out DIR] | check | bless | measure --tier ID | measure --checks
 
 Exit codes: 0 fine, 1 drift or a failed step, 2 bad usage or unreadable chapter data."""
 
@@ -74,10 +74,23 @@ def _bless(args) -> int:
 
 
 def _measure(args) -> int:
-    from site_render.measure import MeasureError, measure
+    from site_render.measure import MeasureError, measure, measure_checks
     chapter = load_chapter(args.root)
+    if args.checks:
+        try:
+            rows = measure_checks(chapter, timeout=args.timeout)
+        except MeasureError as err:
+            print(f"measure --checks: {err}", file=sys.stderr)
+            return 1
+        for row in rows:
+            print(f"chapter/checktime.csv: {row['exercise']} check {row['check_seconds']} s")
+        return 0
+    if not args.tier:
+        parser_error = "measure needs --tier ID (the default run) or --checks (exercise checks)"
+        print(f"error: {parser_error}", file=sys.stderr)
+        return 2
     try:
-        row = measure(chapter, args.tier, timeout=args.timeout)
+        row = measure(chapter, args.tier, timeout=args.timeout, allow_dirty=args.allow_dirty)
     except MeasureError as err:
         print(f"measure: {err}", file=sys.stderr)
         return 1
@@ -95,8 +108,12 @@ def main(argv: list[str] | None = None) -> int:
     sub.add_parser("check", help="fail (exit 1) on any drift, naming file and line")
     sub.add_parser("bless", help="record the current region fingerprints after a review")
     measure = sub.add_parser("measure", help="time the default run, record a MEASURED row")
-    measure.add_argument("--tier", required=True, help="a tier id from chapter/chapter.toml")
+    measure.add_argument("--tier", help="a tier id from chapter/chapter.toml")
+    measure.add_argument("--checks", action="store_true",
+                         help="time each exercise's check instead (chapter/checktime.csv)")
     measure.add_argument("--timeout", type=float, default=3600.0, help="seconds (default 3600)")
+    measure.add_argument("--allow-dirty", action="store_true",
+                         help="measure uncommitted inputs, naming them in the row's commit")
     args = parser.parse_args(argv)
     if args.command == "build" and args.out is None:
         args.out = args.root / "build" / "site"

@@ -162,6 +162,11 @@ def check_wallclock(chapter: Chapter, regions: dict[str, list[Region]]) -> list[
             if not ok:
                 problems.append(Problem(*where, f"minutes {row.minutes!r} is not a positive "
                                         "number"))
+            if row.commit.endswith("+dirty"):
+                problems.append(Problem(*where, (
+                    f"tier {row.tier!r} was measured on a tree with uncommitted changes that the "
+                    "row does not name: re-measure on a clean tree with "
+                    f"`{measure} {row.tier}`")))
             if not re.fullmatch(r"\d{4}-\d{2}-\d{2}", row.date):
                 problems.append(Problem(*where, f"date {row.date!r} is not YYYY-MM-DD"))
             if row.config_hash != current:

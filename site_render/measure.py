@@ -20,6 +20,7 @@ from site_render.project import (
     WallclockRow,
     config_hash,
     read_wallclock,
+    write_checktimes,
     write_wallclock,
 )
 
@@ -28,28 +29,38 @@ class MeasureError(Exception):
     pass
 
 
-def _commit(chapter: Chapter) -> str:
-    """Short commit id, with +dirty when the measured inputs differ from it."""
+def _git_state(chapter: Chapter) -> tuple[str, list[str]]:
+    """(short HEAD, measured inputs that differ from it); ("unknown", []) outside git."""
     try:
         head = subprocess.run(["git", "rev-parse", "--short=10", "HEAD"], cwd=chapter.root,
                               capture_output=True, text=True, check=True).stdout.strip()
         paths = chapter.region_files + list(chapter.meta["code"]["run_inputs"])
-        dirty = subprocess.run(["git", "status", "--porcelain", "--", *paths], cwd=chapter.root,
-                               capture_output=True, text=True, check=True).stdout.strip()
+        status = subprocess.run(["git", "status", "--porcelain", "--", *paths],
+                                cwd=chapter.root, capture_output=True, text=True,
+                                check=True).stdout
     except (OSError, subprocess.CalledProcessError):
-        return "unknown"
-    return head + ("+dirty" if dirty else "")
+        return "unknown", []
+    dirty = sorted({line[3:].strip() for line in status.splitlines() if line.strip()})
+    return head, dirty
 
 
 def measure(chapter: Chapter, tier: str, command: list[str] | None = None,
-            timeout: float = 3600.0) -> WallclockRow:
+            timeout: float = 3600.0, allow_dirty: bool = False) -> WallclockRow:
     """Run the default reference run once, time it, write the row; MeasureError on failure
-    (the CSV is then left as it was)."""
+    (the CSV is then left as it was). A tree whose measured inputs differ from HEAD is refused:
+    the row's commit would not say what ran. `allow_dirty` records the differing files in the
+    commit field instead (`HEAD+dirty:a;b`)."""
     tiers = [t["id"] for t in chapter.meta["wallclock"]["tiers"]]
     if tier not in tiers:
         raise MeasureError(f"unknown tier {tier!r}: chapter.toml [[wallclock.tiers]] lists "
                            f"{', '.join(tiers)}")
     read_wallclock(chapter)  # fail on a broken CSV before spending minutes
+    head, dirty = _git_state(chapter)
+    if dirty and not allow_dirty:
+        raise MeasureError(f"the measured inputs differ from commit {head}: {', '.join(dirty)}. "
+                           "Commit them first, so the row names the code that ran, or pass "
+                           "--allow-dirty to record them in the row")
+    commit = f"{head}+dirty:{';'.join(dirty)}" if dirty else head
     before = config_hash(chapter)
     argv = [sys.executable, *(command or chapter.meta["wallclock"]["command"])]
     with tempfile.TemporaryDirectory(prefix="z2r-measure-") as out:
@@ -72,7 +83,9 @@ def measure(chapter: Chapter, tier: str, command: list[str] | None = None,
         raise MeasureError("the code changed during the run; measure again once edits are done")
     minutes = seconds / 60  # a tenth of a minute is plenty, but never round a run to zero
     shown = f"{minutes:.1f}" if minutes >= 1 else f"{minutes:.2g}"
-    row = WallclockRow(0, tier, shown, before, _commit(chapter),
+    if _git_state(chapter) != (head, dirty):
+        raise MeasureError("the tree changed during the run; measure again once edits are done")
+    row = WallclockRow(0, tier, shown, before, commit,
                        datetime.datetime.now(datetime.UTC).date().isoformat(), "MEASURED")
     rows = read_wallclock(chapter)  # again: it may have been edited during the run
     kept = [r for r in rows if r.tier != tier]
@@ -80,3 +93,60 @@ def measure(chapter: Chapter, tier: str, command: list[str] | None = None,
     write_wallclock(chapter, kept[:position] + [row] + kept[position:])
     return row
 
+
+
+# ---------------------------------------------------------------- learner check times
+COPIED = ("exercises", "graders", "reference", "conftest.py", "pyproject.toml")
+
+
+def _timed(argv: list[str], cwd: Path, timeout: float) -> tuple[float, subprocess.CompletedProcess]:
+    start = time.perf_counter()
+    try:
+        proc = subprocess.run(argv, cwd=cwd, capture_output=True, text=True, timeout=timeout)
+    except subprocess.TimeoutExpired:
+        raise MeasureError(f"{' '.join(argv[1:])} took longer than {timeout:.0f} s") from None
+    return time.perf_counter() - start, proc
+
+
+def measure_checks(chapter: Chapter, exercises: list[str] | None = None,
+                   timeout: float = 600.0) -> list[dict[str, str]]:
+    """Time `python -m graders check EX` as a learner who has done the work runs it: a code
+    exercise graded on its reference solution (`--impl`), a predict-then-run exercise after a
+    committed prediction (the check then runs the toy). Everything runs in a scratch copy, so
+    the learner state of this tree is untouched. Writes chapter/checktime.csv."""
+    import shutil
+
+    order = exercises or list(chapter.meta.get("exercises", {}).get("order", []))
+    head, dirty = _git_state(chapter)
+    commit = f"{head}+dirty:{';'.join(dirty)}" if dirty else head
+    rows = []
+    with tempfile.TemporaryDirectory(prefix="z2r-checktime-") as tmp:
+        copy = Path(tmp) / "repo"
+        copy.mkdir()
+        for name in COPIED:
+            source = chapter.root / name
+            if source.is_dir():
+                shutil.copytree(source, copy / name,
+                                ignore=shutil.ignore_patterns("__pycache__", ".z2r"))
+            elif source.is_file():
+                shutil.copy(source, copy / name)
+        for ex in order:
+            solution = copy / "graders" / "variants" / ex / "solution.py"
+            argv = [sys.executable, "-m", "graders", "check", ex]
+            if solution.is_file():
+                argv += ["--impl", str(solution)]
+            else:  # predict-then-run: the check counts only after a prediction
+                _, proc = _timed([sys.executable, "-m", "graders", "predict", ex, "A"], copy,
+                                 timeout)
+                if proc.returncode != 0:
+                    raise MeasureError(f"graders predict {ex} A failed (exit {proc.returncode}):"
+                                       f" {proc.stderr.strip()[-300:]}")
+            print(f"timing {' '.join(argv[1:4])}", file=sys.stderr)
+            seconds, proc = _timed(argv, copy, timeout)
+            if proc.returncode not in (0, 1):
+                raise MeasureError(f"graders check {ex} could not run (exit {proc.returncode}):"
+                                   f" {proc.stderr.strip()[-300:]}; nothing recorded")
+            rows.append({"exercise": ex, "check_seconds": f"{seconds:.1f}", "commit": commit,
+                         "date": datetime.datetime.now(datetime.UTC).date().isoformat()})
+    write_checktimes(chapter, rows)
+    return rows

@@ -644,3 +644,41 @@ def test_a_failed_run_records_nothing(project):
     with pytest.raises(MeasureError, match="unknown tier 'tpu'"):
         measure(chapter, "tpu", command=[])
     assert (project / "chapter/wallclock.csv").read_bytes() == before
+
+
+def git(root: Path, *args: str) -> str:
+    return subprocess.run(["git", *args], cwd=root, capture_output=True, text=True, check=True,
+                          env={**os.environ, "GIT_AUTHOR_NAME": "t", "GIT_AUTHOR_EMAIL": "t@x",
+                               "GIT_COMMITTER_NAME": "t", "GIT_COMMITTER_EMAIL": "t@x"}).stdout
+
+
+def test_measure_refuses_a_dirty_tree_or_records_what_was_dirty(project):
+    command = fake_run(project, """
+        import json, sys, pathlib
+        out = pathlib.Path(sys.argv[sys.argv.index("--out") + 1])
+        (out / "metrics.json").write_text(json.dumps({"success_rate": 0.5}))
+    """)
+    git(project, "init", "-q")
+    git(project, "add", "-A")
+    git(project, "commit", "-qm", "scratch")
+    head = git(project, "rev-parse", "--short=10", "HEAD").strip()
+    chapter = load_chapter(project)
+    assert measure(chapter, "cpu-laptop", command=command).commit == head  # clean: recorded
+    edit(project / "reference/pusht/env.py", "MAX_STEPS = 300", "MAX_STEPS = 300  # local edit")
+    before = (project / "chapter/wallclock.csv").read_bytes()
+    with pytest.raises(MeasureError, match=rf"differ from commit {head}: reference/pusht/env.py"):
+        measure(chapter, "cpu-laptop", command=command)
+    assert (project / "chapter/wallclock.csv").read_bytes() == before
+    row = measure(chapter, "cpu-laptop", command=command, allow_dirty=True)
+    assert row.commit == f"{head}+dirty:reference/pusht/env.py"
+    assert read_wallclock(chapter)[1].commit == row.commit
+
+
+def test_a_row_measured_dirty_without_naming_what_fails_the_check(project):
+    chapter = load_chapter(project)
+    rows = read_wallclock(chapter)
+    rows[0].commit = "4ddd779a91+dirty"
+    write_wallclock(chapter, rows)
+    (msg,) = messages(project)
+    assert msg.startswith("chapter/wallclock.csv:2: tier 'cpu-2core' was measured on a tree with "
+                          "uncommitted changes that the row does not name")
