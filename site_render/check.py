@@ -15,6 +15,7 @@ from site_render.project import (
     figure_identity,
     load_chapter,
     load_figure,
+    read_checktimes,
     read_ledger,
     read_wallclock,
 )
@@ -263,6 +264,10 @@ def run_checks(root: Path | None = None) -> list[Problem]:
     problems += unreadable + check_figures(chapter, regions, figures)
     problems += check_wallclock(chapter, regions)
     problems += check_constants(chapter)
+    try:
+        read_checktimes(chapter)
+    except ChapterError as err:
+        problems.append(_problem_from(err))
     problems += answers.folds(chapter.meta, regions)[1]
     problems += check_prose(chapter, regions, broken, figures, not unreadable)
     return problems

@@ -141,7 +141,7 @@ def measure_checks(chapter: Chapter, exercises: list[str] | None = None,
                 if proc.returncode != 0:
                     raise MeasureError(f"graders predict {ex} A failed (exit {proc.returncode}):"
                                        f" {proc.stderr.strip()[-300:]}")
-            print(f"timing {' '.join(argv[1:4])}", file=sys.stderr)
+            print(f"timing graders {' '.join(argv[3:])}", file=sys.stderr)
             seconds, proc = _timed(argv, copy, timeout)
             if proc.returncode not in (0, 1):
                 raise MeasureError(f"graders check {ex} could not run (exit {proc.returncode}):"

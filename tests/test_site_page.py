@@ -682,3 +682,25 @@ def test_a_row_measured_dirty_without_naming_what_fails_the_check(project):
     (msg,) = messages(project)
     assert msg.startswith("chapter/wallclock.csv:2: tier 'cpu-2core' was measured on a tree with "
                           "uncommitted changes that the row does not name")
+
+
+def test_each_exercise_shows_an_estimate_from_reading_plus_measured_check_time(project):
+    (project / "graders").mkdir()
+    (project / "graders/metadata.py").write_text(FAKE_METADATA)
+    (project / "chapter/checktime.csv").unlink(missing_ok=True)
+    page, _ = built(project)
+    assert 'class="ex-time"' not in page  # no measured check time: no estimate
+    chapter = load_chapter(project)
+    from site_render.project import write_checktimes
+    write_checktimes(chapter, [
+        {"exercise": "ex1", "check_seconds": "9.0", "commit": "abc", "date": "2026-12-14"},
+        {"exercise": "ex3", "check_seconds": "50.0", "commit": "abc", "date": "2026-12-14"}])
+    page, _ = built(project)
+    effort = load_chapter(project).meta["exercises"]["effort"]
+    ex1 = effort["ex1"]["reading_minutes"] + 1  # 9 s rounds up to a whole minute
+    ex3 = effort["ex3"]["reading_minutes"] + -(-effort["ex3"]["runs"] * 50 // 60)
+    assert re.search(rf'id="exercise-ex1".*?<span class="ex-time" title="[^"]*9.0 s each '
+                     rf'\(measured\)">about {ex1} min</span>', page, re.S)
+    assert re.search(rf'id="exercise-ex3".*?about {ex3} min</span>', page, re.S)
+    (project / "chapter/checktime.csv").write_text("exercise,seconds\nex1,3\n")
+    assert any(m.startswith("chapter/checktime.csv:1: header must be") for m in messages(project))
