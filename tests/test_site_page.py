@@ -704,3 +704,50 @@ def test_each_exercise_shows_an_estimate_from_reading_plus_measured_check_time(p
     assert re.search(rf'id="exercise-ex3".*?about {ex3} min</span>', page, re.S)
     (project / "chapter/checktime.csv").write_text("exercise,seconds\nex1,3\n")
     assert any(m.startswith("chapter/checktime.csv:1: header must be") for m in messages(project))
+
+
+def test_a_predict_first_callout_precedes_the_first_panel(project):
+    page, _ = built(project)
+    callout = page.index("<blockquote>")
+    ring, pusht = page.index('class="panel ring-panel"'), page.index('class="panel pusht-panel"')
+    assert callout < ring < pusht
+    block = page[callout:page.index("</blockquote>")]
+    assert "Predict first" in block
+    assert 'href="#exercise-ex1"' in block and 'href="#exercise-ex2"' in block
+
+
+def test_a_real_math_font_is_embedded_and_covers_the_page_math(project):
+    import base64
+    import io
+
+    from fontTools.ttLib import TTFont
+    page, _ = built(project)
+    data = re.search(r'@font-face \{ font-family: "Chapter Math";.*?src: url\(data:font/woff;'
+                     r'base64,([A-Za-z0-9+/=]+)\) format\("woff"\)', page).group(1)
+    font = TTFont(io.BytesIO(base64.b64decode(data)))
+    assert "MATH" in font  # an OpenType math font: stretchy fences, radicals, accents
+    assert "STIX Two Math" in font["name"].getDebugName(1)
+    cmap = font.getBestCmap()
+    for mathml in re.findall(r"<math\b.*?</math>", page, re.S):
+        for text in re.findall(r">([^<]+)<", mathml):
+            for char in html.unescape(text).strip():
+                assert ord(char) in cmap or char.isspace(), (char, mathml[:80])
+    assert len(data) < 200_000  # a subset, not the whole 1.5 MB font
+
+
+def test_accents_become_centred_math_accents():
+    import latex2mathml.converter
+
+    from site_render.build import tidy_mathml
+    hat = tidy_mathml(latex2mathml.converter.convert(r"\hat x_0"))
+    assert '<mover accent="true"><mi>x</mi><mo>&#x002C6;</mo></mover>' in hat
+    bar = tidy_mathml(latex2mathml.converter.convert(r"\bar\alpha_t"))
+    assert '<mover accent="true"><mi>&#x003B1;</mi><mo stretchy="true">&#x000AF;</mo>' in bar
+    tilde = tidy_mathml(latex2mathml.converter.convert(r"\tilde\sigma"))
+    assert "&#x002DC;" in tilde and "&#x0007E;" not in tilde
+
+
+def test_display_math_carries_its_estimated_width_for_narrow_screens(project):
+    page, _ = built(project)
+    widths = [float(w) for w in re.findall(r'<div class="math" style="--ems: ([\d.]+)">', page)]
+    assert len(widths) >= 4 and all(8 < w < 40 for w in widths)
