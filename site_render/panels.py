@@ -69,6 +69,11 @@ def steps_control(name: str, steps: list[int], default: int, what: str) -> str:
             + "".join(parts))
 
 
+def _nb(text: str) -> str:
+    """A value that must not break across lines (a range like 3-19 %)."""
+    return f'<span class="nb">{escape(text)}</span>'
+
+
 def _seeds_label(seeds: list) -> str:
     seeds = [int(s) for s in seeds]
     if seeds == list(range(seeds[0], seeds[-1] + 1)) and len(seeds) > 2:
@@ -100,7 +105,7 @@ def ring_panel(ring: dict) -> Markup:
             f'<use href="#ring-regression-pts"/></svg>'
             f'<figcaption><b>{escape(label)}</b><br><span class="swatch diffusion"></span> '
             f'diffusion: {escape(_stats_line(run))} (on the ring at {_seeds_label(seeds)}: '
-            f'{format_value(spread, "range_pct")})</figcaption></figure>')
+            f'{_nb(format_value(spread, "range_pct"))})</figcaption></figure>')
     kept, total = len(ring["target"]["points"]), ring["target"]["n_samples"]
     legend = "".join(f'<li><span class="swatch {key}"></span> {escape(text)}</li>'
                      for key, text in CLOUDS)
@@ -268,10 +273,11 @@ def pusht_panel(pusht: dict) -> Markup:
             f'<figcaption><b>{escape(label)}</b><br>This episode: {escape(outcome)}.<br>'
             f'All {policy["episodes"]} held-out episodes at seed {shown["run_seed"]}: '
             f'{policy["successes"]} solved, {format_value(policy["success_rate"], "pct")} '
-            f'(95{chr(160)}% interval {format_value(policy["success_ci95"], "range_pct")}); '
-            f'{seeds} pooled: {format_value(pooled[key]["success_rate"], "pct")} of '
+            f'(95{chr(160)}% interval {_nb(format_value(policy["success_ci95"], "range_pct"))});'
+            f' {seeds} pooled: {format_value(pooled[key]["success_rate"], "pct")} of '
             f'{pooled[key]["episodes"]} (interval '
-            f'{format_value(pooled[key]["success_ci95"], "range_pct")}).</figcaption></figure>')
+            f'{_nb(format_value(pooled[key]["success_ci95"], "range_pct"))}).</figcaption>'
+            '</figure>')
     return Markup(
         f'<figure class="panel pusht-panel">'
         f'<div class="switch" role="radiogroup" aria-labelledby="pusht-steps-label">'
