@@ -243,6 +243,36 @@ def check_prose(chapter: Chapter, regions: dict[str, list[Region]], broken: set[
     return problems
 
 
+def _slug(text: str) -> str:  # as build.py names headings
+    return re.sub(r"[^a-z0-9]+", "-", text.lower()).strip("-") or "section"
+
+
+def check_anchors(chapter: Chapter, regions: dict[str, list[Region]]) -> list[Problem]:
+    """Links inside the page (`[ex1](#exercise-ex1)`) must point at something the page has:
+    a heading, an exercise card, a code panel or the colophon."""
+    rel = chapter.rel("prose")
+    try:
+        text = chapter.path(rel).read_text(encoding="utf-8")
+    except FileNotFoundError:
+        return []
+    tokens = prose.make_markdown().parse(text)
+    targets = {"colophon"}
+    targets |= {f"exercise-{e}" for e in chapter.meta.get("exercises", {}).get("order", [])}
+    targets |= {f"code-{r.name}" for found in regions.values() for r in found}
+    items = list(prose.walk(tokens))
+    for i, item in enumerate(items):
+        if item.token.type == "heading_open" and i + 1 < len(items):
+            targets.add(_slug(items[i + 1].token.content))
+    problems = []
+    for item in items:
+        href = item.token.attrGet("href") if item.token.type == "link_open" else None
+        if isinstance(href, str) and href.startswith("#") and href[1:] not in targets:
+            problems.append(Problem(rel, item.line, (
+                f"link {href} points at nothing on the page (anchors: headings, exercise-ID for "
+                "the ids in [exercises] order, code-REGION, colophon)")))
+    return problems
+
+
 def run_checks(root: Path | None = None) -> list[Problem]:
     try:
         chapter = load_chapter(root) if root else load_chapter()
@@ -270,5 +300,6 @@ def run_checks(root: Path | None = None) -> list[Problem]:
         problems.append(_problem_from(err))
     problems += answers.folds(chapter.meta, regions)[1]
     problems += check_prose(chapter, regions, broken, figures, not unreadable)
+    problems += check_anchors(chapter, regions)
     return problems
 

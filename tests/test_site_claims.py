@@ -187,3 +187,13 @@ def test_malformed_predicates_say_what_is_wrong(text, fragment):
 def test_a_path_to_a_non_number_is_an_error_not_a_pass():
     with pytest.raises(PredicateError, match="not a number"):
         evaluate(parse_predicate("f.s < 1"), {"f": {"s": [1, 2]}})
+
+
+def test_a_link_to_an_anchor_the_page_lacks_fails(project):
+    edit(project / "chapter/chapter.md", "[ex2](#exercise-ex2)", "[ex2](#exercise-ex9)")
+    line = prose_line(project, "[ex2](#exercise-ex9)")
+    assert messages(project) == [f"chapter/chapter.md:{line}: link #exercise-ex9 points at "
+                                 "nothing on the page (anchors: headings, exercise-ID for the ids "
+                                 "in [exercises] order, code-REGION, colophon)"]
+    edit(project / "chapter/chapter.md", "[ex2](#exercise-ex9)", "[ex2](#break-it)")
+    assert messages(project) == []
