@@ -197,3 +197,29 @@ def test_a_link_to_an_anchor_the_page_lacks_fails(project):
                                  "in [exercises] order, code-REGION, colophon)"]
     edit(project / "chapter/chapter.md", "[ex2](#exercise-ex9)", "[ex2](#break-it)")
     assert messages(project) == []
+
+
+@pytest.mark.parametrize("old, new, fragment", [
+    ('text = "tol: float = 0.2"', 'text = "tol: float = 0.3"',
+     "constant 0.2: its text 'tol: float = 0.3' does not contain the value"),
+    ('source = "reference/figures.py"', 'source = "reference/nowhere.py"',
+     "constant 0.7: source reference/nowhere.py not found"),
+    ('text = "95 % Wilson score interval"', 'txt = "95 % Wilson score interval"',
+     "[[constants]] entry 5: needs value, source"),
+])
+def test_malformed_constant_declarations_are_reported(project, old, new, fragment):
+    edit(project / "chapter/chapter.toml", old, new)
+    found = messages(project)
+    assert any(m.startswith("chapter/chapter.toml") and fragment in m for m in found), found
+
+
+def test_answer_folds_of_a_region_that_does_not_parse_or_that_overlap(project):
+    edit(project / "reference/diffusion.py", "TIME_DIM = 32", "TIME_DIM = (32")
+    found = [m for m in messages(project) if "[[answers]]" in m]
+    assert len(found) == 2 and "does not parse as Python on its own" in found[0], found
+    edit(project / "reference/diffusion.py", "TIME_DIM = (32", "TIME_DIM = 32")
+    toml = project / "chapter/chapter.toml"
+    toml.write_text(toml.read_text() + '\n[[answers]]\nexercise = "ex4"\nregion = '
+                    '"reference/diffusion.py#core"\nfunction = "q_sample"\n')
+    assert [m for m in messages(project) if "[[answers]]" in m] == [
+        "chapter/chapter.toml: [[answers]] entry 3: 'q_sample' overlaps another fold"]
