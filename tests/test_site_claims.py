@@ -82,7 +82,8 @@ def test_the_blob_claim_fails_on_the_issue_measurement(project):
     # ring share above the predicate's bound at one seed fails.
     set_figure(project, "ring", "seeds.1.blob.ring_hit", 0.36)
     (msg,) = messages(project)
-    assert "claim 'blob_mostly_off_the_ring' is false: ring.seeds.1.blob.ring_hit < 0.35" in msg
+    assert "claim 'blob_mostly_off_the_ring' is false: ring.seeds.1.blob.ring_hit < 1 / 3 is " \
+        "false (0.36 < 0.333333)" in msg
 
 
 def test_an_undeclared_claim_an_unbound_claim_and_a_bad_predicate(project):
