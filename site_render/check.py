@@ -6,7 +6,7 @@ from __future__ import annotations
 import re
 from pathlib import Path
 
-from site_render import prose
+from site_render import answers, claims, prose
 from site_render.project import (
     STATUSES,
     Chapter,
@@ -15,6 +15,7 @@ from site_render.project import (
     figure_identity,
     load_chapter,
     load_figure,
+    read_checktimes,
     read_ledger,
     read_wallclock,
 )
@@ -162,6 +163,11 @@ def check_wallclock(chapter: Chapter, regions: dict[str, list[Region]]) -> list[
             if not ok:
                 problems.append(Problem(*where, f"minutes {row.minutes!r} is not a positive "
                                         "number"))
+            if row.commit.endswith("+dirty"):
+                problems.append(Problem(*where, (
+                    f"tier {row.tier!r} was measured on a tree with uncommitted changes that the "
+                    "row does not name: re-measure on a clean tree with "
+                    f"`{measure} {row.tier}`")))
             if not re.fullmatch(r"\d{4}-\d{2}-\d{2}", row.date):
                 problems.append(Problem(*where, f"date {row.date!r} is not YYYY-MM-DD"))
             if row.config_hash != current:
@@ -172,8 +178,44 @@ def check_wallclock(chapter: Chapter, regions: dict[str, list[Region]]) -> list[
     return problems
 
 
+def declared_constants(meta: dict) -> set[str]:
+    return {str(c.get("value")) for c in meta.get("constants", []) if isinstance(c, dict)}
+
+
+def check_constants(chapter: Chapter) -> list[Problem]:
+    """Each declared constant of the method must stand in the code that defines it: a number in
+    the prose's math is then either that constant or refused."""
+    rel = "chapter/chapter.toml"
+    toml_lines = chapter.path(rel).read_text(encoding="utf-8").splitlines()
+    problems = []
+    for i, spec in enumerate(chapter.meta.get("constants", []), start=1):
+        value = str(spec.get("value", "")) if isinstance(spec, dict) else ""
+        line = next((n for n, text in enumerate(toml_lines, start=1)
+                     if re.match(rf'\s*value\s*=\s*"{re.escape(value)}"', text)), 0)
+        source, text = (spec.get("source"), spec.get("text")) if isinstance(spec, dict) else \
+            (None, None)
+        if not value or not isinstance(source, str) or not isinstance(text, str):
+            problems.append(Problem(rel, line, f"[[constants]] entry {i}: needs value, source "
+                                    "(a repo-relative file) and text (the code that defines it)"))
+            continue
+        if value not in text:
+            problems.append(Problem(rel, line, f"constant {value}: its text {text!r} does not "
+                                    "contain the value"))
+            continue
+        try:
+            code = chapter.path(source).read_text(encoding="utf-8")
+        except OSError:
+            problems.append(Problem(rel, line, f"constant {value}: source {source} not found"))
+            continue
+        if not re.search(re.escape(text) + r"(?!\d)", code):  # 0.2 is not 0.25
+            problems.append(Problem(rel, line, (
+                f"constant {value}: {text!r} is no longer in {source}: the code changed the "
+                "constant, so the math that quotes it is stale (update both)")))
+    return problems
+
+
 def check_prose(chapter: Chapter, regions: dict[str, list[Region]], broken: set[str],
-                figures: dict) -> list[Problem]:
+                figures: dict, figures_complete: bool = True) -> list[Problem]:
     rel = chapter.rel("prose")
     try:
         text = chapter.path(rel).read_text(encoding="utf-8")
@@ -184,14 +226,50 @@ def check_prose(chapter: Chapter, regions: dict[str, list[Region]], broken: set[
     names = {f: None if f in broken else [r.name for r in regions[f]]
              for f in chapter.region_files}
     plain = set(chapter.meta.get("prose", {}).get("plain_numbers", []))
-    problems = prose.scan_prose(tokens, rel, figures, names, plain)
     meta = chapter.meta
+    problems = prose.scan_prose(tokens, rel, figures, names, plain, declared_constants(meta))
+    if figures_complete:  # predicates over a missing figure file would only repeat that
+        toml_text = chapter.path("chapter/chapter.toml").read_text(encoding="utf-8")
+        problems += claims.check_claims(meta, tokens, figures, rel, toml_text)
+        steps = figures.get("ring", {}).get("config", {}).get("steps") or [None]
+        problems += claims.check_step_words(tokens, figures, rel, max(steps) if steps[0] else
+                                            None)
     texts = [(f"objective {i}", o.get("text", "")) for i, o in
              enumerate(meta.get("objectives", []), start=1)]
     texts += [(f"reading pointer {p.get('what', i)}", p.get("why", "")) for i, p in
               enumerate(meta.get("reading", {}).get("pointers", []), start=1)]
     for where, text in texts:
         problems += prose.scan_plain_text(text, "chapter/chapter.toml", where, plain)
+    return problems
+
+
+def _slug(text: str) -> str:  # as build.py names headings
+    return re.sub(r"[^a-z0-9]+", "-", text.lower()).strip("-") or "section"
+
+
+def check_anchors(chapter: Chapter, regions: dict[str, list[Region]]) -> list[Problem]:
+    """Links inside the page (`[ex1](#exercise-ex1)`) must point at something the page has:
+    a heading, an exercise card, a code panel or the colophon."""
+    rel = chapter.rel("prose")
+    try:
+        text = chapter.path(rel).read_text(encoding="utf-8")
+    except FileNotFoundError:
+        return []
+    tokens = prose.make_markdown().parse(text)
+    targets = {"colophon"}
+    targets |= {f"exercise-{e}" for e in chapter.meta.get("exercises", {}).get("order", [])}
+    targets |= {f"code-{r.name}" for found in regions.values() for r in found}
+    items = list(prose.walk(tokens))
+    for i, item in enumerate(items):
+        if item.token.type == "heading_open" and i + 1 < len(items):
+            targets.add(_slug(items[i + 1].token.content))
+    problems = []
+    for item in items:
+        href = item.token.attrGet("href") if item.token.type == "link_open" else None
+        if isinstance(href, str) and href.startswith("#") and href[1:] not in targets:
+            problems.append(Problem(rel, item.line, (
+                f"link {href} points at nothing on the page (anchors: headings, exercise-ID for "
+                "the ids in [exercises] order, code-REGION, colophon)")))
     return problems
 
 
@@ -215,6 +293,13 @@ def run_checks(root: Path | None = None) -> list[Problem]:
     problems += check_ledger(chapter, regions)
     problems += unreadable + check_figures(chapter, regions, figures)
     problems += check_wallclock(chapter, regions)
-    problems += check_prose(chapter, regions, broken, figures)
+    problems += check_constants(chapter)
+    try:
+        read_checktimes(chapter)
+    except ChapterError as err:
+        problems.append(_problem_from(err))
+    problems += answers.folds(chapter.meta, regions)[1]
+    problems += check_prose(chapter, regions, broken, figures, not unreadable)
+    problems += check_anchors(chapter, regions)
     return problems
 
