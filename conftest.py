@@ -8,6 +8,8 @@ profile named by HYPOTHESIS_PROFILE (graders/profiles.py; CI exports HYPOTHESIS_
 
 from graders.pytest_plugin import (  # noqa: F401  (pytest finds hooks by name)
     pytest_collect_file,
+    pytest_collection_modifyitems,
     pytest_configure,
     pytest_terminal_summary,
+    pytest_unconfigure,
 )

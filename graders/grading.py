@@ -49,11 +49,13 @@ def suite_for(exercise: Exercise) -> Any:
 
 
 def grade(exercise: Exercise | str, impl_path: str | Path | None = None, *,
-          root: str | Path | None = None, time_limit: float | None = None) -> ExerciseResult:
+          root: str | Path | None = None, time_limit: float | None = None,
+          evaluator: Evaluator | None = None) -> ExerciseResult:
     """Grade one exercise: the learner's file, or `impl_path` in its place.
 
     A code exercise is graded through an evaluator child (graders.evaluator): the learner's
-    file is imported there and nowhere else.
+    file is imported there and nowhere else. `evaluator`: one already started for this file
+    (`start_evaluator`), so that its torch import overlaps this process's work.
 
     Raises ExerciseNotFound / MetadataError (unknown id, broken metadata), UsageError and
     GraderUnavailable; everything the learner's code does wrong is a result, not an
@@ -71,7 +73,16 @@ def grade(exercise: Exercise | str, impl_path: str | Path | None = None, *,
     shown = exercise.relpath() if impl_path is None else str(path)
     next_step = f"edit {shown}, then run:  pytest -k {exercise.id}" if impl_path is None \
         else f"edit {shown}, then run:  python -m graders check {exercise.id} --impl {shown}"
-    return grade_files([Job(exercise, path, shown, next_step)], time_limit=time_limit)[0]
+    return grade_files([Job(exercise, path, shown, next_step)], time_limit=time_limit,
+                       evaluator=evaluator)[0]
+
+
+def prepare_evaluator(exercise: Exercise, evaluator: Evaluator | None = None) -> Evaluator:
+    """An evaluator for grade(exercise, evaluator=...): `evaluator` (one started earlier, still
+    empty) or a new one, holding the exercise's file under the name grade() will ask for."""
+    evaluator = evaluator if evaluator is not None else Evaluator()
+    evaluator.add(f"0-{exercise.path.name}", exercise.path)
+    return evaluator
 
 
 @dataclasses.dataclass
@@ -84,15 +95,22 @@ class Job:
 
 
 def grade_files(jobs: list[Job], *, time_limit: float | None = None,
-                sandbox: bool | None = None, limits: Limits | None = None) -> list[ExerciseResult]:
+                sandbox: bool | None = None, limits: Limits | None = None,
+                evaluator: Evaluator | None = None) -> list[ExerciseResult]:
     """Grade several files with one evaluator child, started before the suites are imported
-    (it imports torch meanwhile). A file that stops the child (a hang, a crash, a broken
-    channel) gets its verdict, and the files after it get a fresh child."""
+    (it imports torch meanwhile), or with `evaluator` when it holds them all. A file that
+    stops the child (a hang, a crash, a broken channel) gets its verdict, and the files
+    after it get a fresh child."""
     results: list[ExerciseResult] = []
     pending = list(enumerate(jobs))
+    given = evaluator
     while pending:
         files = {f"{i}-{job.path.name}": job.path for i, job in pending}
-        with Evaluator(files, sandbox=sandbox, limits=limits) as evaluator:
+        if given is not None and set(files) <= set(given.files):
+            evaluator, given = given, None
+        else:
+            evaluator = Evaluator(files, sandbox=sandbox, limits=limits)
+        with evaluator:
             while pending and not evaluator.dead:
                 i, job = pending.pop(0)
                 evaluator.start_exercise()

@@ -46,6 +46,43 @@ def pytest_collect_file(file_path: Path, parent: pytest.Collector) -> pytest.Col
 
 _FOUND = pytest.StashKey[tuple]()
 _GRADED = pytest.StashKey[list]()
+_STARTED = pytest.StashKey[dict]()
+_SPARE = pytest.StashKey[object]()
+
+
+@pytest.hookimpl(trylast=True)
+def pytest_collection_modifyitems(session: pytest.Session, config: pytest.Config,
+                                  items: list[pytest.Item]) -> None:
+    """Once `-k` has chosen, start the evaluator child of every selected code exercise: its
+    torch import then overlaps this process's own (the learner's wait is the longer of the
+    two, not their sum)."""
+    spare = config.stash.get(_SPARE, None)
+    config.stash[_SPARE] = None
+    started = config.stash.setdefault(_STARTED, {})
+    for item in items:
+        exercise = getattr(item, "exercise", None)
+        if exercise is not None and exercise.kind != "predict" and not \
+                config.option.collectonly:
+            from graders.grading import prepare_evaluator
+            try:
+                started[item.nodeid] = prepare_evaluator(exercise, spare)
+            except OSError:  # grade() starts its own and reports the trouble
+                pass
+            spare = None
+    if spare is not None:
+        spare.close()
+
+
+def pytest_unconfigure(config: pytest.Config) -> None:
+    for evaluator in config.stash.get(_STARTED, {}).values():  # never run (-x, Ctrl-C)
+        evaluator.close()
+    if config.stash.get(_SPARE, None) is not None:
+        config.stash[_SPARE].close()
+    if config.stash.get(_GRADED, None):
+        # torch's objects need no collecting at exit: freezing them saves ~0.3 s of the
+        # learner's wait (the collector would walk every one of them once more)
+        import gc
+        gc.freeze()
 
 
 def _discovered(config: pytest.Config) -> tuple[list[Exercise], str]:
@@ -56,6 +93,16 @@ def _discovered(config: pytest.Config) -> tuple[list[Exercise], str]:
         except MetadataError as err:
             config.stash[_FOUND] = ([], str(err))
     return config.stash[_FOUND]
+
+
+def _grades_exercises(config: pytest.Config) -> bool:
+    """A learner's run: `pytest [-k EX]` at the root, or naming an exercise file or folder."""
+    root = Path(config.rootpath)
+    args = [Path(a.split("::")[0]) for a in config.args] or [root / "exercises"]
+    exercises = (root / "exercises").resolve()
+    return not config.option.collectonly and all(
+        (p if p.is_absolute() else Path(config.invocation_params.dir) / p).resolve()
+        .is_relative_to(exercises) for p in args)
 
 
 class ExerciseFile(pytest.File):
@@ -89,7 +136,8 @@ class ExerciseItem(pytest.Item):
         from graders.grading import GraderUnavailable, UsageError, grade
         from graders.metadata import ExerciseNotFound
         try:
-            result = grade(self.exercise)
+            result = grade(self.exercise, evaluator=self.config.stash.get(_STARTED, {}).pop(
+                self.nodeid, None))
         except (GraderUnavailable, UsageError, ExerciseNotFound, MetadataError) as err:
             raise ExerciseCannotRun(f"{self.name} could not be graded: {err}") from None
         except Exception as err:  # profile errors and the like: the environment, not the learner
@@ -159,6 +207,12 @@ def pytest_terminal_summary(terminalreporter: Any, exitstatus: int,
 
 
 def pytest_configure(config: pytest.Config) -> None:
+    if _grades_exercises(config):  # the child imports torch while pytest collects
+        from graders.evaluator import Evaluator
+        try:
+            config.stash[_SPARE] = Evaluator()
+        except OSError:
+            pass
     for kind in ("predict", "bughunt", "completion"):
         config.addinivalue_line("markers", f"{kind}: a {kind} exercise (graders.pytest_plugin)")
     from graders.profiles import ProfileError, activate_from_env

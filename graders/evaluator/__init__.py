@@ -135,19 +135,18 @@ class Evaluator:
             out = fn(x0, noise, 0.5)
     """
 
-    def __init__(self, files: dict[str, Path], *, sandbox: bool | None = None,
+    def __init__(self, files: dict[str, Path] | None = None, *, sandbox: bool | None = None,
                  limits: Limits | None = None):
         self.limits = limits or Limits()
         self.problems: dict[str, str] = {}
+        self.files: dict[str, Path] = {}
         self._tmp = Path(tempfile.mkdtemp(prefix="z2r-eval-"))
         self.scratch = self._tmp / "scratch"
         self.scratch.mkdir()
         os.chmod(self._tmp, 0o711)
         os.chmod(self.scratch, 0o755)
-        for name, src in files.items():
-            problem = copy_regular(Path(src), self.scratch / name)
-            if problem:
-                self.problems[name] = problem
+        for name, src in (files or {}).items():
+            self.add(name, src)
         if sandbox is None:
             sandbox = not _sandbox.unavailable()
         self.sandboxed = bool(sandbox)
@@ -158,6 +157,14 @@ class Evaluator:
         self.deadline: float | None = None   # time.monotonic() past which nothing is waited for
         self._slots = 0
         self.start()
+
+    def add(self, name: str, src: Path) -> None:
+        """Give the child a private copy of `src` as `name` (possible after the start: the
+        child sees its scratch folder as it is when it loads a file)."""
+        self.files[name] = Path(src)
+        problem = copy_regular(Path(src), self.scratch / name)
+        if problem:
+            self.problems[name] = problem
 
     # ---- the process --------------------------------------------------------------------
     def start(self) -> None:
@@ -279,11 +286,8 @@ class Evaluator:
         if self.closed:
             return
         self.closed = True
-        if self.proc is not None and self.proc.poll() is None and not self.dead:
-            with contextlib.suppress(OSError, wire.WireError):
-                wire.write_frame(self._out, {"op": "bye"})
-            with contextlib.suppress(subprocess.TimeoutExpired):
-                self.proc.wait(timeout=2)
+        # Killed, not asked to leave: it has nothing to save, and a clean exit of an
+        # interpreter that imported torch costs ~0.4 s of a learner's run.
         self.kill()  # the group and the sandbox: nothing it started outlives it
         for stream in (self.proc.stdin, self.proc.stdout) if self.proc else ():
             with contextlib.suppress(OSError):

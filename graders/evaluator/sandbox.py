@@ -22,7 +22,7 @@ NOBODY = 65534
 SCRATCH = "/scratch"          # where the child's private folder appears inside the sandbox
 EVALUATOR = "/z2r/evaluator"  # where graders/evaluator/ appears
 LIBRARY = "/z2r/lib"          # where the importable library (the reference package) appears
-TMP_SIZE = 64 << 20           # bytes of the sandbox's /tmp and scratch tmpfs
+TMP_SIZE = 64 << 20           # bytes of the sandbox's writable /tmp
 INSTALL_HINT = "install bubblewrap (Debian/Ubuntu: apt-get install bubblewrap)"
 
 
@@ -58,12 +58,10 @@ def command(child_argv: list[str], scratch: Path, evaluator_dir: Path,
         argv += ["--ro-bind", path, path]
     argv += ["--proc", "/proc", "--dev", "/dev",
              "--size", str(TMP_SIZE), "--tmpfs", "/tmp",
-             "--size", str(TMP_SIZE), "--tmpfs", SCRATCH,
+             "--ro-bind", str(scratch), SCRATCH,   # the copies, read-only, added as they come
              "--ro-bind", str(evaluator_dir), EVALUATOR]
     for name, path in sorted(library.items()):
         argv += ["--ro-bind", str(path), f"{LIBRARY}/{name}"]
-    for entry in sorted(os.listdir(scratch)):  # the copies, read-only, in a writable folder
-        argv += ["--ro-bind", str(scratch / entry), f"{SCRATCH}/{entry}"]
     argv += ["--chdir", SCRATCH, "--"] + child_argv
     return argv
 

@@ -206,7 +206,10 @@ def grade_code(submission: str, files: list[tuple[str, str]], root: str, sandbox
 
 
 def _worker_start() -> None:
-    os.environ.setdefault("HYPOTHESIS_PROFILE", "ci")  # every learner gets the same examples
+    # The learner's own profile: seeded per exercise version, so a submission gets exactly the
+    # examples and the verdict its author saw with `pytest -k EX` (no "passes locally, fails
+    # in the grader").
+    os.environ.setdefault("HYPOTHESIS_PROFILE", "learner")
     import torch
     torch.set_num_threads(1)
 
