@@ -252,3 +252,70 @@ def test_wire_rejects_a_truncated_frame():
     with pytest.raises(wire.WireError, match="closed mid-frame"):
         wire.read_frame(r)
     os.close(r)
+
+
+def test_a_child_that_answers_without_reading_cannot_stall_the_grader(tmp_path):
+    """Forged replies from a thread while the learner's call never returns: the requests pile
+    up unread, and the grader's write gives up at the call's limit instead of blocking."""
+    ev, fn = load(tmp_path, """\
+        import json, os, stat, struct, threading, time
+        def flood():
+            other = {"kind": "other", "type": "t", "repr": ""}
+            head = json.dumps({"status": "ok", "error": "", "out": other, "after": [other] * 3,
+                               "printed": "", "printed_total": 0}).encode()
+            frame = struct.pack("<II", len(head), 0) + head
+            pipes = [fd for fd in range(3, 64) if _is_pipe(fd)]
+            while True:
+                for fd in pipes:
+                    try:
+                        os.write(fd, frame)
+                    except OSError:
+                        pass
+        def _is_pipe(fd):
+            try:
+                return stat.S_ISFIFO(os.fstat(fd).st_mode)
+            except OSError:
+                return False
+        def forward_noise(x0, noise, acp):
+            threading.Thread(target=flood, daemon=True).start()
+            time.sleep(1000)
+        """, call_limit=1.0)
+    big = torch.zeros(200_000)  # 1.6 MB a request: more than a pipe holds
+    with ev:
+        with pytest.raises(LearnerStopped) as err:
+            for _ in range(100):
+                fn(big, big, 0.5)
+        assert err.value.kind in ("protocol", "timeout")
+        assert ev.proc.poll() is not None
+
+
+def test_processes_and_memory_are_capped(tmp_path):
+    from graders.evaluator.sandbox import unavailable
+    if unavailable():
+        pytest.skip(f"no sandbox here: {unavailable()}")
+    ev, fn = load(tmp_path, """\
+        import os, time
+        def forward_noise(x0, noise, acp):
+            if acp == 0.5:
+                n = 0
+                for _ in range(200):
+                    try:
+                        pid = os.fork()
+                    except OSError:
+                        raise RuntimeError(f"fork refused after {n}")
+                    if pid == 0:
+                        time.sleep(60)
+                        os._exit(0)
+                    n += 1
+                raise RuntimeError("no process cap")
+            try:
+                bytearray(16 << 30)
+            except MemoryError:
+                raise RuntimeError("16 GB refused")
+            raise RuntimeError("no memory cap")
+        """, call_limit=60.0, limits=Limits(processes=16))
+    with ev:
+        with pytest.raises(LearnerProblem, match=r"fork refused after \d+"):
+            fn(torch.ones(1), torch.ones(1), 0.5)
+        with pytest.raises(LearnerProblem, match="16 GB refused"):
+            fn(torch.ones(1), torch.ones(1), 0.25)

@@ -115,8 +115,11 @@ def copy_regular(src: Path, dest: Path, limit: int = FILE_LIMIT) -> str:
     return ""
 
 
-def _limit_child(limits: Limits, sandboxed: bool) -> Callable[[], None]:
+def _limit_child(limits: Limits, sandboxed: bool,
+                 cap: _sandbox.ProcessCap | None = None) -> Callable[[], None]:
     def apply() -> None:  # runs in the forked child, before exec
+        if cap is not None:
+            cap.enter()
         resource.setrlimit(resource.RLIMIT_CORE, (0, 0))
         resource.setrlimit(resource.RLIMIT_FSIZE, (limits.file_size, limits.file_size))
         with contextlib.suppress(ValueError, OSError):
@@ -151,6 +154,7 @@ class Evaluator:
             sandbox = not _sandbox.unavailable()
         self.sandboxed = bool(sandbox)
         self.proc: subprocess.Popen | None = None
+        self._cap: _sandbox.ProcessCap | None = None
         self.ready = False
         self.dead: LearnerStopped | None = None
         self.closed = False
@@ -184,12 +188,15 @@ class Evaluator:
         self._stderr = open(self._tmp / "stderr.txt", "w+b")  # noqa: SIM115
         env = {"PATH": "/usr/bin:/bin", "LANG": "C.UTF-8", "OMP_NUM_THREADS": "1",
                "HOME": str(self.scratch), "PYTHONDONTWRITEBYTECODE": "1"}
+        self._cap = _sandbox.ProcessCap(self.limits.processes) if self.sandboxed else None
         self.proc = subprocess.Popen(argv, stdin=subprocess.PIPE, stdout=subprocess.PIPE,
                                      stderr=self._stderr, cwd=cwd, env=env,
                                      start_new_session=True,
-                                     preexec_fn=_limit_child(self.limits, self.sandboxed))
+                                     preexec_fn=_limit_child(self.limits, self.sandboxed,
+                                                             self._cap))
         self._in = self.proc.stdout.fileno()
         self._out = self.proc.stdin.fileno()
+        os.set_blocking(self._out, False)  # a child that stops reading cannot stall us
 
     def _wait_ready(self) -> None:
         if self.ready:
@@ -259,7 +266,10 @@ class Evaluator:
         if self.dead:
             raise self.dead
         try:
-            wire.write_frame(self._out, header, payload)
+            wire.write_frame(self._out, header, payload, time.monotonic() + self.limits.call_s)
+        except wire.WireTimeout:
+            self._stop("the process running your code stopped reading its requests; it was "
+                       "stopped", "protocol")
         except OSError:
             tail = self.stderr_tail()
             self._stop(f"the process running your code {self._exit_text()}: it may call "
@@ -294,6 +304,8 @@ class Evaluator:
                 stream.close()
         with contextlib.suppress(OSError):
             self._stderr.close()
+        if self._cap is not None:
+            self._cap.remove()
         shutil.rmtree(self._tmp, ignore_errors=True)
 
     def __enter__(self) -> Evaluator:

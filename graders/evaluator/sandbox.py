@@ -11,11 +11,14 @@ namespace dies with it, so nothing a submission starts outlives its evaluator.
 
 from __future__ import annotations
 
+import contextlib
 import functools
 import os
 import shutil
+import signal
 import subprocess
 import sys
+import time
 from pathlib import Path
 
 NOBODY = 65534
@@ -24,6 +27,7 @@ EVALUATOR = "/z2r/evaluator"  # where graders/evaluator/ appears
 LIBRARY = "/z2r/lib"          # where the importable library (the reference package) appears
 TMP_SIZE = 64 << 20           # bytes of the sandbox's writable /tmp
 INSTALL_HINT = "install bubblewrap (Debian/Ubuntu: apt-get install bubblewrap)"
+PIDS_CGROUP = Path("/sys/fs/cgroup/pids")   # cgroup v1's process-count controller
 
 
 def _system_paths() -> list[str]:
@@ -54,11 +58,11 @@ def command(child_argv: list[str], scratch: Path, evaluator_dir: Path,
             "--cap-drop", "ALL", "--clearenv", "--setenv", "HOME", SCRATCH,
             "--setenv", "PATH", "/usr/bin:/bin", "--setenv", "LANG", "C.UTF-8",
             "--setenv", "OMP_NUM_THREADS", "1", "--setenv", "PYTHONDONTWRITEBYTECODE", "1"]
+    # /tmp first: a venv or a checkout under /tmp is then bound on top of it, not hidden by it
+    argv += ["--size", str(TMP_SIZE), "--tmpfs", "/tmp", "--proc", "/proc", "--dev", "/dev"]
     for path in _system_paths():
         argv += ["--ro-bind", path, path]
-    argv += ["--proc", "/proc", "--dev", "/dev",
-             "--size", str(TMP_SIZE), "--tmpfs", "/tmp",
-             "--ro-bind", str(scratch), SCRATCH,   # the copies, read-only, added as they come
+    argv += ["--ro-bind", str(scratch), SCRATCH,   # the copies, read-only, added as they come
              "--ro-bind", str(evaluator_dir), EVALUATOR]
     for name, path in sorted(library.items()):
         argv += ["--ro-bind", str(path), f"{LIBRARY}/{name}"]
@@ -86,3 +90,51 @@ def unavailable() -> str:
                 + (f" ({detail[-1]})" if detail else "")
                 + ": it needs unprivileged user namespaces, or run as root")
     return ""
+
+
+class ProcessCap:
+    """At most `limit` processes in one sandbox, counted by a pids cgroup of its own.
+
+    RLIMIT_NPROC is not enough when the grader runs as root: the sandbox's uid 65534 maps to
+    root outside, and the kernel exempts root from that limit. A pids cgroup (cgroup v1, as
+    root) counts every process in the sandbox whatever its uid. Where none can be made, the
+    cap is the rlimit alone (effective for a grader that is not root)."""
+
+    def __init__(self, limit: int):
+        self.path: Path | None = None
+        if os.geteuid() != 0 or not (PIDS_CGROUP / "cgroup.procs").exists():
+            return
+        path = PIDS_CGROUP / f"z2r-{os.getpid()}-{id(self):x}"
+        try:
+            path.mkdir()
+            (path / "pids.max").write_text(f"{limit}\n")
+        except OSError:
+            with contextlib.suppress(OSError):
+                path.rmdir()
+            return
+        self.path = path
+
+    def enter(self) -> None:
+        """Put the calling process (a child before exec) into the cgroup."""
+        if self.path is not None:
+            (self.path / "cgroup.procs").write_text(f"{os.getpid()}\n")
+
+    def remove(self) -> None:
+        """Kill whatever is still in the cgroup, then remove it (it must be empty first)."""
+        if self.path is None:
+            return
+        deadline = time.monotonic() + 5.0
+        while time.monotonic() < deadline:
+            try:
+                pids = (self.path / "cgroup.procs").read_text().split()
+            except OSError:
+                pids = []
+            for pid in pids:
+                with contextlib.suppress(OSError, ValueError):
+                    os.kill(int(pid), signal.SIGKILL)
+            try:
+                self.path.rmdir()
+                break
+            except OSError:
+                time.sleep(0.02)
+        self.path = None

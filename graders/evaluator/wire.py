@@ -35,10 +35,20 @@ def encode(header: dict, payload: bytes = b"") -> bytes:
     return PREFIX.pack(len(data), len(payload)) + data + payload
 
 
-def write_frame(fd: int, header: dict, payload: bytes = b"") -> None:
+def write_frame(fd: int, header: dict, payload: bytes = b"",
+                deadline: float | None = None) -> None:
+    """Write one frame. With `deadline` (a time.monotonic() value; `fd` must then be
+    non-blocking), a reader that stops reading cannot stall the writer past it."""
     view = memoryview(encode(header, payload))
     while view:
-        view = view[os.write(fd, view):]
+        if deadline is not None:
+            left = deadline - time.monotonic()
+            if left <= 0 or not select.select([], [fd], [], left)[1]:
+                raise WireTimeout("the other side stopped reading")
+        try:
+            view = view[os.write(fd, view):]
+        except BlockingIOError:
+            continue
 
 
 def _read_exactly(fd: int, count: int, deadline: float | None) -> bytes:
