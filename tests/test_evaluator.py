@@ -200,6 +200,7 @@ def test_global_torch_state_is_restored_after_each_call(tmp_path):
     (b"\xff\xff\xff\x7f\x00\x00\x00\x00", "oversized"),                  # a 2 GB header
     (struct.pack("<II", 2, 0) + b"[]", "not an object"),
     (struct.pack("<II", 3, 0) + b"\xff\xfe{", "not JSON"),
+    (struct.pack("<II", 240_000, 0) + b"[" * 120_000 + b"]" * 120_000, "RecursionError"),
 ])
 def test_a_forged_or_broken_frame_is_an_error_never_a_crash(tmp_path, garbage, kind):
     """The learner's code writes straight to the channel the child answers on."""
@@ -319,3 +320,12 @@ def test_processes_and_memory_are_capped(tmp_path):
             fn(torch.ones(1), torch.ones(1), 0.5)
         with pytest.raises(LearnerProblem, match="16 GB refused"):
             fn(torch.ones(1), torch.ones(1), 0.25)
+
+
+def test_a_huge_returned_tensor_is_described_not_sent(tmp_path):
+    ev, fn = load(tmp_path, "import torch\ndef forward_noise(x0, noise, acp):\n"
+                            "    return torch.zeros(3000, 3000)\n")
+    with ev:
+        out = fn(torch.ones(2), torch.ones(2), 0.5)
+    assert isinstance(out, Returned) and out.shape == (3000, 3000)
+    assert "too large to send back" in out.text

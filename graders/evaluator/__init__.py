@@ -445,11 +445,14 @@ def _rebuild(spec: Any, payload: bytes) -> Any:
     if not (isinstance(offset, int) and isinstance(count, int) and 0 <= offset
             and 0 <= count <= MAX_ELEMENTS and offset + 8 * count <= len(payload)):
         raise _Malformed("tensor values outside the frame")
-    if math.prod(shape) != count:
-        raise _Malformed("a tensor whose shape does not match its values")
     layout, device = _text(spec.get("layout"), 40), _text(spec.get("device"), 40)
     info = Returned(_text(spec.get("type"), 80) or "Tensor", "", _text(dtype, 40), layout,
                     device, tuple(shape), True)
+    if spec.get("omitted") is True and count == 0:
+        info.text = f"a tensor of shape {tuple(shape)} (too large to send back)"
+        return info
+    if math.prod(shape) != count:
+        raise _Malformed("a tensor whose shape does not match its values")
     if dtype not in REAL_DTYPES or layout != "strided" or device != "cpu" or spec.get("complex"):
         info.text = f"a {info.dtype} {layout} tensor on {device}"
         return info

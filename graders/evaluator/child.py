@@ -28,6 +28,7 @@ import wire  # noqa: E402  (beside this file; -I keeps the script's folder off s
 
 OUTPUT_LIMIT = 2000      # characters of the learner's printed output kept
 REPR_LIMIT = 120
+SEND_LIMIT = 100_000     # elements of a returned tensor sent back (graded ones have a few)
 
 
 class Captured(io.TextIOBase):
@@ -112,6 +113,9 @@ class Evaluator:
                 spec.update(layout=str(base.layout).replace("torch.", ""),
                             device=str(base.device), dtype=str(base.dtype).replace("torch.", ""),
                             shape=list(base.shape))
+                if base.numel() > SEND_LIMIT:  # described, not sent: the shape says enough
+                    spec.update(offset=0, count=0, omitted=True)
+                    return spec
                 if base.layout != torch.strided:
                     base = base.to_dense()
                 if base.is_complex():
@@ -254,7 +258,13 @@ def main() -> int:
     os.environ.setdefault("OMP_NUM_THREADS", "1")
     import torch
     torch.set_num_threads(1)
-    torch.manual_seed(0)   # a learner who draws random numbers gets the same ones every run
+    # A learner who draws random numbers gets the same ones on every run: same verdict.
+    import random
+
+    import numpy
+    random.seed(0)
+    numpy.random.seed(0)
+    torch.manual_seed(0)
     wire.write_frame(outbox, {"op": "ready", "torch": torch.__version__, "pid": os.getpid()})
     return Evaluator(inbox, outbox, torch).serve()
 

@@ -81,8 +81,8 @@ def read_frame(fd: int, deadline: float | None = None, max_header: int = MAX_HEA
     payload = _read_exactly(fd, pay_len, deadline) if pay_len else b""
     try:
         header = json.loads(raw.decode("utf-8"))
-    except (UnicodeDecodeError, ValueError) as err:
-        raise WireError(f"a frame whose header is not JSON ({err})") from None
+    except (UnicodeDecodeError, ValueError, RecursionError) as err:  # nested without end
+        raise WireError(f"a frame whose header is not JSON ({type(err).__name__})") from None
     if not isinstance(header, dict):
         raise WireError(f"a frame whose header is a {type(header).__name__}, not an object")
     return header, payload

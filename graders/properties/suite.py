@@ -94,6 +94,9 @@ def check_output(out: Any, shape: Sequence[int], dtype: Any, name: str, inputs: 
     finite when its inputs are."""
     import torch
     if isinstance(out, Returned) and out.is_tensor:  # not a dense real CPU tensor
+        if tuple(out.shape) != tuple(shape):
+            raise PropertyFailure(f"{name} returned shape {tuple(out.shape)} for {inputs}; "
+                                  f"expected shape {tuple(shape)}")
         if (out.layout, out.device) != ("strided", "cpu"):
             raise PropertyFailure(f"{name} returned a {out.layout} tensor on {out.device} for "
                                   f"{inputs}; return an ordinary (dense) CPU tensor like its "
