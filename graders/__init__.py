@@ -11,6 +11,7 @@ stdlib; the property graders load torch only when something is graded.
 
 from __future__ import annotations
 
+import sys
 from pathlib import Path
 from typing import TYPE_CHECKING
 
@@ -18,7 +19,22 @@ if TYPE_CHECKING:
     from graders.metadata import Exercise
     from graders.results import ExerciseResult
 
-__all__ = ["grade"]
+__all__ = ["environment_problem", "grade"]
+
+NEEDED = ("torch", "hypothesis", "numpy")
+
+
+def environment_problem() -> str:
+    """'' when this interpreter can grade, else one line saying what to type instead (a learner
+    who runs the system's pytest or python instead of the project's .venv)."""
+    import importlib.util
+    missing = [name for name in NEEDED if importlib.util.find_spec(name) is None]
+    if not missing:
+        return ""
+    root = Path(__file__).resolve().parents[1]
+    return (f"this Python ({sys.executable}) has no {', '.join(missing)}: the chapter's tools "
+            f"live in {root / '.venv'}. Run `source .venv/bin/activate` in {root} first "
+            "(after `make test` or `make run` created it), then the same command again.")
 
 
 def grade(exercise: Exercise | str, impl_path: str | Path | None = None, *,

@@ -239,6 +239,10 @@ def main(argv: list[str] | None = None) -> int:
         if not args.command:
             parser.print_help(sys.stderr)
             return EXIT_USAGE
+        from graders import environment_problem
+        problem = environment_problem()
+        if problem:
+            raise CliError(problem)
         if args.time_limit is not None and not args.time_limit > 0:
             raise CliError("--time-limit must be a positive number of seconds")
         return COMMANDS[args.command][0](args)

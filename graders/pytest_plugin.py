@@ -207,6 +207,10 @@ def pytest_terminal_summary(terminalreporter: Any, exitstatus: int,
 
 
 def pytest_configure(config: pytest.Config) -> None:
+    from graders import environment_problem
+    problem = environment_problem()
+    if problem:
+        raise pytest.UsageError(problem)
     if _grades_exercises(config):  # the child imports torch while pytest collects
         from graders.evaluator import Evaluator
         try:

@@ -124,3 +124,19 @@ def test_the_module_entry_point_runs_in_a_real_process(root):
                            "--impl", str(WRONG3)], capture_output=True, text=True, cwd=ROOT)
     assert proc.returncode == 1, proc.stderr
     assert "ex3: failing" in proc.stdout and "Traceback" not in proc.stderr
+
+
+def test_outside_the_venv_a_learner_command_says_what_to_type(tmp_path):
+    """The system's Python (no torch here): one line naming `source .venv/bin/activate`."""
+    system = shutil.which("python3.11") or shutil.which("python3")
+    probe = subprocess.run([system, "-c", "import torch"], capture_output=True)
+    if probe.returncode == 0:
+        pytest.skip("the system Python has torch: nothing to say")
+    for argv in (["-m", "graders", "status"], ["-m", "pytest", "-k", "ex3"]):
+        done = subprocess.run([system, *argv], cwd=ROOT, capture_output=True, text=True,
+                              timeout=120)
+        text = done.stdout + done.stderr
+        if "No module named pytest" in text:
+            continue  # no system pytest at all: nothing of ours ran
+        assert done.returncode != 0 and "source .venv/bin/activate" in text, text
+        assert "Traceback" not in text

@@ -332,6 +332,34 @@ def test_the_outcome_is_computed_from_the_run(roots: dict) -> None:
     assert extra["numbers"]["toy.toy_regress_modes_covered"] == 6
 
 
+def test_a_prediction_changed_after_the_outcome_never_matches(roots: dict) -> None:
+    """Hindsight: predict C, see outcome B, `predict --again B`, check again. The report says
+    B came after the outcome and does not count; C is what counts, everywhere."""
+    predicted = _committed(roots, EX1, "C")
+    write_run(roots["outputs_root"] / "ex1" / "toy", EX1.runs["toy"], toy(),
+              mtime_ns=predicted + 5 * 10**9)
+    first = grade_predict(EX1, run=False, **roots)
+    assert first.extra_data["outcome"] == "B" and not first.extra_data["correct"]
+    time.sleep(0.01)
+    assert predict(EX1, "B", again=True, **roots) == 0
+    latest = load_state(EX1.id, roots["state_root"]).latest_prediction["time_ns"]
+    write_run(roots["outputs_root"] / "ex1" / "toy", EX1.runs["toy"], toy(),
+              mtime_ns=latest + 5 * 10**9)
+    again = grade_predict(EX1, run=False, **roots)
+    assert again.state == "checked"
+    assert "matched the measurement" not in again.message
+    assert "made after an outcome had been shown" in again.message
+    assert "Your prediction (C) did not match" in again.message
+    extra = again.extra_data
+    assert (extra["prediction"], extra["latest_prediction"], extra["correct"],
+            extra["revised_after_result"]) == ("C", "B", False, True)
+    recorded = recorded_result(EX1, **roots)
+    assert recorded.extra_data["prediction"] == "C" and not recorded.extra_data["correct"]
+    assert "not counted" in recorded.message and "(did not match)" in recorded.message
+    state, note = predict_status(EX1, state_root=roots["state_root"])
+    assert state == "checked" and "your prediction: C" in note and "does not count" in note
+
+
 def test_recorded_result_grades_from_the_state_alone(roots: dict) -> None:
     """Batch grading reads the record without running: complete only once a check settled the
     latest prediction; the recorded metrics hash is compared with the file when present."""
@@ -396,7 +424,8 @@ def test_predict_then_check_end_to_end(roots: dict, ex) -> None:
         assert run["started_ns"] >= record.latest_prediction["time_ns"]
         assert run["metrics_sha256"] == hashlib.sha256(
             (directory / "metrics.json").read_bytes()).hexdigest()
-    assert predict_status(ex, state_root=roots["state_root"]) == ("checked", "")
+    assert predict_status(ex, state_root=roots["state_root"]) == (
+        "checked", f"done (your prediction: {wrong})")
     assert recorded_result(ex, **roots).extra_data["metrics_verified"] is True
 
     again = grade_predict(ex, **roots)  # a finished run after the prediction is reused

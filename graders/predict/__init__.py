@@ -266,8 +266,12 @@ def predict_status(exercise, *, state_root: str | os.PathLike | None = None) -> 
     if latest is None:
         return "not_attempted", ex.predict_command()
     settled = [c for c in state.checks if c.get("prediction_hash") == latest["hash"]]
+    counted = counted_prediction(state)
+    note = f"done (your prediction: {counted['choice']}" + (
+        f"; {latest['choice']}, made after an outcome was shown, does not count)"
+        if counted["hash"] != latest["hash"] else ")")
     if settled:
-        return "checked", ""
+        return "checked", note
     return "predicted", ex.check_command()
 
 
@@ -401,11 +405,16 @@ def _report(ex: PredictExercise, state: PredictionState, latest: dict,
         lines.append(_wrap(f"Outcome: {outcome} — {ex.choices[outcome]}", "", "  "))
         if rule:
             lines.append(_wrap(f"(it held because {rule})", "  "))
-        if outcome == latest["choice"]:
-            lines.append("Your prediction matched the measurement.")
+        counted = counted_prediction(state)
+        if counted["hash"] != latest["hash"]:
+            lines.append(_wrap(f"Your prediction {latest['choice']} was made after an outcome "
+                               f"had been shown, so it is recorded but does not count; the one "
+                               f"that counts is {counted['choice']}, committed before.", ""))
+        if outcome == counted["choice"]:
+            lines.append(f"Your prediction ({counted['choice']}) matched the measurement.")
         else:
-            lines.append(_wrap(f"Your prediction ({latest['choice']}) did not match. That costs "
-                               "no points: the point was to commit first and let the run "
+            lines.append(_wrap(f"Your prediction ({counted['choice']}) did not match. That "
+                               "costs no points: the point was to commit first and let the run "
                                "decide.", ""))
         text = unseal(ex.meta["explanation_sealed"], ex.id, ex.meta["answer_salt"], outcome) \
             if intended else None
@@ -419,16 +428,28 @@ def _report(ex: PredictExercise, state: PredictionState, latest: dict,
     return _result(ex, "checked", "\n".join(lines), _extra(state, latest, record))
 
 
+def counted_prediction(state: PredictionState) -> dict:
+    """The prediction that counts: the last one committed before any check showed an outcome.
+    One made after that (`predict --again` once the answer was seen) is recorded, not
+    counted."""
+    checks = state.checks
+    first_check = checks[0]["time_ns"] if checks else None
+    before = [p for p in state.predictions if first_check is None or p["time_ns"] < first_check]
+    return before[-1] if before else state.predictions[0]
+
+
 def _extra(state: PredictionState, latest: dict, record: dict) -> dict:
-    """What the instructor gets (Gradescope extra_data): right or wrong, first and latest."""
+    """What the instructor gets (Gradescope extra_data): the counted prediction (before any
+    outcome was shown), right or wrong; the first and the latest."""
     predictions, outcome = state.predictions, record["outcome"]
-    first_check = state.checks[0]["time_ns"]
+    counted = counted_prediction(state)
     return {
-        "prediction": latest["choice"], "predicted_at": latest["time"],
+        "prediction": counted["choice"], "predicted_at": counted["time"],
+        "latest_prediction": latest["choice"],
         "first_prediction": predictions[0]["choice"],
         "predictions": [p["choice"] for p in predictions],
-        "revised_after_result": any(p["time_ns"] > first_check for p in predictions),
-        "outcome": outcome, "holding": record["holding"], "correct": outcome == latest["choice"],
+        "revised_after_result": latest["hash"] != counted["hash"],
+        "outcome": outcome, "holding": record["holding"], "correct": outcome == counted["choice"],
         "first_correct": outcome == predictions[0]["choice"],
         "outcome_is_intended": record["outcome_is_intended"],
         "numbers": record["numbers"], "runs": record["runs"],
@@ -466,9 +487,12 @@ def recorded_result(exercise, *, state_root: str | os.PathLike | None = None,
             False if not all(found.values()) else None)
     extra = _extra(state, latest, record) | {"metrics_verified": verified,
                                              "self_reported": True}
-    message = (f"Prediction {latest['choice']} committed {latest['time']}, settled by the check "
-               f"of {record['time']}: outcome {record.get('outcome') or 'none'} "
-               f"({'matched' if record.get('outcome') == latest['choice'] else 'did not match'})."
+    counted = counted_prediction(state)
+    revised = "" if counted["hash"] == latest["hash"] else \
+        f" (then changed to {latest['choice']} after an outcome was shown: not counted)"
+    message = (f"Prediction {counted['choice']} committed {counted['time']}{revised}, settled "
+               f"by the check of {record['time']}: outcome {record.get('outcome') or 'none'} "
+               f"({'matched' if record.get('outcome') == counted['choice'] else 'did not match'})."
                "\nThis record is self-reported: it is the learner's own file, read as it was "
                "submitted (nothing was re-run).")
     return _result(ex, "checked", message, extra)
