@@ -468,3 +468,16 @@ def test_authoring_check_on_the_reference_seeds_0_to_4() -> None:
             print(*row)
     finally:
         torch.set_num_threads(threads)
+
+
+def test_a_running_experiment_says_what_runs_and_for_how_long() -> None:
+    import io
+
+    from graders.predict.runs import _wait_with_progress
+    proc = subprocess.Popen([sys.executable, "-c", "import time; time.sleep(0.6)"])
+    out = io.StringIO()
+    _wait_with_progress({"toy": (proc, None, 0)}, {"toy": {"argv": ["--toy-only"]}},
+                        time.monotonic() + 60, out)
+    assert proc.poll() == 0
+    first = out.getvalue().splitlines()[0]
+    assert first.startswith("running 1 of 1: toy (--toy-only)") and first.endswith(" s")

@@ -19,6 +19,7 @@ import subprocess
 import sys
 import time
 from pathlib import Path
+from typing import Any
 
 from graders.predict.state import ROOT
 
@@ -160,6 +161,28 @@ def _write_json_atomic(path: Path, data: dict) -> None:
     os.replace(tmp, path)
 
 
+def _wait_with_progress(procs: dict, specs: dict[str, dict], deadline: float,
+                        stream: Any = None) -> None:
+    """Wait for the runs, with one line saying what runs and for how long: rewritten in place
+    on a terminal, printed every 10 s elsewhere (a log stays readable)."""
+    stream = stream if stream is not None else sys.stderr
+    tty = stream.isatty()
+    names = ", ".join(f"{name} ({' '.join(specs[name]['argv'])})" for name in procs)
+    start, shown = time.monotonic(), -10.0
+    while any(p.poll() is None for p, _, _ in procs.values()) and time.monotonic() < deadline:
+        elapsed = time.monotonic() - start
+        if tty or elapsed - shown >= 10.0:
+            running = sum(p.poll() is None for p, _, _ in procs.values())
+            line = f"running {running} of {len(procs)}: {names} — {elapsed:.0f} s"
+            stream.write(f"\r{line[:120]}\x1b[K" if tty else f"{line}\n")
+            stream.flush()
+            shown = elapsed
+        time.sleep(0.2)
+    if tty:
+        stream.write(f"\rran {names} in {time.monotonic() - start:.0f} s\x1b[K\n")
+        stream.flush()
+
+
 def launch(specs: dict[str, dict], dirs: dict[str, Path],
            timeout_s: float = RUN_TIMEOUT_S) -> None:
     """Run the reference once per spec, all at once (they are independent, single-threaded
@@ -176,14 +199,13 @@ def launch(specs: dict[str, dict], dirs: dict[str, Path],
                                 stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL)
         procs[name] = (proc, log, started)
     deadline = time.monotonic() + timeout_s
+    _wait_with_progress(procs, specs, deadline)
     failures = []
     for name, (proc, log, started) in procs.items():
-        try:
-            code = proc.wait(timeout=max(0.0, deadline - time.monotonic()))
-        except subprocess.TimeoutExpired:
+        code = proc.poll()
+        if code is None:  # past the deadline
             proc.kill()
             proc.wait()
-            code = None
         log.close()
         directory = dirs[name]
         command = display_command(specs[name], directory)
