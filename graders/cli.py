@@ -131,6 +131,42 @@ def cmd_predict(args: argparse.Namespace) -> int:
     return int(predict.predict(exercise, args.choice, args.again))
 
 
+def cmd_hint(args: argparse.Namespace) -> int:
+    """The next step of the feedback ladder (graders/properties/ladder.py), recorded."""
+    from graders.properties.ladder import TOP, advance, level
+    exercise = _exercises([args.exercise], args.root)[0]
+    if exercise.kind == "predict":
+        print(f"Hint for {exercise.id}: {exercise.hint}")
+        print("That is the only hint of a predict-then-run exercise: commit a prediction, then "
+              "run the check; the explanation comes with the outcome.")
+        return EXIT_OK
+    before = level(exercise.id)
+    reached = advance(exercise.id)
+    print(f"{exercise.id}, hint step {reached} of {TOP}"
+          + (" (the last one, shown again)" if reached == before else "") + ":")
+    if reached == 1:
+        print(f"Hint: {exercise.hint}")
+        print(f"\nAsk again for the likely misconception:  python -m graders hint "
+              f"{exercise.id}")
+        return EXIT_OK
+    result = _grade(exercise, None, args.time_limit)
+    if result.passed:
+        print("Your file passes every check already: no more help needed.")
+        return EXIT_OK
+    found = result.extra_data.get("misconceptions") or []
+    if reached == 2:
+        print(f"Likely misconception: {found[0]}" if found else
+              "No known misconception matches the failures; read the smallest counterexample "
+              "in the report (pytest -k " + exercise.id + ") once more.")
+        print(f"\nAsk again for a worked check on one input:  python -m graders hint "
+              f"{exercise.id}")
+        return EXIT_OK
+    worked = [part for part in result.message.split("\n\n") if part.startswith("Worked check")]
+    print(worked[0] if worked else "No worked check could be made: the function does not "
+          "return a tensor for the worked input; see the report.")
+    return EXIT_OK
+
+
 def cmd_promote(args: argparse.Namespace) -> int:
     from graders.instructor.promote import PromoteError, promote, undo
     try:
@@ -166,7 +202,7 @@ COMMANDS: dict[str, tuple[Callable[[argparse.Namespace], int], str,
 def command(name: str, help: str) -> Callable:
     def register(setup: Callable[[argparse.ArgumentParser], None]) -> Callable:
         handler = {"status": cmd_status, "check": cmd_check, "predict": cmd_predict,
-                   "promote": cmd_promote, "grade-dir": cmd_grade_dir}[name]
+                   "promote": cmd_promote, "grade-dir": cmd_grade_dir, "hint": cmd_hint}[name]
         COMMANDS[name] = (handler, help, setup)
         return setup
     return register
@@ -190,6 +226,11 @@ def _predict_args(p: argparse.ArgumentParser) -> None:
     p.add_argument("exercise", metavar="EX")
     p.add_argument("choice", metavar="CHOICE")
     p.add_argument("--again", action="store_true", help="replace an earlier prediction")
+
+
+@command("hint", "the next step of help for EX: its hint, the misconception, a worked check")
+def _hint_args(p: argparse.ArgumentParser) -> None:
+    p.add_argument("exercise", metavar="EX")
 
 
 @command("promote", "the evidence gate, then an atomic move of EX to exercises/promoted/")

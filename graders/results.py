@@ -25,6 +25,11 @@ STATES = ("not_attempted", "failing", "passing", "predicted", "checked", "error"
 COMPLETE_STATES = frozenset({"passing", "checked"})
 STATE_LABELS = {"not_attempted": "not attempted", "failing": "failing", "passing": "passing",
                 "predicted": "predicted", "checked": "checked", "error": "error"}
+# The one scoring rule of the property graders, as the learner and the instructor read it.
+SCORING_RULE = ("Scoring: each check is worth an equal share of the exercise's points and earns "
+                "it when it passes; a file that still behaves as the shipped stub is not "
+                "attempted and earns nothing, though its report shows which checks already "
+                "hold.")
 TEST_OUTPUT_LIMIT = 3000   # characters per test output: a learner's print loop floods nothing
 MESSAGE_LIMIT = 6000
 
@@ -123,7 +128,9 @@ class ExerciseResult:
             lines.append("")
             previous = None
             for test in self.tests:
-                mark = "PASS" if test.passed else "FAIL"
+                # not attempted: a check that holds earned nothing, so it is not a "PASS"
+                mark = ("holds" if self.state == "not_attempted" else "PASS") if test.passed \
+                    else "FAIL"
                 lines.append(f"  [{mark}] {test.name}  ({_num(test.score)}/"
                              f"{_num(test.max_score)})")
                 if test.output and not test.passed:
@@ -131,6 +138,8 @@ class ExerciseResult:
                     shown = ["(the same as above)"] if text == previous else text.splitlines()
                     lines += ["         " + line if line else "" for line in shown]
                     previous = text
+        if self.kind in ("bughunt", "completion") and self.state != "error":
+            lines += ["", SCORING_RULE]
         if self.next_step:
             lines += ["", f"Next: {self.next_step}"]
         return "\n".join(lines).rstrip() + "\n"

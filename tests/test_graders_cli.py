@@ -71,9 +71,16 @@ def test_check_json_to_stdout_keeps_stdout_pure(root, capsys):
     assert "ex3: not attempted" in err and "0 of 2 exercises complete" in err
 
 
-def test_check_a_wrong_implementation_fails_with_partial_credit(root, capsys):
+def test_check_a_wrong_implementation_fails_with_partial_credit(root, capsys, monkeypatch):
+    monkeypatch.setenv("Z2R_STATE_DIR", str(root / ".z2r"))
     code, out, _ = run(["--root", str(root), "check", "ex3", "--impl", str(WRONG3)], capsys)
-    assert code == 1 and "ex3: failing" in out and "coefficients are swapped" in out
+    assert code == 1 and "ex3: failing, 4 of 6 checks pass (4/6 points)" in out
+    assert "coefficients are swapped" not in out and "python -m graders hint ex3" in out
+    for _ in range(2):  # hint grades the learner's own file: here, the shipped stub
+        code, out, _ = run(["--root", str(root), "hint", "ex3"], capsys)
+    assert code == 0 and "Likely misconception: signal and noise powers sum to 0.75" in out
+    code, out, _ = run(["--root", str(root), "hint", "ex3"], capsys)
+    assert "Worked check" in out and "(expected" in out
 
 
 @pytest.mark.parametrize("argv, message", [

@@ -16,21 +16,45 @@ V3, V4 = ROOT / "graders/variants/ex3", ROOT / "graders/variants/ex4"
 
 
 @pytest.fixture(autouse=True)
-def derandomized(monkeypatch):
+def derandomized(monkeypatch, tmp_path):
     monkeypatch.setenv("HYPOTHESIS_PROFILE", "ci")
+    monkeypatch.setenv("Z2R_STATE_DIR", str(tmp_path / "state"))  # the ladder starts at 0
 
 
-def test_the_seeded_bug_gets_the_power_sum_misconception_in_its_own_numbers():
+def climb(exercise: str, steps: int) -> None:
+    from graders.properties.ladder import advance
+    for _ in range(steps):
+        advance(exercise)
+
+
+def test_the_first_report_names_the_law_and_never_the_expected_value():
     result = grade("ex3")
     text = result.report()
-    assert "signal and noise powers sum to 0.75 at acp = 0.5" in text
-    assert "keep x_t at unit variance" in text
     assert "not attempted" in text.splitlines()[1]
     power = next(t for t in result.tests if "power" in t.name)
-    assert "acp = 0.5" in power.output and "0.707107" in power.output and "0.5" in power.output
+    assert "sum to 0.75, not 1" in power.output and "0.707107" in power.output
     agree = next(t for t in result.tests if "agrees" in t.name)
     assert "Smallest failing case found" in agree.output
-    assert re.search(r"noise × 0\.\d+ \(expected 0\.\d+\)", agree.output)
+    assert "expected" not in text and "reference q_sample gives" not in text
+    assert "Likely misconception" not in text and "python -m graders hint ex3" in text
+    assert result.extra_data["hint_level"] == 0
+    assert result.extra_data["misconceptions"]  # the instructor still gets the diagnosis
+
+
+def test_the_ladder_adds_hint_then_misconception_then_a_worked_check():
+    from graders.metadata import get_exercise
+    climb("ex3", 1)
+    text = grade("ex3").report()
+    assert f"Hint: {get_exercise('ex3').hint}" in text and "Likely misconception" not in text
+    climb("ex3", 1)
+    text = grade("ex3").report()
+    assert "signal and noise powers sum to 0.75 at acp = 0.5" in text
+    assert "keep x_t at unit variance" in text and "Worked check" not in text
+    climb("ex3", 1)
+    result = grade("ex3")
+    assert re.search(r"noise × 0\.\d+ \(expected 0\.\d+\)", result.report())
+    assert result.extra_data["hint_level"] == 3
+    assert grade("ex3", V3 / "solution.py").report().count("Hint:") == 0  # passing: no help
 
 
 def test_the_bug_hunt_feedback_never_prints_the_fix():
@@ -52,6 +76,7 @@ def test_the_bug_hunt_feedback_never_prints_the_fix():
     ("wrong_math_sqrt", "not for a tensor of acp values"),
 ])
 def test_ex3_misconceptions(variant, phrase):
+    climb("ex3", 2)
     result = grade("ex3", V3 / f"{variant}.py")
     assert any(phrase in m for m in result.extra_data["misconceptions"]), result.report()
     first_failure = next(t for t in result.tests if not t.passed)
@@ -80,7 +105,7 @@ def test_ex4_counterexamples_name_the_real_schedule_step():
     agree = next(t for t in result.tests if "agrees" in t.name)
     assert re.search(r"T = \d+, t = \d+: beta_t = [\d.e-]+, acp_t = [\d.e-]+, acp_prev = ",
                      agree.output)
-    assert "weights x0 by" in agree.output and "(expected" in agree.output
+    assert "weights x0 by" in agree.output and "(expected" not in agree.output
 
 
 def _with_answer(tmp_path: Path, sentence: str) -> Path:

@@ -54,7 +54,7 @@ METRICS_LIMIT = 5_000_000     # bytes: one metrics.json kept for the hash compar
 CSV_COLUMNS = ("exercise", "kind", "title", "submissions", "complete", "complete_rate",
                "not_attempted", "failing", "passing", "predicted", "checked", "error",
                "timed_out", "mean_score", "max_score", "check_pass_rates",
-               "top_misconceptions", "predictions", "predictions_checked",
+               "top_misconceptions", "hint_levels", "predictions", "predictions_checked",
                "predictions_right", "first_predictions_right")
 
 Say = Callable[[str], None]
@@ -191,15 +191,29 @@ def not_submitted(exercise: Exercise) -> ExerciseResult:
 
 
 # ---- code: each submission in its own sandboxed evaluator, driven by a trusted worker --------
-def grade_code(submission: str, files: list[tuple[str, str]], root: str, sandbox: bool,
+def hint_level(sub_dir: Path, exercise_id: str) -> int:
+    """The feedback-ladder step a submission's `.z2r/hints/EX.json` records (self-reported;
+    0 when absent, linked or unreadable)."""
+    from graders.properties.ladder import level
+    rel = (".z2r", "hints", f"{exercise_id}.json")
+    if _symlink_on_the_way(sub_dir, rel) or not sub_dir.joinpath(*rel).is_file():
+        return 0
+    with tempfile.TemporaryDirectory(prefix="z2r-hints-") as tmp:
+        (Path(tmp) / "hints").mkdir()
+        if copy_regular(sub_dir.joinpath(*rel), Path(tmp) / "hints" / f"{exercise_id}.json"):
+            return 0
+        return level(exercise_id, tmp)
+
+
+def grade_code(submission: str, files: list[tuple[str, str, int]], root: str, sandbox: bool,
                timeout: float, time_limit: float | None) -> list[dict]:
     """Runs in a worker process (trusted: it never imports the submission). Grades the
     submission's code files [(exercise id, path)] with one evaluator child; each exercise
     must finish within `timeout` seconds of wall-clock time."""
     from graders.grading import Job, grade_files
     exercises = {e.id: e for e in find_exercises(Path(root))}
-    jobs = [Job(exercises[ex_id], Path(path), f"{submission}/{Path(path).name}")
-            for ex_id, path in files]
+    jobs = [Job(exercises[ex_id], Path(path), f"{submission}/{Path(path).name}", "", ladder)
+            for ex_id, path, ladder in files]
     limits = Limits(call_s=time_limit or Limits.call_s, exercise_s=timeout)
     return [r.to_dict() for r in grade_files(jobs, sandbox=sandbox, limits=limits,
                                              time_limit=time_limit)]
@@ -248,7 +262,7 @@ def grade_class(directory: Path, *, root: Path = ROOT, workers: int | None = Non
     if not exercises:
         raise BatchError(f"no exercises found under {root / 'exercises'}")
     results = {} if results is None else results
-    code: dict[str, list[tuple[str, str]]] = {}
+    code: dict[str, list[tuple[str, str, int]]] = {}
     for folder in folders:
         found = results.setdefault(folder.name, {})
         for exercise in exercises:
@@ -261,7 +275,8 @@ def grade_class(directory: Path, *, root: Path = ROOT, workers: int | None = Non
             elif path is None:
                 found[exercise.id] = not_submitted(exercise)
             else:
-                code.setdefault(folder.name, []).append((exercise.id, str(path)))
+                code.setdefault(folder.name, []).append(
+                    (exercise.id, str(path), hint_level(folder, exercise.id)))
     done = [0]
 
     def finished(name: str) -> None:
@@ -279,7 +294,7 @@ def grade_class(directory: Path, *, root: Path = ROOT, workers: int | None = Non
     return ClassResults(exercises, results, time.monotonic() - start)
 
 
-def _run_pool(code: dict[str, list[tuple[str, str]]], exercises: list[Exercise],
+def _run_pool(code: dict[str, list[tuple[str, str, int]]], exercises: list[Exercise],
               results: dict[str, dict[str, ExerciseResult]], *, root: Path, workers: int,
               timeout: float, time_limit: float | None, sandbox: bool,
               finished: Callable[[str], None]) -> None:
@@ -306,12 +321,12 @@ def _run_pool(code: dict[str, list[tuple[str, str]]], exercises: list[Exercise],
                         continue
                     graded = [error_result(by_id[ex_id], "the grading worker for this "
                                            "submission died twice; graded 0, review it by "
-                                           "hand") for ex_id, _ in code[name]]
+                                           "hand") for ex_id, *_ in code[name]]
                 except Exception as err:  # the grader itself broke: an error verdict
                     graded = [error_result(by_id[ex_id], f"grading broke ({type(err).__name__}:"
                                            f" {err}); graded 0, review it by hand")
-                              for ex_id, _ in code[name]]
-                for (ex_id, _), result in zip(code[name], graded, strict=True):
+                              for ex_id, *_ in code[name]]
+                for (ex_id, *_), result in zip(code[name], graded, strict=True):
                     results[name][ex_id] = result
                 finished(name)
 
@@ -366,6 +381,9 @@ def summary_rows(results: ClassResults) -> list[dict]:
             seen = collections.Counter(m for r in graded
                                        for m in r.extra_data.get("misconceptions", []) or [])
             row["top_misconceptions"] = " | ".join(f"{m} ({n})" for m, n in seen.most_common(3))
+            levels = collections.Counter(r.extra_data.get("hint_level") for r in graded
+                                         if isinstance(r.extra_data.get("hint_level"), int))
+            row["hint_levels"] = "; ".join(f"step {k}: {n}" for k, n in sorted(levels.items()))
         else:
             predictions = collections.Counter(r.extra_data.get("prediction") for r in graded
                                               if r.extra_data.get("prediction"))

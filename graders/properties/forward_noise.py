@@ -115,13 +115,28 @@ def expected_coefficients(acp: float) -> tuple[float, float]:
     return float(out[0]), float(out[1])
 
 
-def coefficient_line(learner: RemoteFunction, acp: float) -> str:
+def coefficient_line(learner: RemoteFunction, acp: float, expected: bool = False) -> str:
+    """The learner's two coefficients at this acp; with `expected`, the right ones beside them
+    (the ladder's worked check only: a bug hunt's first report never gives the answer)."""
     got = coefficients(learner, acp)
     if got is None:
         return ""
+    if not expected:
+        return (f"At acp = {num(acp)} your function scales x0 by {num(got[0])} and the noise "
+                f"by {num(got[1])}.")
     want = expected_coefficients(acp)
     return (f"At acp = {num(acp)} your coefficients are: x0 × {num(got[0])} (expected "
             f"{num(want[0])}), noise × {num(got[1])} (expected {num(want[1])}).")
+
+
+def worked_check(learner: RemoteFunction) -> str:
+    """The ladder's last step: one input, what came back, and what the reference gives."""
+    line = coefficient_line(learner, 0.5, expected=True)
+    if not line:
+        return ("forward_noise did not return two numbers for x0 = [1, 0], noise = [0, 1], "
+                "acp = 0.5: make it return a tensor shaped like x0 first.")
+    return ("Worked check: with x0 = [1, 0] and noise = [0, 1], forward_noise(x0, noise, acp) "
+            "returns its two coefficients. " + line)
 
 
 # ---- the properties --------------------------------------------------------------------------
@@ -154,9 +169,9 @@ def agrees_with_reference(learner: RemoteFunction, case: Case) -> None:
     line = coefficient_line(learner, acp_here)
     raise PropertyFailure(
         f"Smallest failing case found: {case.describe()}.\n"
-        f"forward_noise gives {num(out[i])} where the reference q_sample gives {num(ref[i])} "
-        f"(at x0 = {num(case.x0[i])}, noise = {num(case.noise[i])}, acp = {num(acp_here)}; "
-        f"difference {err[i].item():.3g}, allowed {tol[i].item():.2g})."
+        f"forward_noise gives {num(out[i])} at x0 = {num(case.x0[i])}, noise = "
+        f"{num(case.noise[i])}, acp = {num(acp_here)}: that is not the forward process "
+        f"(off by {err[i].item():.3g}; float32 rounding allows {tol[i].item():.2g})."
         + (f"\n{line}" if line else ""))
 
 
@@ -396,6 +411,7 @@ SUITE = Suite(
     properties=PROPERTIES,
     probe=probe,
     diagnose=diagnose,
+    worked=worked_check,
     untouched=untouched,
     not_attempted_text=(
         "Not attempted yet: forward_noise still behaves exactly like the version you were "

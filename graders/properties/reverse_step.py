@@ -214,10 +214,14 @@ def expected_weights(step: Step) -> tuple[float, float]:
     return float(out[0]), float(out[1])
 
 
-def weights_line(learner: RemoteFunction, step: Step) -> str:
+def weights_line(learner: RemoteFunction, step: Step, expected: bool = False) -> str:
+    """The learner's two weights at this step; with `expected`, the right ones beside them
+    (the ladder's worked check only)."""
     got = weights(learner, step)
     if got is None:
         return ""
+    if not expected:
+        return f"At this step your mean weights x0 by {num(got[0])} and x_t by {num(got[1])}."
     want = expected_weights(step)
     return (f"At this step your mean weights x0 by {num(got[0])} (expected {num(want[0])}) and "
             f"x_t by {num(got[1])} (expected {num(want[1])}).")
@@ -259,10 +263,10 @@ def _compare(learner: RemoteFunction, case: Case, out: Any, intro: str) -> None:
     row = case.steps[i[0]] if case.form == "rows" else case.steps[0]
     line = weights_line(learner, row)
     raise PropertyFailure(
-        f"{intro}{case.describe()}.\n{NAME} gives {num(out[i])} where the reference "
-        f"posterior_mean gives {num(ref[i])} (at x_t = {num(case.x_t[i])}, x0 = "
-        f"{num(case.x0[i])}, {row.text()}; difference {err[i].item():.3g}, allowed "
-        f"{tol[i].item():.2g})." + (f"\n{line}" if line else ""))
+        f"{intro}{case.describe()}.\n{NAME} gives {num(out[i])} at x_t = {num(case.x_t[i])}, "
+        f"x0 = {num(case.x0[i])}, {row.text()}: that is not the posterior mean (off by "
+        f"{err[i].item():.3g}; float32 rounding and the schedule allow {tol[i].item():.2g})."
+        + (f"\n{line}" if line else ""))
 
 
 def agrees_with_reference(learner: RemoteFunction, case: Case) -> None:
@@ -546,12 +550,25 @@ def diagnose(learner: RemoteFunction, failed: set[str]) -> list[str]:
             f"{num(math.sqrt(p))}; yours give {num(consistent)}."]
 
 
+def worked_check(learner: RemoteFunction) -> str:
+    """The ladder's last step: one real step, the learner's weights and the right ones."""
+    beta, acp, prev = schedule(100)
+    step = Step(100, 50, beta[50], acp[50], prev[50])
+    line = weights_line(learner, step, expected=True)
+    if not line:
+        return (f"{NAME} did not return two numbers for x_t = [0, 1], x0 = [1, 0] at "
+                f"{step.text()}: make it return a tensor shaped like x_t first.")
+    return (f"Worked check at {step.text()}: with x_t = [0, 1] and x0 = [1, 0] the output "
+            "holds the two weights of the mean. " + line)
+
+
 SUITE = Suite(
     function=NAME,
     params=("x_t", "x0", "beta_t", "acp_t", "acp_prev"),
     properties=PROPERTIES,
     probe=probe,
     diagnose=diagnose,
+    worked=worked_check,
     not_attempted_text=(
         "Not attempted yet: reverse_posterior_mean raises NotImplementedError. Implement it "
         "from the formula in the prompt, then run pytest -k ex4 again."),

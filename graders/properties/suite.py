@@ -37,6 +37,7 @@ from graders.evaluator import (
 )
 from graders.metadata import Exercise, read_literal
 from graders.profiles import grading_settings, profile_name, stable_seed
+from graders.properties.ladder import next_help
 from graders.results import ExerciseResult, TestResult
 
 _STOP_FLAGS = {"timeout": "timed_out", "crashed": "crashed", "protocol": "protocol_error"}
@@ -71,6 +72,7 @@ class Suite:
     diagnose: Callable[[RemoteFunction, set[str]], list[str]]     # misconceptions
     untouched: Callable[[RemoteFunction], bool] | None = None     # still the shipped bug
     not_attempted_text: str = ""
+    worked: Callable[[RemoteFunction], str] | None = None         # the ladder's last step
 
 
 # ---- formatting helpers shared by the suites ------------------------------------------------
@@ -167,7 +169,7 @@ def printed_summary(learner: RemoteFunction | None, label: str) -> str:
 
 def run_suite(suite: Suite, exercise: Exercise, path: Path, evaluator: Evaluator, *,
               name: str, shown: str, next_step: str, call_limit: float | None = None,
-              budget: float | None = None) -> ExerciseResult:
+              budget: float | None = None, ladder: int = 0) -> ExerciseResult:
     """Grade the file `path`, given to `evaluator` as `name`, with `suite`. The learner's
     code runs only in the evaluator's child; every verdict is decided here."""
     call_limit = call_limit if call_limit is not None else float(
@@ -175,12 +177,24 @@ def run_suite(suite: Suite, exercise: Exercise, path: Path, evaluator: Evaluator
     budget = budget if budget is not None else BUDGET_S
     share = exercise.points / len(suite.properties)
     extra: dict[str, Any] = {"kind": exercise.kind, "file": shown, "profile": profile_name(),
-                             "sandbox": "bubblewrap" if evaluator.sandboxed else "none"}
+                             "sandbox": "bubblewrap" if evaluator.sandboxed else "none",
+                             "hint_level": ladder}
     reflection_text = _reflection(exercise, path, extra)
     loaded: list[RemoteFunction] = []
 
     def result(state: str, tests: list[TestResult], message: str) -> ExerciseResult:
         notes = [message] + ([reflection_text] if reflection_text else [])
+        if state != "passing":
+            if ladder >= 1 and exercise.hint:
+                notes.append(f"Hint: {exercise.hint}")
+            if ladder >= 3 and suite.worked is not None and loaded and not evaluator.dead:
+                try:
+                    notes.append(suite.worked(loaded[0]))
+                except (LearnerProblem, LearnerStopped):
+                    pass
+            more = next_help(exercise.id, ladder)
+            if more:
+                notes.append(more)
         printed = printed_summary(loaded[0] if loaded else None, f"Your code ({shown})")
         if printed:
             notes.append(printed)
@@ -266,8 +280,12 @@ def run_suite(suite: Suite, exercise: Exercise, path: Path, evaluator: Evaluator
     extra["misconceptions"] = misconceptions
     if stopped is not None and stopped.kind == "protocol":  # a forged or broken channel
         return result("error", tests, f"Graded as an error: {stopped.message}")
+    shown_misconceptions = misconceptions if ladder >= 2 else []   # the ladder's step 2
     lines = [f"{len(failed)} of {len(tests)} checks fail."]
-    lines += [f"Likely misconception: {m}" for m in misconceptions]
+    lines += [f"Likely misconception: {m}" for m in shown_misconceptions]
+    if misconceptions and not shown_misconceptions:
+        lines.append(f"The pattern of failures is a known one: "
+                     f"python -m graders hint {exercise.id} names it once you ask.")
     message = "\n".join(lines)
     if suite.untouched is not None and not stop:
         try:
@@ -280,8 +298,8 @@ def run_suite(suite: Suite, exercise: Exercise, path: Path, evaluator: Evaluator
             extra["untouched"] = True
             return result("not_attempted", tests, f"{suite.not_attempted_text}\n\n{message}")
     first = next((t for t in tests if not t.passed), None)
-    if first is not None and misconceptions:  # once, on the first failure the learner reads
-        first.output = f"{first.output}\nLikely misconception: {misconceptions[0]}"
+    if first is not None and shown_misconceptions:  # once, on the first failure read
+        first.output = f"{first.output}\nLikely misconception: {shown_misconceptions[0]}"
     return result("failing", tests, message)
 
 
