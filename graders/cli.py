@@ -167,6 +167,17 @@ def cmd_hint(args: argparse.Namespace) -> int:
     return EXIT_OK
 
 
+def cmd_run(args: argparse.Namespace) -> int:
+    from graders.run_toy import TARGETS, run_with_your_code
+    exercise = _exercises([args.exercise], args.root)[0]
+    if exercise.function not in TARGETS:
+        raise CliError(f"{exercise.id} has no toy run: `run` is for the code exercises "
+                       f"(their functions: {', '.join(sorted(TARGETS))})")
+    if args.impl is not None and not Path(args.impl).is_file():
+        raise CliError(f"--impl {args.impl}: no such file")
+    return run_with_your_code(exercise, Path(args.impl) if args.impl else None)
+
+
 def cmd_promote(args: argparse.Namespace) -> int:
     from graders.instructor.promote import PromoteError, promote, undo
     try:
@@ -202,7 +213,8 @@ COMMANDS: dict[str, tuple[Callable[[argparse.Namespace], int], str,
 def command(name: str, help: str) -> Callable:
     def register(setup: Callable[[argparse.ArgumentParser], None]) -> Callable:
         handler = {"status": cmd_status, "check": cmd_check, "predict": cmd_predict,
-                   "promote": cmd_promote, "grade-dir": cmd_grade_dir, "hint": cmd_hint}[name]
+                   "promote": cmd_promote, "grade-dir": cmd_grade_dir, "hint": cmd_hint,
+                   "run": cmd_run}[name]
         COMMANDS[name] = (handler, help, setup)
         return setup
     return register
@@ -231,6 +243,13 @@ def _predict_args(p: argparse.ArgumentParser) -> None:
 @command("hint", "the next step of help for EX: its hint, the misconception, a worked check")
 def _hint_args(p: argparse.ArgumentParser) -> None:
     p.add_argument("exercise", metavar="EX")
+
+
+@command("run", "the ring toy with your function in the reference's place, beside the "
+                "reference's numbers (not a grade)")
+def _run_args(p: argparse.ArgumentParser) -> None:
+    p.add_argument("exercise", metavar="EX")
+    p.add_argument("--impl", metavar="FILE", help="run FILE's function instead of yours")
 
 
 @command("promote", "the evidence gate, then an atomic move of EX to exercises/promoted/")

@@ -147,3 +147,32 @@ def test_outside_the_venv_a_learner_command_says_what_to_type(tmp_path):
             continue  # no system pytest at all: nothing of ours ran
         assert done.returncode != 0 and "source .venv/bin/activate" in text, text
         assert "Traceback" not in text
+
+
+def test_run_puts_the_learners_function_in_the_toy(tmp_path):
+    """`run`: a right file gives the reference's numbers, a file that raises is reported,
+    and the samples are drawn; the learner's code runs in the evaluator child."""
+    from graders.metadata import get_exercise
+    from graders.run_toy import run_with_your_code
+    lines: list[str] = []
+    code = run_with_your_code(get_exercise("ex3"), SOLUTION3, tmp_path / "right", lines.append)
+    text = "\n".join(lines)
+    assert code == 0, text
+    rows = [line for line in text.splitlines() if "ring_hit" in line]
+    assert len(rows) == 2 and rows[0].split("ring_hit")[1] == rows[1].split("ring_hit")[1]
+    svg = (tmp_path / "right" / "your-code.svg").read_text()
+    assert svg.startswith("<svg") and svg.count("<circle") > 1000
+    lines.clear()
+    broken = tmp_path / "broken.py"
+    broken.write_text("def reverse_posterior_mean(x_t, x0, beta_t, acp_t, acp_prev):\n"
+                      "    raise ValueError('not yet')\n")
+    code = run_with_your_code(get_exercise("ex4"), broken, tmp_path / "wrong", lines.append)
+    text = "\n".join(lines)
+    assert code == 1 and "the run stopped: ValueError: not yet" in text
+    assert "reference posterior_mean" in text
+    assert (tmp_path / "wrong" / "your-code.svg").exists()
+
+
+def test_run_refuses_an_exercise_without_a_toy(capsys):
+    code, _, err = run(["run", "ex1"], capsys)
+    assert code == 2 and "has no toy run" in err

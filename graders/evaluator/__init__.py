@@ -337,6 +337,34 @@ class Evaluator:
         return fn
 
 
+def run_toy(evaluator: Evaluator, fn: RemoteFunction, target: str, argv: list[str],
+            seconds: float = 300.0) -> dict[str, Any]:
+    """The ring toy trained and sampled with the reference's `target` and with the learner's
+    function in its place, in the evaluator child: {"reference"|"yours": {"samples": tensor
+    (n, 2), "loss_first", "loss_last"} or {"error": text}}. Raises LearnerStopped."""
+    import torch
+    header, payload = evaluator.request({"op": "run_toy", "slot": fn.slot, "target": target,
+                                         "argv": argv}, b"", seconds, f"the toy run with {fn.name}")
+    runs = header.get("runs")
+    out: dict[str, Any] = {}
+    for who in ("reference", "yours"):
+        run = runs.get(who) if isinstance(runs, dict) else None
+        if not isinstance(run, dict):
+            evaluator._stop("the toy run sent back no result", "protocol")
+        if "error" in run:
+            out[who] = {"error": _text(run["error"], 2000)}
+            continue
+        offset, count = run.get("offset"), run.get("count")
+        if not (isinstance(offset, int) and isinstance(count, int) and count % 2 == 0
+                and 0 <= offset and offset + 8 * count <= len(payload) and count <= 200_000):
+            evaluator._stop("the toy run sent back samples outside its frame", "protocol")
+        samples = torch.frombuffer(bytearray(payload[offset:offset + 8 * count]),
+                                   dtype=torch.float64).reshape(-1, 2).float()
+        out[who] = {"samples": samples, "loss_first": float(run.get("loss_first", "nan")),
+                    "loss_last": float(run.get("loss_last", "nan"))}
+    return out
+
+
 def _text(value: Any, limit: int) -> str:
     return value[:limit] if isinstance(value, str) else ""
 

@@ -229,6 +229,36 @@ class Evaluator:
                            if isinstance(a, self.torch.Tensor) else None for a in args]
         self.reply(header, b"".join(chunks))
 
+    def run_toy(self, req: dict) -> None:
+        """Train and sample the ring toy twice, with the reference's function and with the
+        learner's in its place (`target`: q_sample or posterior_mean). Not a grade: the trusted
+        side only shows what comes back. The samples return as float64 bytes."""
+        fn, display = self.functions[str(req["slot"])]
+        import reference.diffusion as rd
+        torch = self.torch
+        args = rd.parse_args([str(a) for a in req["argv"]])
+        target = str(req["target"])
+        original = getattr(rd, target)
+        chunks: list[bytes] = []
+        runs: dict = {}
+        for who, impl in (("reference", original), ("yours", fn)):
+            setattr(rd, target, impl)
+            try:
+                with torch.random.fork_rng():
+                    model, sched, losses = self.run_learner(lambda: rd.train_toy(args))
+                    samples = self.run_learner(lambda m=model, k=sched: rd.sample_toy(
+                        m, k, rd.N_TOY, args.seed + 1))
+                flat = torch.as_tensor(samples).detach().to(torch.float64).reshape(-1)
+                runs[who] = {"offset": sum(map(len, chunks)), "count": int(flat.numel()),
+                             "loss_first": float(sum(losses[:100]) / 100),
+                             "loss_last": float(sum(losses[-100:]) / 100)}
+                chunks.append(flat.numpy().tobytes())
+            except BaseException as err:  # the learner's function broke the run
+                runs[who] = {"error": describe_error(err, display)}
+            finally:
+                setattr(rd, target, original)
+        self.reply({"runs": runs}, b"".join(chunks))
+
     def serve(self) -> int:
         while True:
             try:
@@ -240,6 +270,8 @@ class Evaluator:
                 self.load(req)
             elif op == "call":
                 self.call(req, payload)
+            elif op == "run_toy":
+                self.run_toy(req)
             elif op == "bye":
                 return 0
             else:
