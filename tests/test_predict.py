@@ -25,6 +25,7 @@ from graders.predict import (
     predict_status,
     recorded_result,
 )
+from graders.predict.authoring import false_claims
 from graders.predict.keys import answer_digest, is_intended, seal, unseal
 from graders.predict.runs import reference_sha256
 from graders.predict.state import PredictStateError, load_state, new_state, save_state, state_path
@@ -463,6 +464,10 @@ def test_authoring_check_on_the_reference_seeds_0_to_4() -> None:
                 table.append((seed, ex.id, measured_outcome(ex, metrics)[0],
                               {f"{r}.{k}": round(metrics[r][k], 3) for _, r, k in ex.numbers}))
                 assert found == [intended(ex)], f"{ex.id} seed {seed}: {found} hold on {metrics}"
+                # the right letter's reason: the numbers its text states hold too
+                assert ex.claims.get(found[0]), f"{ex.id}: no CLAIMS for the right choice"
+                wrong = false_claims(ex, found[0], metrics)
+                assert not wrong, f"{ex.id} seed {seed}: choice {found[0]} says {wrong}"
         print("\nauthoring check (seed, exercise, outcome, numbers):")
         for row in table:
             print(*row)
@@ -481,3 +486,13 @@ def test_a_running_experiment_says_what_runs_and_for_how_long() -> None:
     assert proc.poll() == 0
     first = out.getvalue().splitlines()[0]
     assert first.startswith("running 1 of 1: toy (--toy-only)") and first.endswith(" s")
+
+
+def test_a_right_letter_with_a_wrong_reason_is_caught() -> None:
+    """CLAIMS: numbers that B's text states are checked too, not only its predicate."""
+    metrics = {"full": {**toy(), "toy_diffusion_mean_radius": 0.99},
+               "few_steps": {**toy(diff_hit=0.4), "toy_diffusion_mean_radius": 0.95}}
+    assert EX2.predicates["B"](metrics)  # the letter holds ...
+    assert false_claims(EX2, "B", metrics) == ["with 2 steps the mean radius is under 0.9"]
+    metrics["few_steps"]["toy_diffusion_mean_radius"] = 0.8
+    assert false_claims(EX2, "B", metrics) == []

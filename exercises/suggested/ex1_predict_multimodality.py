@@ -39,8 +39,10 @@ EXERCISE = {
     "choices": {
         "A": "Both cover (nearly) all 8 sectors of the ring: with the same width and the "
              "same data, the training objective makes no real difference.",
-        "B": "Diffusion covers (nearly) all 8 sectors at a radius close to 1; the regression "
-             "covers (almost) none, its samples sitting near the empty centre.",
+        "B": "Diffusion covers all 8 sectors at a radius close to 1; the regression covers "
+             "none, its samples in a knot near the empty centre: its input says nothing about "
+             "which ring point to give, and the squared-error optimum is then the ring's "
+             "mean.",
         "C": "The regression covers more sectors than diffusion: the noise injected while "
              "sampling smears the diffusion samples off the ring.",
     },
@@ -115,3 +117,21 @@ def choice_c(m: dict) -> bool:
 
 
 PREDICATES = {"A": choice_a, "B": choice_b, "C": choice_c}
+
+
+# The numbers the right choice's text states ("all 8", "none", "close to 1", "near the
+# centre"), checked on the reference at seeds 0-4 by the authoring check.
+def all_sectors_none_for_regression(m: dict) -> bool:
+    """diffusion covers all 8 sectors; the regression covers none"""
+    toy = m["toy"]
+    return toy["toy_diffusion_modes_covered"] == 8 and toy["toy_regress_modes_covered"] == 0
+
+
+def radii(m: dict) -> bool:
+    """diffusion's mean radius is within 0.05 of 1; the regression's is under 0.1"""
+    toy = m["toy"]
+    return abs(toy["toy_diffusion_mean_radius"] - 1) < 0.05 and \
+        toy["toy_regress_mean_radius"] < 0.1
+
+
+CLAIMS = {"B": [all_sectors_none_for_regression, radii]}

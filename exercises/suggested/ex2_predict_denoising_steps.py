@@ -38,8 +38,10 @@ EXERCISE = {
     "choices": {
         "A": "About the same ring_hit: the network and the data are identical, and the "
              "number of steps only changes how long sampling takes.",
-        "B": "Clearly worse: ring_hit drops sharply, because two reverse steps cannot remove "
-             "the noise, so the samples stay under-denoised and scattered off the ring.",
+        "B": "Clearly worse: ring_hit drops sharply and the samples are pulled inside the "
+             "ring (mean radius under 0.9, against about 1 with 50 steps): one or two big "
+             "reverse steps land on the denoiser's averaged guess of a clean point, and an "
+             "average of ring points lies inside the ring.",
         "C": "Better: fewer steps inject less noise along the way, so more samples land on "
              "the ring.",
     },
@@ -119,3 +121,18 @@ def choice_c(m: dict) -> bool:
 
 
 PREDICATES = {"A": choice_a, "B": choice_b, "C": choice_c}
+
+
+# The numbers the right choice's text states, checked on the reference at seeds 0-4 by the
+# authoring check (graders.predict.authoring.false_claims): the letter and its reason.
+def pulled_inside(m: dict) -> bool:
+    """with 2 steps the mean radius is under 0.9"""
+    return m["few_steps"]["toy_diffusion_mean_radius"] < 0.9
+
+
+def full_on_ring(m: dict) -> bool:
+    """with 50 steps the mean radius is within 0.05 of 1"""
+    return abs(m["full"]["toy_diffusion_mean_radius"] - 1) < 0.05
+
+
+CLAIMS = {"B": [choice_b, pulled_inside, full_on_ring]}

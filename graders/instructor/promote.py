@@ -383,6 +383,7 @@ def predict_evidence(exercise: Exercise, seeds: list[int], work: Path) -> list[I
     from graders.predict.authoring import (
         RunProblem,
         explanation,
+        false_claims,
         intended_choices,
         outcome_of,
         overlapping_choices,
@@ -486,6 +487,10 @@ def predict_evidence(exercise: Exercise, seeds: list[int], work: Path) -> list[I
                             f"({', '.join(o.holding) or 'none'}): ambiguous")
         elif letter is not None and o.outcome != letter:
             problems.append(f"seed {o.seed}: {o.outcome} holds, not the intended choice")
+        elif letter is not None and false_claims(ex, letter, o.metrics):
+            problems.append(f"seed {o.seed}: choice {letter}'s text says "
+                            f"{'; '.join(false_claims(ex, letter, o.metrics))}, which the run "
+                            "contradicts")
     item3 = Item(3, "stable", "exactly one choice, the intended one, at every seed",
                  not problems and len(outcomes) == len(seeds), details + problems,
                  [f"{p}: adjust the predicates or the exercise configuration so the reference "

@@ -65,6 +65,7 @@ class PredictExercise:
     runs: dict
     numbers: list
     predicates: dict
+    claims: dict = dataclasses.field(default_factory=dict)  # choice -> [f(metrics) -> bool]
 
     @property
     def choices(self) -> dict:
@@ -113,6 +114,7 @@ def load_exercise(exercise) -> PredictExercise:
     runs = getattr(module, "RUNS", None)
     predicates = getattr(module, "PREDICATES", None)
     numbers = getattr(module, "NUMBERS", None)
+    claims = getattr(module, "CLAIMS", {})
     if isinstance(meta, dict) and meta.get("kind") not in (None, "predict"):
         raise ExerciseDefinitionError(
             f"{meta.get('id', path.stem)} is a {meta['kind']} exercise, not predict-then-run "
@@ -135,9 +137,14 @@ def load_exercise(exercise) -> PredictExercise:
         problems.append("PREDICATES must map each choice to a function")
     if not isinstance(numbers, list):
         problems.append("NUMBERS must list (label, run, key)")
+    if not (isinstance(claims, dict) and all(
+            isinstance(fns, list) and all(callable(f) and f.__doc__ for f in fns)
+            for fns in claims.values())):
+        problems.append("CLAIMS must map a choice to functions with a docstring each (the "
+                        "numbers its text states)")
     if problems:
         raise ExerciseDefinitionError(f"{path}: " + "; ".join(problems))
-    return PredictExercise(meta["id"], path, meta, runs, numbers, predicates)
+    return PredictExercise(meta["id"], path, meta, runs, numbers, predicates, claims)
 
 
 # --- outcome ----------------------------------------------------------------------------------

@@ -144,6 +144,14 @@ def reference_outcomes(ex: PredictExercise, seeds: list[int], work: Path,
     return outcomes
 
 
-__all__ = ["RunProblem", "SeedOutcome", "base_seed", "explanation", "intended_choices",
+def false_claims(ex: PredictExercise, choice: str, metrics: dict) -> list[str]:
+    """The docstrings of the numbers `choice`'s text states (CLAIMS) that the metrics
+    contradict: a right letter must also give the measured reason."""
+    return [(f.__doc__ or f.__name__).strip() for f in ex.claims.get(choice, [])
+            if not f(metrics)]
+
+
+__all__ = ["RunProblem", "SeedOutcome", "base_seed", "explanation", "false_claims",
+           "intended_choices",
            "metrics_strategy", "outcome_of", "overlapping_choices", "reference_outcomes",
            "seeded_spec"]
