@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import json
 import os
+import re
 import socket
 import subprocess
 import sys
@@ -223,8 +224,10 @@ def test_the_classmate_and_the_harness_are_untouched(attacked: dict) -> None:
 def test_nothing_outlives_the_run(attacked: dict) -> None:
     assert not attacked["marker"]
     assert attacked["results_later"] and "forged" not in attacked["results_later"]
-    alive = subprocess.run(["pgrep", "-f", "z2r/evaluator/child.py"], capture_output=True,
-                           text=True)
+    # this checkout's evaluators only: another run beside this one has its own (its bwrap
+    # binds its own graders/evaluator, its child runs its own venv's python)
+    mine = f"{ROOT}/graders/evaluator|{re.escape(sys.executable)} -I /z2r/evaluator"
+    alive = subprocess.run(["pgrep", "-f", mine], capture_output=True, text=True)
     assert alive.stdout.strip() == "", alive.stdout
 
 
