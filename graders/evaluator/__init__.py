@@ -78,8 +78,6 @@ class LearnerStopped(BaseException):
         self.kind = kind
 
 
-LearnerTimeout = LearnerStopped   # the name the property graders catch
-
 
 @dataclasses.dataclass
 class Returned:

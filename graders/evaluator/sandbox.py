@@ -18,6 +18,7 @@ import shutil
 import signal
 import subprocess
 import sys
+import tempfile
 import time
 from pathlib import Path
 
@@ -75,11 +76,16 @@ def unavailable() -> str:
     """'' when a sandbox can be made on this machine, else one line saying why not."""
     if shutil.which("bwrap") is None:
         return f"bubblewrap (bwrap) is not installed: {INSTALL_HINT}"
-    probe = [shutil.which("bwrap"), "--unshare-all", "--die-with-parent", "--uid", str(NOBODY),
-             "--gid", str(NOBODY)]
-    for path in _system_paths():
-        probe += ["--ro-bind", path, path]
-    probe += ["--proc", "/proc", "--dev", "/dev", sys.executable, "-I", "-c", "pass"]
+    # The very command line grading uses (a probe with fewer flags once passed where the
+    # real sandbox failed), running an interpreter that does nothing.
+    with tempfile.TemporaryDirectory(prefix="z2r-probe-") as scratch:
+        os.chmod(scratch, 0o755)
+        probe = command([sys.executable, "-I", "-c", "pass"], Path(scratch),
+                        Path(__file__).resolve().parent, {})
+        return _run_probe(probe)
+
+
+def _run_probe(probe: list[str]) -> str:
     try:
         done = subprocess.run(probe, capture_output=True, timeout=60, stdin=subprocess.DEVNULL)
     except (OSError, subprocess.TimeoutExpired) as err:

@@ -30,7 +30,6 @@ from graders.evaluator import (
     Evaluator,
     LearnerProblem,
     LearnerStopped,
-    LearnerTimeout,
     NotAttempted,
     RemoteFunction,
     Returned,
@@ -274,7 +273,7 @@ def run_suite(suite: Suite, exercise: Exercise, path: Path, evaluator: Evaluator
     if not stop:
         try:
             misconceptions = suite.diagnose(learner, set(failed))
-        except (LearnerProblem, LearnerTimeout, PropertyFailure, ArithmeticError,
+        except (LearnerProblem, LearnerStopped, PropertyFailure, ArithmeticError,
                 ValueError, TypeError, RuntimeError):
             misconceptions = []  # a diagnosis is a bonus; its own trouble is not reported
     extra["misconceptions"] = misconceptions
@@ -290,7 +289,7 @@ def run_suite(suite: Suite, exercise: Exercise, path: Path, evaluator: Evaluator
     if suite.untouched is not None and not stop:
         try:
             untouched = suite.untouched(learner)
-        except (LearnerProblem, LearnerTimeout, Exception):
+        except (LearnerProblem, LearnerStopped, Exception):
             untouched = False
         if untouched:
             for test in tests:
