@@ -1,12 +1,13 @@
 # make run   : the reference program at its defaults (CPU) -> outputs/ch1.4-diffusion/
 # make test  : the whole test suite plus the page's drift checks
 # make bench : speed and memory benchmarks (medians), never part of `make test`
+# make setup : only the pinned .venv (what run/test/bench build first; the autograder's setup.sh uses it)
 PYTHON ?= python3.11
 VENV   := .venv
 PY     := $(VENV)/bin/python
 STAMP  := $(VENV)/.installed-$(shell sha256sum requirements.lock | cut -c1-12)
 
-.PHONY: run test bench lint browser clean
+.PHONY: setup run test bench lint browser clean
 
 $(STAMP): requirements.lock
 	@test -x $(PY) || $(PYTHON) -m venv $(VENV)
@@ -17,6 +18,8 @@ $(STAMP): requirements.lock
 	$(PY) -m pip install -q --no-deps lerobot==0.4.4
 	@rm -f $(VENV)/.installed-*
 	@touch $@
+
+setup: $(STAMP)
 
 run: $(STAMP)
 	$(PY) reference/diffusion.py --seed 0 --device cpu --out outputs/ch1.4-diffusion
