@@ -205,6 +205,20 @@ def cmd_grade_dir(args: argparse.Namespace) -> int:
         raise CliError(f"grade-dir stopped ({type(err).__name__}: {err})") from None
 
 
+def cmd_draft(args: argparse.Namespace) -> int:
+    # Each verb's module owns its arguments' meaning; this only dispatches.
+    if args.verb == "bughunt":
+        from graders.draft.bughunt import draft_bughunt
+        return draft_bughunt(args)
+    from graders.draft.sweep import draft_predict
+    return draft_predict(args)
+
+
+def cmd_autograder(args: argparse.Namespace) -> int:
+    from graders.instructor.autograder import autograder_command
+    return autograder_command(args)
+
+
 # Subcommands: name -> (handler, help, argument setup). Later work adds its own entries.
 COMMANDS: dict[str, tuple[Callable[[argparse.Namespace], int], str,
                           Callable[[argparse.ArgumentParser], None]]] = {}
@@ -214,7 +228,7 @@ def command(name: str, help: str) -> Callable:
     def register(setup: Callable[[argparse.ArgumentParser], None]) -> Callable:
         handler = {"status": cmd_status, "check": cmd_check, "predict": cmd_predict,
                    "promote": cmd_promote, "grade-dir": cmd_grade_dir, "hint": cmd_hint,
-                   "run": cmd_run}[name]
+                   "run": cmd_run, "draft": cmd_draft, "autograder": cmd_autograder}[name]
         COMMANDS[name] = (handler, help, setup)
         return setup
     return register
@@ -279,6 +293,28 @@ def _grade_dir_args(p: argparse.ArgumentParser) -> None:
     p.add_argument("--no-sandbox", action="store_true",
                    help="grade without bubblewrap (every result says so); only for a machine "
                         "where the sandbox cannot be had")
+
+
+@command("draft", "the exercise generator: measured candidates into exercises/suggested/")
+def _draft_args(p: argparse.ArgumentParser) -> None:
+    verbs = p.add_subparsers(dest="verb", metavar="VERB", parser_class=_Parser, required=True)
+    bug = verbs.add_parser("bughunt", help="bug-hunt candidates from mutants of a reference region")
+    bug.add_argument("--region", default="core", metavar="NAME",
+                     help="the reference region whose functions are mutated (default core)")
+    bug.add_argument("--max", type=int, default=None, metavar="N",
+                     help="write at most N candidates (best ranked first)")
+    bug.add_argument("--dry-run", action="store_true", help="print the ranked table; write nothing")
+    sweep = verbs.add_parser("predict",
+                             help="predict-then-run candidates from measured knob sweeps")
+    sweep.add_argument("--knob", default=None, metavar="NAME",
+                       help="sweep only this knob (default: every known knob)")
+    sweep.add_argument("--dry-run", action="store_true",
+                       help="print the ranked table; write nothing")
+
+
+@command("autograder", "write a Gradescope autograder (setup.sh, run_autograder) into DIR")
+def _autograder_args(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--out", required=True, metavar="DIR", help="the folder to write (and zip)")
 
 
 def build_parser() -> argparse.ArgumentParser:
