@@ -9,9 +9,11 @@ this file on its own, without torch. Each exercise is one file
 
 (predict exercises add "choices" {"A": text, ...} and a salted answer hash; bughunt and
 completion add "function", the name the learner writes) and optionally `PROMOTION = None`, the
-promotion record a tool rewrites with `set_literal`. Literals are read with `ast.literal_eval`,
-so a learner's half-edited function below the metadata never stops discovery: when the whole
-file does not parse, the assignment alone is parsed.
+promotion record a tool rewrites with `set_literal`. A candidate written by the exercise generator
+(graders/draft/) also holds `DRAFT = {"generator": VERSION, "kind": "bughunt" | "predict",
+"mutation" | "knob": {...}, "measurements": {...}}`: what was changed and what qualified it.
+Literals are read with `ast.literal_eval`, so a learner's half-edited function below the metadata
+never stops discovery: when the whole file does not parse, the assignment alone is parsed.
 """
 
 from __future__ import annotations
@@ -52,6 +54,7 @@ class Exercise:
     meta: dict
     promotion: Any = None          # the PROMOTION literal (None until promoted)
     root: Path | None = None       # the repository it was found in
+    draft: dict | None = None      # the DRAFT literal of a generator's candidate
 
     @property
     def number(self) -> int:
@@ -211,13 +214,33 @@ def validate(path: Path, meta: Any, line: int = 1) -> dict:
     return meta
 
 
+def validate_draft(path: Path, draft: Any, line: int = 1) -> dict:
+    """Check a DRAFT literal; return it, or raise MetadataError saying what to fix."""
+    where = f"{path}:{line}: DRAFT"
+    if not isinstance(draft, dict):
+        raise MetadataError(f"{where} must be a dict, not {type(draft).__name__}")
+    problems = []
+    if not isinstance(draft.get("generator"), str) or not draft["generator"].strip():
+        problems.append("'generator' must name the generator and its version")
+    what = {"bughunt": "mutation", "predict": "knob"}.get(draft.get("kind"))
+    if what is None:
+        problems.append(f"'kind' must be 'bughunt' or 'predict', not {draft.get('kind')!r}")
+    elif not isinstance(draft.get(what), dict):
+        problems.append(f"a {draft['kind']} draft needs {what!r}: a dict saying what was changed")
+    if not isinstance(draft.get("measurements"), dict) or not draft["measurements"]:
+        problems.append("'measurements' must be a non-empty dict: what qualified the draft")
+    if problems:
+        raise MetadataError(f"{where}: " + "; ".join(problems))
+    return draft
+
+
 def read_exercise(path: Path, status: str, root: Path | None = None) -> Exercise:
     """The Exercise of one file (MetadataError if its metadata is missing or malformed)."""
     path = Path(path)
     match = FILE_PATTERN.match(path.name)
     if not match:
         raise MetadataError(f"{path}: exercise files are named exN_<lowercase_name>.py")
-    found = read_literals(path, ["EXERCISE", "PROMOTION"])
+    found = read_literals(path, ["EXERCISE", "PROMOTION", "DRAFT"])
     if "EXERCISE" not in found:
         raise MetadataError(f"{path}: no top-level EXERCISE = {{...}} metadata literal")
     meta, line = found["EXERCISE"]
@@ -225,8 +248,9 @@ def read_exercise(path: Path, status: str, root: Path | None = None) -> Exercise
     if meta["id"] != match.group(1):
         raise MetadataError(f"{path}:{line}: EXERCISE['id'] is {meta['id']!r} but the file "
                             f"name says {match.group(1)!r}")
+    draft = validate_draft(path, *found["DRAFT"]) if "DRAFT" in found else None
     return Exercise(meta["id"], path, status, meta, found.get("PROMOTION", (None, 0))[0],
-                    Path(root) if root is not None else path.resolve().parents[2])
+                    Path(root) if root is not None else path.resolve().parents[2], draft)
 
 
 def exercise_files(root: Path | None = None) -> list[tuple[Path, str]]:

@@ -172,3 +172,17 @@ def test_set_literal_rewrites_only_that_assignment_atomically(tmp_path):
     set_literal(path, "NEW_NAME", [1, 2])
     assert read_literals(path, ["NEW_NAME"])["NEW_NAME"][0] == [1, 2]
     assert sorted(p.name for p in path.parent.iterdir()) == ["ex3_bughunt_x.py"]
+
+
+def test_a_generator_draft_is_read_and_a_malformed_one_named(tmp_path):
+    draft = ('DRAFT = {"generator": "graders.draft 1", "kind": "bughunt",\n'
+             '         "mutation": {"operator": "drop_sqrt"}, "measurements": {"ring_hit": 0.4}}\n')
+    root = make_root(tmp_path, {"suggested/ex3_bughunt_x.py": GOOD + draft})
+    (exercise,) = find_exercises(root)
+    assert exercise.draft["mutation"] == {"operator": "drop_sqrt"}
+    broken = draft.replace('"mutation"', '"knob"')   # a bughunt draft must say its mutation
+    root = make_root(tmp_path / "b", {"suggested/ex3_bughunt_x.py": GOOD + broken})
+    with pytest.raises(MetadataError, match="DRAFT.*'mutation'"):
+        find_exercises(root)
+    assert find_exercises(make_root(tmp_path / "c", {"suggested/ex3_bughunt_x.py": GOOD})
+                          )[0].draft is None
