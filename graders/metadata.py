@@ -1,8 +1,8 @@
 """Exercise discovery and metadata, read from the files without running them.
 
-Pure standard library and self-contained (no imports from `graders`): the page renderer loads
-this file on its own, without torch. Each exercise is one file
-`exercises/{suggested,promoted}/exN_<name>.py` holding a top-level literal
+Standard library only, no imports from `graders`: the page renderer loads this file on its own,
+without torch (rewriting a literal also uses the stdlib-only `reference.atomic`). Each exercise
+is one file `exercises/{suggested,promoted}/exN_<name>.py` holding a top-level literal
 
     EXERCISE = {"id": "exN", "title": ..., "kind": "predict" | "bughunt" | "completion",
                 "points": ..., "prompt": <Markdown>, "hint": <Markdown>, ...}
@@ -21,7 +21,6 @@ from __future__ import annotations
 import ast
 import dataclasses
 import io
-import os
 import pprint
 import re
 import tokenize
@@ -298,7 +297,7 @@ def get_exercise(exercise_id: str, root: Path | None = None) -> Exercise:
 
 def set_literal(path: Path, name: str, value: Any) -> None:
     """Rewrite the top-level `name = <literal>` of a file (appending it when absent), keeping
-    every other line as it is. Atomic: a temporary sibling, then os.replace."""
+    every other line as it is, atomically (reference/atomic.py)."""
     path = Path(path)
     text = pprint.pformat(value, width=96, sort_dicts=False)
     if ast.literal_eval(text) != value:
@@ -319,9 +318,5 @@ def set_literal(path: Path, name: str, value: Any) -> None:
         if lines and not lines[-1].endswith("\n"):
             lines[-1] += "\n"
         lines += ["\n", *new]
-    tmp = path.with_name(f".{path.name}.tmp{os.getpid()}")
-    try:
-        tmp.write_text("".join(lines), encoding="utf-8")
-        os.replace(tmp, path)
-    finally:
-        tmp.unlink(missing_ok=True)
+    from reference.atomic import write_text_atomic  # here: reading needs nothing but stdlib
+    write_text_atomic(path, "".join(lines))

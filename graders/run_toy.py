@@ -10,11 +10,11 @@ This is an experiment, not a grade: it works on a wrong file too, which is the p
 from __future__ import annotations
 
 import math
-import os
 from pathlib import Path
 from typing import Any
 
 from graders.metadata import ROOT, Exercise
+from reference.atomic import write_text_atomic
 
 TARGETS = {"forward_noise": ("q_sample", "training"),
            "reverse_posterior_mean": ("posterior_mean", "sampling")}
@@ -46,10 +46,7 @@ def write_svg(path: Path, runs: dict, titles: dict[str, str]) -> None:
         if "samples" in runs[who]:
             parts.append(_cloud(runs[who]["samples"], x0, colour))
     parts.append("</svg>")
-    tmp = path.with_name(f".{path.name}.tmp{os.getpid()}")
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp.write_text("\n".join(parts) + "\n", encoding="utf-8")
-    os.replace(tmp, path)
+    write_text_atomic(path, "\n".join(parts) + "\n")
 
 
 def run_with_your_code(exercise: Exercise, impl: Path | None = None,

@@ -32,7 +32,8 @@ from pathlib import Path
 import torch
 
 from reference import diffusion as ref
-from site_render.project import figure_identity, load_chapter, write_text_atomic
+from reference.atomic import write_text_atomic
+from site_render.project import figure_identity, load_chapter
 
 ROOT = Path(__file__).resolve().parents[1]
 COMMAND = "python -m reference.figures"

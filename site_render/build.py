@@ -15,6 +15,7 @@ from pygments.formatters import HtmlFormatter
 from pygments.lexers import get_lexer_by_name
 from pygments.util import ClassNotFound
 
+from reference.atomic import write_text_atomic
 from site_render import answers, mathfont, panels, prose
 from site_render.check import run_checks
 from site_render.claims import CLAIM
@@ -28,7 +29,6 @@ from site_render.project import (
     load_figure,
     read_ledger,
     read_wallclock,
-    write_text_atomic,
 )
 from site_render.regions import SHORT, Region, RegionError
 

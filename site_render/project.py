@@ -8,10 +8,10 @@ import dataclasses
 import hashlib
 import io
 import json
-import os
 import tomllib
 from pathlib import Path
 
+from reference.atomic import write_text_atomic
 from site_render.regions import Region, read_regions
 
 CHAPTER_TOML = "chapter/chapter.toml"
@@ -22,14 +22,6 @@ STATUSES = ("MEASURED", "PENDING")
 
 class ChapterError(ValueError):
     """Unreadable or inconsistent chapter data, located at a file (and line, when known)."""
-
-
-def write_text_atomic(path: Path, text: str) -> None:
-    """Write a sibling temp file, then rename: readers see the old file or the new one."""
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(f".{path.name}.tmp{os.getpid()}")
-    tmp.write_text(text, encoding="utf-8", newline="\n")
-    os.replace(tmp, path)
 
 
 def sha256_file(path: Path) -> str:

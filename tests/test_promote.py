@@ -19,6 +19,7 @@ from pathlib import Path
 
 import pytest
 
+from graders.instructor import evidence, evidence_code, evidence_predict, transaction
 from graders.instructor import promote as promote_module
 from graders.metadata import read_literal, set_literal
 
@@ -254,14 +255,14 @@ def test_an_ambiguous_predict_outcome_is_refused(tmp_path: Path) -> None:
     assert snapshot(repo) == before
 
 
-def _assert_unusable(items: list, why: str, fix: str, unmeasured: str) -> None:
+def _assert_unusable(items: list, why: str, fix: str) -> None:
     assert [(i.number, i.key) for i in items] == [
         (1, "stub_and_solution"), (2, "kill_matrix"), (3, "stable"), (4, "metadata"),
         (5, "time_budget")]
     for item in items[:3]:
         assert not item.ok and why in item.details[0] and item.fixes == [fix]
     assert items[3].ok, "the metadata is still read and reported"
-    assert not items[4].ok and items[4].details == [unmeasured]
+    assert not items[4].ok and items[4].details == ["not measured: nothing can be graded"]
 
 
 def test_an_unusable_grader_or_exercise_fails_items_1_to_3(tmp_path: Path) -> None:
@@ -272,22 +273,19 @@ def test_an_unusable_grader_or_exercise_fails_items_1_to_3(tmp_path: Path) -> No
     variants = tmp_path / "graders" / "variants" / "ex3"
     variants.mkdir(parents=True)
     (variants / "wrong_malformed.py").write_text('VARIANT = {"expect": "maybe"}\n')
-    items = promote_module.code_evidence(get_exercise("ex3"), tmp_path, seeds=[0, 1])
-    _assert_unusable(items, "VARIANT must be a dict", "fix the grader or its variants first",
-                     "not measured: the grader is unusable")
-    assert [i.title for i in items[:3]] == ["stub fails, solution passes", "kill matrix",
-                                            "stable across seeds"]
+    items = evidence_code.code_evidence(get_exercise("ex3"), tmp_path, seeds=[0, 1])
+    _assert_unusable(items, "VARIANT must be a dict", "fix the grader or its variants first")
+    assert [i.title for i in items[:3]] == [c.title for c in evidence_code.CODE_CHECKS[:3]]
 
     folder = tmp_path / "exercises" / "suggested"
     folder.mkdir(parents=True)
     broken = folder / FILES["ex1"]
     broken.write_text((ROOT / "exercises" / "suggested" / FILES["ex1"]).read_text()
                       + '\nraise RuntimeError("broken on import")\n')
-    items = promote_module.predict_evidence(read_exercise(broken, "suggested", tmp_path),
+    items = evidence_predict.predict_evidence(read_exercise(broken, "suggested", tmp_path),
                                             seeds=[0, 1], work=tmp_path / "work")
-    _assert_unusable(items, "broken on import", "fix the exercise file first", "not measured")
-    assert [i.title for i in items[:3]] == ["stub fails, solution passes", "choices exclusive",
-                                            "one intended outcome at every seed"]
+    _assert_unusable(items, "broken on import", "fix the exercise file first")
+    assert [i.title for i in items[:3]] == [c.title for c in evidence_predict.PREDICT_CHECKS[:3]]
 
 
 def test_bad_usage_exits_2(shared_repo: Path) -> None:
@@ -302,9 +300,9 @@ def test_bad_usage_exits_2(shared_repo: Path) -> None:
 # ---- the move itself: atomic under failure, Ctrl-C and a kill ---------------------------------
 def passing_evidence(exercise, root, seeds=None):
     """Stands in for the slow gate: items 1-5 hold (the move is what these tests are about)."""
-    items = [promote_module.Item(n, key, key, True) for n, key in enumerate(
+    items = [evidence.Item(n, key, key) for n, key in enumerate(
         ("stub_and_solution", "kill_matrix", "stable", "metadata", "time_budget"), start=1)]
-    return promote_module.Evidence(exercise, exercise.relpath(root), "0" * 64, {}, [1, 2],
+    return evidence.Evidence(exercise, exercise.relpath(root), "0" * 64, {}, [1, 2],
                                    items)
 
 
@@ -338,7 +336,7 @@ def test_an_interrupted_promotion_leaves_no_half_state(quick_repo: Path, step: s
     def interrupt(name: str) -> None:
         if name == step:
             raise KeyboardInterrupt
-    monkeypatch.setattr(promote_module, "_checkpoint", interrupt)
+    monkeypatch.setattr(transaction, "_checkpoint", interrupt)
     with pytest.raises(KeyboardInterrupt):
         promote_module.promote("ex3", repo, say=lambda _: None)
     assert snapshot(repo) == before
@@ -353,7 +351,7 @@ def test_a_failing_page_check_on_the_staged_tree_puts_everything_back(
 
     def failing_page(tree, exercise_id, rel, status, number=6):
         seen.append((tree, (tree / rel).is_file()))
-        return promote_module.Item(number, "page", "page", False, ["broken"], ["fix it"])
+        return evidence.Item(number, "page", "page", ["broken"], ["fix it"])
     monkeypatch.setattr(promote_module, "page_item", failing_page)
     lines = []
     assert promote_module.promote("ex3", repo, say=lines.append) == 1
@@ -369,12 +367,12 @@ def _script(tmp_path: Path, repo: Path, body: str) -> Path:
         import os, signal, sys
         sys.path.insert(0, {str(repo)!r})
         from graders import cli
-        from graders.instructor import promote
+        from graders.instructor import evidence, promote, transaction
 
         def passing_evidence(exercise, root, seeds=None):
-            items = [promote.Item(n, key, key, True) for n, key in enumerate(
+            items = [evidence.Item(n, key, key) for n, key in enumerate(
                 ("stub_and_solution", "kill_matrix", "stable", "metadata", "time_budget"), 1)]
-            return promote.Evidence(exercise, exercise.relpath(root), "0" * 64, {{}}, [1, 2],
+            return evidence.Evidence(exercise, exercise.relpath(root), "0" * 64, {{}}, [1, 2],
                                     items)
         promote.gather_evidence = passing_evidence
     """) + textwrap.dedent(body))
@@ -386,7 +384,7 @@ def test_ctrl_c_while_the_staged_tree_is_checked(tmp_path: Path) -> None:
     before = snapshot(repo)
     script = _script(tmp_path, repo, f"""
         def slow_page(tree, exercise_id, rel, status, number=6):
-            promote.run_interruptibly(["sleep", "60"], cwd=tree, timeout=120)
+            transaction.run_interruptibly(["sleep", "60"], cwd=tree, timeout=120)
         promote.page_item = slow_page
         sys.exit(cli.main(["--root", {str(repo)!r}, "promote", "ex3"]))
     """)
@@ -411,7 +409,7 @@ def test_a_killed_promotion_is_put_back_by_the_next_run(tmp_path: Path) -> None:
         def die(step):
             if step == "recorded":
                 os.kill(os.getpid(), signal.SIGKILL)
-        promote._checkpoint = die
+        transaction._checkpoint = die
         promote.promote("ex3", {str(repo)!r})
     """)
     done = subprocess.run([PY, str(script)], cwd=repo, env=ENV, capture_output=True, text=True)

@@ -586,7 +586,7 @@ def test_figure_data_of_the_wrong_shape_is_a_clear_build_error(project):
         build(project, project / "site")
 
 
-def test_build_and_check_import_neither_torch_nor_reference(project):
+def test_build_and_check_import_neither_torch_nor_the_program(project):
     code = textwrap.dedent(f"""
         import sys
         from site_render.__main__ import main
@@ -595,7 +595,9 @@ def test_build_and_check_import_neither_torch_nor_reference(project):
         # and the real tree, whose exercises come through graders/metadata.py
         assert main(["build", "--out", {str(project / "real")!r}]) == 0
         assert "exercise-ex1" in open({str(project / "real" / "index.html")!r}).read()
-        bad = sorted(m for m in sys.modules if m.split(".")[0] in ("torch", "reference", "numpy"))
+        # reference/atomic.py, the stdlib-only writer, is the one piece of reference/ it uses
+        bad = sorted(m for m in sys.modules if m.split(".")[0] in ("torch", "numpy", "graders")
+                     or (m.startswith("reference") and m not in ("reference", "reference.atomic")))
         assert not bad, bad
     """)
     proc = subprocess.run([sys.executable, "-c", code], cwd=ROOT, capture_output=True, text=True,

@@ -22,6 +22,7 @@ from pathlib import Path
 from typing import Any
 
 from graders.predict.state import ROOT
+from reference.atomic import write_json_atomic
 
 OUTPUTS_ENV = "Z2R_EXERCISE_OUTPUTS"
 REFERENCE = ROOT / "reference" / "diffusion.py"
@@ -155,12 +156,6 @@ def _read_record(directory: Path) -> dict | None:
     return None
 
 
-def _write_json_atomic(path: Path, data: dict) -> None:
-    tmp = path.with_name(f".{path.name}.tmp{os.getpid()}")
-    tmp.write_text(json.dumps(data, indent=2, sort_keys=True) + "\n")
-    os.replace(tmp, path)
-
-
 def _wait_with_progress(procs: dict, specs: dict[str, dict], deadline: float,
                         stream: Any = None) -> None:
     """Wait for the runs, with one line saying what runs and for how long: rewritten in place
@@ -219,7 +214,7 @@ def launch(specs: dict[str, dict], dirs: dict[str, Path],
         if not metrics_path.exists():
             failures.append(f"the experiment wrote no {shown_path(metrics_path)}:\n  {command}")
             continue
-        _write_json_atomic(directory / "run.json", {
+        write_json_atomic(directory / "run.json", sort_keys=True, data={
             "run_id": secrets.token_hex(8), "argv": specs[name]["argv"],
             "started_ns": started, "finished_ns": time.time_ns(),
             "metrics_sha256": hashlib.sha256(metrics_path.read_bytes()).hexdigest()})

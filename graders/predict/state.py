@@ -19,6 +19,8 @@ import shutil
 import time
 from pathlib import Path
 
+from reference.atomic import write_json_atomic
+
 SCHEMA = 1
 STATE_ENV = "Z2R_STATE_DIR"
 ROOT = Path(__file__).resolve().parents[2]
@@ -163,7 +165,4 @@ def new_state(exercise_id: str, directory: Path) -> PredictionState:
 
 def save_state(state: PredictionState) -> None:
     """Atomic write: an interrupted save leaves the previous file intact."""
-    state.path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = state.path.with_name(f".{state.path.name}.tmp{os.getpid()}")
-    tmp.write_text(json.dumps(state.to_json(), indent=2, sort_keys=True) + "\n")
-    os.replace(tmp, state.path)
+    write_json_atomic(state.path, state.to_json(), sort_keys=True)

@@ -32,7 +32,16 @@ from graders.properties.numerics import (
     unit_responses,
     worst_excess,
 )
-from graders.properties.suite import Property, PropertyFailure, Suite, check_output, num, values
+from graders.properties.suite import (
+    Misconception,
+    Property,
+    PropertyFailure,
+    Suite,
+    check_output,
+    first_misconception,
+    num,
+    values,
+)
 from reference.diffusion import q_sample as reference_q_sample
 
 NAME = "forward_noise"
@@ -327,6 +336,49 @@ def untouched(learner: RemoteFunction) -> bool:
     return True
 
 
+@dataclasses.dataclass(frozen=True)
+class Coefficients:
+    """The learner's coefficients of x0 (a) and of the noise (b) at one acp, and the right ones."""
+    a: float
+    b: float
+    want_a: float
+    want_b: float
+    acp: float
+
+    @property
+    def power(self) -> float:
+        return self.a * self.a + self.b * self.b
+
+
+def _power_message(s: Coefficients) -> str:
+    which = ("the noise coefficient must keep x_t at unit variance" if nearly(s.a, s.want_a) else
+             "only the noise coefficient carried the bug; the signal coefficient was right and "
+             "must stay as it was" if nearly(s.b, s.want_b) else
+             "neither coefficient is right any more")
+    return f"signal and noise powers sum to {s.power:.3g} at acp = {num(s.acp)}, not 1: {which}."
+
+
+# What a wrong pair of coefficients most likely means, first match wins.
+MISCONCEPTIONS = (
+    Misconception(lambda s: nearly(s.a, s.want_b) and nearly(s.b, s.want_a),
+                  "the two coefficients are swapped: acp is the share of the signal's power "
+                  "that is kept, so as acp → 1 the output must become x0."),
+    Misconception(lambda s: nearly(s.a, s.want_a) and nearly(s.b, -s.want_b),
+                  "the noise coefficient has the wrong sign: x_t is x0's share plus the given "
+                  "noise, and the sampler undoes exactly that."),
+    Misconception(lambda s: nearly(s.a, s.want_a, 1e-2) and nearly(s.b, s.want_b, 1e-2),
+                  lambda s: f"the coefficients are nearly right but not quite (at acp = "
+                            f"{num(s.acp)}: x0 × {num(s.a)} against {num(s.want_a)}, noise × "
+                            f"{num(s.b)} against {num(s.want_b)}): look for a small constant "
+                            "added somewhere, or a computation at lower precision."),
+    Misconception(lambda s: not nearly(s.power, 1.0), _power_message),
+    Misconception(lambda s: not nearly(s.a, s.want_a),
+                  lambda s: f"the powers sum to 1 but the split is wrong: at acp = "
+                            f"{num(s.acp)} x0 is scaled by {num(s.a)}, expected "
+                            f"{num(s.want_a)}."),
+)
+
+
 def diagnose(learner: RemoteFunction, failed: set[str]) -> list[str]:
     if "leaves_inputs_unchanged" in failed:
         x0, noise = torch.tensor([1.0, 2.0]), torch.tensor([0.5, -0.5])
@@ -368,41 +420,15 @@ def diagnose(learner: RemoteFunction, failed: set[str]) -> list[str]:
         return ["it works for a Python float acp but not for a tensor of acp values (one per "
                 "row, as the training loss passes them): use operations that work on tensors "
                 "(** 0.5 or torch.sqrt), not math.sqrt or float()."]
-    notes = []
     for acp in (0.5, 0.2, 0.999):
         got = coefficients(learner, acp)
         if got is None:
-            return notes
-        a, b = got
-        want_a, want_b = expected_coefficients(acp)
-        if nearly(a, want_a, 1e-6) and nearly(b, want_b, 1e-6):
-            continue
-        if nearly(a, want_b) and nearly(b, want_a):
-            notes.append("the two coefficients are swapped: acp is the share of the signal's "
-                         "power that is kept, so as acp → 1 the output must become x0.")
-        elif nearly(a, want_a) and nearly(b, -want_b):
-            notes.append("the noise coefficient has the wrong sign: x_t is x0's share plus "
-                         "the given noise, and the sampler undoes exactly that.")
-        elif nearly(a, want_a, 1e-2) and nearly(b, want_b, 1e-2):
-            notes.append(f"the coefficients are nearly right but not quite (at acp = {num(acp)}:"
-                         f" x0 × {num(a)} against {num(want_a)}, noise × {num(b)} against "
-                         f"{num(want_b)}): look for a small constant added somewhere, or a "
-                         "computation at lower precision.")
-        else:
-            power = a * a + b * b
-            if not nearly(power, 1.0):
-                which = ("the noise coefficient must keep x_t at unit variance" if
-                         nearly(a, want_a) else
-                         "only the noise coefficient carried the bug; the signal coefficient "
-                         "was right and must stay as it was" if nearly(b, want_b) else
-                         "neither coefficient is right any more")
-                notes.append(f"signal and noise powers sum to {power:.3g} at acp = {num(acp)},"
-                             f" not 1: {which}.")
-            elif not nearly(a, want_a):
-                notes.append(f"the powers sum to 1 but the split is wrong: at acp = {num(acp)} "
-                             f"x0 is scaled by {num(a)}, expected {num(want_a)}.")
-        break
-    return notes
+            return []
+        seen = Coefficients(*got, *expected_coefficients(acp), acp)
+        if not (nearly(seen.a, seen.want_a, 1e-6) and nearly(seen.b, seen.want_b, 1e-6)):
+            found = first_misconception(MISCONCEPTIONS, seen)
+            return [found] if found else []
+    return []
 
 
 SUITE = Suite(

@@ -19,6 +19,7 @@ import time
 from pathlib import Path
 
 from graders.predict.state import state_dir
+from reference.atomic import write_json_atomic
 
 TOP = 3
 STEPS = {1: "the exercise's hint", 2: "the likely misconception", 3: "a worked check"}
@@ -42,14 +43,8 @@ def advance(exercise_id: str, root: str | os.PathLike | None = None) -> int:
     """One step up (at most TOP), written atomically; the new step."""
     new = min(level(exercise_id, root) + 1, TOP)
     path = _path(exercise_id, root)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(f".{path.name}.tmp{os.getpid()}")
-    try:
-        tmp.write_text(json.dumps({"level": new, "time": time.strftime(
-            "%Y-%m-%d %H:%M:%S UTC", time.gmtime())}) + "\n", encoding="utf-8")
-        os.replace(tmp, path)
-    finally:
-        tmp.unlink(missing_ok=True)
+    write_json_atomic(path, {"level": new, "time": time.strftime("%Y-%m-%d %H:%M:%S UTC",
+                                                                   time.gmtime())}, indent=None)
     return new
 
 

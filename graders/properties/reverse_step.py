@@ -45,7 +45,16 @@ from graders.properties.numerics import (
     unit_responses,
     worst_excess,
 )
-from graders.properties.suite import Property, PropertyFailure, Suite, check_output, num, values
+from graders.properties.suite import (
+    Misconception,
+    Property,
+    PropertyFailure,
+    Suite,
+    check_output,
+    first_misconception,
+    num,
+    values,
+)
 from reference.diffusion import make_schedule
 from reference.diffusion import posterior_mean as reference_posterior_mean
 
@@ -452,6 +461,60 @@ _BATCH_NOTE = ("it works for one step at a time but not for a batch of steps: th
                "operations (** 0.5 or torch.sqrt), not math.sqrt, float() or .item().")
 
 
+@dataclasses.dataclass(frozen=True)
+class Seen:
+    """The learner's two weights of the mean at one step, the right ones and the schedule."""
+    w0: float          # x0's weight
+    w1: float          # x_t's weight
+    want0: float
+    want1: float
+    beta: float
+    acp: float
+    prev: float        # acp_prev
+
+    @property
+    def alpha(self) -> float:
+        return 1 - self.beta
+
+
+def _is_ddim(s: Seen) -> bool:
+    ddim_xt = math.sqrt((1 - s.prev) / (1 - s.acp))
+    return nearly(s.w1, ddim_xt) and nearly(s.w0, math.sqrt(s.prev) - ddim_xt * math.sqrt(s.acp))
+
+
+# What a wrong pair of weights most likely means, first match wins.
+MISCONCEPTIONS = (
+    Misconception(lambda s: nearly(s.w0, s.want1) and nearly(s.w1, s.want0),
+                  "the weights of x0 and x_t are swapped."),
+    Misconception(lambda s: nearly(s.w0, 1.0) and nearly(s.w1, 0.0),
+                  "it returns x0 unchanged, which is right only at the last step "
+                  "(acp_prev = 1)."),
+    Misconception(lambda s: nearly(s.w0, 0.0) and nearly(s.w1, 1.0),
+                  "it returns x_t unchanged: the step makes no progress towards x0."),
+    Misconception(_is_ddim,
+                  "this is the deterministic DDIM update (eta = 0), which moves x_t along its "
+                  "noise estimate; the DDPM posterior mean weights x0 and x_t as in the "
+                  "prompt's formula."),
+    Misconception(lambda s: nearly(s.w0, s.beta * s.prev / (1 - s.acp)) and nearly(s.w1, s.want1),
+                  "the x0 weight uses acp_prev where its square root belongs."),
+    Misconception(lambda s: nearly(s.w0, s.want0)
+                  and nearly(s.w1, (1 - s.prev) * s.alpha / (1 - s.acp)),
+                  "the x_t weight uses alpha_t = 1 - beta_t where its square root belongs."),
+    Misconception(lambda s: nearly(s.w0, s.want0)
+                  and nearly(s.w1, (1 - s.prev) * math.sqrt(s.acp) / (1 - s.acp)),
+                  "the x_t weight uses acp_t (the cumulative product) where alpha_t = "
+                  "1 - beta_t (this step's share) belongs."),
+    Misconception(lambda s: nearly(s.w0, s.beta * math.sqrt(s.acp) / (1 - s.acp))
+                  and nearly(s.w1, s.want1),
+                  "the x0 weight uses acp_t where acp_prev belongs."),
+    Misconception(lambda s: nearly(s.w0, s.beta * math.sqrt(s.prev) / (1 - s.prev))
+                  and nearly(s.w1, math.sqrt(s.alpha)),
+                  "it divides by 1 - acp_prev; the denominator of both weights is 1 - acp_t."),
+    Misconception(lambda s: nearly(s.w0, -s.want0) or nearly(s.w1, -s.want1),
+                  "one of the two weights has the wrong sign."),
+)
+
+
 def diagnose(learner: RemoteFunction, failed: set[str]) -> list[str]:
     beta_l, acp_l, prev_l = schedule(100)
     step = Step(100, 50, beta_l[50], acp_l[50], prev_l[50])
@@ -479,7 +542,6 @@ def diagnose(learner: RemoteFunction, failed: set[str]) -> list[str]:
     if "returns_tensor" in failed and not {"agrees_with_reference", "linear"} & failed:
         return []
     b, a, p = step.beta, step.acp, step.acp_prev
-    alpha = 1 - b
     got = weights(learner, step)
     if got is not None and got != weights(learner, step):
         return ["it returns different values for the same inputs: the posterior mean has no "
@@ -507,36 +569,9 @@ def diagnose(learner: RemoteFunction, failed: set[str]) -> list[str]:
         if "broadcasts" in failed:
             return [_BATCH_NOTE]
         return []
-    ddim_xt = math.sqrt((1 - p) / (1 - a))
-    patterns = [
-        nearly(w0, want[1]) and nearly(w1, want[0]),
-        nearly(w0, 1.0) and nearly(w1, 0.0),
-        nearly(w0, 0.0) and nearly(w1, 1.0),
-        nearly(w1, ddim_xt) and nearly(w0, math.sqrt(p) - ddim_xt * math.sqrt(a)),
-        nearly(w0, b * p / (1 - a)) and nearly(w1, want[1]),
-        nearly(w0, want[0]) and nearly(w1, (1 - p) * alpha / (1 - a)),
-        nearly(w0, want[0]) and nearly(w1, (1 - p) * math.sqrt(a) / (1 - a)),
-        nearly(w0, b * math.sqrt(a) / (1 - a)) and nearly(w1, want[1]),
-        nearly(w0, b * math.sqrt(p) / (1 - p)) and nearly(w1, math.sqrt(alpha)),
-        nearly(w0, -want[0]) or nearly(w1, -want[1]),
-    ]
-    texts = [
-        "the weights of x0 and x_t are swapped.",
-        "it returns x0 unchanged, which is right only at the last step (acp_prev = 1).",
-        "it returns x_t unchanged: the step makes no progress towards x0.",
-        "this is the deterministic DDIM update (eta = 0), which moves x_t along its noise "
-        "estimate; the DDPM posterior mean weights x0 and x_t as in the prompt's formula.",
-        "the x0 weight uses acp_prev where its square root belongs.",
-        "the x_t weight uses alpha_t = 1 - beta_t where its square root belongs.",
-        "the x_t weight uses acp_t (the cumulative product) where alpha_t = 1 - beta_t (this "
-        "step's share) belongs.",
-        "the x0 weight uses acp_t where acp_prev belongs.",
-        "it divides by 1 - acp_prev; the denominator of both weights is 1 - acp_t.",
-        "one of the two weights has the wrong sign.",
-    ]
-    for hit, text in zip(patterns, texts, strict=True):
-        if hit:
-            return [text]
+    found = first_misconception(MISCONCEPTIONS, Seen(w0, w1, want[0], want[1], b, a, p))
+    if found:
+        return [found]
     if nearly(w0, want[0], 1e-2) and nearly(w1, want[1], 1e-2):
         return [f"the weights are nearly right but not quite (x0 × {num(w0)} against "
                 f"{num(want[0])}, x_t × {num(w1)} against {num(want[1])} at {step.text()}): look "

@@ -75,6 +75,25 @@ class Suite:
 
 
 # ---- formatting helpers shared by the suites ------------------------------------------------
+@dataclasses.dataclass(frozen=True)
+class Misconception:
+    """One row of a grader's diagnosis table: when `seen` matches the pattern, the message
+    names the likely misconception. A new misconception is one new row."""
+    pattern: Callable[[Any], bool]
+    message: str | Callable[[Any], str]
+
+    def text(self, seen: Any) -> str:
+        return self.message(seen) if callable(self.message) else self.message
+
+
+def first_misconception(table: Sequence[Misconception], seen: Any) -> str | None:
+    """The message of the first row whose pattern matches `seen` (None when none does)."""
+    for row in table:
+        if row.pattern(seen):
+            return row.text(seen)
+    return None
+
+
 def num(x: float) -> str:
     """A number as a learner reads it: 6 significant digits."""
     x = float(x)
