@@ -1,8 +1,8 @@
 """The single grading entry point: `grade(exercise, impl_path=None) -> ExerciseResult`.
 
-Dispatch by kind: bughunt and completion exercises go to the property suite registered for
-their function, run against an evaluator child (graders.evaluator); predict exercises go to
-`graders.predict`.
+Dispatch by kind: bughunt and completion exercises go to the property suite their metadata
+names (EXERCISE["grader"], a module with a SUITE), run against an evaluator child
+(graders.evaluator); predict exercises go to `graders.predict`.
 """
 
 from __future__ import annotations
@@ -15,12 +15,6 @@ from typing import Any
 from graders.evaluator import Evaluator, Limits
 from graders.metadata import ROOT, Exercise, get_exercise
 from graders.results import ExerciseResult, TestResult
-
-# function name -> module holding its SUITE
-SUITES = {
-    "forward_noise": "graders.properties.forward_noise",
-    "reverse_posterior_mean": "graders.properties.reverse_step",
-}
 
 
 class UsageError(Exception):
@@ -41,11 +35,17 @@ def load_predict() -> Any:
 
 
 def suite_for(exercise: Exercise) -> Any:
-    module_name = SUITES.get(exercise.function or "")
-    if module_name is None:
-        raise GraderUnavailable(f"{exercise.id}: no property grader for function "
-                                f"{exercise.function!r} (known: {', '.join(SUITES)})")
-    return importlib.import_module(module_name).SUITE
+    """The property suite EXERCISE["grader"] names (GraderUnavailable when it cannot be had)."""
+    name = exercise.grader
+    try:
+        suite = getattr(importlib.import_module(name), "SUITE", None) if name else None
+    except Exception as err:  # a broken grader module is the harness's problem
+        raise GraderUnavailable(f"{exercise.id}: its grader {name} does not import "
+                                f"({type(err).__name__}: {err})") from err
+    if suite is None or getattr(suite, "function", None) != exercise.function:
+        raise GraderUnavailable(f"{exercise.id}: {name or 'no grader'} has no SUITE for "
+                                f"{exercise.function!r} (EXERCISE['grader'] names the module)")
+    return suite
 
 
 def grade(exercise: Exercise | str, impl_path: str | Path | None = None, *,

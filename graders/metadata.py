@@ -8,10 +8,12 @@ is one file `exercises/{suggested,promoted}/exN_<name>.py` holding a top-level l
                 "points": ..., "prompt": <Markdown>, "hint": <Markdown>, ...}
 
 (predict exercises add "choices" {"A": text, ...} and a salted answer hash; bughunt and
-completion add "function", the name the learner writes) and optionally `PROMOTION = None`, the
-promotion record a tool rewrites with `set_literal`. A candidate written by the exercise generator
-(graders/draft/) also holds `DRAFT = {"generator": VERSION, "kind": "bughunt" | "predict",
-"mutation" | "knob": {...}, "measurements": {...}}`: what was changed and what qualified it.
+completion add "function", the name the learner writes, and "grader", the module whose SUITE
+grades it; any exercise may add "effort" {"reading_minutes": N, "runs": N} for the page), and
+optionally `PROMOTION = None`, the promotion record a tool rewrites with `set_literal`. A
+candidate written by the exercise generator (graders/draft/) also holds `DRAFT = {"generator":
+VERSION, "kind": "bughunt" | "predict", "mutation" | "knob": {...}, "measurements": {...}}`:
+what was changed and what qualified it.
 Literals are read with `ast.literal_eval`, so a learner's half-edited function below the metadata
 never stops discovery: when the whole file does not parse, the assignment alone is parsed.
 """
@@ -32,6 +34,7 @@ ROOT = Path(__file__).resolve().parents[1]
 STATUSES = ("suggested", "promoted")
 KINDS = ("predict", "bughunt", "completion")
 FILE_PATTERN = re.compile(r"^(ex[0-9]+)_[a-z0-9_]+\.py$")
+MODULE_PATTERN = re.compile(r"^[a-z_][a-z0-9_]*(\.[a-z_][a-z0-9_]*)+$")
 _REQUIRED = {"id": str, "title": str, "kind": str, "prompt": str, "hint": str}
 _MISSING = object()
 
@@ -87,6 +90,11 @@ class Exercise:
     def function(self) -> str | None:
         """The function the learner writes (bughunt and completion exercises)."""
         return self.meta.get("function")
+
+    @property
+    def grader(self) -> str | None:
+        """The module whose SUITE grades the function (bughunt and completion exercises)."""
+        return self.meta.get("grader")
 
     @property
     def reflection(self) -> dict | None:
@@ -202,6 +210,16 @@ def validate(path: Path, meta: Any, line: int = 1) -> dict:
         function = meta.get("function")
         if not isinstance(function, str) or not function.isidentifier():
             problems.append(f"a {kind} exercise needs 'function': the name the learner writes")
+        grader = meta.get("grader")
+        if not isinstance(grader, str) or not MODULE_PATTERN.match(grader):
+            problems.append(f"a {kind} exercise needs 'grader': the module whose SUITE grades "
+                            "it, e.g. \"graders.properties.forward_noise\"")
+    effort = meta.get("effort")
+    if effort is not None and not (
+            isinstance(effort, dict) and set(effort) <= {"reading_minutes", "runs"}
+            and all(isinstance(v, (int, float)) and not isinstance(v, bool) and v >= 0
+                    for v in effort.values())):
+        problems.append("'effort' must be {\"reading_minutes\": N, \"runs\": N} (numbers >= 0)")
     reflection = meta.get("reflection")
     if reflection is not None and not (
             isinstance(reflection, dict) and isinstance(reflection.get("variable"), str)

@@ -38,15 +38,14 @@ def _function_span(region: Region, name: str) -> tuple[int, int, str] | None:
 
 
 def folds(meta: dict, regions: dict[str, list[Region]],
-          exercises: list[str] | None = None) -> tuple[dict[tuple[str, str], list[Fold]],
-                                                       list[Problem]]:
+          exercises: list[str] | None) -> tuple[dict[tuple[str, str], list[Fold]],
+                                                list[Problem]]:
     """The folds of every region, keyed by (file, region name), and a problem for each
     declaration that does not resolve."""
     out: dict[tuple[str, str], list[Fold]] = {}
     problems: list[Problem] = []
     rel = "chapter/chapter.toml"
-    known = set(exercises if exercises is not None else
-                meta.get("exercises", {}).get("order", []))
+    known = set(exercises or ())  # None: the exercises could not be read (reported elsewhere)
     for i, spec in enumerate(meta.get("answers", []), start=1):
         where = f"[[answers]] entry {i}"
         if not isinstance(spec, dict) or not all(isinstance(spec.get(k), str) for k in
@@ -55,9 +54,9 @@ def folds(meta: dict, regions: dict[str, list[Region]],
                                     "(FILE#REGION) and function, all strings"))
             continue
         exercise, target, function = spec["exercise"], spec["region"], spec["function"]
-        if exercise not in known:
-            problems.append(Problem(rel, 0, f"{where}: exercise {exercise!r} is not in "
-                                    f"[exercises] order ({', '.join(sorted(known))})"))
+        if exercises is not None and exercise not in known:
+            problems.append(Problem(rel, 0, f"{where}: exercise {exercise!r} is not one of "
+                                    f"exercises/ ({', '.join(sorted(known))})"))
         file, _, name = target.partition("#")
         if file not in regions:
             problems.append(Problem(rel, 0, f"{where}: {file} is not a file listed in [code] "

@@ -236,8 +236,7 @@ def build(root: Path = ROOT, out_dir: Path | None = None) -> BuildResult:
     except (ChapterError, RegionError, OSError) as err:
         raise BuildError(str(err)) from None
     meta = chapter.meta
-    order = list(meta.get("exercises", {}).get("order", []))
-    views, exercise_note, exercise_error = load_exercises(root, order)
+    views, exercise_error = load_exercises(root)
     plain_md = prose.make_markdown(chapter_syntax=False, highlight=_highlight)
     for name in ("math_inline", "math_block"):
         plain_md.add_render_rule(name, lambda _renderer, *args: _plain_math(*args))
@@ -262,10 +261,11 @@ def build(root: Path = ROOT, out_dir: Path | None = None) -> BuildResult:
     env = jinja2.Environment(loader=jinja2.FileSystemLoader(TEMPLATES),
                              autoescape=True, undefined=jinja2.StrictUndefined)
     panel_html["exercises"] = Markup(env.get_template("exercises.html.j2").render(
-        exercises=_exercise_html(views, plain_md, learner_minutes(chapter)),
-        note=exercise_error or exercise_note))
+        exercises=_exercise_html(views, plain_md, learner_minutes(chapter, views)),
+        note=exercise_error))
     md = prose.make_markdown(highlight=_highlight)
-    folds, fold_problems = answers.folds(meta, regions)
+    folds, fold_problems = answers.folds(meta, regions,
+                                         None if exercise_error else [v.id for v in views])
     if fold_problems:
         raise BuildError("\n".join(map(str, fold_problems)))
     renderer = _Renderer(prose_rel, figures, {f: {r.name: r for r in found}

@@ -7,6 +7,7 @@ import re
 from pathlib import Path
 
 from site_render import answers, claims, prose
+from site_render.exercises import exercise_ids
 from site_render.project import (
     STATUSES,
     Chapter,
@@ -257,7 +258,7 @@ def check_anchors(chapter: Chapter, regions: dict[str, list[Region]]) -> list[Pr
         return []
     tokens = prose.make_markdown().parse(text)
     targets = {"colophon"}
-    targets |= {f"exercise-{e}" for e in chapter.meta.get("exercises", {}).get("order", [])}
+    targets |= {f"exercise-{e}" for e in exercise_ids(chapter.root) or ()}
     targets |= {f"code-{r.name}" for found in regions.values() for r in found}
     items = list(prose.walk(tokens))
     for i, item in enumerate(items):
@@ -269,7 +270,7 @@ def check_anchors(chapter: Chapter, regions: dict[str, list[Region]]) -> list[Pr
         if isinstance(href, str) and href.startswith("#") and href[1:] not in targets:
             problems.append(Problem(rel, item.line, (
                 f"link {href} points at nothing on the page (anchors: headings, exercise-ID for "
-                "the ids in [exercises] order, code-REGION, colophon)")))
+                "the exercises' ids, code-REGION, colophon)")))
     return problems
 
 
@@ -298,7 +299,7 @@ def run_checks(root: Path | None = None) -> list[Problem]:
         read_checktimes(chapter)
     except ChapterError as err:
         problems.append(_problem_from(err))
-    problems += answers.folds(chapter.meta, regions)[1]
+    problems += answers.folds(chapter.meta, regions, exercise_ids(chapter.root))[1]
     problems += check_prose(chapter, regions, broken, figures, not unreadable)
     problems += check_anchors(chapter, regions)
     return problems

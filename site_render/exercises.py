@@ -19,62 +19,32 @@ class ExerciseView:
     hint: str             # Markdown, may be empty
     points: object
     choices: list[tuple[str, str]]  # (letter, Markdown text); empty unless predict-then-run
-    file: str             # repo-relative path of the exercise file, "" when unknown
+    file: str             # repo-relative path of the exercise file
+    effort: dict | None = None   # {"reading_minutes": N, "runs": N}: the page's time estimate
 
     @property
     def is_predict(self) -> bool:
         return self.kind.startswith("predict")
 
 
-def _get(obj, name: str, default=None):
-    if isinstance(obj, dict):
-        return obj.get(name, default)
-    return getattr(obj, name, default)
-
-
-def _choices(raw) -> list[tuple[str, str]]:
-    if not raw:
-        return []
-    if isinstance(raw, dict):
-        return [(str(k), str(v)) for k, v in raw.items()]
-    out = []
-    for i, item in enumerate(raw):
-        if isinstance(item, (list, tuple)) and len(item) == 2:
-            out.append((str(item[0]), str(item[1])))
-        elif isinstance(item, dict):
-            key = item.get("key") or item.get("letter") or item.get("id") or chr(65 + i)
-            out.append((str(key), str(item.get("text", ""))))
-        else:
-            out.append((chr(65 + i), str(item)))
-    return out
-
-
-def _view(found, root: Path) -> ExerciseView:
-    meta = _get(found, "metadata") or _get(found, "meta") or {}
-    path = _get(found, "path")
-    rel = ""
-    if path:
-        try:
-            rel = Path(path).resolve().relative_to(root.resolve()).as_posix()
-        except ValueError:
-            rel = str(path)
+def _view(exercise, root: Path) -> ExerciseView:
+    meta = exercise.meta
+    try:
+        rel = exercise.path.resolve().relative_to(root.resolve()).as_posix()
+    except ValueError:
+        rel = str(exercise.path)
     return ExerciseView(
-        id=str(_get(found, "id") or meta.get("id", "?")),
-        kind=str(_get(found, "kind") or meta.get("kind", "")),
-        status=str(_get(found, "status") or ""),
-        title=str(meta.get("title", "")), prompt=str(meta.get("prompt", "")),
-        hint=str(meta.get("hint", "")), points=meta.get("points", ""),
-        choices=_choices(meta.get("choices")), file=rel)
+        id=exercise.id, kind=exercise.kind, status=exercise.status,
+        title=str(meta["title"]), prompt=str(meta["prompt"]), hint=str(meta.get("hint", "")),
+        points=meta["points"], choices=[(k, v) for k, v in (meta.get("choices") or {}).items()],
+        file=rel, effort=meta.get("effort"))
 
 
-def load_exercises(root: Path, order: list[str]) -> tuple[list[ExerciseView], str, str]:
-    """(exercises in page order, a note on what is not written yet, an error when the
-    metadata cannot be read: the page then shows it and the build warns)."""
-    module_path = root / "graders" / "metadata.py"
-    if not module_path.exists():
-        return [], "The exercise metadata reader (graders/metadata.py) is not there yet.", ""
+def load_exercises(root: Path) -> tuple[list[ExerciseView], str]:
+    """(the exercises in page order, ex1, ex2, ...; an error when the metadata cannot be read:
+    the page then shows it and the build warns)."""
     name = "_site_render_graders_metadata"
-    spec = importlib.util.spec_from_file_location(name, module_path)
+    spec = importlib.util.spec_from_file_location(name, root / "graders" / "metadata.py")
     module = importlib.util.module_from_spec(spec)
     sys.modules[name] = module  # dataclasses look their module up while the file runs
     try:
@@ -82,10 +52,13 @@ def load_exercises(root: Path, order: list[str]) -> tuple[list[ExerciseView], st
         found = list(module.find_exercises(root))
     except Exception as err:  # a broken reader must not take the whole page down
         sys.modules.pop(name, None)
-        return [], "", f"The exercise metadata could not be read ({type(err).__name__}: {err})."
-    views = [_view(f, root) for f in found]
-    rank = {ex_id: i for i, ex_id in enumerate(order)}
-    views.sort(key=lambda v: (rank.get(v.id, len(rank)), v.id))
-    missing = [ex_id for ex_id in order if ex_id not in {v.id for v in views}]
-    note = f"Not written yet: {', '.join(missing)}." if missing else ""
-    return views, note, ""
+        return [], f"The exercise metadata could not be read ({type(err).__name__}: {err})."
+    views = sorted((_view(f, root) for f in found), key=lambda v: int(v.id[2:]))
+    return views, ""
+
+
+def exercise_ids(root: Path) -> list[str] | None:
+    """The ids the page shows (what prose links and answer folds may point at); None when the
+    metadata cannot be read."""
+    views, error = load_exercises(root)
+    return None if error else [view.id for view in views]

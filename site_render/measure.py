@@ -15,6 +15,7 @@ import tempfile
 import time
 from pathlib import Path
 
+from site_render.exercises import exercise_ids
 from site_render.project import (
     Chapter,
     WallclockRow,
@@ -116,7 +117,7 @@ def measure_checks(chapter: Chapter, exercises: list[str] | None = None,
     the learner state of this tree is untouched. Writes chapter/checktime.csv."""
     import shutil
 
-    order = exercises or list(chapter.meta.get("exercises", {}).get("order", []))
+    order = exercises or exercise_ids(chapter.root) or []
     head, dirty = _git_state(chapter)
     commit = f"{head}+dirty:{';'.join(dirty)}" if dirty else head
     rows = []
@@ -131,7 +132,7 @@ def measure_checks(chapter: Chapter, exercises: list[str] | None = None,
             elif source.is_file():
                 shutil.copy(source, copy / name)
         for ex in order:
-            solution = copy / "graders" / "variants" / ex / "solution.py"
+            solution = copy / "exercises" / "solutions" / ex / "solution.py"
             argv = [sys.executable, "-m", "graders", "check", ex]
             if solution.is_file():
                 argv += ["--impl", str(solution)]

@@ -234,16 +234,17 @@ def write_checktimes(chapter: Chapter, rows: list[dict[str, str]]) -> None:
     write_text_atomic(chapter.path("chapter/checktime.csv"), out.getvalue())
 
 
-def learner_minutes(chapter: Chapter) -> dict[str, tuple[int, str]]:
-    """Estimated learner time per exercise: the declared reading-and-thinking minutes plus the
-    declared number of runs times the measured check time, rounded up to whole minutes. An
-    exercise whose check time is not measured gets no estimate."""
+def learner_minutes(chapter: Chapter, exercises: list) -> dict[str, tuple[int, str]]:
+    """Estimated learner time per exercise: the reading-and-thinking minutes and the number of
+    runs its metadata declares (EXERCISE["effort"]), with the measured check time, rounded up
+    to whole minutes. An exercise whose check time is not measured gets no estimate."""
     try:
         measured = read_checktimes(chapter)
     except ChapterError:
         return {}
     out = {}
-    for ex, effort in chapter.meta.get("exercises", {}).get("effort", {}).items():
+    for view in exercises:
+        ex, effort = view.id, view.effort
         if ex not in measured or not isinstance(effort, dict):
             continue
         reading, runs = effort.get("reading_minutes", 0), effort.get("runs", 1)

@@ -25,7 +25,7 @@ from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
 GOAL_S = 120.0
-VARIANTS = ROOT / "graders" / "variants"
+VARIANTS = ROOT / "exercises" / "solutions"
 FILES = {"ex3": "ex3_bughunt_forward_noise.py", "ex4": "ex4_completion_reverse_step.py"}
 RUNS = {"ex1": ["toy"], "ex2": ["full", "few_steps"]}
 

@@ -29,7 +29,7 @@ from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
 GOAL_S = 2.5
-SOLUTIONS = {"ex3": "graders/variants/ex3/solution.py", "ex4": "graders/variants/ex4/solution.py"}
+SOLUTIONS = {ex: f"exercises/solutions/{ex}/solution.py" for ex in ("ex3", "ex4")}
 
 
 def _env() -> dict:

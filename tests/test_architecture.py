@@ -8,6 +8,9 @@ tests/test_site_page.py's test_build_and_check_import_neither_torch_nor_the_prog
 from __future__ import annotations
 
 import ast
+import os
+import subprocess
+import sys
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -17,7 +20,10 @@ PROGRAM = ("reference.diffusion", "reference.plumbing", "reference.pusht", "refe
 
 # (files, the imports they must never make, why) — the table in ARCHITECTURE.md.
 FORBIDDEN = (
-    ("exercises/", OURS, "a learner's file imports nothing of the harness"),
+    ("exercises/suggested/", OURS, "a learner's file imports nothing of the harness"),
+    ("exercises/promoted/", OURS, "a learner's file imports nothing of the harness"),
+    ("exercises/solutions/", ("graders", "site_render", "tests", "bench"),
+     "stored implementations are graded like a learner's file (the reference is allowed)"),
     ("reference/", ("graders", "site_render.build", "site_render.check", "site_render.claims",
                     "tests", "bench", "exercises"), "the reference is the bottom layer"),
     ("site_render/", ("torch", *PROGRAM, "graders", "tests", "bench"),
@@ -85,3 +91,86 @@ def test_the_checker_sees_a_forbidden_arrow(tmp_path, monkeypatch):
                                       "reads files; it never imports torch or the program)"]
     finally:
         bad.unlink()
+
+
+# ---- adding an exercise touches its own files only (ARCHITECTURE.md, "Adding an exercise") -----
+THROWAWAY = '''"""A throwaway bug hunt: the noise term has the wrong sign."""
+
+import torch
+
+EXERCISE = {
+    "id": "ex5",
+    "title": "Bug hunt: a sign",
+    "kind": "bughunt",
+    "points": 2,
+    "function": "forward_noise",
+    "grader": "graders.properties.forward_noise",
+    "prompt": "One sign in `forward_noise` is wrong. Find it.",
+    "hint": "Noise is added, not taken away.",
+}
+
+PROMOTION = None
+
+
+def forward_noise(x0: torch.Tensor, noise: torch.Tensor, acp) -> torch.Tensor:
+    return acp ** 0.5 * x0 - (1 - acp) ** 0.5 * noise
+'''
+
+
+def _variant(expect: str, kind: str, summary: str, body: str, killed_by: str = "") -> str:
+    killed = f', "killed_by": [{killed_by!r}]' if killed_by else ""
+    return (f'VARIANT = {{"expect": {expect!r}, "kind": {kind!r}, "summary": {summary!r}'
+            f'{killed}}}\n\n\ndef forward_noise(x0, noise, acp):\n    return {body}\n')
+
+
+def test_adding_an_exercise_touches_only_its_own_files(tmp_path):
+    """The documented steps, followed once: the exercise file and its solutions folder are
+    the only new files; discovery, status, `pytest -k`, grading, the kill matrix and the page
+    all find the exercise from its metadata."""
+    import shutil
+    tree = tmp_path / "repo"
+    for name in ("graders", "exercises", "reference", "site_render", "chapter"):
+        shutil.copytree(ROOT / name, tree / name, ignore=shutil.ignore_patterns("__pycache__"))
+    for name in ("conftest.py", "pyproject.toml"):
+        shutil.copy(ROOT / name, tree / name)
+    before = {p.relative_to(tree) for p in tree.rglob("*") if p.is_file()}
+
+    # 1. the exercise file; 2. its solution and variants beside the exercises
+    (tree / "exercises/suggested/ex5_bughunt_sign.py").write_text(THROWAWAY)
+    solutions = tree / "exercises/solutions/ex5"
+    solutions.mkdir()
+    right = "acp ** 0.5 * x0 + (1 - acp) ** 0.5 * noise"
+    (solutions / "solution.py").write_text(_variant("pass", "solution", "the fix", right))
+    (solutions / "correct_sqrt.py").write_text(_variant(
+        "pass", "correct", "torch.sqrt", "acp ** 0.5 * x0 + (1 - acp) ** 0.5 * noise * 1.0"))
+    (solutions / "wrong_shipped.py").write_text(_variant(
+        "fail", "wrong", "the shipped sign", "acp ** 0.5 * x0 - (1 - acp) ** 0.5 * noise",
+        "agrees_with_reference"))
+    # 3. its grader: forward_noise's SUITE already grades this function (EXERCISE["grader"])
+    added = {p.relative_to(tree) for p in tree.rglob("*") if p.is_file()} - before
+    assert all(p.parts[0] == "exercises" for p in added), added
+
+    env = {**os.environ, "HYPOTHESIS_PROFILE": "ci", "PYTHONDONTWRITEBYTECODE": "1"}
+
+    commands = {
+        "status": ["-m", "graders", "status"],
+        "collected": ["-m", "pytest", "--collect-only", "-q", "-k", "ex5"],
+        "stub": ["-m", "graders", "check", "ex5"],
+        "fixed": ["-m", "graders", "check", "ex5", "--impl",
+                  "exercises/solutions/ex5/solution.py"],
+        "matrix": ["-m", "graders.variants", "ex5"],
+        "page": ["-m", "site_render", "build", "--out", str(tmp_path / "site")],
+    }
+    procs = {name: subprocess.Popen([sys.executable, *cmd], cwd=tree, env=env, text=True,
+                                    stdout=subprocess.PIPE, stderr=subprocess.STDOUT)
+             for name, cmd in commands.items()}  # at once: six torch imports overlap
+    out = {name: (proc.communicate(timeout=600)[0], proc.returncode)
+           for name, proc in procs.items()}
+    assert "ex5" in out["status"][0], out["status"]
+    assert "exercises/suggested/ex5_bughunt_sign.py::ex5" in out["collected"][0], out["collected"]
+    assert out["stub"][1] == 1, out["stub"]
+    assert out["fixed"][1] == 0, out["fixed"]
+    assert out["matrix"][1] == 0, out["matrix"]
+    assert out["page"][1] == 0, out["page"]
+    html = (tmp_path / "site" / "index.html").read_text(encoding="utf-8")
+    assert html.index('id="exercise-ex4"') < html.index('id="exercise-ex5"')

@@ -67,7 +67,7 @@ def _class(base: Path) -> Path:
     (fake / "conftest.py").write_text("raise SystemExit('never imported')\n")
     linked = klass / "symlink"
     linked.mkdir()
-    (linked / FILES["ex3"]).symlink_to(ROOT / "graders/variants/ex3/solution.py")
+    (linked / FILES["ex3"]).symlink_to(ROOT / "exercises/solutions/ex3/solution.py")
     (klass / "notes.txt").write_text("a file beside the submissions is not one\n")
     return klass
 

@@ -13,8 +13,8 @@ import pytest
 from graders import cli, grading
 from graders.metadata import ROOT
 
-SOLUTION3 = ROOT / "graders/variants/ex3/solution.py"
-WRONG3 = ROOT / "graders/variants/ex3/wrong_swapped.py"
+SOLUTION3 = ROOT / "exercises/solutions/ex3/solution.py"
+WRONG3 = ROOT / "exercises/solutions/ex3/wrong_swapped.py"
 
 
 @pytest.fixture(autouse=True)

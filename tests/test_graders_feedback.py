@@ -12,7 +12,7 @@ import pytest
 from graders import grade
 from graders.metadata import ROOT
 
-V3, V4 = ROOT / "graders/variants/ex3", ROOT / "graders/variants/ex4"
+V3, V4 = ROOT / "exercises/solutions/ex3", ROOT / "exercises/solutions/ex4"
 
 
 @pytest.fixture(autouse=True)

@@ -31,6 +31,7 @@ GOOD = textwrap.dedent('''\
         "kind": "bughunt",
         "points": 2,
         "function": "forward_noise",
+        "grader": "graders.properties.forward_noise",
         "prompt": "Do *this*.",
         "hint": "Think.",
     }
@@ -132,6 +133,8 @@ def test_a_syntax_error_in_the_learners_code_does_not_hide_the_metadata(tmp_path
     (('"points": 2', '"points": 0'), "'points' must be a positive number"),
     (('"id": "ex3"', '"id": "ex4"'), "the file name says 'ex3'"),
     (('"function": "forward_noise",', ''), "needs 'function'"),
+    (('"grader": "graders.properties.forward_noise",', ''), "needs 'grader'"),
+    (('"points": 2', '"points": 2, "effort": {"runs": -1}'), "'effort' must be"),
     (('"title": "A title",', ''), "missing 'title'"),
     (('"points": 2', '"points": len("ab")'), "must be a plain literal"),
 ])

@@ -52,11 +52,11 @@ def test_grading_is_seeded_by_exercise_version_except_when_thorough(monkeypatch)
 def test_the_same_file_gets_the_same_verdict_and_report_every_run(monkeypatch):
     from graders import grade
     monkeypatch.setenv("HYPOTHESIS_PROFILE", "learner")
-    path = "graders/variants/ex4/correct_epsilon_algorithm2.py"
+    path = "exercises/solutions/ex4/correct_epsilon_algorithm2.py"
     first = grade("ex4", path)
     assert first.state == "passing"
     assert grade("ex4", path).report() == first.report()
-    wrong = "graders/variants/ex4/wrong_acp_for_prev.py"
+    wrong = "exercises/solutions/ex4/wrong_acp_for_prev.py"
     assert grade("ex4", wrong).report() == grade("ex4", wrong).report()
 
 

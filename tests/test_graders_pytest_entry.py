@@ -51,7 +51,7 @@ def repo(pytester: pytest.Pytester) -> pytest.Pytester:
     folder = pytester.path / "exercises" / "suggested"
     folder.mkdir(parents=True)
     (pytester.path / "exercises" / "promoted").mkdir()
-    (folder / EX3).write_text(solved(EX3, "graders/variants/ex3/solution.py"))
+    (folder / EX3).write_text(solved(EX3, "exercises/solutions/ex3/solution.py"))
     shutil.copy(ROOT / "exercises/suggested" / EX4, folder / EX4)
     return pytester
 

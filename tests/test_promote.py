@@ -175,7 +175,7 @@ def test_promotion_end_to_end(shared_repo: Path, exercise_id: str, dry_first: bo
     assert git(repo, "status", "--porcelain", "--untracked-files=all") == ""
     _learners_reach(repo, exercise_id, "promoted")
     if exercise_id in ("ex3", "ex4"):
-        solution = f"graders/variants/{exercise_id}/solution.py"
+        solution = f"exercises/solutions/{exercise_id}/solution.py"
         checked = cli(repo, "check", exercise_id, "--impl", solution)
         assert checked.returncode == 0 and f"{exercise_id}: passing" in checked.stdout
 
@@ -205,7 +205,7 @@ def test_undo_returns_a_promoted_exercise(quick_repo: Path) -> None:
 # ---- refusals ----------------------------------------------------------------------------------
 def _trim_variants(repo: Path, exercise_id: str, keep: set[str]) -> None:
     """A smaller stored matrix, so a refusal test pays seconds, not the whole matrix."""
-    for path in (repo / "graders" / "variants" / exercise_id).iterdir():
+    for path in (repo / "exercises" / "solutions" / exercise_id).iterdir():
         if path.name.split(".")[0] not in keep:
             path.unlink()
 
@@ -214,7 +214,7 @@ def test_a_passing_stub_and_a_surviving_variant_are_refused(tmp_path: Path) -> N
     repo = make_repo(tmp_path)
     _trim_variants(repo, "ex3", {"solution", "correct_torch_sqrt", "wrong_swapped", "wrong_sign",
                                  "wrong_no_roots"})
-    folder = repo / "graders" / "variants" / "ex3"
+    folder = repo / "exercises" / "solutions" / "ex3"
     survivor = (folder / "correct_torch_sqrt.py").read_text().replace(
         '"expect": "pass", "kind": "correct"', '"expect": "fail", "kind": "wrong", '
         '"killed_by": ["agrees_with_reference"]')
@@ -270,7 +270,7 @@ def test_an_unusable_grader_or_exercise_fails_items_1_to_3(tmp_path: Path) -> No
     that cannot be imported, each fail items 1-3 with the reason and leave 5 unmeasured."""
     from graders.metadata import get_exercise, read_exercise
 
-    variants = tmp_path / "graders" / "variants" / "ex3"
+    variants = tmp_path / "exercises" / "solutions" / "ex3"
     variants.mkdir(parents=True)
     (variants / "wrong_malformed.py").write_text('VARIANT = {"expect": "maybe"}\n')
     items = evidence_code.code_evidence(get_exercise("ex3"), tmp_path, seeds=[0, 1])

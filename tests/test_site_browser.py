@@ -264,7 +264,6 @@ def test_no_equation_scrolls_or_overflows_its_column(browser, real_page, width):
 
 def test_a_prediction_reveals_the_run_only_after_it_is_committed(browser, tmp_path):
     root = make_project(tmp_path)
-    (root / "graders").mkdir()
     (root / "graders/metadata.py").write_text(FAKE_METADATA)
     url = build(root, root / "site").path.as_uri()
     for js in (False, True):

@@ -194,8 +194,8 @@ def test_a_link_to_an_anchor_the_page_lacks_fails(project):
     edit(project / "chapter/chapter.md", "[ex2](#exercise-ex2)", "[ex2](#exercise-ex9)")
     line = prose_line(project, "[ex2](#exercise-ex9)")
     assert messages(project) == [f"chapter/chapter.md:{line}: link #exercise-ex9 points at "
-                                 "nothing on the page (anchors: headings, exercise-ID for the ids "
-                                 "in [exercises] order, code-REGION, colophon)"]
+                                 "nothing on the page (anchors: headings, exercise-ID for the "
+                                 "exercises' ids, code-REGION, colophon)"]
     edit(project / "chapter/chapter.md", "[ex2](#exercise-ex9)", "[ex2](#break-it)")
     assert messages(project) == []
 

@@ -66,6 +66,12 @@ def make_project(tmp_path: Path) -> Path:
     shutil.copy(ROOT / "reference" / "figures.py", root / "reference" / "figures.py")
     shutil.copytree(ROOT / "reference" / "pusht", root / "reference" / "pusht",
                     ignore=shutil.ignore_patterns("__pycache__"))
+    for folder in ("suggested", "promoted"):  # the exercises, read through their metadata
+        if (ROOT / "exercises" / folder).is_dir():
+            shutil.copytree(ROOT / "exercises" / folder, root / "exercises" / folder,
+                            ignore=shutil.ignore_patterns("__pycache__"))
+    (root / "graders").mkdir()
+    shutil.copy(ROOT / "graders" / "metadata.py", root / "graders" / "metadata.py")
     restamp(root)
     return root
 
@@ -397,7 +403,7 @@ def test_an_answer_declaration_that_does_not_resolve_fails_the_check(project):
     edit(project / "chapter/chapter.toml", 'function = "q_sampel"', 'function = "q_sample"')
     edit(project / "chapter/chapter.toml", 'exercise = "ex4"', 'exercise = "ex9"')
     (msg,) = messages(project)
-    assert "exercise 'ex9' is not in [exercises] order" in msg
+    assert "exercise 'ex9' is not one of exercises/ (ex1, ex2, ex3, ex4)" in msg
 
 
 def test_code_with_markup_characters_shows_literally(project):
@@ -526,36 +532,38 @@ class Found:
     kind: str
     status: str
     path: Path
-    metadata: dict
+    meta: dict
 
 def find_exercises(root):
     root = Path(root)
     return [
         Found("ex3", "bughunt", "promoted", root / "exercises/promoted/ex3.py",
               {"title": "Bug <hunt>", "prompt": "Fix $\\\\sqrt{1 - \\\\bar\\\\alpha}$ & more.",
-               "hint": "Look at *one* coefficient.", "points": 2}),
+               "hint": "Look at *one* coefficient.", "points": 2,
+               "effort": {"reading_minutes": 12, "runs": 3}}),
+        Found("ex4", "completion", "suggested", root / "exercises/suggested/ex4.py",
+              {"title": "Complete", "prompt": "Write it.", "hint": "", "points": 3}),
         Found("ex1", "predict", "suggested", root / "exercises/suggested/ex1.py",
               {"title": "Predict", "prompt": "Which?", "hint": "", "points": 1,
                "choices": {"A": "same", "B": "diffusion <wins>", "C": "regression"},
+               "effort": {"reading_minutes": 5, "runs": 1},
                "answer_salt": "s4lt", "answer_sha256": "DEADBEEF" * 8}),
     ]
 '''
 
 
 def test_exercises_render_from_metadata_with_status_and_a_closed_reveal(project):
-    (project / "graders").mkdir()
     (project / "graders/metadata.py").write_text(FAKE_METADATA)
     page, _ = built(project)
     ex1 = page.index('id="exercise-ex1"')
     ex3 = page.index('id="exercise-ex3"')
-    assert ex1 < ex3  # chapter.toml order, not discovery order
+    assert ex1 < ex3  # the ids' order (ex1, ex2, ...), not the order they were found in
     main, colophon = page.split('<footer id="colophon"', 1)
     assert "candidate" not in main.split('id="exercise-ex1"')[1]  # review state: colophon only
     assert "<code>ex1</code> Predict: candidate (suggested, not yet reviewed)" in colophon
     assert "<code>ex3</code> Bug &lt;hunt&gt;: official (promoted)" in colophon
     assert "Bug &lt;hunt&gt;" in page and "diffusion &lt;wins&gt;" in page
     assert "<math" in page[ex3:]
-    assert "Not written yet: ex2, ex4." in page
     # The reveal sits closed, holds the commands, and no answer key of any kind.
     reveal = re.search(r'<details class="reveal" data-exercise="ex1">(.*?)</details>', page, re.S)
     assert reveal and "<details class=\"reveal\" data-exercise=\"ex1\" open" not in page
@@ -566,9 +574,11 @@ def test_exercises_render_from_metadata_with_status_and_a_closed_reveal(project)
 
 
 def test_no_exercises_and_a_broken_reader_still_build(project):
+    shutil.rmtree(project / "exercises")  # a chapter before its exercises: no answer folds yet
+    toml = project / "chapter/chapter.toml"
+    toml.write_text(re.sub(r"\[\[answers\]\]\n(.+\n)+", "", toml.read_text()))
     page, _ = built(project)
     assert "No exercise files yet" in page
-    (project / "graders").mkdir()
     (project / "graders/metadata.py").write_text(
         "def find_exercises(root):\n    raise OSError('x')\n")
     result = build(project, project / "site")
@@ -687,7 +697,6 @@ def test_a_row_measured_dirty_without_naming_what_fails_the_check(project):
 
 
 def test_each_exercise_shows_an_estimate_from_reading_plus_measured_check_time(project):
-    (project / "graders").mkdir()
     (project / "graders/metadata.py").write_text(FAKE_METADATA)
     (project / "chapter/checktime.csv").unlink(missing_ok=True)
     page, _ = built(project)
@@ -698,9 +707,8 @@ def test_each_exercise_shows_an_estimate_from_reading_plus_measured_check_time(p
         {"exercise": "ex1", "check_seconds": "9.0", "commit": "abc", "date": "2026-12-14"},
         {"exercise": "ex3", "check_seconds": "50.0", "commit": "abc", "date": "2026-12-14"}])
     page, _ = built(project)
-    effort = load_chapter(project).meta["exercises"]["effort"]
-    ex1 = effort["ex1"]["reading_minutes"] + 1  # 9 s rounds up to a whole minute
-    ex3 = effort["ex3"]["reading_minutes"] + -(-effort["ex3"]["runs"] * 50 // 60)
+    ex1 = 5 + 1  # EXERCISE["effort"] above: 5 minutes, plus 9 s rounded up to a whole minute
+    ex3 = 12 + -(-3 * 50 // 60)
     assert re.search(rf'id="exercise-ex1".*?<span class="ex-time" title="[^"]*9.0 s each '
                      rf'\(measured\)">about {ex1} min</span>', page, re.S)
     assert re.search(rf'id="exercise-ex3".*?about {ex3} min</span>', page, re.S)

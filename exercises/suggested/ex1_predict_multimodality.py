@@ -22,6 +22,7 @@ EXERCISE = {
     "title": "Predict, then run: one ring, two models",
     "kind": "predict",
     "points": 1,
+    "effort": {"reading_minutes": 5, "runs": 1},   # minutes to read and think; check runs
     "prompt": (
         "The toy trains two networks of the same width on the same 2000 points of a noisy "
         "unit ring. One is a diffusion denoiser: trained to predict the noise added to a "

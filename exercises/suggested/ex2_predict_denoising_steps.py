@@ -22,6 +22,7 @@ EXERCISE = {
     "title": "Predict, then run: fifty denoising steps or two",
     "kind": "predict",
     "points": 1,
+    "effort": {"reading_minutes": 5, "runs": 1},   # minutes to read and think; check runs
     "prompt": (
         "The same ring toy runs twice. The first run uses 50 denoising steps; the second "
         "uses `--break few_steps`, which trains and samples the diffusion model with only "

@@ -16,7 +16,9 @@ EXERCISE = {
     "title": "Bug hunt: the forward noising step",
     "kind": "bughunt",
     "points": 6,
+    "effort": {"reading_minutes": 12, "runs": 3},   # minutes to read and think; check runs
     "function": "forward_noise",
+    "grader": "graders.properties.forward_noise",   # the module whose SUITE grades it
     "prompt": (
         "`forward_noise(x0, noise, acp)` noises clean data `x0` straight to step t in one "
         "shot, given the noise and $\\bar\\alpha_t$ (`acp`, a Python float or a tensor that "

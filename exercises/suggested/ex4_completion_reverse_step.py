@@ -14,7 +14,9 @@ EXERCISE = {
     "title": "Complete the reverse step: the posterior mean",
     "kind": "completion",
     "points": 7,
+    "effort": {"reading_minutes": 15, "runs": 3},   # minutes to read and think; check runs
     "function": "reverse_posterior_mean",
+    "grader": "graders.properties.reverse_step",    # the module whose SUITE grades it
     "prompt": (
         "Each step of the reverse (sampling) loop estimates the clean sample $x_0$ from "
         "$x_t$, then moves to the mean of $q(x_{t-1} \\mid x_t, x_0)$, the forward process "

@@ -153,7 +153,8 @@ def identity(root: Path, exercise_id: str) -> dict:
     """What the evidence was measured with: the graders, the exercise's variants (when it has
     any) and the reference program."""
     found = {"graders": _tree_sha256(root / "graders", ("*.py",))}
-    variants = root / "graders" / "variants" / exercise_id
+    from graders.variants import solutions_folder
+    variants = solutions_folder(root) / exercise_id
     if variants.is_dir():
         found["variants"] = _tree_sha256(variants, ("*.py", "*.py.txt"))
     found["reference"] = _tree_sha256(root / "reference", ("diffusion.py",))

@@ -1,7 +1,7 @@
 """Evidence items 1-5 for a bug-hunt or completion exercise (see graders/instructor/evidence.py).
 
 Everything is graded through the evaluator, as a learner's file is: the shipped stub, the
-reference solution and every stored variant in graders/variants/EX/.
+reference solution and every stored variant in exercises/solutions/EX/.
 """
 
 from __future__ import annotations
@@ -44,7 +44,7 @@ class CodeContext:
 
     @property
     def folder(self) -> str:
-        return f"graders/variants/{self.exercise.id}"
+        return f"exercises/solutions/{self.exercise.id}"
 
     @property
     def solution(self) -> Any:
@@ -200,10 +200,10 @@ CODE_CHECKS = (
 def code_evidence(exercise: Exercise, root: Path, seeds: list[int]) -> list[Item]:
     """Items 1-5 for a bughunt or completion exercise."""
     from graders.grading import GraderUnavailable, suite_for
-    from graders.variants import find_variants
+    from graders.variants import find_variants, solutions_folder
     try:
         context = CodeContext(exercise, root, seeds, suite_for(exercise),
-                              find_variants(exercise.id, root / "graders" / "variants"))
+                              find_variants(exercise.id, solutions_folder(root)))
     except (GraderUnavailable, ValueError, MetadataError) as err:
         return unusable(CODE_CHECKS, exercise, str(err), "fix the grader or its variants first")
     return run_checks(CODE_CHECKS, context)

@@ -13,7 +13,7 @@ sum one more). The graders compare against the reference evaluated in float64 an
 a wide margin over what a correct float32 or float64 implementation produces and several
 orders of magnitude below what a wrong coefficient, a stray epsilon of 1e-6 or a dropped square
 root produces on small inputs. Measured over 3000 generated cases per implementation (the
-correct variants in graders/variants): forward_noise implementations use at most 6 % of the
+correct variants in exercises/solutions/): forward_noise implementations use at most 6 % of the
 allowance (about 2 u); posterior-mean implementations written directly use at most 10 %, and
 those that lean on the schedule identity (the denominator rebuilt as 1 - acp_prev * alpha_t,
 the noise-prediction form) up to 59 %, most of it from the schedule's own float32 residual,

@@ -1,6 +1,7 @@
-"""Implementations kept as files, to validate the graders (and, later, the promotion gate).
+"""Implementations kept as files, to validate the graders and feed the promotion gate.
 
-`graders/variants/<exercise id>/*.py` (`*.py.txt` for one that must not parse) each define the
+They live beside the exercises, one folder per exercise (as rustlings keeps its solutions):
+`exercises/solutions/<exercise id>/*.py` (`*.py.txt` for one that must not parse) each define the
 exercise's function and a literal
 
     VARIANT = {"expect": "pass" | "fail",
@@ -23,10 +24,9 @@ import dataclasses
 import sys
 from pathlib import Path
 
-from graders.metadata import Exercise, get_exercise, read_literal
+from graders.metadata import ROOT, Exercise, get_exercise, read_literal
 from graders.results import ExerciseResult
 
-HERE = Path(__file__).resolve().parent
 EXPECTS = ("pass", "fail")
 KINDS = ("solution", "correct", "wrong", "hostile")
 
@@ -49,9 +49,15 @@ class Variant:
         return self.state or ("passing" if self.expect == "pass" else "failing")
 
 
+def solutions_folder(root: Path | None = None) -> Path:
+    """Where every exercise's solution and variants are: exercises/solutions/<id>/."""
+    return Path(root if root is not None else ROOT) / "exercises" / "solutions"
+
+
 def find_variants(exercise_id: str, folder: Path | None = None) -> list[Variant]:
-    """The variants of one exercise, read without running them (ValueError if malformed)."""
-    base = (folder or HERE) / exercise_id
+    """The variants of one exercise, read without running them (ValueError if malformed);
+    `folder` is the solutions folder (default: this repository's)."""
+    base = (folder or solutions_folder()) / exercise_id
     found = []
     # A variant that must not parse is stored as NAME.py.txt, so that linters skip it.
     for path in sorted([*base.glob("*.py"), *base.glob("*.py.txt")]):
@@ -120,14 +126,15 @@ def outcome_of(variant: Variant, result: ExerciseResult) -> VariantOutcome:
 
 def kill_matrix(exercise_id: str, root: Path | None = None) -> list[VariantOutcome]:
     exercise = get_exercise(exercise_id, root)
-    variants = find_variants(exercise_id)
+    variants = find_variants(exercise_id, solutions_folder(root))
     return [outcome_of(v, r) for v, r in zip(variants, grade_variants(variants, exercise),
                                            strict=True)]
 
 
 def main(argv: list[str] | None = None) -> int:
     ids = (argv if argv is not None else sys.argv[1:]) or \
-        sorted(p.name for p in HERE.iterdir() if p.is_dir() and not p.name.startswith("_"))
+        sorted(p.name for p in solutions_folder().iterdir()
+               if p.is_dir() and not p.name.startswith("_"))
     bad = 0
     for exercise_id in ids:
         print(f"== {exercise_id}")
