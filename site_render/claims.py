@@ -26,7 +26,6 @@ from markdown_it.token import Token
 from site_render.prose import Problem, resolve_ref, walk
 
 CLAIM = re.compile(r"\{\{\s*claim:\s*([a-z0-9_]+)\s*\}\}")
-CLAIM_LIKE = re.compile(r"\{\{\s*claim\b")
 _TOKEN = re.compile(r"\s*(?:(?P<num>\d+(?:\.\d+)?(?:e-?\d+)?)|(?P<path>[a-z][a-z0-9_]*"
                     r"(?:\.(?:[a-z0-9_]+|\*))+)|(?P<op><=|>=|==|!=|[<>+\-*/()]))")
 COMPARISONS = {"<": lambda a, b: a < b, "<=": lambda a, b: a <= b, ">": lambda a, b: a > b,

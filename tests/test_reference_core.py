@@ -86,7 +86,7 @@ def test_time_embedding_shape_and_values():
 
 def test_against_diffusers_ddpm_scheduler():
     """An independent oracle: diffusers' DDPMScheduler with the same schedule and noise."""
-    diffusers = pytest.importorskip("diffusers", reason="test-only oracle (pip install diffusers)")
+    import diffusers  # the test-only oracle, pinned in the lock
     steps = 100
     ours = d.make_schedule(steps)
     theirs = diffusers.DDPMScheduler(
