@@ -198,7 +198,8 @@ def cmd_grade_dir(args: argparse.Namespace) -> int:
     try:
         return grade_dir_command(Path(args.dir), root=args.root, json_path=args.json,
                                  csv_path=args.csv, workers=args.workers, timeout=args.timeout,
-                                 time_limit=args.time_limit, no_sandbox=args.no_sandbox)
+                                 time_limit=args.time_limit, no_sandbox=args.no_sandbox,
+                                 gradebook_path=args.gradebook)
     except BatchError as err:
         raise CliError(str(err)) from None
     except (OSError, MetadataError) as err:
@@ -278,7 +279,8 @@ def _promote_args(p: argparse.ArgumentParser) -> None:
                         "reference seeds for predict-then-run; at least 2)")
 
 
-@command("grade-dir", "grade every submission folder under DIR, each in its own processes")
+@command("grade-dir", "grade every submission folder under DIR (or DIR alone when it is one "
+                      "submission), each in its own processes")
 def _grade_dir_args(p: argparse.ArgumentParser) -> None:
     p.add_argument("dir", metavar="DIR")
     p.add_argument("--json", metavar="PATH",
@@ -286,6 +288,10 @@ def _grade_dir_args(p: argparse.ArgumentParser) -> None:
     p.add_argument("--csv", metavar="PATH", help="the per-exercise summary CSV (default: "
                    "NAME-summary.csv beside --json NAME.json, else grade-dir-summary.csv in "
                    "the current folder)")
+    p.add_argument("--gradebook", metavar="PATH", help="the per-learner CSV: one row per "
+                   "submission, a column per exercise and the total (default: "
+                   "NAME-gradebook.csv beside --json NAME.json, else grade-dir-gradebook.csv "
+                   "in the current folder)")
     p.add_argument("--workers", type=int, default=None, metavar="N",
                    help="submissions graded at once (default: the number of cores)")
     p.add_argument("--timeout", type=float, default=None, metavar="S",

@@ -8,7 +8,8 @@ this file on its own, without torch. Each exercise is one file
                 "points": ..., "prompt": <Markdown>, "hint": <Markdown>, ...}
 
 (predict exercises add "choices" {"A": text, ...} and a salted answer hash; bughunt and
-completion add "function", the name the learner writes) and optionally `PROMOTION = None`, the
+completion add "function", the name the learner writes; any exercise may add "visibility", when
+a learner sees each check on Gradescope, see `VISIBILITIES`) and optionally `PROMOTION = None`, the
 promotion record a tool rewrites with `set_literal`. A candidate written by the exercise generator
 (graders/draft/) also holds `DRAFT = {"generator": VERSION, "kind": "bughunt" | "predict",
 "mutation" | "knob": {...}, "measurements": {...}}`: what was changed and what qualified it.
@@ -34,6 +35,12 @@ STATUSES = ("suggested", "promoted")
 KINDS = ("predict", "bughunt", "completion")
 FILE_PATTERN = re.compile(r"^(ex[0-9]+)_[a-z0-9_]+\.py$")
 _REQUIRED = {"id": str, "title": str, "kind": str, "prompt": str, "hint": str}
+# Gradescope's visibility values (its autograder specification): when a learner sees a check.
+# EXERCISE["visibility"] is one of them for every check of the exercise, or
+# {"default": V, "checks": {CHECK_KEY: V, ...}}; absent, every check is "visible" (a learner
+# can run the same checks locally with `pytest -k EX`, so hiding them rarely hides anything).
+VISIBILITIES = ("visible", "after_due_date", "after_published", "hidden")
+DEFAULT_VISIBILITY = "visible"
 _MISSING = object()
 
 
@@ -88,6 +95,22 @@ class Exercise:
     def function(self) -> str | None:
         """The function the learner writes (bughunt and completion exercises)."""
         return self.meta.get("function")
+
+    def visibility(self, check: str | None = None) -> str:
+        """When a learner sees `check` (a property key such as "agrees_with_reference"; None:
+        the exercise's default) on Gradescope: one of VISIBILITIES."""
+        value = self.meta.get("visibility", DEFAULT_VISIBILITY)
+        if isinstance(value, str):
+            return value
+        checks = value.get("checks") or {}
+        if check is not None and check in checks:
+            return checks[check]
+        return value.get("default", DEFAULT_VISIBILITY)
+
+    def visibility_checks(self) -> dict[str, str]:
+        """The per-check visibilities the metadata names ({} when it names none)."""
+        value = self.meta.get("visibility")
+        return dict(value.get("checks") or {}) if isinstance(value, dict) else {}
 
     @property
     def reflection(self) -> dict | None:
@@ -209,9 +232,36 @@ def validate(path: Path, meta: Any, line: int = 1) -> dict:
             and reflection["variable"].isidentifier()
             and isinstance(reflection.get("question"), str)):
         problems.append("'reflection' must be {\"variable\": NAME, \"question\": text}")
+    problems += _visibility_problems(meta.get("visibility", DEFAULT_VISIBILITY))
     if problems:
         raise MetadataError(f"{where}: EXERCISE: " + "; ".join(problems))
     return meta
+
+
+def _visibility_problems(value: Any) -> list[str]:
+    allowed = ", ".join(repr(v) for v in VISIBILITIES)
+    shape = ("'visibility' must be one of " + allowed + ", or {\"default\": V, \"checks\": "
+             "{CHECK_KEY: V}}")
+    if isinstance(value, str):
+        return [] if value in VISIBILITIES else [f"{shape}; not {value!r}"]
+    if not isinstance(value, dict) or not set(value) <= {"default", "checks"}:
+        return [f"{shape}; not {value!r}"]
+    problems = []
+    if "default" in value and value["default"] not in VISIBILITIES:
+        problems.append(f"'visibility' default must be one of {allowed}, not "
+                        f"{value['default']!r}")
+    checks = value.get("checks", {})
+    if not isinstance(checks, dict):
+        problems.append(f"'visibility' checks must be a dict {{CHECK_KEY: V}}, not {checks!r}")
+    else:
+        for key, seen in checks.items():
+            if not isinstance(key, str) or not key.isidentifier():
+                problems.append(f"'visibility' checks: {key!r} is not a check key (such as "
+                                "'agrees_with_reference')")
+            elif seen not in VISIBILITIES:
+                problems.append(f"'visibility' of check {key!r} must be one of {allowed}, not "
+                                f"{seen!r}")
+    return problems
 
 
 def validate_draft(path: Path, draft: Any, line: int = 1) -> dict:

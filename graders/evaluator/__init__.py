@@ -56,6 +56,9 @@ class Limits:
     file_size: int = 64 << 20        # bytes the child may write to one file
     processes: int = 256             # RLIMIT_NPROC inside the sandbox
     exercise_s: float | None = None  # wall-clock for one exercise's calls (batch --timeout)
+    # (uid, gid) an unsandboxed child drops to before it runs anything: the autograder's
+    # fallback where bubblewrap cannot make namespaces (a container run as root)
+    run_as: tuple[int, int] | None = None
 
 
 class LearnerProblem(Exception):
@@ -125,6 +128,14 @@ def _limit_child(limits: Limits, sandboxed: bool,
         if sandboxed:  # counted per user namespace: only the sandbox's own processes
             with contextlib.suppress(ValueError, OSError):
                 resource.setrlimit(resource.RLIMIT_NPROC, (limits.processes, limits.processes))
+        elif limits.run_as is not None:
+            # A uid of its own: the rlimit counts only its processes; groups, then gid, then
+            # uid, so that nothing of root's is kept (a failure here stops the exec).
+            uid, gid = limits.run_as
+            resource.setrlimit(resource.RLIMIT_NPROC, (limits.processes, limits.processes))
+            os.setgroups([])
+            os.setresgid(gid, gid, gid)
+            os.setresuid(uid, uid, uid)
     return apply
 
 

@@ -1,7 +1,9 @@
 """Batch grading of a class: `python -m graders grade-dir DIR [--json PATH] [--csv PATH]
-[--workers N] [--timeout S] [--no-sandbox]`.
+[--gradebook PATH] [--workers N] [--timeout S] [--no-sandbox]`.
 
-Every sub-folder of DIR is one learner's submission. It may hold the code exercise files
+Every sub-folder of DIR is one learner's submission; a DIR that is itself one submission (it
+holds an exercise file, `exercises/` or `.z2r/` directly) is graded alone, under its own name
+(a regrade of one learner). A submission may hold the code exercise files
 (`ex3_bughunt_forward_noise.py`, ...: at its top, under `exercises/{promoted,suggested}/`, or
 once anywhere a few folders down) and the learner state `.z2r/predictions/EX.json` of the
 predict-then-run exercises (with `outputs/exercises/` when the learner kept the runs, to check
@@ -16,8 +18,9 @@ scratch holding copies of that submission's files, memory, process and file-size
 decides every verdict from the plain numbers the child returns. Without bwrap, grade-dir
 refuses, unless --no-sandbox is given (then said in the summary and in every result).
 Prediction records are plain JSON, read here from copies (a symlinked record is refused),
-never by running anything. The JSON and the CSV are written atomically at the end of every
-run that started grading, whatever a submission did.
+never by running anything. The JSON and the CSVs (the per-exercise summary and the gradebook,
+one row per learner) are written atomically at the end of every run that started grading,
+whatever a submission did.
 """
 
 from __future__ import annotations
@@ -40,7 +43,7 @@ from typing import Any
 from graders.evaluator import FILE_LIMIT, Limits, copy_regular
 from graders.evaluator.sandbox import unavailable as sandbox_unavailable
 from graders.grading import error_result
-from graders.metadata import ROOT, Exercise, MetadataError, find_exercises
+from graders.metadata import FILE_PATTERN, ROOT, Exercise, MetadataError, find_exercises
 from graders.results import (
     COMPLETE_STATES,
     ExerciseResult,
@@ -56,6 +59,7 @@ CSV_COLUMNS = ("exercise", "kind", "title", "submissions", "complete", "complete
                "timed_out", "mean_score", "max_score", "check_pass_rates",
                "top_misconceptions", "hint_levels", "predictions", "predictions_checked",
                "predictions_right", "first_predictions_right")
+GRADEBOOK_FIRST = "student"   # the gradebook's first column: the submission folder's name
 
 Say = Callable[[str], None]
 
@@ -65,11 +69,25 @@ class BatchError(Exception):
 
 
 # ---- finding what a submission holds ---------------------------------------------------------
+def is_submission(folder: Path) -> bool:
+    """True when `folder` is itself one learner's submission: it holds an exercise file
+    (exN_*.py), an `exercises/` folder or a `.z2r/` record folder directly."""
+    try:
+        entries = list(folder.iterdir())
+    except OSError:
+        return False
+    return any((p.name in ("exercises", ".z2r") and p.is_dir() and not p.is_symlink())
+               or (FILE_PATTERN.match(p.name) is not None) for p in entries)
+
+
 def submissions(directory: Path) -> list[Path]:
-    """The submission folders of DIR (hidden ones skipped), in name order."""
+    """The submission folders of DIR (hidden ones skipped), in name order; [DIR] itself when
+    DIR is one submission (is_submission)."""
     if not directory.is_dir():
         raise BatchError(f"{directory}: not a folder (grade-dir takes a folder holding one "
-                         "sub-folder per submission)")
+                         "sub-folder per submission, or one submission's folder)")
+    if is_submission(directory):
+        return [directory]
     found = sorted((p for p in directory.iterdir() if not p.name.startswith(".")
                     and p.is_dir() and not p.is_symlink()), key=lambda p: _natural(p.name))
     if not found:
@@ -206,15 +224,18 @@ def hint_level(sub_dir: Path, exercise_id: str) -> int:
 
 
 def grade_code(submission: str, files: list[tuple[str, str, int]], root: str, sandbox: bool,
-               timeout: float, time_limit: float | None) -> list[dict]:
+               timeout: float, time_limit: float | None,
+               run_as: tuple[int, int] | None = None) -> list[dict]:
     """Runs in a worker process (trusted: it never imports the submission). Grades the
     submission's code files [(exercise id, path)] with one evaluator child; each exercise
-    must finish within `timeout` seconds of wall-clock time."""
+    must finish within `timeout` seconds of wall-clock time. `run_as`: without the sandbox,
+    the (uid, gid) the child drops to (graders/instructor/autograder.py's fallback)."""
     from graders.grading import Job, grade_files
     exercises = {e.id: e for e in find_exercises(Path(root))}
     jobs = [Job(exercises[ex_id], Path(path), f"{submission}/{Path(path).name}", "", ladder)
             for ex_id, path, ladder in files]
-    limits = Limits(call_s=time_limit or Limits.call_s, exercise_s=timeout)
+    limits = Limits(call_s=time_limit or Limits.call_s, exercise_s=timeout,
+                    run_as=None if sandbox else run_as)
     return [r.to_dict() for r in grade_files(jobs, sandbox=sandbox, limits=limits,
                                              time_limit=time_limit)]
 
@@ -243,12 +264,19 @@ class ClassResults:
 def grade_class(directory: Path, *, root: Path = ROOT, workers: int | None = None,
                 timeout: float | None = None, time_limit: float | None = None,
                 sandbox: bool = True, say: Say = print,
-                results: dict[str, dict[str, ExerciseResult]] | None = None) -> ClassResults:
+                results: dict[str, dict[str, ExerciseResult]] | None = None,
+                run_as: tuple[int, int] | None = None,
+                sandbox_label: str | None = None, single: bool = False) -> ClassResults:
     """Grade every submission folder of `directory` (see the module docstring). `results`,
-    when given, is filled in as grading goes (the caller writes it out whatever happens)."""
+    when given, is filled in as grading goes (the caller writes it out whatever happens).
+    `run_as` (without the sandbox): the uid and gid each evaluator child drops to;
+    `sandbox_label`: how the verdicts were reached, for extra_data["sandbox"]; `single`:
+    `directory` is one submission, whatever it holds (the Gradescope autograder's case)."""
     start = time.monotonic()
     directory = Path(directory).resolve()
-    folders = submissions(directory)
+    if single and not directory.is_dir():
+        raise BatchError(f"{directory}: not a folder")
+    folders = [directory] if single else submissions(directory)
     workers = (os.cpu_count() or 1) if workers is None else workers
     if workers < 1:
         raise BatchError("--workers must be at least 1")
@@ -287,17 +315,18 @@ def grade_class(directory: Path, *, root: Path = ROOT, workers: int | None = Non
         if folder.name not in code:
             finished(folder.name)
     _run_pool(code, exercises, results, root=root, workers=workers, timeout=timeout,
-              time_limit=time_limit, sandbox=sandbox, finished=finished)
+              time_limit=time_limit, sandbox=sandbox, finished=finished, run_as=run_as)
+    label = sandbox_label or ("bubblewrap" if sandbox else "none (--no-sandbox)")
     for folder in folders:  # extra_data says how each verdict was reached
         for result in results[folder.name].values():
-            result.extra_data["sandbox"] = "bubblewrap" if sandbox else "none (--no-sandbox)"
+            result.extra_data["sandbox"] = label
     return ClassResults(exercises, results, time.monotonic() - start)
 
 
 def _run_pool(code: dict[str, list[tuple[str, str, int]]], exercises: list[Exercise],
               results: dict[str, dict[str, ExerciseResult]], *, root: Path, workers: int,
               timeout: float, time_limit: float | None, sandbox: bool,
-              finished: Callable[[str], None]) -> None:
+              finished: Callable[[str], None], run_as: tuple[int, int] | None = None) -> None:
     """Grade the code files, one task per submission, in `workers` trusted processes. A
     worker that dies costs its submissions an error verdict after one retry, nothing more."""
     by_id = {e.id: e for e in exercises}
@@ -308,7 +337,7 @@ def _run_pool(code: dict[str, list[tuple[str, str, int]]], exercises: list[Exerc
         with concurrent.futures.ProcessPoolExecutor(workers, mp_context=context,
                                                     initializer=_worker_start) as pool:
             futures = {pool.submit(grade_code, name, code[name], str(root), sandbox, timeout,
-                                   time_limit): name for name in pending}
+                                   time_limit, run_as): name for name in pending}
             pending = []
             for future in concurrent.futures.as_completed(futures):
                 name = futures[future]
@@ -397,9 +426,33 @@ def summary_rows(results: ClassResults) -> list[dict]:
     return rows
 
 
-def write_csv_atomic(path: Path, rows: list[dict]) -> None:
+def gradebook_columns(exercises: list[Exercise]) -> tuple[str, ...]:
+    return (GRADEBOOK_FIRST, *(e.id for e in exercises), "total")
+
+
+def _cell(text: str) -> str:
+    """A folder name as a spreadsheet shows it: one starting with =, +, - or @ would be read
+    as a formula, so it gets a leading apostrophe (what spreadsheets take as "text")."""
+    return f"'{text}" if text[:1] in ("=", "+", "-", "@") else text
+
+
+def gradebook_rows(results: ClassResults) -> list[dict]:
+    """One row per learner (in submission order): the folder's name, the points of each
+    exercise, and the total; what a spreadsheet or an LMS grade import reads."""
+    rows = []
+    for name, found in results.by_submission.items():
+        row: dict[str, Any] = {GRADEBOOK_FIRST: _cell(name)}
+        for exercise in results.exercises:
+            row[exercise.id] = f"{found[exercise.id].score:g}"
+        row["total"] = f"{round(sum(found[e.id].score for e in results.exercises), 6):g}"
+        rows.append(row)
+    return rows
+
+
+def write_csv_atomic(path: Path, rows: list[dict],
+                     columns: tuple[str, ...] = CSV_COLUMNS) -> None:
     text = io.StringIO()
-    writer = csv.DictWriter(text, fieldnames=CSV_COLUMNS, lineterminator="\n")
+    writer = csv.DictWriter(text, fieldnames=columns, lineterminator="\n")
     writer.writeheader()
     writer.writerows(rows)
     tmp = path.with_name(f".{path.name}.tmp{os.getpid()}")
@@ -439,17 +492,29 @@ def _writable(target: Path) -> str:
     return ""
 
 
+def _beside_json(json_path: str | None, suffix: str) -> Path:
+    """NAME-<suffix>.csv beside --json NAME.json, else grade-dir-<suffix>.csv here."""
+    if json_path:
+        return Path(json_path).with_name(f"{Path(json_path).stem}-{suffix}.csv")
+    return Path(f"grade-dir-{suffix}.csv")
+
+
 def grade_dir_command(directory: Path, *, root: Path = ROOT, json_path: str | None = None,
                       csv_path: str | None = None, workers: int | None = None,
                       timeout: float | None = None, time_limit: float | None = None,
-                      no_sandbox: bool = False, say: Say = print) -> int:
-    """The CLI command: grade, write JSON and CSV, print the summary. Exit 0 when every item of
-    every submission is complete, 1 otherwise (BatchError: exit 2). The JSON and the CSV are
-    written at the end of every run that started grading, whatever a submission did."""
-    csv_target = Path(csv_path) if csv_path else (
-        Path(json_path).with_name(Path(json_path).stem + "-summary.csv") if json_path
-        else Path("grade-dir-summary.csv"))
-    for target in ([Path(json_path)] if json_path else []) + [csv_target]:
+                      no_sandbox: bool = False, say: Say = print,
+                      gradebook_path: str | None = None) -> int:
+    """The CLI command: grade, write the JSON and the CSVs, print the summary. Exit 0 when
+    every item of every submission is complete, 1 otherwise (BatchError: exit 2). The JSON
+    and the CSVs are written at the end of every run that started grading, whatever a
+    submission did."""
+    csv_target = Path(csv_path) if csv_path else _beside_json(json_path, "summary")
+    book_target = Path(gradebook_path) if gradebook_path else _beside_json(json_path,
+                                                                            "gradebook")
+    targets = ([Path(json_path)] if json_path else []) + [csv_target, book_target]
+    if len({t.resolve() for t in targets}) < len(targets):
+        raise BatchError("--json, --csv and --gradebook must be three different files")
+    for target in targets:
         problem = _writable(target)
         if problem:
             raise BatchError(problem)
@@ -474,6 +539,8 @@ def grade_dir_command(directory: Path, *, root: Path = ROOT, json_path: str | No
                 if json_path:
                     write_json_atomic(Path(json_path), results.gradescope())
                 write_csv_atomic(csv_target, rows)
+                write_csv_atomic(book_target, gradebook_rows(results),
+                                 gradebook_columns(results.exercises))
             except OSError as err:
                 raise BatchError(f"cannot write the results: {err}") from None
     say("")
@@ -481,7 +548,8 @@ def grade_dir_command(directory: Path, *, root: Path = ROOT, json_path: str | No
     if no_sandbox:
         say("Graded WITHOUT a sandbox (--no-sandbox).")
     count = len(results.by_submission)
-    say(f"\nGraded {count} submission(s) in {results.seconds:.1f} s; summary: {csv_target}"
+    say(f"\nGraded {count} submission(s) in {results.seconds:.1f} s; summary: {csv_target}; "
+        f"gradebook: {book_target}"
         + (f"; Gradescope results: {json_path}" if json_path else ""))
     complete = all(r.passed for found in results.by_submission.values() for r in found.values())
     return 0 if complete else 1
