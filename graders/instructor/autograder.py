@@ -123,6 +123,7 @@ RUN_AUTOGRADER = r"""#!/usr/bin/env bash
 # submission. Written by `python -m graders autograder`. $Z2R_AUTOGRADER_ROOT replaces
 # /autograder (the harness's own test runs it against a temporary tree).
 set -u
+STARTED=$(date +%s)
 ROOT="${Z2R_AUTOGRADER_ROOT:-/autograder}"
 SOURCE="$ROOT/source"
 RESULTS="$ROOT/results"
@@ -140,8 +141,11 @@ if [ ! -s "$RESULTS/results.json" ]; then
     msg="$msg submission. This is a problem of the grading setup, not a verdict on your work:"
     msg="$msg tell your instructor, who can see what happened in this run's log and regrade"
     msg="$msg it once it is fixed."
+    seconds=$(( $(date +%s) - STARTED ))
+    [ "$seconds" -ge 1 ] || seconds=1
     cat > "$tmp" <<EOF
 {"score": 0.0,
+ "execution_time": $seconds,
  "output": "$msg",
  "output_format": "text",
  "visibility": "visible",

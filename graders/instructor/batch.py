@@ -223,17 +223,17 @@ def hint_level(sub_dir: Path, exercise_id: str) -> int:
         return level(exercise_id, tmp)
 
 
-def grade_code(submission: str, files: list[tuple[str, str, int]], root: str, sandbox: bool,
+def grade_code(submission: str, files: list[tuple[str, str, int, str]], root: str, sandbox: bool,
                timeout: float, time_limit: float | None,
                run_as: tuple[int, int] | None = None) -> list[dict]:
     """Runs in a worker process (trusted: it never imports the submission). Grades the
-    submission's code files [(exercise id, path)] with one evaluator child; each exercise
-    must finish within `timeout` seconds of wall-clock time. `run_as`: without the sandbox,
+    submission's code files [(exercise id, path, hint step, path as shown)] with one
+    evaluator child; each exercise must finish within `timeout` seconds of wall-clock time. `run_as`: without the sandbox,
     the (uid, gid) the child drops to (graders/instructor/autograder.py's fallback)."""
     from graders.grading import Job, grade_files
     exercises = {e.id: e for e in find_exercises(Path(root))}
-    jobs = [Job(exercises[ex_id], Path(path), f"{submission}/{Path(path).name}", "", ladder)
-            for ex_id, path, ladder in files]
+    jobs = [Job(exercises[ex_id], Path(path), f"{submission}/{shown}", "", ladder)
+            for ex_id, path, ladder, shown in files]
     limits = Limits(call_s=time_limit or Limits.call_s, exercise_s=timeout,
                     run_as=None if sandbox else run_as)
     return [r.to_dict() for r in grade_files(jobs, sandbox=sandbox, limits=limits,
@@ -290,7 +290,7 @@ def grade_class(directory: Path, *, root: Path = ROOT, workers: int | None = Non
     if not exercises:
         raise BatchError(f"no exercises found under {root / 'exercises'}")
     results = {} if results is None else results
-    code: dict[str, list[tuple[str, str, int]]] = {}
+    code: dict[str, list[tuple[str, str, int, str]]] = {}
     for folder in folders:
         found = results.setdefault(folder.name, {})
         for exercise in exercises:
@@ -304,7 +304,8 @@ def grade_class(directory: Path, *, root: Path = ROOT, workers: int | None = Non
                 found[exercise.id] = not_submitted(exercise)
             else:
                 code.setdefault(folder.name, []).append(
-                    (exercise.id, str(path), hint_level(folder, exercise.id)))
+                    (exercise.id, str(path), hint_level(folder, exercise.id),
+                     path.relative_to(folder).as_posix()))
     done = [0]
 
     def finished(name: str) -> None:
@@ -323,7 +324,7 @@ def grade_class(directory: Path, *, root: Path = ROOT, workers: int | None = Non
     return ClassResults(exercises, results, time.monotonic() - start)
 
 
-def _run_pool(code: dict[str, list[tuple[str, str, int]]], exercises: list[Exercise],
+def _run_pool(code: dict[str, list[tuple[str, str, int, str]]], exercises: list[Exercise],
               results: dict[str, dict[str, ExerciseResult]], *, root: Path, workers: int,
               timeout: float, time_limit: float | None, sandbox: bool,
               finished: Callable[[str], None], run_as: tuple[int, int] | None = None) -> None:
