@@ -15,7 +15,13 @@ from pathlib import Path
 import pytest
 
 from graders import cli
-from graders.instructor.batch import ClassResults, locate_file, summary_rows
+from graders.instructor.batch import (
+    ClassResults,
+    gradebook_columns,
+    gradebook_rows,
+    locate_file,
+    summary_rows,
+)
 from graders.metadata import get_exercise
 from graders.results import ExerciseResult, TestResult
 from tests.bench_batch import FILES, code, record, submission
@@ -82,8 +88,10 @@ def graded(tmp_path_factory: pytest.TempPathFactory) -> dict:
                            str(out), "--csv", str(table), "--workers", "2", "--timeout", "8"],
                           cwd=ROOT, env=env, capture_output=True, text=True, timeout=300)
     rows = list(csv.DictReader(table.open(encoding="utf-8"))) if table.exists() else []
+    book = base / "results-gradebook.csv"   # the default: beside --json NAME.json
     return {"done": done, "results": json.loads(out.read_text()) if out.exists() else {},
-            "rows": {r["exercise"]: r for r in rows}, "class": klass}
+            "rows": {r["exercise"]: r for r in rows}, "class": klass,
+            "gradebook": book.read_text(encoding="utf-8") if book.exists() else ""}
 
 
 def graded_tests(graded: dict, name: str, exercise: str) -> list[dict]:
@@ -192,6 +200,56 @@ def test_the_summary_csv(graded: dict) -> None:
     assert ex2["predictions"] == "B 2" and ex2["predictions_right"] == "1"
 
 
+def test_the_gradebook_has_one_row_per_learner(graded: dict) -> None:
+    reader = csv.reader(graded["gradebook"].splitlines())
+    header, *rows = list(reader)
+    assert header == ["student", "ex1", "ex2", "ex3", "ex4", "total"]
+    names = sorted(graded["results"], key=str.lower)
+    assert [r[0] for r in rows] == sorted((r[0] for r in rows), key=str.lower)
+    assert sorted(r[0] for r in rows) == sorted(names)
+    for row in rows:
+        result = graded["results"][row[0]]
+        per = {e: sum(t["score"] for t in result["tests"] if t["name"].startswith(e + ":"))
+               for e in ("ex1", "ex2", "ex3", "ex4")}
+        assert [float(v) for v in row[1:5]] == [per[e] for e in ("ex1", "ex2", "ex3", "ex4")]
+        assert float(row[5]) == result["score"] == sum(per.values())
+    good = next(r for r in rows if r[0] == "good")
+    assert good[1:] == ["1", "1", "6", "7", "15"]
+    assert "gradebook: " in graded["done"].stdout
+
+
+def test_one_submission_folder_is_regraded_alone(graded: dict, tmp_path: Path) -> None:
+    """`grade-dir class/wrong` grades that learner alone: {wrong: results}, the verdicts the
+    class run gave, and a one-row gradebook."""
+    out, book = tmp_path / "wrong.json", tmp_path / "book.csv"
+    env = {k: v for k, v in os.environ.items() if k != "HYPOTHESIS_PROFILE"}
+    done = subprocess.run([sys.executable, "-m", "graders", "grade-dir",
+                           str(graded["class"] / "wrong"), "--json", str(out), "--csv",
+                           str(tmp_path / "summary.csv"), "--gradebook", str(book),
+                           "--timeout", "8"], cwd=ROOT, env=env, capture_output=True,
+                          text=True, timeout=300)
+    assert done.returncode == 1, done.stdout + done.stderr
+    alone = json.loads(out.read_text())
+    assert list(alone) == ["wrong"]
+    before = graded["results"]["wrong"]
+    assert alone["wrong"]["score"] == before["score"]
+    assert [(t["name"], t["score"], t["status"]) for t in alone["wrong"]["tests"]] == \
+        [(t["name"], t["score"], t["status"]) for t in before["tests"]]
+    rows = list(csv.reader(book.read_text().splitlines()))
+    assert len(rows) == 2 and rows[1][0] == "wrong" and float(rows[1][-1]) == before["score"]
+    assert "[1/1] wrong:" in done.stdout
+
+
+def test_a_gradebook_cell_is_never_a_formula() -> None:
+    ex3 = get_exercise("ex3")
+    by = {"=HYPERLINK(1)": {"ex3": _result("ex3", "passing", [True] * 6)},
+          "alice": {"ex3": _result("ex3", "failing", [True, False])}}
+    rows = gradebook_rows(ClassResults([ex3], by, 0.0))
+    assert gradebook_columns([ex3]) == ("student", "ex3", "total")
+    assert rows == [{"student": "'=HYPERLINK(1)", "ex3": "6", "total": "6"},
+                    {"student": "alice", "ex3": "1", "total": "1"}]
+
+
 # ---- the pieces -------------------------------------------------------------------------------
 def test_locating_a_submission_file(tmp_path: Path) -> None:
     ex3 = get_exercise("ex3")
@@ -256,6 +314,8 @@ def test_the_summary_counts(tmp_path: Path) -> None:
     (["grade-dir", "CLASS", "--workers", "0"], "--workers must be at least 1"),
     (["grade-dir", "CLASS", "--timeout", "0"], "--timeout must be a positive number"),
     (["grade-dir", "CLASS", "--json", "/no/such/folder/out.json"], "its folder does not exist"),
+    (["grade-dir", "CLASS", "--csv", "CLASS/a.csv", "--gradebook", "CLASS/a.csv"],
+     "three different files"),
 ])
 def test_bad_usage_exits_2(tmp_path: Path, capsys, argv: list[str], message: str) -> None:
     (tmp_path / "empty").mkdir()
