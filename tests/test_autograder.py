@@ -248,10 +248,10 @@ def test_visibility_metadata_is_validated(tmp_path: Path) -> None:
 
 # ---- submissions --------------------------------------------------------------------------------
 def test_a_correct_checkout(tree: Path) -> None:
-    """A whole checkout: files under exercises/suggested/, records in .z2r/."""
-    sub = tree / "submission"
-    shutil.rmtree(sub)
-    submission(sub, "solution", "solution", "checked", "checked", nested=True)
+    """A whole checkout wrapped in a folder (a zip of it): files under exercises/suggested/,
+    records in .z2r/."""
+    submission(tree / "submission" / "chapter-repo", "solution", "solution", "checked",
+               "checked", nested=True)
     done, data = run_autograder(tree)
     assert_gradescope_spec(data)
     assert data["score"] == 15.0 and data["extra_data"]["max_score"] == 15.0
@@ -264,7 +264,9 @@ def test_a_correct_checkout(tree: Path) -> None:
     assert [n for n in tests if n.startswith("3.")] == [f"3.{i}" for i in range(1, 7)]
     assert tests["3.2"]["tags"] == ["ex3", "bughunt", "agrees_with_reference"]
     assert tests["1.1"]["tags"][:2] == ["ex1", "predict"]
-    assert "exercises/suggested/ex3_bughunt_forward_noise.py" in data["output"]
+    assert "Graded the folder chapter-repo/ of your upload." in data["output"]
+    assert "Graded file: chapter-repo/exercises/suggested/ex3_bughunt_forward_noise.py" in \
+        data["output"]
     assert "Traceback" not in done.stdout + done.stderr
 
 

@@ -167,9 +167,10 @@ autograder (it holds `setup.sh`, `run_autograder` and the project's tracked file
 
 Settings for the assignment:
 - Total points: {points:g} ({per_exercise}).
-- Memory: at least 3 GB (two processes import torch: the trusted grader and the evaluator that
-  runs the learner's code); CPU: 1 or more; timeout: 10 minutes is ample (a submission takes
-  well under a minute on one core).
+- Memory: at least 2 GB (Gradescope's default of 768 MB is too little: two processes import
+  torch, the trusted grader and the evaluator that runs the learner's code; their resident
+  memory peaked at about 1.1 GB together when measured); CPU: 1 or more; timeout: 10 minutes
+  is ample (a submission took 10-25 s on a busy 2-core machine).
 - Base image: Ubuntu (22.04 is the default); `setup.sh` installs Python 3.11, bubblewrap and
   make, then runs `make setup` (about 6 GB: torch ships as a CUDA build that runs on the CPU).
 
@@ -664,6 +665,11 @@ def run(root: Path, *, mode: str = "auto", uid_spec: str = LEARNER_USER,
         say(f"[autograder] {datetime.datetime.now(datetime.UTC):%Y-%m-%d %H:%M:%S} UTC; "
             f"source {source}; submission {root / 'submission'}; isolation: {isolation.label}"
             + (f" ({isolation.problem})" if isolation.problem else ""))
+        archives = sorted(p.name for p in (root / "submission").glob("*.zip"))
+        if archives:  # an archive inside the upload is never unpacked here: said, not guessed
+            notes.append(f"Your upload holds {', '.join(archives)}: it was not unpacked. "
+                         "Upload the files themselves (or the archive alone, which Gradescope "
+                         "unpacks).")
         if isolation.mode == "uid":
             harden(source, root / "submission", results_dir)
         try:

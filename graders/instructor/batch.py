@@ -228,8 +228,9 @@ def grade_code(submission: str, files: list[tuple[str, str, int, str]], root: st
                run_as: tuple[int, int] | None = None) -> list[dict]:
     """Runs in a worker process (trusted: it never imports the submission). Grades the
     submission's code files [(exercise id, path, hint step, path as shown)] with one
-    evaluator child; each exercise must finish within `timeout` seconds of wall-clock time. `run_as`: without the sandbox,
-    the (uid, gid) the child drops to (graders/instructor/autograder.py's fallback)."""
+    evaluator child; each exercise must finish within `timeout` seconds of wall-clock time.
+    `run_as`: without the sandbox, the (uid, gid) the child drops to (the fallback of
+    graders/instructor/autograder.py)."""
     from graders.grading import Job, grade_files
     exercises = {e.id: e for e in find_exercises(Path(root))}
     jobs = [Job(exercises[ex_id], Path(path), f"{submission}/{shown}", "", ladder)
