@@ -665,11 +665,6 @@ def run(root: Path, *, mode: str = "auto", uid_spec: str = LEARNER_USER,
         say(f"[autograder] {datetime.datetime.now(datetime.UTC):%Y-%m-%d %H:%M:%S} UTC; "
             f"source {source}; submission {root / 'submission'}; isolation: {isolation.label}"
             + (f" ({isolation.problem})" if isolation.problem else ""))
-        archives = sorted(p.name for p in (root / "submission").glob("*.zip"))
-        if archives:  # an archive inside the upload is never unpacked here: said, not guessed
-            notes.append(f"Your upload holds {', '.join(archives)}: it was not unpacked. "
-                         "Upload the files themselves (or the archive alone, which Gradescope "
-                         "unpacks).")
         if isolation.mode == "uid":
             harden(source, root / "submission", results_dir)
         try:
@@ -683,6 +678,12 @@ def run(root: Path, *, mode: str = "auto", uid_spec: str = LEARNER_USER,
                 if alive:  # they cannot write results/, but the instructor should know
                     notes.append(f"Warning: {len(alive)} process(es) your code started could "
                                  "not be stopped.")
+        archives = sorted(p.name for p in (root / "submission").glob("*.zip"))
+        if archives and all(r.state == "not_attempted" for r in found.values()):
+            # nothing found but an archive: it is never unpacked here, and that is said
+            notes.append(f"Your upload holds {', '.join(archives)} and nothing else this "
+                         "autograder grades: archives inside an upload are not unpacked. "
+                         "Upload the files themselves, or the zip on its own.")
     except Exception as err:  # the grader broke: every exercise says so, nothing is silent
         say("[autograder] the grader broke:\n" + traceback.format_exc())
         if not exercises:
