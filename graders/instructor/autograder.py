@@ -336,9 +336,10 @@ class Isolation:
                     "grader.")
         if self.mode == "uid":
             return ("This grading container cannot make a sandbox, so your code ran as an "
-                    f"unprivileged user of its own (uid {self.run_as[0]}): it could not read "
-                    "the grader's files or write its results, and every process it started "
-                    "was stopped before the results were written. It had network access.")
+                    f"unprivileged user of its own (uid {self.run_as[0]}): it could read Python, "
+                    "the chapter's reference program and the evaluator, but no other file of "
+                    "the grader, and not write its results; every process it started was "
+                    "stopped before the results were written. It had network access.")
         return (f"Your code was not run: {self.problem}. This is a problem of the grading "
                 "setup, not of your work: tell your instructor.")
 
