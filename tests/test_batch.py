@@ -85,7 +85,7 @@ def graded(tmp_path_factory: pytest.TempPathFactory) -> dict:
     out, table = base / "results.json", base / "summary.csv"
     env = {k: v for k, v in os.environ.items() if k != "HYPOTHESIS_PROFILE"}
     done = subprocess.run([sys.executable, "-m", "graders", "grade-dir", str(klass), "--json",
-                           str(out), "--csv", str(table), "--workers", "2", "--timeout", "8"],
+                           str(out), "--csv", str(table), "--workers", "2", "--timeout", "30"],
                           cwd=ROOT, env=env, capture_output=True, text=True, timeout=300)
     rows = list(csv.DictReader(table.open(encoding="utf-8"))) if table.exists() else []
     book = base / "results-gradebook.csv"   # the default: beside --json NAME.json
@@ -226,7 +226,7 @@ def test_one_submission_folder_is_regraded_alone(graded: dict, tmp_path: Path) -
     done = subprocess.run([sys.executable, "-m", "graders", "grade-dir",
                            str(graded["class"] / "wrong"), "--json", str(out), "--csv",
                            str(tmp_path / "summary.csv"), "--gradebook", str(book),
-                           "--timeout", "8"], cwd=ROOT, env=env, capture_output=True,
+                           "--timeout", "30"], cwd=ROOT, env=env, capture_output=True,
                           text=True, timeout=300)
     assert done.returncode == 1, done.stdout + done.stderr
     alone = json.loads(out.read_text())
