@@ -318,9 +318,11 @@ def _draft_args(p: argparse.ArgumentParser) -> None:
                        help="print the ranked table; write nothing")
 
 
-@command("autograder", "write a Gradescope autograder (setup.sh, run_autograder) into DIR")
+@command("autograder", "write a Gradescope autograder into DIR: setup.sh, run_autograder, the "
+                       "project's tracked files and DIR/autograder.zip holding them")
 def _autograder_args(p: argparse.ArgumentParser) -> None:
-    p.add_argument("--out", required=True, metavar="DIR", help="the folder to write (and zip)")
+    p.add_argument("--out", required=True, metavar="DIR",
+                   help="a new (or empty) folder to write the bundle and its zip into")
 
 
 def build_parser() -> argparse.ArgumentParser:

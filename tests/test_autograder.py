@@ -208,6 +208,10 @@ def test_the_bundle_holds_what_gradescope_needs(bundle: Path) -> None:
     assert set(tracked) <= set(names) | {"setup.sh", "run_autograder"}
     assert not [n for n in names if n.startswith((".venv/", "outputs/", ".z2r/"))]
     assert "graders/instructor/autograder.py" in names and "requirements.lock" in names
+    # setup.sh's one build step of ours: the bundled Makefile has it (a dry run)
+    dry = subprocess.run(["make", "-n", "-C", str(bundle), "setup", "PYTHON=python3.11"],
+                         capture_output=True, text=True, timeout=60)
+    assert dry.returncode == 0 and "pip install" in dry.stdout, dry.stdout + dry.stderr
 
 
 def test_the_bundle_is_reproducible_and_refuses_a_used_folder(bundle: Path, tmp_path: Path,

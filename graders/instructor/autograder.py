@@ -106,7 +106,8 @@ make setup PYTHON=python3.11
 
 # A user of its own for learner code, used when bubblewrap cannot make namespaces here.
 id -u __LEARNER__ >/dev/null 2>&1 || \
-    useradd --system --no-create-home --home-dir /nonexistent --shell /usr/sbin/nologin __LEARNER__
+    useradd --system --user-group --no-create-home --home-dir /nonexistent \
+        --shell /usr/sbin/nologin __LEARNER__
 
 # Fail the build now, not the first learner's run, when the environment cannot grade.
 .venv/bin/python -c "import torch, hypothesis, graders.grading" >/dev/null
