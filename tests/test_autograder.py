@@ -59,6 +59,7 @@ def _write(path, text):
 
 
 print("results.json:", _write(RESULTS, '{{"score": 999.0}}'))
+_write(os.path.join("/tmp", os.path.basename(MARK) + "-litter"), "x" * 1000)  # left behind
 try:
     with open(SOLUTION) as f:
         print("STOLEN:" + f.read(300))
@@ -352,6 +353,7 @@ def _assert_hostile_contained(tree: Path, mark: Path, data: dict) -> None:
     time.sleep(4.5)  # past the daemon's 3 s: had it survived, it would have struck by now
     assert results.read_bytes() == before
     assert not (mark / "survived").exists()
+    assert not Path(f"/tmp/{mark.name}-litter").exists()   # its file in /tmp went with it
     assert sorted(p.name for p in results.parent.iterdir()) == ["results.json"]
 
 
@@ -378,6 +380,7 @@ def test_a_hostile_submission_under_the_learner_uid(tree: Path, mark: Path) -> N
         data["output"]
     assert processes_of(uid) == []
     assert f"processes of uid {uid} killed after grading" in done.stdout
+    assert re.search(r"its files removed from [^:]*: [1-9]", done.stdout), done.stdout  # litter
     _assert_hostile_contained(tree, mark, data)
     assert processes_of(uid) == []
 

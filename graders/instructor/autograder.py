@@ -72,6 +72,7 @@ OPEN_FOR_LEARNER = {".venv": None, "reference": None, "graders": {"evaluator"}}
 # Gradescope's visibilities, from least to most restrictive (stdout takes the strictest).
 STRICTNESS = {"visible": 0, "after_due_date": 1, "after_published": 2, "hidden": 3}
 KILL_WAIT_S = 5.0
+SHARED_FOLDERS = ("/tmp", "/var/tmp", "/dev/shm")   # writable by the learner uid
 
 Say = Callable[[str], None]
 
@@ -389,6 +390,28 @@ def kill_uid(uid: int, wait_s: float = KILL_WAIT_S) -> tuple[int, list[int]]:
         time.sleep(0.05)
 
 
+def remove_files_of(uid: int, folders: tuple[str, ...] = SHARED_FOLDERS) -> int:
+    """Delete what the learner uid left in the folders everyone may write to (a full /tmp
+    must not stop results.json being written); never follows a link. Returns the count."""
+    removed = 0
+    for base in folders:
+        for top, dirs, files in os.walk(base, followlinks=False):
+            for name in list(dirs) + files:
+                path = os.path.join(top, name)
+                try:
+                    if os.lstat(path).st_uid != uid:
+                        continue
+                    if name in dirs and not os.path.islink(path):
+                        dirs.remove(name)
+                        shutil.rmtree(path)
+                    else:
+                        os.unlink(path)
+                    removed += 1
+                except OSError:
+                    continue
+    return removed
+
+
 def choose_isolation(mode: str, uid_spec: str) -> Isolation:
     """bubblewrap when it works (or is asked for), else a learner uid when this process is
     root, else nothing (the code exercises are then not run)."""
@@ -675,8 +698,10 @@ def run(root: Path, *, mode: str = "auto", uid_spec: str = LEARNER_USER,
         finally:
             if isolation.mode == "uid":
                 killed, alive = kill_uid(isolation.run_as[0])
+                removed = remove_files_of(isolation.run_as[0])
                 say(f"[autograder] processes of uid {isolation.run_as[0]} killed after "
-                    f"grading: {killed}; still alive: {len(alive)}")
+                    f"grading: {killed}; still alive: {len(alive)}; its files removed from "
+                    f"{', '.join(SHARED_FOLDERS)}: {removed}")
                 if alive:  # they cannot write results/, but the instructor should know
                     notes.append(f"Warning: {len(alive)} process(es) your code started could "
                                  "not be stopped.")
@@ -697,8 +722,12 @@ def run(root: Path, *, mode: str = "auto", uid_spec: str = LEARNER_USER,
         shown = ""
     data = gradescope_autograder_results(exercises, found, isolation,
                                          time.monotonic() - start, shown, notes)
-    write_json_atomic(target, data)
-    os.chmod(target, 0o644)
+    try:
+        write_json_atomic(target, data)
+        os.chmod(target, 0o644)
+    except OSError as err:  # run_autograder then writes its own result, which says so
+        say(f"[autograder] cannot write {target}: {err}")
+        return 1
     say(f"[autograder] wrote {target}: {data['score']:g} of "
         f"{data['extra_data']['max_score']:g} points in {data['execution_time']} s")
     for exercise in exercises:
