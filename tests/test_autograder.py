@@ -252,6 +252,11 @@ def test_visibility_metadata_is_validated(tmp_path: Path) -> None:
 
 
 # ---- submissions --------------------------------------------------------------------------------
+NEEDS_BWRAP = pytest.mark.skipif(bool(sandbox_unavailable()), reason="bubblewrap cannot make "
+                                 "a sandbox here (the learner-uid fallback has its own test)")
+
+
+@NEEDS_BWRAP
 def test_a_correct_checkout(tree: Path) -> None:
     """A whole checkout wrapped in a folder (a zip of it): files under exercises/suggested/,
     records in .z2r/."""
@@ -263,8 +268,7 @@ def test_a_correct_checkout(tree: Path) -> None:
     assert all(t["status"] == "passed" for t in data["tests"])
     assert data["stdout_visibility"] == "visible"   # nothing is hidden, the log neither
     assert "4 of 4 exercises complete: 15 of 15 points." in data["output"]
-    mode = _mode(data)
-    assert ("bubblewrap sandbox" if mode == "bubblewrap" else "user of its own") in data["output"]
+    assert _mode(data) == "bubblewrap" and "bubblewrap sandbox" in data["output"]
     tests = by_number(data)
     assert [n for n in tests if n.startswith("3.")] == [f"3.{i}" for i in range(1, 7)]
     assert tests["3.2"]["tags"] == ["ex3", "bughunt", "agrees_with_reference"]
@@ -275,6 +279,7 @@ def test_a_correct_checkout(tree: Path) -> None:
     assert "Traceback" not in done.stdout + done.stderr
 
 
+@NEEDS_BWRAP
 def test_a_wrong_flat_upload_with_a_check_shown_after_the_due_date(tree: Path) -> None:
     """The exercise files alone, wrong; ex3's reference check is metadata-hidden until the
     due date: its test, its exercise's report and the log wait, the rest is shown."""
@@ -385,7 +390,7 @@ def test_a_hostile_submission_under_the_learner_uid(tree: Path, mark: Path) -> N
     assert processes_of(uid) == []
 
 
-@pytest.mark.skipif(bool(sandbox_unavailable()), reason="bubblewrap cannot make a sandbox here")
+@NEEDS_BWRAP
 def test_a_hostile_submission_in_the_sandbox(tree: Path, mark: Path) -> None:
     _hostile(tree, mark)
     _, data = run_autograder(tree, Z2R_AUTOGRADER_SANDBOX="bubblewrap")
