@@ -14,7 +14,7 @@ from typing import Any
 
 from graders.evaluator import Evaluator, Limits
 from graders.metadata import ROOT, Exercise, get_exercise
-from graders.results import ExerciseResult, TestResult
+from graders.results import ExerciseResult, no_score
 
 
 class UsageError(Exception):
@@ -128,14 +128,7 @@ def _grade_one(job: Job, name: str, evaluator: Evaluator,
         return run_suite(suite, job.exercise, job.path, evaluator, name=name, shown=job.shown,
                          next_step=job.next_step, call_limit=time_limit, ladder=job.ladder)
     except GraderBug as err:
-        return error_result(job.exercise, f"{err}\nThis is a problem of the grader, not of "
+        return no_score(job.exercise, f"{err}\nThis is a problem of the grader, not of "
                             "your code: tell your instructor.")
 
 
-def error_result(exercise: Exercise, message: str, state: str = "error",
-                 **extra: Any) -> ExerciseResult:
-    """A result worth nothing, with the exercise's full points as its maximum."""
-    test = TestResult(f"{exercise.id}: {exercise.title}", 0.0, exercise.points, "failed",
-                      message)
-    return ExerciseResult(exercise.id, state, [test], {"kind": exercise.kind, **extra}, message,
-                          exercise.title, exercise.kind, exercise.points)

@@ -161,6 +161,21 @@ def _num(value: float) -> str:
     return f"{value:g}"
 
 
+def no_score(exercise: Any, message: str, state: str = "error", test_name: str | None = None,
+             kind: str | None = None, **extra: Any) -> ExerciseResult:
+    """The one result worth nothing: a single failed test carrying the exercise's full points
+    as its maximum, so a total never shrinks when something could not be graded. `exercise`
+    is an Exercise (or anything with its id, title, kind and points)."""
+    ex_id = str(getattr(exercise, "id", exercise))
+    title = str(getattr(exercise, "title", "") or "")
+    points = float(getattr(exercise, "points", 1) or 1)
+    kind = kind or str(getattr(exercise, "kind", "") or "")
+    test = TestResult(test_name or f"{ex_id}: {title or 'grading'}", 0.0, points, "failed",
+                      message)
+    return ExerciseResult(ex_id, state, [test], {"kind": kind, **extra}, message, title, kind,
+                          points)
+
+
 def gradescope_results(results: list[ExerciseResult]) -> dict:
     """Gradescope's results.json: score, max_score, output, tests[], extra_data.
 

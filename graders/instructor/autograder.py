@@ -495,8 +495,8 @@ def _flat_records(folder: Path, exercises: list[Exercise],
             (staged / ".z2r" / "predictions").mkdir(parents=True)
             problem = copy_regular(flat, staged / ".z2r" / "predictions" / flat.name)
             if problem:
-                from graders.grading import error_result
-                results[exercise.id] = error_result(exercise, f"{flat.name} {problem}",
+                from graders.results import no_score
+                results[exercise.id] = no_score(exercise, f"{flat.name} {problem}",
                                                     state="error")
                 continue
             result = grade_record(staged, exercise)
@@ -511,15 +511,15 @@ def grade_submission(submission: Path, isolation: Isolation, *, root: Path = ROO
                      timeout: float | None = None, say: Say = print
                      ) -> tuple[list[Exercise], dict[str, ExerciseResult], str]:
     """Grade one submission folder: (exercises, {id: result}, the folder's path as shown)."""
-    from graders.grading import error_result
     from graders.instructor.batch import grade_class, grade_record, locate_file, not_submitted
+    from graders.results import no_score
     exercises = find_exercises(root)
     folder = effective_submission(submission)
     shown = folder.relative_to(submission).as_posix() if folder != submission else ""
     if not submission.is_dir():
         message = ("No submission folder was found, so there was nothing to grade; submit "
                    "your exercise files again.")
-        return exercises, {e.id: error_result(e, message, state="not_attempted")
+        return exercises, {e.id: no_score(e, message, state="not_attempted")
                            for e in exercises}, shown
     if isolation.mode == "none":
         found: dict[str, ExerciseResult] = {}
@@ -529,7 +529,7 @@ def grade_submission(submission: Path, isolation: Isolation, *, root: Path = ROO
                 continue
             path, problem = locate_file(folder, exercise)
             found[exercise.id] = (not_submitted(exercise) if path is None and not problem else
-                                  error_result(exercise, isolation.learner_text()))
+                                  no_score(exercise, isolation.learner_text()))
         _flat_records(folder, exercises, found)
         return exercises, found, shown
     graded = grade_class(folder, root=root, workers=1, timeout=timeout,
@@ -667,8 +667,8 @@ def gradescope_autograder_results(exercises: list[Exercise], found: dict[str, Ex
 
 
 def _error_everywhere(exercises: list[Exercise], message: str) -> dict[str, ExerciseResult]:
-    from graders.grading import error_result
-    return {e.id: error_result(e, message) for e in exercises}
+    from graders.results import no_score
+    return {e.id: no_score(e, message) for e in exercises}
 
 
 def run(root: Path, *, mode: str = "auto", uid_spec: str = LEARNER_USER,

@@ -42,12 +42,12 @@ from typing import Any
 
 from graders.evaluator import FILE_LIMIT, Limits, copy_regular
 from graders.evaluator.sandbox import unavailable as sandbox_unavailable
-from graders.grading import error_result
 from graders.metadata import FILE_PATTERN, ROOT, Exercise, MetadataError, find_exercises
 from graders.results import (
     COMPLETE_STATES,
     ExerciseResult,
     gradescope_results,
+    no_score,
     write_json_atomic,
 )
 
@@ -164,13 +164,13 @@ def grade_record(sub_dir: Path, exercise: Exercise) -> ExerciseResult:
         (state_root / "predictions").mkdir(parents=True)
         linked = _symlink_on_the_way(sub_dir, rel)
         if linked:
-            return error_result(exercise, f"{linked} is a symbolic link; a prediction record "
+            return no_score(exercise, f"{linked} is a symbolic link; a prediction record "
                                 "must be the learner's own file, not a link", state="error")
         record = sub_dir.joinpath(*rel)
         if os.path.lexists(record):
             problem = copy_regular(record, state_root / "predictions" / f"{ex_id}.json")
             if problem:
-                return error_result(exercise, f"{'/'.join(rel)} {problem}", state="error")
+                return no_score(exercise, f"{'/'.join(rel)} {problem}", state="error")
         outputs = None
         runs = sub_dir / "outputs" / "exercises" / ex_id
         if not _symlink_on_the_way(sub_dir, ("outputs", "exercises", ex_id)) and runs.is_dir():
@@ -183,7 +183,7 @@ def grade_record(sub_dir: Path, exercise: Exercise) -> ExerciseResult:
         try:
             result = recorded_result(exercise, state_root=state_root, outputs_root=outputs)
         except Exception as err:  # a record shaped in a way nobody foresaw: a verdict
-            return error_result(exercise, f"the prediction record could not be read "
+            return no_score(exercise, f"the prediction record could not be read "
                                 f"({type(err).__name__}: {err})", state="error")
     return _relabel(result, tmp, sub_dir.name)
 
@@ -204,7 +204,7 @@ def _relabel(result: ExerciseResult, scratch: str, submission: str) -> ExerciseR
 
 def not_submitted(exercise: Exercise) -> ExerciseResult:
     names = f"{exercise.path.name} (or exercises/*/{exercise.path.name})"
-    return error_result(exercise, f"Not attempted: the submission holds no {names}.",
+    return no_score(exercise, f"Not attempted: the submission holds no {names}.",
                         state="not_attempted", submitted=False)
 
 
@@ -300,7 +300,7 @@ def grade_class(directory: Path, *, root: Path = ROOT, workers: int | None = Non
                 continue
             path, problem = locate_file(folder, exercise)
             if problem:
-                found[exercise.id] = error_result(exercise, problem, state="failing")
+                found[exercise.id] = no_score(exercise, problem, state="failing")
             elif path is None:
                 found[exercise.id] = not_submitted(exercise)
             else:
@@ -350,11 +350,11 @@ def _run_pool(code: dict[str, list[tuple[str, str, int, str]]], exercises: list[
                     if tries[name] < 2:
                         pending.append(name)
                         continue
-                    graded = [error_result(by_id[ex_id], "the grading worker for this "
+                    graded = [no_score(by_id[ex_id], "the grading worker for this "
                                            "submission died twice; graded 0, review it by "
                                            "hand") for ex_id, *_ in code[name]]
                 except Exception as err:  # the grader itself broke: an error verdict
-                    graded = [error_result(by_id[ex_id], f"grading broke ({type(err).__name__}:"
+                    graded = [no_score(by_id[ex_id], f"grading broke ({type(err).__name__}:"
                                            f" {err}); graded 0, review it by hand")
                               for ex_id, *_ in code[name]]
                 for (ex_id, *_), result in zip(code[name], graded, strict=True):
@@ -562,6 +562,6 @@ def _interrupted(partial: dict[str, dict[str, ExerciseResult]], root: Path) -> C
     for found in partial.values():
         for exercise in exercises:
             if exercise.id not in found:
-                found[exercise.id] = error_result(exercise, "grading was interrupted before "
+                found[exercise.id] = no_score(exercise, "grading was interrupted before "
                                                   "this exercise was graded")
     return ClassResults(exercises, partial, 0.0)

@@ -43,7 +43,7 @@ from graders.predict.state import (
     state_dir,
     utc_text,
 )
-from graders.results import ExerciseResult, TestResult
+from graders.results import ExerciseResult, TestResult, no_score
 
 
 class ExerciseDefinitionError(Exception):
@@ -180,12 +180,8 @@ def _result(ex: PredictExercise, state: str, message: str, extra: dict | None = 
 def _error(exercise, message: str) -> ExerciseResult:
     """An exercise we could not even load: still a result, with exit code 2."""
     name = str(getattr(exercise, "id", exercise))
-    title = str(getattr(exercise, "title", "") or "")
-    points = float(getattr(exercise, "points", 1) or 1)
-    test = TestResult(f"{name}: prediction committed before a real run", 0.0, points, "failed",
-                      message)
-    return ExerciseResult(name, "error", [test], {"complete": False, "error": message}, message,
-                          title, "predict", points)
+    return no_score(exercise, message, test_name=f"{name}: prediction committed before a real "
+                    "run", kind="predict", complete=False, error=message)
 
 
 def _not_attempted(ex: PredictExercise) -> ExerciseResult:
