@@ -23,11 +23,8 @@ from pathlib import Path
 import pytest
 
 from graders.evaluator.sandbox import unavailable as sandbox_unavailable
-from graders.instructor.autograder import (
-    AutograderError,
-    check_visibility,
-    processes_of,
-)
+from graders.instructor.autograder import AutograderError, check_visibility
+from graders.instructor.autograder_run import processes_of
 from graders.metadata import MetadataError, read_exercise, set_literal
 from tests.bench_batch import FILES, code, record, submission
 

@@ -230,7 +230,7 @@ def grade_code(submission: str, files: list[tuple[str, str, int, str]], root: st
     submission's code files [(exercise id, path, hint step, path as shown)] with one
     evaluator child; each exercise must finish within `timeout` seconds of wall-clock time.
     `run_as`: without the sandbox, the (uid, gid) the child drops to (the fallback of
-    graders/instructor/autograder.py)."""
+    graders/instructor/autograder_run.py)."""
     from graders.grading import Job, grade_files
     exercises = {e.id: e for e in find_exercises(Path(root))}
     jobs = [Job(exercises[ex_id], Path(path), f"{submission}/{shown}", "", ladder)
