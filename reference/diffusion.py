@@ -23,7 +23,7 @@ from torch import nn
 if __package__ in (None, ""):  # run as a script: make `reference.pusht` importable
     sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 from reference import plumbing  # noqa: E402  (command line, Adam, output files)
-from reference.plumbing import Adam, arg, cli_parser, flag_of, progress  # noqa: E402
+from reference.plumbing import Adam, arg, cli_parser, flag_of, progress, progress_bar  # noqa: E402
 
 
 @dataclasses.dataclass
@@ -40,7 +40,8 @@ class Args:
     # 50, not the published 20: batched evaluation makes episodes cheap, and at 20 the 95 %
     # intervals of trained and untrained success rates are too wide to tell them apart.
     eval_episodes: int = arg(50, "held-out evaluation episodes per policy")
-    out: str = arg("outputs/ch1.4-diffusion", "output folder (metrics.json, demos/)")
+    out: str = arg("outputs/ch1.4-diffusion",
+                   "output folder (metrics.json, losses.json, losses.svg, ring.svg, demos/)")
     data: str = arg("", "use this existing LeRobot dataset instead of generating demos")
     # The models are tiny: a GPU would spend more time on transfers than it saves.
     device: str = arg("cpu", "torch device (this teaching version runs on the CPU)",
@@ -222,7 +223,9 @@ def fit_ring(model: nn.Module, loss_of, seed: int) -> list[float]:
     losses = []
     for _ in range(TOY_ITERS):
         loss = loss_of(ring[torch.randint(0, N_TOY, (TOY_BATCH,), generator=gen)], gen)
-        opt.step(loss)
+        opt.zero_grad()  # backward() adds into .grad: clear the last batch's gradients
+        loss.backward()  # d loss / d parameter, for every parameter
+        opt.step()       # Adam: move each parameter against its (rescaled) gradient
         losses.append(loss.item())
     return losses
 
@@ -262,8 +265,11 @@ def run_toy(args: Args, kind: str, recorder=None) -> dict:
         gen = torch.Generator().manual_seed(args.seed + 1)
         regress = regressor(torch.randn(N_TOY, 2, generator=gen))
     if recorder:  # the training ring is the first draw of the seeded generator in fit_ring
-        recorder.toy(make_ring(N_TOY, torch.Generator().manual_seed(args.seed)), sched, losses,
-                     trace)
+        ring = make_ring(N_TOY, torch.Generator().manual_seed(args.seed))
+        recorder.ring({"target": ring, "diffusion": diffusion, "regression": regress}, sched,
+                      trace)
+        recorder.losses("toy_diffusion", losses, per="iteration")
+        recorder.losses("toy_regressor", reg_losses, per="iteration")
     out = {f"toy_diffusion_{k}": v for k, v in ring_stats(diffusion).items()}
     out |= {f"toy_regress_{k}": v for k, v in ring_stats(regress).items()}
     out["toy_final_loss"] = sum(losses[-100:]) / 100  # smoothed: the loss of one batch is noisy
@@ -313,15 +319,16 @@ def train_policy(args: Args, demos: dict, sched: Schedule) -> tuple[Denoiser, li
     gen = torch.Generator().manual_seed(args.seed + 2)  # batch order and noise: its own stream
     obs, act = demos["obs"], demos["act"]
     epoch_losses = []
-    for epoch in range(args.epochs):
+    for _ in progress_bar(range(args.epochs), "train", unit="epoch"):
         order, total = torch.randperm(len(obs), generator=gen), 0.0
         batches = order.split(args.batch_size)
         for idx in batches:
             loss = diffusion_loss(model, act[idx], sched, gen, obs[idx])
-            opt.step(loss)
+            opt.zero_grad()
+            loss.backward()
+            opt.step()
             total += loss.item()
         epoch_losses.append(total / len(batches))
-        progress("train", epoch + 1, args.epochs)
     return model.eval(), epoch_losses
 # --- endregion: train ---
 
@@ -362,7 +369,10 @@ def evaluate(model: Denoiser, sched: Schedule, demos: dict, args: Args, episodes
     gens = [torch.Generator().manual_seed(s) for s in seeds]
     returns, success = np.zeros(len(seeds)), np.zeros(len(seeds), dtype=bool)
     running = list(range(len(seeds)))
-    for step in range(PushTEnv.MAX_STEPS):
+    control_steps = progress_bar(range(PushTEnv.MAX_STEPS), "eval", unit="control step")
+    for step in control_steps:
+        if not running:  # every episode has ended (tested first, so the bar counts every step)
+            break
         draws = [torch.randn(sched.steps + 1, 2, generator=gens[i]) for i in running]
         noise = torch.stack(draws, dim=1)
         action = sample_actions(model, sched, torch.from_numpy(obs[running]), noise)
@@ -377,10 +387,7 @@ def evaluate(model: Denoiser, sched: Schedule, demos: dict, args: Args, episodes
             if not done:
                 still.append(i)
         running = still
-        progress(f"eval control steps ({len(running)} episodes running)", step + 1,
-                 PushTEnv.MAX_STEPS)
-        if not running:
-            break
+        control_steps.set_postfix_str(f"{len(running)} episodes running")
     wins = int(success.sum())
     return {"success_rate": wins / len(seeds), "success_ci95": wilson_interval(wins, len(seeds)),
             "mean_return": float(returns.mean()), "episode_success": success.tolist()}
@@ -396,7 +403,7 @@ def run_policy(args: Args, out: Path, kind: str, recorder) -> dict:
     policy, losses = train_policy(args, demos, sched)
     print(f"train ({time.perf_counter() - t0:.1f} s): final loss {losses[-1]:.3f}")
     if recorder:
-        recorder.losses("policy/loss", losses)
+        recorder.losses("policy", losses, per="epoch")
     t0 = time.perf_counter()
     trained = evaluate(policy, sched, demos, args, on_step=recorder and recorder.rollout)
     untrained = evaluate(make_policy(args, demos, init_seed=args.seed + 3), sched, demos, args)
@@ -413,9 +420,8 @@ def main(argv: list[str] | None = None) -> dict:
     torch.set_num_threads(1)  # tiny models: one thread is faster and bit-reproducible
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
-    recorder = None
-    if args.rerun:  # optional: rerun-sdk is imported only when asked for
-        recorder = plumbing.open_recorder(out / "diffusion.rrd")
+    # Losses and pictures beside metrics.json; with --rerun also a .rrd (rerun-sdk: optional).
+    recorder = plumbing.RunRecord(out, rerun=args.rerun)
     kind = "wrong_schedule" if args.break_mode == "wrong_schedule" else "cosine"
     config = {f.name: getattr(args, f.name) for f in dataclasses.fields(Args)
               if f.name not in ("out", "data", "device", "rerun")}
@@ -423,8 +429,12 @@ def main(argv: list[str] | None = None) -> dict:
     if not args.toy_only:
         metrics |= run_policy(args, out, kind, recorder)
     metrics["provenance"] = plumbing.provenance(Path(__file__), time.perf_counter() - start)
+    written = recorder.write()  # losses.json, losses.svg, ring.svg
+    # Written last, so that a metrics.json always has this run's pictures beside it.
     plumbing.write_json_atomic(out / "metrics.json", metrics)  # sorted, rounded, all or nothing
-    print(f"wrote {out / 'metrics.json'} ({metrics['provenance']['wall_time_s']} s)")
+    print(f"wrote {out / 'metrics.json'} ({metrics['provenance']['wall_time_s']} s) and "
+          f"{', '.join(path.name for path in written)}")
+    print("pictures to open: " + "  ".join(str(p) for p in written if p.suffix == ".svg"))
     return metrics
 
 
@@ -438,6 +448,7 @@ if __name__ == "__main__":
     except ValueError as err:  # e.g. --data is not a dataset: one clear line, no traceback
         sys.exit(f"error: {err}")
     except KeyboardInterrupt:
+        plumbing.close_progress()  # a bar left open would swallow the start of the next line
         print("interrupted: no metrics.json was written", file=sys.stderr)
         sys.exit(130)
     gc.freeze()

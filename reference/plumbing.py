@@ -1,6 +1,7 @@
-"""Everything `diffusion.py` needs that is not the method: its command line, progress lines,
-a small Adam, metrics.json (atomic, rounded, with provenance) and the optional rerun
-recording (`--rerun`, needs the `rerun` extra). Kept out of the teaching file."""
+"""Everything `diffusion.py` needs that is not the method: its command line, progress bars,
+a small Adam, metrics.json (atomic, rounded, with provenance), the run's record (loss
+histories and SVG pictures beside metrics.json) and the optional rerun recording (`--rerun`,
+needs the `rerun` extra). Kept out of the teaching file."""
 
 from __future__ import annotations
 
@@ -11,6 +12,7 @@ import json
 import os
 import platform
 import sys
+import weakref
 from pathlib import Path
 
 import numpy as np
@@ -43,15 +45,53 @@ def cli_parser(fields_of, description: str) -> argparse.ArgumentParser:
     return parser
 
 
+# --- progress of the long phases ---
+_BARS: weakref.WeakSet = weakref.WeakSet()  # bars not yet closed (see close_progress)
+_CALLBACK_BARS: dict[str, object] = {}      # progress()'s bars, one per label
+
+
+def progress_bar(iterable, label: str, unit: str = "it", total: int | None = None):
+    """`iterable` inside a tqdm bar (count, rate, ETA) on stderr when stderr is a terminal.
+    Anywhere else (a log file, a test, the graders' captured runs) it prints nothing: those
+    readers want the results on stdout, not a stream of redrawn lines. A loop that breaks
+    early closes its bar where it stopped."""
+    from tqdm import tqdm  # ~70 ms: only full runs have long phases, --toy-only never pays
+    bar = tqdm(iterable, desc=label, unit=unit, total=total, file=sys.stderr,
+               disable=not _is_terminal(sys.stderr), dynamic_ncols=True)
+    _BARS.add(bar)
+    return bar
+
+
 def progress(label: str, done: int, total: int) -> None:
-    """Long phases report every quarter, on stderr (stdout keeps the results)."""
-    if done == total or done % max(1, total // 4) == 0:
-        print(f"  {label}: {done}/{total}", file=sys.stderr, flush=True)
+    """The same bar for code that reports `done` of `total` itself (the demo writer calls
+    back once per episode): a bar opens at the first report and closes at the last."""
+    bar = _CALLBACK_BARS.get(label)
+    if bar is None or done <= bar.n:  # a new phase under the same label starts afresh
+        if bar is not None:
+            bar.close()
+        bar = _CALLBACK_BARS[label] = progress_bar(None, label, total=total)
+    bar.update(done - bar.n)
+    if done >= total:
+        bar.close()
+        del _CALLBACK_BARS[label]
+
+
+def close_progress() -> None:
+    """Close every open bar, so that a message after an interrupt starts on its own line."""
+    _CALLBACK_BARS.clear()
+    for bar in list(_BARS):
+        bar.close()
+
+
+def _is_terminal(stream) -> bool:
+    isatty = getattr(stream, "isatty", None)
+    return bool(isatty and isatty())
 
 
 # --- the optimiser ---
 class Adam:
-    """Adam (Kingma & Ba), the same update as torch.optim.Adam. Written out because
+    """Adam (Kingma & Ba), the same update as torch.optim.Adam and used the same way:
+    `zero_grad()`, `loss.backward()`, `step()`. Written out because
     torch.optim's first step imports torch._dynamo: a second of start-up for a toy that
     trains in two. The parameters become views into one flat vector, so a step is a few
     tensor operations however many weight tensors the model has: for models this small,
@@ -67,12 +107,14 @@ class Adam:
         self.m = torch.zeros_like(self.flat)  # running mean of the gradient
         self.v = torch.zeros_like(self.flat)  # ... and of its square
 
-    @torch.no_grad()
-    def step(self, loss: torch.Tensor) -> None:
-        """Backpropagate `loss` from fresh gradients, then take one Adam step."""
+    def zero_grad(self) -> None:
+        """Forget the last step's gradients: `backward()` adds into `.grad`, it never resets it."""
         for p in self.params:
-            p.grad = None
-        loss.backward()
+            p.grad = None  # as torch.optim's default: no tensor to zero, backward() makes one
+
+    @torch.no_grad()
+    def step(self) -> None:
+        """One Adam step from the gradients the last `backward()` left in each `.grad`."""
         grad = torch.cat([p.grad.flatten() for p in self.params])
         self.t += 1
         (b1, b2), fix1, fix2 = self.betas, 1 - self.betas[0] ** self.t, 1 - self.betas[1] ** self.t
@@ -91,14 +133,19 @@ def rounded(value):
     return [rounded(v) for v in value] if isinstance(value, list) else value
 
 
-def write_json_atomic(path: Path, data: dict) -> None:
+def write_text_atomic(path: Path, text: str) -> None:
     """Write to a temporary sibling, then rename: an interrupted run leaves the old file or none."""
     tmp = path.with_name(f".{path.name}.tmp{os.getpid()}")
     try:
-        tmp.write_text(json.dumps(rounded(data), indent=2, sort_keys=True) + "\n")
+        tmp.write_text(text, encoding="utf-8")
         os.replace(tmp, path)
     finally:
         tmp.unlink(missing_ok=True)
+
+
+def write_json_atomic(path: Path, data: dict) -> None:
+    """Sorted keys, six significant digits, written atomically (see write_text_atomic)."""
+    write_text_atomic(path, json.dumps(rounded(data), indent=2, sort_keys=True) + "\n")
 
 
 def provenance(program: Path, wall_time: float) -> dict:
@@ -108,21 +155,71 @@ def provenance(program: Path, wall_time: float) -> dict:
             "python": platform.python_version(), "torch": torch.__version__}
 
 
+# --- what a run leaves besides its numbers ---
+class RunRecord:
+    """What a run did, beside metrics.json (which stays the numbers alone): every loss
+    history in losses.json, and as pictures losses.svg (the curves) and ring.svg (the toy's
+    samples). With --rerun, also a .rrd recording: the same losses, the forward and reverse
+    clouds step by step and a rollout (needs the optional rerun-sdk)."""
+
+    def __init__(self, out: Path, rerun: bool = False):
+        self.out = out
+        self.histories: dict[str, dict] = {}
+        self.clouds: dict[str, list[list[float]]] = {}
+        self.rerun = open_recorder(out / "diffusion.rrd") if rerun else None
+
+    def ring(self, clouds: dict[str, torch.Tensor], sched, trace: list[torch.Tensor]) -> None:
+        """The toy's point clouds by name (`target`: the training ring; `diffusion`,
+        `regression`: each model's samples) and the reverse process step by step."""
+        self.clouds = {name: points.tolist() for name, points in clouds.items()}
+        if self.rerun:
+            self.rerun.toy(clouds["target"], sched, trace)
+
+    def losses(self, name: str, values: list[float], per: str) -> None:
+        """One loss history: a value per `per` ("iteration", "epoch")."""
+        self.histories[name] = {"per": per, "values": [float(v) for v in values]}
+        if self.rerun:
+            self.rerun.losses(f"{name}/loss", values)
+
+    def rollout(self, episode: int, step: int, env) -> None:
+        if self.rerun:
+            self.rerun.rollout(episode, step, env)
+
+    def write(self) -> list[Path]:
+        """Write what was recorded, each file atomically; returns the paths written."""
+        # site_render's drawing code is plain Python over lists and never imports torch, so
+        # importing it here (lazily: only when a run writes its pictures) lets the run and the
+        # chapter page draw the ring the same way without the page depending on the reference.
+        from site_render.panels import loss_curves_svg, ring_svg
+        written = []
+        if self.histories:
+            write_json_atomic(self.out / "losses.json", self.histories)
+            curves = [(f"{name} loss", h["per"], h["values"]) for name, h in self.histories.items()]
+            written += [self.out / "losses.json", self._svg("losses.svg", loss_curves_svg(curves))]
+        if self.clouds:
+            written.append(self._svg("ring.svg", ring_svg(self.clouds)))
+        return written
+
+    def _svg(self, name: str, text: str) -> Path:
+        write_text_atomic(self.out / name, text)
+        return self.out / name
+
+
 INSTALL = ".venv/bin/pip install 'rerun-sdk==0.41.0'   (or: pip install -e '.[rerun]')"
 
 
-def open_recorder(path: Path) -> Recorder | None:
-    """A Recorder writing `path`, or None (with a hint on stderr) when rerun-sdk is missing."""
+def open_recorder(path: Path) -> RerunRecording | None:
+    """A recording to `path`, or None (with a hint on stderr) when rerun-sdk is missing."""
     try:
         import rerun  # optional and large: imported only for --rerun
     except ImportError:
         print(f"--rerun: rerun-sdk is not installed; install it with  {INSTALL}\n"
               "Continuing without a recording.", file=sys.stderr)
         return None
-    return Recorder(rerun, path)
+    return RerunRecording(rerun, path)
 
 
-class Recorder:
+class RerunRecording:
     """Writes one .rrd file: forward noising, the reverse cloud per step, losses, a rollout."""
 
     def __init__(self, rr, path: Path):
@@ -130,7 +227,7 @@ class Recorder:
         rr.init("ch1-4-diffusion", spawn=False)
         rr.save(str(path))
 
-    def toy(self, ring: torch.Tensor, sched, losses: list[float], trace: list[torch.Tensor]):
+    def toy(self, ring: torch.Tensor, sched, trace: list[torch.Tensor]) -> None:
         rr = self.rr
         noise = torch.randn(ring.shape, generator=torch.Generator().manual_seed(0))
         for t in range(sched.steps):  # forward: the ring dissolves into N(0, I)
@@ -140,7 +237,6 @@ class Recorder:
         for k, cloud in enumerate(trace):  # reverse: noise condenses onto the ring
             rr.set_time("denoise_step", sequence=k)
             rr.log("toy/reverse", rr.Points2D(cloud.numpy(), radii=0.01))
-        self.losses("toy/loss", losses)
 
     def losses(self, entity: str, losses: list[float]) -> None:
         for i, value in enumerate(losses):

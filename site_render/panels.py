@@ -124,6 +124,105 @@ def ring_panel(ring: dict) -> Markup:
         f'</figure>')
 
 
+# ---------------------------------------------------------------- standalone pictures
+# A run writes these next to its metrics.json (reference/plumbing.py, RunRecord). The page
+# styles its inline SVG with page.css; a file opened on its own carries the page's colours.
+FILE_STYLE = (
+    "text{font:12px sans-serif;fill:#333}.title{font-weight:bold}"
+    ".ring-bg{fill:#fbfbf8}.spoke{stroke:#d6d6cf;stroke-width:1}"
+    ".unit-ring{fill:none;stroke:#8d8d86;stroke-width:1.2;stroke-dasharray:5 4}.centre{fill:#333}"
+    ".target{fill:#9aa0a6;fill-opacity:.55}.diffusion{fill:#1f5fd6;fill-opacity:.8}"
+    ".regression{fill:#e8590c;fill-opacity:.85}"
+    ".frame{fill:#fbfbf8;stroke:#8d8d86}.grid{stroke:#e3e3dd}"
+    ".raw{fill:none;stroke:#1f5fd6;stroke-opacity:.35;stroke-width:1}"
+    ".smooth{fill:none;stroke:#1f5fd6;stroke-width:1.8}")
+LOSS_WIDTH, LOSS_PANEL = 640, 200  # px: one panel per loss history, stacked
+LOSS_LEFT, LOSS_RIGHT, LOSS_TOP, LOSS_BOTTOM = 64, 16, 30, 36
+
+
+def _svg_file(width: int, height: int, label: str, body: str) -> str:
+    return (f'<?xml version="1.0" encoding="UTF-8"?>\n'
+            f'<svg xmlns="http://www.w3.org/2000/svg" viewBox="0 0 {width} {height}" '
+            f'width="{width}" height="{height}" role="img" aria-label="{escape(label)}">'
+            f'<style>{FILE_STYLE}</style>{body}</svg>\n')
+
+
+def ring_svg(clouds: dict[str, list[list[float]]]) -> str:
+    """The ring toy's point clouds (any of CLOUDS' keys: target, regression, diffusion) on
+    the page's frame, with a legend, as a standalone SVG file. Drawn in the page's order."""
+    shown = [(key, text) for key, text in CLOUDS if key in clouds]
+    order = sorted(shown, key=lambda kt: ("target", "diffusion", "regression").index(kt[0]))
+    body = [_ring_frame()]
+    body += [f'<g class="cloud {key}">{_circles(clouds[key])}</g>' for key, _ in order]
+    for row, (key, text) in enumerate(shown):
+        y = RING_SIZE + 20 + 20 * row
+        body.append(f'<circle class="{key}" cx="16" cy="{y - 4}" r="5"/><text x="28" y="{y}">'
+                    f'{escape(text)}: {len(clouds[key])} points</text>')
+    height = RING_SIZE + 16 + 20 * len(shown)
+    return _svg_file(RING_SIZE, height, "ring toy: training ring and model samples",
+                     "".join(body))
+
+
+def _moving_mean(values: list[float], window: int) -> list[float]:
+    """Mean of the last `window` values at each point (fewer at the start)."""
+    out, total = [], 0.0
+    for i, v in enumerate(values):
+        total += v - (values[i - window] if i >= window else 0.0)
+        out.append(total / min(i + 1, window))
+    return out
+
+
+def _loss_panel(title: str, per: str, values: list[float], top: float) -> str:
+    """One loss history on a log scale (linear if a value is <= 0): every value as a faint
+    line and, for long noisy histories, their moving mean over 2 % of the run on top."""
+    log = min(values) > 0
+    scale = math.log10 if log else float
+    ys = [scale(v) for v in values]
+    lo, hi = min(ys), max(ys)
+    if hi - lo < 1e-9:
+        lo, hi = lo - 0.5, hi + 0.5
+    x0, x1 = LOSS_LEFT, LOSS_WIDTH - LOSS_RIGHT
+    y0, y1 = top + LOSS_TOP, top + LOSS_PANEL - LOSS_BOTTOM
+    n = len(values)
+
+    def xy(i: int, y: float) -> str:
+        x = x0 + (x1 - x0) * i / max(1, n - 1)
+        return f"{_n(x)},{_n(y1 - (y1 - y0) * (y - lo) / (hi - lo))}"
+
+    parts = [f'<text class="title" x="{x0}" y="{_n(top + 18)}">{escape(title)}, per {escape(per)}'
+             f' ({n} values, last {values[-1]:.3g}{", log scale" if log else ""})</text>',
+             f'<rect class="frame" x="{x0}" y="{_n(y0)}" width="{x1 - x0}" '
+             f'height="{_n(y1 - y0)}"/>']
+    for k in range(5):  # five gridlines, labelled with the loss they stand for
+        y = lo + (hi - lo) * k / 4
+        py = _n(y1 - (y1 - y0) * k / 4)
+        value = 10 ** y if log else y
+        parts.append(f'<line class="grid" x1="{x0}" y1="{py}" x2="{x1}" y2="{py}"/>'
+                     f'<text x="{x0 - 6}" y="{py}" text-anchor="end" dy="4">{value:.3g}</text>')
+    for i in sorted({0, (n - 1) // 2, n - 1}):
+        x = _n(x0 + (x1 - x0) * i / max(1, n - 1))
+        parts.append(f'<text x="{x}" y="{_n(y1 + 16)}" text-anchor="middle">{i + 1}</text>')
+    parts.append(f'<text x="{_n((x0 + x1) / 2)}" y="{_n(y1 + 30)}" text-anchor="middle">'
+                 f'{escape(per)}</text>')
+    parts.append(f'<polyline class="raw" points="{" ".join(xy(i, y) for i, y in enumerate(ys))}"/>')
+    if n >= 100:
+        smooth = [scale(v) for v in _moving_mean(values, n // 50)]
+        parts.append(f'<polyline class="smooth" '
+                     f'points="{" ".join(xy(i, y) for i, y in enumerate(smooth))}"/>')
+    return "".join(parts)
+
+
+def loss_curves_svg(curves: list[tuple[str, str, list[float]]]) -> str:
+    """Loss histories, one panel each, as a standalone SVG file. `curves`: (title, what one
+    value is per, e.g. "iteration" or "epoch", the values), plain floats."""
+    empty = [title for title, _, values in curves if not values]
+    if empty:
+        raise ValueError(f"no loss values to draw for {', '.join(empty)}")
+    body = "".join(_loss_panel(title, per, list(values), i * LOSS_PANEL)
+                   for i, (title, per, values) in enumerate(curves))
+    return _svg_file(LOSS_WIDTH, LOSS_PANEL * len(curves), "loss curves", body)
+
+
 def ring_seeds_panel(ring: dict) -> Markup:
     """Every seed's ring statistics: the evidence behind the toy's claims."""
     steps = list(ring["config"]["steps"])

@@ -197,8 +197,10 @@ def test_adam_matches_torch_optim_adam():
     opt_ours = d.Adam(ours.parameters(), lr=1e-2)
     opt_theirs = torch.optim.Adam(theirs.parameters(), lr=1e-2)
     x, y = torch.randn(64, 5), torch.randn(64, 3)
-    for _ in range(200):
-        opt_ours.step(((ours(x) - y) ** 2).mean())
+    for _ in range(200):  # the same three calls drive both
+        opt_ours.zero_grad()
+        ((ours(x) - y) ** 2).mean().backward()
+        opt_ours.step()
         opt_theirs.zero_grad()
         ((theirs(x) - y) ** 2).mean().backward()
         opt_theirs.step()

@@ -12,10 +12,31 @@ import torch
 
 from reference import diffusion as d
 from reference import plumbing
+from tests.test_reference_record import clouds, polylines
 
 ROOT = Path(__file__).resolve().parents[1]
 SMOKE = ["--denoising_steps", "10", "--model_dim", "32", "--epochs", "2", "--num_demos", "3",
          "--eval_episodes", "3", "--batch_size", "64"]
+PICTURES = ("losses.json", "losses.svg", "ring.svg")
+
+
+def assert_no_progress_bar(res) -> None:
+    """Captured output is not a terminal: the run must not draw bars into it."""
+    for name, text in (("stdout", res.stdout), ("stderr", res.stderr)):
+        assert "\r" not in text and "%|" not in text and "it/s" not in text, f"{name}: {text}"
+
+
+def assert_pictures(out: Path, res, curves: dict[str, int]) -> None:
+    """losses.json holds each history, losses.svg draws each as one curve of all its values,
+    ring.svg shows all N_TOY points of each cloud, and the run's last line names the SVGs."""
+    history = json.loads((out / "losses.json").read_text())
+    assert {k: len(v["values"]) for k, v in history.items()} == curves
+    assert [len(line) for line in polylines((out / "losses.svg").read_text(), "raw")] == \
+        list(curves.values())
+    assert clouds((out / "ring.svg").read_text()) == dict.fromkeys(
+        ("target", "diffusion", "regression"), d.N_TOY)
+    last = res.stdout.strip().splitlines()[-1]
+    assert str(out / "losses.svg") in last and str(out / "ring.svg") in last, last
 
 
 def run(args, tmp, check=True, **kw):
@@ -72,8 +93,14 @@ def test_trained_and_untrained_see_the_same_noise(smoke_demos):
 
 
 def test_smoke_run_metrics_and_determinism(tmp_path):
-    run([*SMOKE, "--out", str(tmp_path / "a")], tmp_path)
+    res = run([*SMOKE, "--out", str(tmp_path / "a")], tmp_path)
     run([*SMOKE, "--out", str(tmp_path / "b")], tmp_path)
+    assert_no_progress_bar(res)
+    assert_pictures(tmp_path / "a", res, {"toy_diffusion": d.TOY_ITERS,
+                                          "toy_regressor": d.TOY_ITERS, "policy": 2})
+    for name in PICTURES:  # the pictures are as reproducible as the numbers
+        assert (tmp_path / "a" / name).read_bytes() == (tmp_path / "b" / name).read_bytes(), name
+    history = json.loads((tmp_path / "a" / "losses.json").read_text())
     a = json.loads((tmp_path / "a" / "metrics.json").read_text())
     b = json.loads((tmp_path / "b" / "metrics.json").read_text())
     for key in ("config", "toy_diffusion_mean_radius", "toy_diffusion_ring_hit",
@@ -89,6 +116,9 @@ def test_smoke_run_metrics_and_determinism(tmp_path):
     text_a = (tmp_path / "a" / "metrics.json").read_text().split('"provenance"')[0]
     text_b = (tmp_path / "b" / "metrics.json").read_text().split('"provenance"')[0]
     assert text_a == text_b, "byte-identical outside the provenance key"
+    assert a["final_train_loss"] == history["policy"]["values"][-1]
+    toy = history["toy_diffusion"]["values"]
+    assert a["toy_final_loss"] == pytest.approx(sum(toy[-100:]) / 100, rel=1e-5)
 
 
 def test_toy_only_runs_toy_and_report_only(tmp_path):
@@ -98,6 +128,9 @@ def test_toy_only_runs_toy_and_report_only(tmp_path):
     assert "toy_diffusion_ring_hit" in m and "success_rate" not in m
     assert not (tmp_path / "demos").exists()
     assert "toy (" in res.stdout
+    assert_no_progress_bar(res)
+    assert_pictures(tmp_path, res, {"toy_diffusion": d.TOY_ITERS, "toy_regressor": d.TOY_ITERS})
+    assert sorted(p.name for p in tmp_path.iterdir()) == sorted(["metrics.json", *PICTURES])
 
 
 def test_bad_data_folder_says_how_to_make_one(tmp_path):
