@@ -57,7 +57,7 @@ def progress_bar(iterable, label: str, unit: str = "it", total: int | None = Non
     early closes its bar where it stopped."""
     from tqdm import tqdm  # ~70 ms: only full runs have long phases, --toy-only never pays
     bar = tqdm(iterable, desc=label, unit=unit, total=total, file=sys.stderr,
-               disable=not _is_terminal(sys.stderr), dynamic_ncols=True)
+               disable=not _is_terminal(sys.stderr), **_screen(sys.stderr))
     _BARS.add(bar)
     return bar
 
@@ -86,6 +86,19 @@ def close_progress() -> None:
 def _is_terminal(stream) -> bool:
     isatty = getattr(stream, "isatty", None)
     return bool(isatty and isatty())
+
+
+def _screen(stream) -> dict:
+    """The bar follows the terminal's width when the terminal knows its size. One of unknown
+    size (the pty that `script` or a CI runner opens) says 0 x 0, and tqdm draws nothing on
+    a screen 0 rows high: then assume 100 x 24."""
+    try:
+        size = os.get_terminal_size(stream.fileno())
+    except (AttributeError, OSError, ValueError):  # no file descriptor behind the stream
+        size = os.terminal_size((0, 0))
+    if size.columns > 0 and size.lines > 0:
+        return {"dynamic_ncols": True}
+    return {"ncols": 100, "nrows": 24}
 
 
 # --- the optimiser ---
