@@ -3,6 +3,9 @@ SVG pictures (reference/plumbing.py RunRecord, drawn by site_render/panels.py)."
 
 import io
 import json
+import os
+import pty
+import select
 import xml.etree.ElementTree as ET
 
 import pytest
@@ -76,6 +79,28 @@ def test_callback_progress_opens_and_closes_one_bar_per_phase(monkeypatch):
     lines = [line.split("\r")[-1] for line in screen.getvalue().split("\n")[:-1]]
     assert [line.split("|")[0].strip() for line in lines] == ["demos: 100%", "demos:  50%"]
     assert "5/5" in lines[0] and "2/4" in lines[1]
+
+
+def test_a_terminal_of_unknown_size_still_gets_a_bar(monkeypatch):
+    """A fresh pty (what `script` or a CI runner gives) reports 0 x 0; tqdm would draw an
+    empty line there."""
+    master, slave = pty.openpty()
+    try:
+        assert os.get_terminal_size(slave) == (0, 0)
+        with open(slave, "w", encoding="utf-8", closefd=False) as term:
+            monkeypatch.setattr(plumbing.sys, "stderr", term)
+            for _ in plumbing.progress_bar(range(3), "demos"):
+                pass
+        shown = b""
+        while select.select([master], [], [], 2.0)[0]:
+            chunk = os.read(master, 65536)
+            shown += chunk
+            if not chunk or b"\n" in shown:
+                break
+    finally:
+        os.close(slave)
+        os.close(master)
+    assert b"demos: 100%" in shown and b"3/3" in shown, shown
 
 
 def test_no_bar_when_stderr_is_not_a_terminal(monkeypatch):
