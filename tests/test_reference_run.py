@@ -1,6 +1,8 @@
 """reference/diffusion.py end to end: evaluation batching, metrics, determinism, bad input."""
 
 import json
+import os
+import select
 import signal
 import subprocess
 import sys
@@ -162,11 +164,22 @@ def test_stale_demos_folder_is_never_reused(tmp_path):
 
 def test_interrupted_run_leaves_old_metrics_intact(tmp_path):
     (tmp_path / "metrics.json").write_text('{"old": true}\n')
+    env = {**os.environ, "PYTHONUNBUFFERED": "1"}  # the toy's line arrives when it is printed
     proc = subprocess.Popen([sys.executable, "reference/diffusion.py", "--out", str(tmp_path)],
-                            cwd=ROOT, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
-    time.sleep(6)  # inside the toy or the demo phase
-    proc.send_signal(signal.SIGINT)
-    _, err = proc.communicate(timeout=60)
+                            cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+                            env=env)
+    # Interrupt while the demonstrations are being written, found by watching for them rather
+    # than after a fixed delay: on a busy machine `import torch` alone can outlast one.
+    try:
+        assert select.select([proc.stdout], [], [], 300)[0], "the toy never finished"
+        assert proc.stdout.readline().startswith("toy ("), "the toy's line comes first"
+        deadline = time.monotonic() + 300
+        while not list(tmp_path.glob(".demos.partial-*")) and time.monotonic() < deadline:
+            time.sleep(0.05)
+        assert list(tmp_path.glob(".demos.partial-*")), "the demo phase never started"
+    finally:
+        proc.send_signal(signal.SIGINT)
+    _, err = proc.communicate(timeout=120)
     assert proc.returncode == 130 and "interrupted" in err and "Traceback" not in err
     assert (tmp_path / "metrics.json").read_text() == '{"old": true}\n'
     assert not list(tmp_path.glob(".metrics.json.tmp*"))
