@@ -103,12 +103,12 @@ def _screen(stream) -> dict:
 
 # --- the optimiser ---
 class Adam:
-    """Adam (Kingma & Ba), the same update as torch.optim.Adam and used the same way:
-    `zero_grad()`, `loss.backward()`, `step()`. Written out because
-    torch.optim's first step imports torch._dynamo: a second of start-up for a toy that
-    trains in two. The parameters become views into one flat vector, so a step is a few
-    tensor operations however many weight tensors the model has: for models this small,
-    the number of operations, not their size, sets the time."""
+    """Adam (Kingma & Ba): the update of torch.optim.Adam, driven the same way (`zero_grad()`,
+    `loss.backward()`, `step()`). Written out because torch.optim's first step imports
+    torch._dynamo: a second of start-up for a toy that trains in two. The parameters become
+    views into one flat vector, so a step is a few tensor operations however many weight
+    tensors the model has: for models this small, the number of operations, not their size,
+    sets the time."""
 
     def __init__(self, params, lr: float, betas=(0.9, 0.999), eps: float = 1e-8):
         self.params, self.lr, self.betas, self.eps, self.t = list(params), lr, betas, eps, 0
