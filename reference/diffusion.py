@@ -40,8 +40,7 @@ class Args:
     # 50, not the published 20: batched evaluation makes episodes cheap, and at 20 the 95 %
     # intervals of trained and untrained success rates are too wide to tell them apart.
     eval_episodes: int = arg(50, "held-out evaluation episodes per policy")
-    out: str = arg("outputs/ch1.4-diffusion",
-                   "output folder (metrics.json, losses.json, losses.svg, ring.svg, demos/)")
+    out: str = arg("outputs/ch1.4-diffusion", "output folder (metrics.json, pictures, demos/)")
     data: str = arg("", "use this existing LeRobot dataset instead of generating demos")
     # The models are tiny: a GPU would spend more time on transfers than it saves.
     device: str = arg("cpu", "torch device (this teaching version runs on the CPU)",
@@ -266,10 +265,8 @@ def run_toy(args: Args, kind: str, recorder=None) -> dict:
         regress = regressor(torch.randn(N_TOY, 2, generator=gen))
     if recorder:  # the training ring is the first draw of the seeded generator in fit_ring
         ring = make_ring(N_TOY, torch.Generator().manual_seed(args.seed))
-        recorder.ring({"target": ring, "diffusion": diffusion, "regression": regress}, sched,
-                      trace)
-        recorder.losses("toy_diffusion", losses, per="iteration")
-        recorder.losses("toy_regressor", reg_losses, per="iteration")
+        recorder.ring({"target": ring, "diffusion": diffusion, "regression": regress}, sched, trace)
+        recorder.losses({"toy_diffusion": losses, "toy_regressor": reg_losses}, per="iteration")
     out = {f"toy_diffusion_{k}": v for k, v in ring_stats(diffusion).items()}
     out |= {f"toy_regress_{k}": v for k, v in ring_stats(regress).items()}
     out["toy_final_loss"] = sum(losses[-100:]) / 100  # smoothed: the loss of one batch is noisy
@@ -403,7 +400,7 @@ def run_policy(args: Args, out: Path, kind: str, recorder) -> dict:
     policy, losses = train_policy(args, demos, sched)
     print(f"train ({time.perf_counter() - t0:.1f} s): final loss {losses[-1]:.3f}")
     if recorder:
-        recorder.losses("policy", losses, per="epoch")
+        recorder.losses({"policy": losses}, per="epoch")
     t0 = time.perf_counter()
     trained = evaluate(policy, sched, demos, args, on_step=recorder and recorder.rollout)
     untrained = evaluate(make_policy(args, demos, init_seed=args.seed + 3), sched, demos, args)
@@ -420,8 +417,7 @@ def main(argv: list[str] | None = None) -> dict:
     torch.set_num_threads(1)  # tiny models: one thread is faster and bit-reproducible
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
-    # Losses and pictures beside metrics.json; with --rerun also a .rrd (rerun-sdk: optional).
-    recorder = plumbing.RunRecord(out, rerun=args.rerun)
+    recorder = plumbing.RunRecord(out, rerun=args.rerun)  # losses, pictures (and --rerun's .rrd)
     kind = "wrong_schedule" if args.break_mode == "wrong_schedule" else "cosine"
     config = {f.name: getattr(args, f.name) for f in dataclasses.fields(Args)
               if f.name not in ("out", "data", "device", "rerun")}
@@ -429,8 +425,7 @@ def main(argv: list[str] | None = None) -> dict:
     if not args.toy_only:
         metrics |= run_policy(args, out, kind, recorder)
     metrics["provenance"] = plumbing.provenance(Path(__file__), time.perf_counter() - start)
-    written = recorder.write()  # losses.json, losses.svg, ring.svg
-    # Written last, so that a metrics.json always has this run's pictures beside it.
+    written = recorder.write()  # losses.json, losses.svg, ring.svg; then metrics.json, last
     plumbing.write_json_atomic(out / "metrics.json", metrics)  # sorted, rounded, all or nothing
     print(f"wrote {out / 'metrics.json'} ({metrics['provenance']['wall_time_s']} s) and "
           f"{', '.join(path.name for path in written)}")

@@ -188,11 +188,12 @@ class RunRecord:
         if self.rerun:
             self.rerun.toy(clouds["target"], sched, trace)
 
-    def losses(self, name: str, values: list[float], per: str) -> None:
-        """One loss history: a value per `per` ("iteration", "epoch")."""
-        self.histories[name] = {"per": per, "values": [float(v) for v in values]}
-        if self.rerun:
-            self.rerun.losses(f"{name}/loss", values)
+    def losses(self, histories: dict[str, list[float]], per: str) -> None:
+        """Loss histories by name, one value per `per` ("iteration", "epoch") each."""
+        for name, values in histories.items():
+            self.histories[name] = {"per": per, "values": [float(v) for v in values]}
+            if self.rerun:
+                self.rerun.losses(f"{name}/loss", values)
 
     def rollout(self, episode: int, step: int, env) -> None:
         if self.rerun:

@@ -161,8 +161,8 @@ def test_run_record_writes_losses_and_pictures(tmp_path):
     record = plumbing.RunRecord(tmp_path)
     ring = torch.tensor([[1.0, 0.0], [0.0, 1.0], [-1.0, 0.0]])
     record.ring({"target": ring, "diffusion": ring * 0.9, "regression": ring * 0}, None, [])
-    record.losses("toy_diffusion", [0.5, 0.25, 0.125], per="iteration")
-    record.losses("policy", [2.0, 1.0], per="epoch")
+    record.losses({"toy_diffusion": [0.5, 0.25, 0.125]}, per="iteration")
+    record.losses({"policy": [2.0, 1.0]}, per="epoch")
     written = record.write()
     assert [p.name for p in written] == ["losses.json", "losses.svg", "ring.svg"]
     history = json.loads((tmp_path / "losses.json").read_text())
