@@ -132,8 +132,11 @@ def _learners_reach(repo: Path, exercise_id: str, status: str) -> None:
     assert tag and status in tag.group(1).split()
 
 
-@pytest.mark.parametrize("exercise_id, dry_first", [("ex3", True), ("ex1", True),
-                                                    ("ex4", False), ("ex2", False)])
+# One gate of each kind end to end: a code exercise (with its dry run first: the same evidence
+# gives the same digest) and a predict-then-run exercise. ex4's and ex2's gates are the same
+# code paths; their matrices and authoring checks are graded in test_graders_variants and
+# test_predict.
+@pytest.mark.parametrize("exercise_id, dry_first", [("ex3", True), ("ex1", False)])
 def test_promotion_end_to_end(shared_repo: Path, exercise_id: str, dry_first: bool) -> None:
     repo = shared_repo
     before = snapshot(repo)
