@@ -1,0 +1,631 @@
+"""`python -m graders draft predict [--knob NAME] [--dry-run]`: predict-then-run candidates drafted
+from measured knob sweeps.
+
+For each knob of graders/draft/knobs.py, the reference runs `--toy-only` at the exercise
+configuration and with the knob turned, at seeds 0-4 (through graders.predict.runs, the path a
+learner's check takes; runs whose metrics match the configuration and the code are reused from
+outputs/draft/predict/). A knob qualifies on a metric when
+
+- the change (knob minus base, paired by seed) has the same sign at every seed, and
+- even the smallest of the five changes is at least 1.5 times the noise band, where the band is
+  3 sigma_pair (sigma_pair = sqrt(2) x the pooled seed-to-seed standard deviation of the metric:
+  the spread of the difference of two runs that differ by seed noise alone; under a normal
+  model such noise exceeds it 0.3 % of the time), or the metric's floor, the smallest change
+  worth calling real, when that is larger.
+
+The 1.5 leaves room between the two numbers the choices state: "no real change" is a change
+smaller than the band, the effect is a change of at least a threshold halfway between the band
+and the smallest measured change, so the worst seed clears it with a margin and pure noise does
+not reach it. The three choices are the measured effect, its opposite and "no real change",
+each with the mechanism a person wrote for it (knobs.py); the measured one becomes the salted
+answer, its explanation is sealed with the numbers. Before a candidate is written, the
+authoring check (graders.predict.authoring) runs on it: exactly one answer, no measurement on
+which two choices hold, and the intended choice, alone, at every seed.
+
+A kept knob that reproduces an existing predict-then-run exercise (it changes a configuration
+key that exercise changes, the same way, and that exercise's intended choice holds on the
+knob's measurements at every seed) is reported as a duplicate, not written. Exit codes: 0 at
+least one candidate drafted (or, with --dry-run, qualified), 1 none, 2 bad usage or a run that
+failed.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import dataclasses
+import hashlib
+import io
+import json
+import math
+import os
+import random
+import statistics
+import sys
+import tempfile
+from pathlib import Path
+
+from graders.draft.knobs import BASE_ARGV, BASE_CONFIG, BASE_TEXT, KNOBS, METRICS, Knob, Metric
+from graders.metadata import MetadataError, find_exercises
+from graders.predict.keys import answer_digest, seal
+from graders.predict.runs import RunProblem, display_command, launch, read_run, reference_sha256
+
+GENERATOR = "graders.draft.sweep 1"
+SEEDS = (0, 1, 2, 3, 4)
+NOISE_SIGMAS = 3.0   # the noise band, in sigma_pair
+MARGIN = 1.5         # the smallest change must be this many noise bands
+SURENESS = 2.0       # the mean change must clear the threshold by this many sd across seeds
+BASE = "base"        # the run name of the exercise configuration
+EXIT_OK, EXIT_FAIL, EXIT_USAGE = 0, 1, 2
+
+
+class DraftError(Exception):
+    """Bad usage or a failed run: one line for the user, exit 2."""
+
+
+# ---- measuring -------------------------------------------------------------------------------
+def run_spec(knob: Knob | None, seed: int) -> dict:
+    """The run spec of the base configuration, or of `knob` turned, at `seed`."""
+    argv = list(BASE_ARGV)
+    argv[argv.index("--seed") + 1] = str(seed)
+    config = {**BASE_CONFIG, "seed": seed}
+    if knob is not None:
+        flag, value = knob.flags
+        if flag in argv:  # a base flag: change its value, so the command reads as one setting
+            argv[argv.index(flag) + 1] = value
+        else:
+            argv += [flag, value]
+        config |= knob.config
+    return {"argv": argv, "config": config}
+
+
+def measure(knobs: list[Knob], cache: Path, parallel: int | None = None) -> dict[str, list[dict]]:
+    """{run name: [metrics at each seed of SEEDS]} for the base and every knob. A run already
+    in `cache` is reused when read_run accepts it (same configuration, same reference code);
+    the rest run, at most one process per core at a time. RunProblem if one fails."""
+    parallel = max(1, parallel or min(2, os.cpu_count() or 1))
+    code = reference_sha256()
+    wanted = {(name, seed): run_spec(knob, seed) for name, knob in
+              [(BASE, None), *((k.name, k) for k in knobs)] for seed in SEEDS}
+    dirs = {key: cache / key[0] / f"seed{key[1]}" for key in wanted}
+
+    def read(key: tuple[str, int]) -> dict:
+        spec = wanted[key]
+        return read_run(key[0], spec, dirs[key], code, display_command(spec, dirs[key])).metrics
+
+    found, missing = {}, []
+    for key in wanted:
+        try:
+            found[key] = read(key)
+        except RunProblem:
+            missing.append(key)
+    for start in range(0, len(missing), parallel):
+        chunk = missing[start:start + parallel]
+        launch({f"{n}-seed{s}": wanted[(n, s)] for n, s in chunk},
+               {f"{n}-seed{s}": dirs[(n, s)] for n, s in chunk})
+        for key in chunk:
+            found[key] = read(key)
+    names = [BASE, *(k.name for k in knobs)]
+    return {name: [found[(name, seed)] for seed in SEEDS] for name in names}
+
+
+# ---- deciding --------------------------------------------------------------------------------
+def _round(x: float, digits: int = 6) -> float:
+    return float(f"{x:.{digits}g}")
+
+
+def _nice(x: float, up: bool) -> float:
+    """x to two significant digits, rounded up or down (a threshold a person can read)."""
+    if x <= 0:
+        return 0.0
+    step = 10 ** (math.floor(math.log10(x)) - 1)
+    n = math.ceil(x / step - 1e-9) if up else math.floor(x / step + 1e-9)
+    return _round(n * step)
+
+
+@dataclasses.dataclass
+class Effect:
+    """One knob's effect on one metric at seeds 0-4, and whether it qualifies."""
+    knob: Knob
+    metric: Metric
+    base: list[float]
+    changed: list[float]
+
+    @property
+    def deltas(self) -> list[float]:
+        return [c - b for b, c in zip(self.base, self.changed, strict=True)]
+
+    @property
+    def sigma_pair(self) -> float:
+        """The spread of the change between two runs that differ by seed noise alone: sqrt(2)
+        times the metric's seed-to-seed standard deviation at the exercise configuration."""
+        return math.sqrt(2) * statistics.stdev(self.base)
+
+    @property
+    def band(self) -> float:
+        """No real change: a knob without effect moves the metric by less than this (3
+        sigma_pair, exceeded 0.3 % of the time under a normal model), or by less than the
+        metric's floor when that is larger."""
+        return max(self.metric.floor, NOISE_SIGMAS * self.sigma_pair)
+
+    @property
+    def smallest(self) -> float:
+        return min(abs(d) for d in self.deltas)
+
+    @property
+    def sign(self) -> int:
+        """+1 or -1 when every seed moves the same way, else 0."""
+        if all(d > 0 for d in self.deltas):
+            return 1
+        if all(d < 0 for d in self.deltas):
+            return -1
+        return 0
+
+    @property
+    def margin(self) -> float:
+        """The smallest change in noise bands (qualifies at MARGIN)."""
+        return self.smallest / self.band
+
+    @property
+    def sureness(self) -> float:
+        """How far the mean change lies beyond the threshold, in standard deviations of the
+        change across seeds: an unmeasured seed lands beyond the threshold too when this is
+        large (qualifies at SURENESS)."""
+        spread = statistics.stdev(self.deltas)
+        beyond = abs(statistics.fmean(self.deltas)) - self.threshold
+        return beyond / spread if spread > 0 else math.inf
+
+    @property
+    def qualifies(self) -> bool:
+        return self.sign != 0 and self.margin >= MARGIN and self.sureness >= SURENESS
+
+    def why_not(self) -> str:
+        if all(d == 0 for d in self.deltas):
+            return "no change at any seed"
+        if self.sign == 0:
+            return "the direction differs between seeds"
+        if self.margin < MARGIN:
+            return (f"too small: the smallest change {self.smallest:.3g} is {self.margin:.2f} "
+                    f"noise bands of {self.band:.3g} (needs {MARGIN:g})")
+        return (f"too unsteady: the mean change clears the threshold {self.threshold:g} by "
+                f"{self.sureness:.2f} standard deviations across seeds (needs {SURENESS:g})")
+
+    @property
+    def no_change_limit(self) -> float:
+        """'No real change': a change smaller than this (the band, rounded up)."""
+        return _nice(self.band, up=True)
+
+    @property
+    def threshold(self) -> float:
+        """The effect: a change of at least this, about halfway between the band and the
+        smallest measured change (a short number, kept above the no-change limit)."""
+        mid = (self.band + self.smallest) / 2
+        for digits in (1, 2, 3, 4):
+            value = float(f"{mid:.{digits}g}")
+            if self.no_change_limit < value <= self.smallest:
+                return value
+        return _round(mid)
+
+    @property
+    def verb(self) -> str:
+        return self.metric.falls if self.sign < 0 else self.metric.rises
+
+    def summary(self) -> str:
+        lo, hi = sorted((min(map(abs, self.deltas)), max(map(abs, self.deltas))))
+        return (f"{self.metric.name} {self.verb} at every one of seeds {SEEDS[0]}-{SEEDS[-1]} "
+                f"(by {lo:.3g} to {hi:.3g}); the smallest change is {self.margin:.1f} times the "
+                f"noise band of {self.band:.3g}")
+
+    def measurements(self) -> dict:
+        return {"metric": self.metric.key, "seeds": list(SEEDS),
+                "base": [_round(v) for v in self.base],
+                "changed": [_round(v) for v in self.changed],
+                "change": [_round(d) for d in self.deltas],
+                "sigma_pair": _round(self.sigma_pair), "noise_band": _round(self.band),
+                "margin": _round(self.margin), "sureness": _round(self.sureness),
+                "threshold": self.threshold,
+                "no_change_limit": self.no_change_limit, "direction": self.verb,
+                "summary": self.summary()}
+
+
+def effects(knob: Knob, runs: dict[str, list[dict]]) -> list[Effect]:
+    return [Effect(knob, METRICS[key], [m[key] for m in runs[BASE]],
+                   [m[key] for m in runs[knob.name]]) for key in knob.asks]
+
+
+# ---- duplicates ------------------------------------------------------------------------------
+def _config_change(configs: list[dict]) -> dict:
+    """{key: (base value, changed value)} between two run configs (seed aside)."""
+    a, b = configs
+    return {k: (a.get(k), b.get(k)) for k in sorted(set(a) | set(b))
+            if k != "seed" and a.get(k) != b.get(k)}
+
+
+def _same_way(mine: tuple, theirs: tuple) -> bool:
+    if mine[0] != theirs[0]:
+        return False
+    if all(isinstance(v, int | float) and not isinstance(v, bool) for v in (*mine, *theirs)):
+        return (mine[1] > mine[0]) == (theirs[1] > theirs[0])
+    return mine[1] == theirs[1]
+
+
+def duplicate_of(knob: Knob, runs: dict[str, list[dict]], root: Path) -> str | None:
+    """The id of an existing predict-then-run exercise this knob reproduces, or None: one that
+    turns a configuration key of this knob the same way, and whose intended choice holds on
+    this knob's measurements at every seed (its own predicates decide)."""
+    from graders.predict import ExerciseDefinitionError, load_exercise, measured_outcome
+    from graders.predict.authoring import intended_choices
+    mine = _config_change([BASE_CONFIG, {**BASE_CONFIG, **knob.config}])
+    for exercise in find_exercises(root):
+        if exercise.kind != "predict":
+            continue
+        try:
+            ex = load_exercise(exercise)
+        except (ExerciseDefinitionError, MetadataError, OSError):
+            continue  # an existing file that does not load is promote's business, not ours
+        if len(ex.runs) != 2:
+            continue
+        names = list(ex.runs)
+        configs = [{k: v for k, v in ex.runs[n]["config"].items() if k != "seed"} for n in names]
+        plain = {k: v for k, v in BASE_CONFIG.items() if k != "seed"}
+        if plain not in configs:
+            continue  # another base configuration: not comparable
+        base_name = names[configs.index(plain)]
+        other = names[1 - names.index(base_name)]
+        theirs = _config_change([ex.runs[base_name]["config"], ex.runs[other]["config"]])
+        if not any(k in theirs and _same_way(v, theirs[k]) for k, v in mine.items()):
+            continue
+        intended = intended_choices(ex)
+        if len(intended) != 1:
+            continue
+        try:
+            same = all(measured_outcome(ex, {base_name: b, other: c})[0] == intended[0]
+                       for b, c in zip(runs[BASE], runs[knob.name], strict=True))
+        except (KeyError, TypeError, ValueError, ArithmeticError):
+            same = False
+        if same:
+            return ex.id
+    return None
+
+
+# ---- writing ---------------------------------------------------------------------------------
+def _literal(value: object, indent: int = 4, width: int = 96) -> str:
+    """Python source for a plain literal, long strings split into parenthesised pieces."""
+    pad = " " * indent
+    if isinstance(value, dict):
+        if not value:
+            return "{}"
+        items = [f"{pad}{json.dumps(k)}: {_literal(v, indent + 4, width)}," for k, v in
+                 value.items()]
+        return "{\n" + "\n".join(items) + "\n" + " " * (indent - 4) + "}"
+    if isinstance(value, list | tuple):
+        text = json.dumps(list(value))
+        if len(text) + indent <= width and all(not isinstance(v, dict | list) for v in value):
+            return text
+        return "[\n" + "\n".join(f"{pad}{_literal(v, indent + 4, width)}," for v in value) \
+            + "\n" + " " * (indent - 4) + "]"
+    if isinstance(value, str):
+        whole = json.dumps(value, ensure_ascii=False)
+        if len(whole) + indent + 24 <= width:
+            return whole
+        pieces, line = [], ""
+        for word in value.split(" "):
+            if line and len(json.dumps(line + word, ensure_ascii=False)) + indent > width - 4:
+                pieces.append(line)
+                line = ""
+            line += word + " "
+        pieces.append(line[:-1])
+        joined = f"\n{pad}".join(json.dumps(p, ensure_ascii=False) for p in pieces)
+        return f"(\n{pad}{joined}\n{' ' * (indent - 4)})"
+    if isinstance(value, bool) or value is None:
+        return repr(value)
+    return json.dumps(value)
+
+
+def _salt(exercise_id: str, effect: Effect) -> str:
+    # Derived, not random, so the same measurements give the same file byte for byte. The salt
+    # is public either way (graders/predict/keys.py says what that protects and what not).
+    blob = json.dumps([GENERATOR, exercise_id, effect.knob.name, effect.measurements()],
+                      sort_keys=True)
+    return hashlib.sha256(blob.encode()).hexdigest()[:16]
+
+
+def _letters(exercise_id: str, effect: Effect) -> dict[str, str]:
+    """Which letter each outcome gets ("effect", "opposite", "none"), shuffled per candidate so
+    the answer is not always the same letter (seeded: same inputs, same order)."""
+    outcomes = ["effect", "opposite", "none"]
+    random.Random(f"{exercise_id}:{effect.knob.name}:{effect.metric.key}").shuffle(outcomes)
+    return dict(zip(outcomes, "ABC", strict=True))
+
+
+def _numbers(effect: Effect, changed: str) -> list[tuple[str, str, str]]:
+    rows = [("ring_hit (share within 0.2 of the ring)", "toy_diffusion_ring_hit"),
+            ("diffusion: mean radius", "toy_diffusion_mean_radius"),
+            ("diffusion: sectors covered (of 8)", "toy_diffusion_modes_covered"),
+            ("final training loss", "toy_final_loss"),
+            ("regression: mean radius", "toy_regress_mean_radius")]
+    first = [r for r in rows if r[1] == effect.metric.key] or [
+        (effect.metric.name, effect.metric.key)]
+    rows = first + [r for r in rows if r[1] != effect.metric.key]
+    return [(f"{who}: {label}", run, key) for label, key in rows
+            for who, run in (("base", BASE), (effect.knob.flag_text, changed))]
+
+
+def explanation_text(effect: Effect) -> str:
+    mech = effect.knob.asks[effect.metric.key]
+    why = mech.falls if effect.sign < 0 else mech.rises
+    vals = ", ".join(f"{b:.3g} -> {c:.3g}" for b, c in zip(effect.base, effect.changed,
+                                                         strict=True))
+    return (f"Measured on the reference at seeds {SEEDS[0]}-{SEEDS[-1]} ({BASE_TEXT}, then "
+            f"with {effect.knob.flag_text}): {effect.metric.name} went {vals}. It "
+            f"{effect.verb} at every seed, by at least {effect.smallest:.3g}; two runs that "
+            f"differ only by their seed noise differ by about {effect.sigma_pair:.2g} (one "
+            f"standard deviation). Why: {why}.")
+
+
+def candidate_source(exercise_id: str, effect: Effect) -> tuple[str, str, str]:
+    """(file name, Python source, intended letter) of the candidate for `effect`."""
+    knob, metric = effect.knob, effect.metric
+    letters = _letters(exercise_id, effect)
+    mech = knob.asks[metric.key]
+    t, limit = effect.threshold, effect.no_change_limit
+    falls_letter = letters["effect"] if effect.sign < 0 else letters["opposite"]
+    rises_letter = letters["opposite"] if effect.sign < 0 else letters["effect"]
+    choices = {
+        falls_letter: f"{metric.name[0].upper()}{metric.name[1:]} {metric.falls} by {t:g} or "
+                      f"more: {mech.falls}.",
+        rises_letter: f"{metric.name[0].upper()}{metric.name[1:]} {metric.rises} by {t:g} or "
+                      f"more: {mech.rises}.",
+        letters["none"]: f"No real change ({metric.name} moves by less than {limit:g} either "
+                         f"way): {mech.none}.",
+    }
+    choices = dict(sorted(choices.items()))
+    intended = letters["effect"]
+    salt = _salt(exercise_id, effect)
+    meta = {
+        "id": exercise_id,
+        "title": f"Predict, then run: {knob.title}",
+        "kind": "predict",
+        "points": 1,
+        "prompt": (f"The ring toy runs twice. The first run uses the exercise configuration "
+                   f"({BASE_TEXT}). The second changes one thing: {knob.change}. Everything "
+                   f"else stays the same: data, training budget, seed. We compare "
+                   f"{metric.description}. Which outcome do you expect?"),
+        "hint": knob.hint,
+        "choices": choices,
+        "answer_salt": salt,
+        "answer_sha256": answer_digest(exercise_id, salt, intended),
+        "explanation_sealed": seal(explanation_text(effect), exercise_id, salt, intended),
+    }
+    draft = {"generator": GENERATOR, "kind": "predict",
+             "knob": {"name": knob.name, "flags": list(knob.flags), "config": knob.config,
+                      "base": list(BASE_ARGV)},
+             "measurements": effect.measurements()}
+    changed = knob.name
+    runs = {BASE: run_spec(None, 0), changed: run_spec(knob, 0)}
+    numbers = _numbers(effect, changed)
+    name = f"{exercise_id}_predict_{knob.name}.py"
+    key = metric.key
+    source = f'''"""{exercise_id} — predict, then run: {knob.title} (a generator candidate).
+
+Drafted by {GENERATOR} (python -m graders draft predict) from measured runs of the reference;
+it stays a candidate until an instructor reviews the evidence and promotes it
+(python -m graders promote {exercise_id}). You do not edit this file. Commit a prediction, then
+let the measurement decide:
+
+    python -m graders predict {exercise_id} A      (or B, or C)
+    python -m graders check {exercise_id}          (runs the toy twice and reports what happened)
+
+A wrong prediction does not lose points: the exercise is complete once you have committed a
+prediction before a real run. The intended answer is stored only as a salted hash and its
+explanation is sealed; hashing each letter, or reading DRAFT below, would reveal it. Predict
+first.
+"""
+
+# Metadata, read by the graders without running this file (keep it a plain literal).
+EXERCISE = {_literal(meta)}
+
+# What the generator changed and the measurements that qualified this candidate.
+DRAFT = {_literal(draft)}
+
+# The two runs that settle it: the exercise configuration, toy only, and the knob turned.
+RUNS = {_literal(runs)}
+
+# The numbers shown after the check: (label, run, metrics key).
+NUMBERS = {_literal([list(n) for n in numbers])}
+
+CHANGED, METRIC = {json.dumps(changed)}, {json.dumps(key)}
+THRESHOLD = {t!r}  # the effect: a change of at least this
+NO_CHANGE_LIMIT = {limit!r}  # no real change: less than this either way (the noise band)
+
+
+def change(m: dict) -> float:
+    """{metric.name} with {knob.flag_text} minus {metric.name} at the exercise configuration"""
+    return m[CHANGED][METRIC] - m[{json.dumps(BASE)}][METRIC]
+
+
+# One predicate per choice over the measured metrics ({{run name: metrics.json}}): a fall of at
+# least THRESHOLD, a rise of at least THRESHOLD, or a change under NO_CHANGE_LIMIT. They are
+# disjoint (NO_CHANGE_LIMIT < THRESHOLD); a change between the two matches no choice, and the
+# check then says so rather than forcing a letter.
+def falls(m: dict) -> bool:
+    """{metric.name} {metric.falls} by at least {t:g}"""
+    return change(m) <= -THRESHOLD
+
+
+def rises(m: dict) -> bool:
+    """{metric.name} {metric.rises} by at least {t:g}"""
+    return change(m) >= THRESHOLD
+
+
+def no_real_change(m: dict) -> bool:
+    """{metric.name} changes by less than {limit:g} either way"""
+    return abs(change(m)) < NO_CHANGE_LIMIT
+
+
+PREDICATES = {{{json.dumps(falls_letter)}: falls, {json.dumps(rises_letter)}: rises,
+              {json.dumps(letters["none"])}: no_real_change}}
+PREDICATES = dict(sorted(PREDICATES.items()))
+
+# The number the intended choice's text states, held at seeds 0-4 by the authoring check.
+CLAIMS = {{{json.dumps(intended)}: [{"falls" if effect.sign < 0 else "rises"}]}}
+'''
+    return name, source, intended
+
+
+def authoring_problems(path: Path, runs: dict[str, list[dict]], knob: Knob,
+                       intended: str) -> list[str]:
+    """The authoring check of graders.predict.authoring on a written file, with the sweep's own
+    measurements (the very runs its RUNS describe, at seeds 0-4): [] when sound."""
+    from graders.predict import load_exercise
+    from graders.predict.authoring import (
+        explanation,
+        false_claims,
+        intended_choices,
+        outcome_of,
+        overlapping_choices,
+    )
+    ex = load_exercise(path)
+    problems = []
+    if intended_choices(ex) != [intended]:
+        problems.append(f"the answer hash matches {intended_choices(ex)}, not [{intended}]")
+    if not explanation(ex, intended):
+        problems.append("the sealed explanation does not open with the intended choice")
+    overlap = overlapping_choices(ex)
+    if overlap is not None:
+        problems.append(f"choices {overlap[1]} hold together on {overlap[0]}")
+    for seed, b, c in zip(SEEDS, runs[BASE], runs[knob.name], strict=True):
+        outcome = outcome_of(ex, seed, {BASE: b, knob.name: c})
+        if outcome.holding != [intended]:
+            problems.append(f"seed {seed}: holding {outcome.holding}, not [{intended}]")
+        elif false_claims(ex, intended, outcome.metrics):
+            problems.append(f"seed {seed}: the claims fail")
+    return problems
+
+
+def _next_id(root: Path) -> str:
+    used = {e.id for e in find_exercises(root)}
+    n = 1
+    while f"ex{n}" in used:
+        n += 1
+    return f"ex{n}"
+
+
+def _write_new(path: Path, text: str) -> None:
+    """Write a file that must not exist yet, atomically: a temporary sibling, hard-linked into
+    place (the link fails if someone made the file meanwhile), then the temporary removed."""
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_name(f".{path.name}.tmp{os.getpid()}")
+    try:
+        tmp.write_text(text, encoding="utf-8")
+        os.link(tmp, path)
+    finally:
+        tmp.unlink(missing_ok=True)
+
+
+# ---- the command -----------------------------------------------------------------------------
+@dataclasses.dataclass
+class Row:
+    knob: Knob
+    effect: Effect | None       # the metric asked about (the first that qualifies), or None
+    best: Effect                # the largest margin, shown when nothing qualified
+    verdict: str = ""
+    rank: int | None = None
+
+    @property
+    def shown(self) -> Effect:
+        return self.effect or self.best
+
+
+def table(rows: list[Row]) -> str:
+    head = ("rank", "knob", "flag", "metric", "change at seeds 0-4", "band", "margin",
+            "threshold", "sure", "verdict")
+    lines = []
+    for row in rows:
+        e = row.shown
+        lines.append((str(row.rank) if row.rank else "-", row.knob.name, row.knob.flag_text,
+                      e.metric.key, " ".join(f"{d:+.3f}" for d in e.deltas), f"{e.band:.3f}",
+                      f"{e.margin:.2f}", f"{e.threshold:g}" if e.sign else "-",
+                      f"{e.sureness:.1f}" if e.sign else "-", row.verdict))
+    widths = [max(len(x[i]) for x in [head, *lines]) for i in range(len(head) - 1)]
+    fmt = "  ".join(f"{{:<{w}}}" for w in widths) + "  {}"
+    return "\n".join(fmt.format(*x) for x in [head, *lines])
+
+
+def sweep(knob_names: list[str], root: Path, cache: Path, dry_run: bool,
+          say=print) -> tuple[list[Row], list[Path]]:
+    """Measure, decide, rank and (unless dry_run) write. (rows in ranked order, files written)."""
+    knobs = [KNOBS[n] for n in knob_names]
+    runs = measure(knobs, cache)
+    rows = []
+    for knob in knobs:
+        found = effects(knob, runs)
+        chosen = next((e for e in found if e.qualifies), None)
+        best = max(found, key=lambda e: (e.sign != 0, min(e.margin / MARGIN,
+                                                          e.sureness / SURENESS)))
+        row = Row(knob, chosen, best)
+        if chosen is None:
+            row.verdict = f"rejected: {best.why_not()}"
+        else:
+            dup = duplicate_of(knob, runs, root)
+            row.verdict = f"duplicate of {dup}: not written" if dup else "candidate"
+        rows.append(row)
+    # Teaching value, as far as it is measured: the surest effect first (the mean change beyond
+    # the threshold, in seed-to-seed standard deviations), so a learner's one-seed run, and
+    # any seed not measured here, lands on the intended choice most surely.
+    kept = sorted((r for r in rows if r.verdict == "candidate"), key=lambda r: -r.effect.sureness)
+    rest = [r for r in rows if r.verdict != "candidate"]
+    rest.sort(key=lambda r: (not r.verdict.startswith("duplicate"), -r.shown.sureness))
+    written: list[Path] = []
+    for rank, row in enumerate(kept, 1):
+        row.rank = rank
+        if dry_run:
+            row.verdict = "candidate (dry run: not written)"
+            continue
+        exercise_id = _next_id(root)
+        name, source, intended = candidate_source(exercise_id, row.effect)
+        with tempfile.TemporaryDirectory(prefix="z2r-draft-") as tmp:
+            trial = Path(tmp) / name
+            trial.write_text(source, encoding="utf-8")
+            with contextlib.redirect_stderr(io.StringIO()):
+                problems = authoring_problems(trial, runs, row.knob, intended)
+        if problems:
+            row.verdict = "failed the authoring check: " + "; ".join(problems)
+            continue
+        path = root / "exercises" / "suggested" / name
+        _write_new(path, source)
+        written.append(path)
+        row.verdict = f"drafted {exercise_id}: exercises/suggested/{name}"
+    return kept + rest, written
+
+
+def draft_predict(args) -> int:
+    """The `draft predict` entry (graders/cli.py). Exit 0/1/2 as in the module docstring."""
+    root = Path(getattr(args, "root", None) or Path(__file__).resolve().parents[2])
+    name = getattr(args, "knob", None)
+    if name is not None and name not in KNOBS:
+        print(f"error: no knob {name!r}; the knobs are: {', '.join(KNOBS)}", file=sys.stderr)
+        return EXIT_USAGE
+    names = [name] if name else list(KNOBS)
+    cache = root / "outputs" / "draft" / "predict"
+    dry_run = bool(getattr(args, "dry_run", False))
+    try:
+        rows, written = sweep(names, root, cache, dry_run)
+    except RunProblem as err:
+        print(f"error: a reference run failed, nothing was written:\n{err}", file=sys.stderr)
+        return EXIT_USAGE
+    except (MetadataError, OSError) as err:
+        print(f"error: {err}", file=sys.stderr)
+        return EXIT_USAGE
+    print(f"draft predict ({GENERATOR}): {len(names)} knob(s), seeds "
+          f"{SEEDS[0]}-{SEEDS[-1]}, runs in {cache}")
+    print(table(rows))
+    drafted = [r for r in rows if r.rank]
+    print(f"\nA knob qualifies when every seed moves the metric the same way, the smallest "
+          f"change is at least {MARGIN:g} noise bands (margin; band: {NOISE_SIGMAS:g} sigma_pair "
+          "at the exercise configuration, or the metric's floor) and the mean change clears "
+          f"the threshold by at least {SURENESS:g} standard deviations across seeds (sure).")
+    if written:
+        print("Written (candidates, pending promotion): " + ", ".join(
+            p.relative_to(root).as_posix() for p in written))
+        print("Review one:  python -m graders promote EX --dry-run")
+    return EXIT_OK if drafted and (written or dry_run) else EXIT_FAIL
