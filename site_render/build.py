@@ -295,7 +295,8 @@ def build(root: Path = ROOT, out_dir: Path | None = None) -> BuildResult:
               "sha256": font_sha},
         ledger_table=panels.wallclock_ledger(meta["wallclock"]["tiers"], rows,
                                              meta["wallclock"]["measure"]),
-        reviews=[(v.id, v.title, v.status) for v in views],
+        reviews=[(v.id, v.title, v.status, (v.draft_note or {}).get("generator", ""))
+                 for v in views],
         regions=[(rel, r, ledger.get(rel, {}).get(r.name) == r.sha256)
                  for rel, found in regions.items() for r in found],
         figures=[(chapter.figure_rel(n), figures[n]["provenance"]) for n in chapter.figure_names],

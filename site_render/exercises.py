@@ -20,10 +20,48 @@ class ExerciseView:
     points: object
     choices: list[tuple[str, str]]  # (letter, Markdown text); empty unless predict-then-run
     file: str             # repo-relative path of the exercise file, "" when unknown
+    draft: dict | None = None  # the exercise generator's DRAFT literal, when it drafted this
 
     @property
     def is_predict(self) -> bool:
         return self.kind.startswith("predict")
+
+    @property
+    def draft_note(self) -> dict | None:
+        """What the page says about a generator's candidate: {"generator", "changed",
+        "qualified"} as plain text, or None for an exercise a person wrote."""
+        return draft_note(self.draft) if isinstance(self.draft, dict) else None
+
+
+def _plain(value, limit: int = 6) -> str:
+    """A short reading of a DRAFT entry: its own summary or description when it has one,
+    else its scalar items (lists of numbers shortened to their range)."""
+    if not isinstance(value, dict):
+        return str(value)
+    for key in ("summary", "description"):
+        if isinstance(value.get(key), str) and value[key].strip():
+            return value[key].strip()
+    parts = []
+    for key, item in value.items():
+        if isinstance(item, (str, int, float)) and not isinstance(item, bool):
+            parts.append(f"{key} {item}")
+        elif isinstance(item, list) and item and all(
+                isinstance(x, (int, float)) and not isinstance(x, bool) for x in item):
+            parts.append(f"{key} {min(item):g} to {max(item):g}")
+        elif isinstance(item, list) and all(isinstance(x, str) for x in item):
+            parts.append(f"{key} {' '.join(item)}")
+    return "; ".join(parts[:limit])
+
+
+def draft_note(draft: dict) -> dict:
+    kind = str(draft.get("kind", ""))
+    changed = draft.get("knob") if kind == "predict" else draft.get("mutation")
+    if isinstance(changed, dict) and isinstance(changed.get("flags"), list):
+        what = f"the reference run with {' '.join(map(str, changed['flags']))}"
+    else:
+        what = _plain(changed) if changed is not None else "(not stated)"
+    return {"generator": str(draft.get("generator", "")), "kind": kind, "changed": what,
+            "qualified": _plain(draft.get("measurements", {}))}
 
 
 def _get(obj, name: str, default=None):
@@ -64,7 +102,7 @@ def _view(found, root: Path) -> ExerciseView:
         status=str(_get(found, "status") or ""),
         title=str(meta.get("title", "")), prompt=str(meta.get("prompt", "")),
         hint=str(meta.get("hint", "")), points=meta.get("points", ""),
-        choices=_choices(meta.get("choices")), file=rel)
+        choices=_choices(meta.get("choices")), file=rel, draft=_get(found, "draft"))
 
 
 def load_exercises(root: Path, order: list[str]) -> tuple[list[ExerciseView], str, str]:

@@ -288,37 +288,67 @@ def duplicate_of(knob: Knob, runs: dict[str, list[dict]], root: Path) -> str | N
 
 
 # ---- writing ---------------------------------------------------------------------------------
-def _literal(value: object, indent: int = 4, width: int = 96) -> str:
-    """Python source for a plain literal, long strings split into parenthesised pieces."""
-    pad = " " * indent
+def _literal(value: object, indent: int = 0, width: int = 96, lead: int = 0) -> str:
+    """Python source for a plain literal whose block sits at `indent`, its first line starting
+    `lead` characters further in: short values on one line, long strings in parenthesised
+    pieces (at spaces, or every 76 characters for a blob without any)."""
+    pad, inner = " " * indent, " " * (indent + 4)
+    flat = _flat(value)
+    if flat is not None and len(flat) + indent + lead + 1 <= width:
+        return flat
     if isinstance(value, dict):
-        if not value:
-            return "{}"
-        items = [f"{pad}{json.dumps(k)}: {_literal(v, indent + 4, width)}," for k, v in
-                 value.items()]
-        return "{\n" + "\n".join(items) + "\n" + " " * (indent - 4) + "}"
+        items = []
+        for k, v in value.items():
+            head = f"{inner}{json.dumps(k)}: "
+            items.append(f"{head}{_literal(v, indent + 4, width, len(head) - len(inner))},")
+        return "{\n" + "\n".join(items) + f"\n{pad}}}"
     if isinstance(value, list | tuple):
-        text = json.dumps(list(value))
-        if len(text) + indent <= width and all(not isinstance(v, dict | list) for v in value):
-            return text
-        return "[\n" + "\n".join(f"{pad}{_literal(v, indent + 4, width)}," for v in value) \
-            + "\n" + " " * (indent - 4) + "]"
+        if all(_flat(v) is not None and not isinstance(v, dict | list) for v in value):
+            lines, line = [], ""
+            for v in value:
+                piece = _flat(v) + ", "
+                if line and len(inner) + len(line) + len(piece) > width:
+                    lines.append(line.rstrip())
+                    line = ""
+                line += piece
+            lines.append(line.rstrip())
+            return "[\n" + "\n".join(inner + x for x in lines) + f"\n{pad}]"
+        return "[\n" + "\n".join(f"{inner}{_literal(v, indent + 4, width)}," for v in value) \
+            + f"\n{pad}]"
     if isinstance(value, str):
-        whole = json.dumps(value, ensure_ascii=False)
-        if len(whole) + indent + 24 <= width:
-            return whole
-        pieces, line = [], ""
-        for word in value.split(" "):
-            if line and len(json.dumps(line + word, ensure_ascii=False)) + indent > width - 4:
-                pieces.append(line)
-                line = ""
-            line += word + " "
-        pieces.append(line[:-1])
-        joined = f"\n{pad}".join(json.dumps(p, ensure_ascii=False) for p in pieces)
-        return f"(\n{pad}{joined}\n{' ' * (indent - 4)})"
+        room = max(20, width - len(inner) - 3)
+        if " " in value:
+            pieces, line = [], ""
+            for word in value.split(" "):
+                if line and len(json.dumps(line + word, ensure_ascii=False)) > room:
+                    pieces.append(line)
+                    line = ""
+                line += word + " "
+            pieces.append(line[:-1])
+        else:
+            pieces = [value[i:i + 76] for i in range(0, len(value), 76)]
+        joined = "\n".join(inner + json.dumps(p, ensure_ascii=False) for p in pieces)
+        return f"(\n{joined}\n{pad})"
+    return flat if flat is not None else repr(value)
+
+
+def _flat(value: object) -> str | None:
+    """The one-line source of a literal (None for a type this module never writes)."""
     if isinstance(value, bool) or value is None:
         return repr(value)
-    return json.dumps(value)
+    if isinstance(value, str):
+        return json.dumps(value, ensure_ascii=False)
+    if isinstance(value, int | float):
+        return repr(value)
+    if isinstance(value, dict):
+        flats = {k: _flat(v) for k, v in value.items()}
+        if any(f is None for f in flats.values()):
+            return None
+        return "{" + ", ".join(f"{json.dumps(k)}: {f}" for k, f in flats.items()) + "}"
+    if isinstance(value, list | tuple):
+        parts = [_flat(v) for v in value]
+        return None if None in parts else "[" + ", ".join(parts) + "]"
+    return None
 
 
 def _salt(exercise_id: str, effect: Effect) -> str:
@@ -338,15 +368,15 @@ def _letters(exercise_id: str, effect: Effect) -> dict[str, str]:
 
 
 def _numbers(effect: Effect, changed: str) -> list[tuple[str, str, str]]:
-    rows = [("ring_hit (share within 0.2 of the ring)", "toy_diffusion_ring_hit"),
-            ("diffusion: mean radius", "toy_diffusion_mean_radius"),
-            ("diffusion: sectors covered (of 8)", "toy_diffusion_modes_covered"),
-            ("final training loss", "toy_final_loss"),
-            ("regression: mean radius", "toy_regress_mean_radius")]
-    first = [r for r in rows if r[1] == effect.metric.key] or [
-        (effect.metric.name, effect.metric.key)]
-    rows = first + [r for r in rows if r[1] != effect.metric.key]
-    return [(f"{who}: {label}", run, key) for label, key in rows
+    """The asked metric for both runs, then two companions a reviewer will want beside it."""
+    labels = {"toy_diffusion_ring_hit": "ring_hit (share within 0.2 of the ring)",
+              "toy_diffusion_mean_radius": "diffusion samples' mean radius",
+              "toy_final_loss": "final training loss",
+              "toy_regress_mean_radius": "regression samples' mean radius"}
+    asked = effect.metric.key
+    keys = [asked] + [k for k in ("toy_diffusion_ring_hit", "toy_diffusion_mean_radius",
+                                  "toy_final_loss") if k != asked][:2]
+    return [(f"{who}: {labels.get(key, key)}", run, key) for key in keys
             for who, run in (("base", BASE), (effect.knob.flag_text, changed))]
 
 
@@ -370,11 +400,11 @@ def candidate_source(exercise_id: str, effect: Effect) -> tuple[str, str, str]:
     t, limit = effect.threshold, effect.no_change_limit
     falls_letter = letters["effect"] if effect.sign < 0 else letters["opposite"]
     rises_letter = letters["opposite"] if effect.sign < 0 else letters["effect"]
+    # A sentence starts with a capital, unless it starts with a metric's own name (ring_hit).
+    name = metric.name if "_" in metric.name else metric.name[0].upper() + metric.name[1:]
     choices = {
-        falls_letter: f"{metric.name[0].upper()}{metric.name[1:]} {metric.falls} by {t:g} or "
-                      f"more: {mech.falls}.",
-        rises_letter: f"{metric.name[0].upper()}{metric.name[1:]} {metric.rises} by {t:g} or "
-                      f"more: {mech.rises}.",
+        falls_letter: f"{name} {metric.falls} by {t:g} or more: {mech.falls}.",
+        rises_letter: f"{name} {metric.rises} by {t:g} or more: {mech.rises}.",
         letters["none"]: f"No real change ({metric.name} moves by less than {limit:g} either "
                          f"way): {mech.none}.",
     }
@@ -403,14 +433,16 @@ def candidate_source(exercise_id: str, effect: Effect) -> tuple[str, str, str]:
     changed = knob.name
     runs = {BASE: run_spec(None, 0), changed: run_spec(knob, 0)}
     numbers = _numbers(effect, changed)
-    name = f"{exercise_id}_predict_{knob.name}.py"
+    predicates = ", ".join(f"{json.dumps(letter)}: {fn}" for letter, fn in sorted(
+        [(falls_letter, "falls"), (rises_letter, "rises"), (letters["none"], "no_real_change")]))
+    file_name = f"{exercise_id}_predict_{knob.name}.py"
     key = metric.key
-    source = f'''"""{exercise_id} — predict, then run: {knob.title} (a generator candidate).
+    source = f'''"""{exercise_id} — predict, then run: {knob.title}.
 
-Drafted by {GENERATOR} (python -m graders draft predict) from measured runs of the reference;
-it stays a candidate until an instructor reviews the evidence and promotes it
-(python -m graders promote {exercise_id}). You do not edit this file. Commit a prediction, then
-let the measurement decide:
+A candidate drafted by the exercise generator ({GENERATOR}: python -m graders draft
+predict) from measured runs of the reference. It stays a candidate until an instructor
+reviews its evidence and promotes it (python -m graders promote {exercise_id}). You do not
+edit this file. Commit a prediction, then let the measurement decide:
 
     python -m graders predict {exercise_id} A      (or B, or C)
     python -m graders check {exercise_id}          (runs the toy twice and reports what happened)
@@ -462,14 +494,12 @@ def no_real_change(m: dict) -> bool:
     return abs(change(m)) < NO_CHANGE_LIMIT
 
 
-PREDICATES = {{{json.dumps(falls_letter)}: falls, {json.dumps(rises_letter)}: rises,
-              {json.dumps(letters["none"])}: no_real_change}}
-PREDICATES = dict(sorted(PREDICATES.items()))
+PREDICATES = {{{predicates}}}
 
 # The number the intended choice's text states, held at seeds 0-4 by the authoring check.
 CLAIMS = {{{json.dumps(intended)}: [{"falls" if effect.sign < 0 else "rises"}]}}
 '''
-    return name, source, intended
+    return file_name, source, intended
 
 
 def authoring_problems(path: Path, runs: dict[str, list[dict]], knob: Knob,
