@@ -180,7 +180,7 @@ def test_the_candidate_is_written_with_the_smallest_free_id_from_reused_runs(dra
 
 def test_the_candidate_is_promoted_end_to_end_then_redrafting_it_is_a_duplicate(drafted):
     repo, _, _ = drafted
-    done = cli(repo, "promote", "ex5")
+    done = cli(repo, "promote", "ex5", "--seeds", "2")  # the full 5-seed gate: see README
     assert done.returncode == 0, done.stdout + done.stderr
     for n in range(1, 7):
         assert f"[ok]   {n}." in done.stdout, done.stdout
