@@ -58,10 +58,6 @@ BASE = "base"        # the run name of the exercise configuration
 EXIT_OK, EXIT_FAIL, EXIT_USAGE = 0, 1, 2
 
 
-class DraftError(Exception):
-    """Bad usage or a failed run: one line for the user, exit 2."""
-
-
 # ---- measuring -------------------------------------------------------------------------------
 def run_spec(knob: Knob | None, seed: int) -> dict:
     """The run spec of the base configuration, or of `knob` turned, at `seed`."""
