@@ -6,21 +6,23 @@ configuration and with the knob turned, at seeds 0-4 (through graders.predict.ru
 learner's check takes; runs whose metrics match the configuration and the code are reused from
 outputs/draft/predict/). A knob qualifies on a metric when
 
-- the change (knob minus base, paired by seed) has the same sign at every seed, and
-- even the smallest of the five changes is at least 1.5 times the noise band, where the band is
-  3 sigma_pair (sigma_pair = sqrt(2) x the pooled seed-to-seed standard deviation of the metric:
-  the spread of the difference of two runs that differ by seed noise alone; under a normal
-  model such noise exceeds it 0.3 % of the time), or the metric's floor, the smallest change
-  worth calling real, when that is larger.
+- the change (knob minus base, paired by seed) has the same sign at every seed;
+- even the smallest of the five changes is at least 1.5 noise bands. The band is 3 sigma_pair,
+  sigma_pair = sqrt(2) x the metric's seed-to-seed standard deviation at the exercise
+  configuration: the spread of the difference of two runs that differ by seed noise alone, so
+  a knob without effect stays inside the band (a normal model exceeds it 0.3 % of the time).
+  When the metric's floor, the smallest change worth calling real, is larger, it is the band;
+- the mean change clears the effect threshold by at least 2 standard deviations of the change
+  across seeds, so a seed not measured here would most likely land on the same choice.
 
-The 1.5 leaves room between the two numbers the choices state: "no real change" is a change
-smaller than the band, the effect is a change of at least a threshold halfway between the band
-and the smallest measured change, so the worst seed clears it with a margin and pure noise does
-not reach it. The three choices are the measured effect, its opposite and "no real change",
-each with the mechanism a person wrote for it (knobs.py); the measured one becomes the salted
-answer, its explanation is sealed with the numbers. Before a candidate is written, the
-authoring check (graders.predict.authoring) runs on it: exactly one answer, no measurement on
-which two choices hold, and the intended choice, alone, at every seed.
+The choices state two numbers: "no real change" is a change smaller than the band (rounded up);
+the effect, or its opposite, is a change of at least a threshold about halfway between the band
+and the smallest measured change, so the worst seed clears it and pure noise does not reach it
+(a change between the two matches no choice). Each choice carries the mechanism a person wrote
+for it (knobs.py); the measured one becomes the salted answer, its explanation is sealed with
+the numbers. Before a candidate is written, the authoring check (graders.predict.authoring) runs
+on it with the sweep's own runs: exactly one answer, no measurement on which two choices hold,
+and the intended choice, alone, at every seed.
 
 A kept knob that reproduces an existing predict-then-run exercise (it changes a configuration
 key that exercise changes, the same way, and that exercise's intended choice holds on the
