@@ -66,10 +66,10 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--repeats", type=int, default=3)
     parser.add_argument("--only", choices=["reference", "training", "graders", "predict", "site",
-                                           "batch"])
+                                           "batch", "draft_predict"])
     args = parser.parse_args()
     parts = {"reference": bench_reference}
-    for name in ("training", "graders", "predict", "site", "batch"):  # each part's own benchmark
+    for name in ("training", "graders", "predict", "site", "batch", "draft_predict"):  # its own
         try:
             parts[name] = importlib.import_module(f"tests.bench_{name}").bench
         except ModuleNotFoundError:

@@ -533,6 +533,7 @@ class Found:
     status: str
     path: Path
     meta: dict
+    draft: dict = None
 
 def find_exercises(root):
     root = Path(root)
