@@ -43,8 +43,8 @@ def test_the_shipped_stub_is_not_attempted_and_earns_nothing(exercise_id):
 
 
 @pytest.mark.parametrize("variant", ALL, ids=[f"{v.exercise}-{v.name}" for v in ALL])
-def test_variant_is_graded_as_it_declares(variant):
-    outcome = check_variant(variant)
+def test_variant_is_graded_as_it_declares(variant, kill_matrix):
+    outcome = kill_matrix[f"{variant.exercise}/{variant.name}"]
     assert outcome.ok, f"{variant.name}: {outcome.problems}\n{outcome.result.report()}"
     result = outcome.result
     if variant.expect == "pass":
@@ -61,4 +61,5 @@ def test_the_ex3_stub_shows_its_clues_and_is_kept_apart_from_a_wrong_fix():
     assert "endpoints" not in failed  # the seeded bug is right at both ends: a clue
     assert stub.extra_data.get("untouched") is True
     wrong = check_variant(next(v for v in find_variants("ex3") if v.name == "wrong_swapped"))
+    # (graded on its own here, in its own evaluator, as `check --impl` grades it)
     assert wrong.result.state == "failing" and wrong.result.score > 0  # partial credit
