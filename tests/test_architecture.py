@@ -2,7 +2,7 @@
 
 Read from the source (every `import`, lazy ones inside functions included), so an arrow added
 anywhere fails here with the file and line. That a real page build and check load no torch is
-tests/test_site_page.py's test_build_and_check_import_neither_torch_nor_the_program.
+tests/site_render/test_page.py's test_build_and_check_import_neither_torch_nor_the_program.
 """
 
 from __future__ import annotations
@@ -13,7 +13,8 @@ import subprocess
 import sys
 from pathlib import Path
 
-ROOT = Path(__file__).resolve().parents[1]
+from tests import ROOT
+
 OURS = ("reference", "graders", "site_render", "exercises", "tests", "bench")
 # reference/ but its stdlib-only atomic writer
 PROGRAM = ("reference.diffusion", "reference.plumbing", "reference.pusht", "reference.figures")

@@ -24,9 +24,9 @@ from graders.instructor.batch import (
 )
 from graders.metadata import get_exercise
 from graders.results import ExerciseResult, TestResult
-from tests.bench_batch import FILES, code, record, submission
+from tests import ROOT
+from tests.graders.classroom import FILES, code, record, submission
 
-ROOT = Path(__file__).resolve().parents[1]
 TAMPER = '''
 import graders.results as _results
 

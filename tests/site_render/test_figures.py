@@ -6,9 +6,9 @@ from __future__ import annotations
 
 import json
 import math
-from pathlib import Path
 
-ROOT = Path(__file__).resolve().parents[1]
+from tests import ROOT
+
 RING = json.loads((ROOT / "chapter/figures/ring.json").read_text())
 PUSHT = json.loads((ROOT / "chapter/figures/pusht.json").read_text())
 

@@ -9,8 +9,7 @@ from pathlib import Path
 import pytest
 
 from site_render.regions import RegionError, parse_regions, read_regions
-
-ROOT = Path(__file__).resolve().parents[1]
+from tests import ROOT
 
 GOOD = """\
 header line

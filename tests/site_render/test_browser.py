@@ -13,9 +13,9 @@ from pathlib import Path
 import pytest
 
 from site_render.build import build
-from tests.test_site_page import FAKE_METADATA, make_project
+from tests import ROOT
+from tests.site_render.test_page import FAKE_METADATA, make_project
 
-ROOT = Path(__file__).resolve().parents[1]
 SHOTS = ROOT / "build" / "screenshots"
 CHROMIUM = shutil.which("chromium") or "/usr/bin/chromium"
 FLAGS = ["--headless", "--no-sandbox", "--disable-gpu", "--disable-background-networking",

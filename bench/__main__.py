@@ -1,9 +1,4 @@
-"""`make bench`: speed and memory of the reference, the graders and the page, as medians.
-
-Not a test: numbers depend on the (shared, 2-core) machine, so they are printed, with the goal
-beside each, and never asserted in `make test`.
-Run: python -m tests.bench [--repeats N] [--only PART]
-"""
+"""`python -m bench`: every part's benchmark in turn (see bench/__init__.py)."""
 
 from __future__ import annotations
 
@@ -11,34 +6,14 @@ import argparse
 import importlib
 import resource
 import statistics
-import subprocess
 import sys
 import tempfile
-import time
-from pathlib import Path
 
-ROOT = Path(__file__).resolve().parents[1]
+from bench import row, timed
+
 PUBLISHED = {"default": 186.0, "exercise": 60.0}  # the published program on this machine, s
 EXERCISE_FLAGS = ["--denoising_steps", "50", "--model_dim", "64", "--num_demos", "30",
                   "--epochs", "150", "--eval_episodes", "10"]
-
-
-def timed(cmd: list[str], repeats: int) -> list[float]:
-    times = []
-    for _ in range(repeats):
-        t0 = time.perf_counter()
-        subprocess.run(cmd, cwd=ROOT, check=True, stdout=subprocess.DEVNULL,
-                       stderr=subprocess.DEVNULL)
-        times.append(time.perf_counter() - t0)
-    return times
-
-
-def row(name: str, times: list[float], goal: float | None = None, note: str = "") -> None:
-    med = statistics.median(times)
-    verdict = "" if goal is None else ("ok" if med <= goal else "OVER")
-    goal_text = "" if goal is None else f"<= {goal:g} s"
-    print(f"{name:<34} median {med:7.2f} s  (n={len(times)}, min {min(times):.2f})  "
-          f"{goal_text:<10} {verdict:<4} {note}", flush=True)
 
 
 def bench_reference(repeats: int) -> None:
@@ -69,11 +44,8 @@ def main() -> None:
                                            "batch", "draft_predict"])
     args = parser.parse_args()
     parts = {"reference": bench_reference}
-    for name in ("training", "graders", "predict", "site", "batch", "draft_predict"):  # its own
-        try:
-            parts[name] = importlib.import_module(f"tests.bench_{name}").bench
-        except ModuleNotFoundError:
-            print(f"(no tests/bench_{name}.py yet)")
+    for name in ("training", "graders", "predict", "site", "batch", "draft_predict"):
+        parts[name] = importlib.import_module(f"bench.{name}").bench
     for name, bench in parts.items():
         if args.only in (None, name):
             print(f"== {name}")

@@ -2,7 +2,7 @@
 experiment), each repeat in fresh state and output folders. Goals: ex1 <= 20 s, ex2 <= 40 s
 (the published version re-ran the whole PushT training, about 60 s per run on this machine).
 
-Not collected by pytest. Run alone: python -m tests.bench --only predict [--repeats N]
+Not collected by pytest. Run alone: python -m bench --only predict [--repeats N]
 """
 
 from __future__ import annotations
@@ -12,11 +12,9 @@ import subprocess
 import sys
 import tempfile
 import time
-from pathlib import Path
 
-from tests.bench import row
+from bench import ROOT, row
 
-ROOT = Path(__file__).resolve().parents[1]
 GOALS = {"ex1": 20.0, "ex2": 40.0}
 # Through the real CLI once it exists; before that, the same two calls from a fresh interpreter.
 DRIVER = ("import sys; from graders.predict import predict, grade_predict; "

@@ -20,6 +20,7 @@ from graders.evaluator import (
     Returned,
     wire,
 )
+from tests import ROOT
 
 PARAMS = ("x0", "noise", "acp")
 
@@ -226,7 +227,7 @@ def test_the_sandbox_hides_the_harness_and_the_machine(tmp_path):
     from graders.evaluator.sandbox import unavailable
     if unavailable():
         pytest.skip(f"no sandbox here: {unavailable()}")  # make test installs bubblewrap
-    harness = Path(__file__).resolve().parents[1]
+    harness = ROOT
     ev, fn = load(tmp_path, f"""\
         import os, socket
         def forward_noise(x0, noise, acp):

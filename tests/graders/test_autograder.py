@@ -26,9 +26,9 @@ from graders.evaluator.sandbox import unavailable as sandbox_unavailable
 from graders.instructor.autograder import AutograderError, check_visibility
 from graders.instructor.autograder_run import processes_of
 from graders.metadata import MetadataError, read_exercise, set_literal
-from tests.bench_batch import FILES, code, record, submission
+from tests import ROOT
+from tests.graders.classroom import FILES, code, record, submission
 
-ROOT = Path(__file__).resolve().parents[1]
 # The fields Gradescope's specification defines ("Autograder Specifications", results.json).
 TOP_FIELDS = {"score", "execution_time", "output", "output_format", "test_output_format",
               "test_name_format", "visibility", "stdout_visibility", "extra_data", "tests",

@@ -5,8 +5,8 @@ synthetic demonstrations of the default size), in this process, one thread, as `
 them. Both functions keep their signatures whatever the loop inside looks like, so the same
 benchmark measures a change to the training step before and after it.
 
-Not a test (no timing assertion): `python -m tests.bench --only training` or
-`python -m tests.bench_training [--repeats N]`.
+Not a test (no timing assertion): `python -m bench --only training` or
+`python -m bench.training [--repeats N]`.
 """
 
 from __future__ import annotations

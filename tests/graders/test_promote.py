@@ -22,8 +22,8 @@ import pytest
 from graders.instructor import evidence, evidence_code, evidence_predict, transaction
 from graders.instructor import promote as promote_module
 from graders.metadata import read_literal, set_literal
+from tests import ROOT
 
-ROOT = Path(__file__).resolve().parents[1]
 PY = sys.executable
 ENV = {**os.environ, "PYTHONDONTWRITEBYTECODE": "1", "GIT_AUTHOR_NAME": "Test Instructor",
        "GIT_AUTHOR_EMAIL": "instructor@example.org", "GIT_COMMITTER_NAME": "Test Instructor",

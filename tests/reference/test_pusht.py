@@ -14,8 +14,7 @@ import pytest
 
 from reference.pusht import PushTEnv, expert_action
 from reference.pusht.env import distance_to_tee
-
-ROOT = Path(__file__).resolve().parents[1]
+from tests import ROOT
 
 
 def _set_state(env: PushTEnv, block: tuple, pusher: tuple) -> None:

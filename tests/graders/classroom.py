@@ -1,30 +1,15 @@
-"""Benchmark of batch grading: `python -m graders grade-dir` on a synthetic class (medians).
-
-The class mixes what a real one holds: correct and wrong implementations (the stored variants),
-partial and empty submissions, syntax errors, the untouched stub, crashes (os._exit, a
-segfault), a pure-Python hang (stopped by the per-call limit), one hard hang that blocks the
-alarm (stopped by the per-job timeout, default 30 s), and prediction records that are settled,
-unsettled, corrupt or hand-edited. Goal: 100 submissions in at most 120 s on the 2-core machine.
-
-Not a test (no timing assertion): `python -m tests.bench --only batch` or
-`python -m tests.bench_batch [--repeats N] [--count N]`. `make_class` is shared with
-tests/test_batch.py.
-"""
+"""A synthetic class for grading tests and the batch benchmark: submissions built from the
+stored variants (correct, wrong, hostile), prediction records, and the mix a real class holds
+(`make_class`). Used by tests/graders/test_batch.py, test_autograder.py, test_trusted_grading.py
+and bench/batch.py."""
 
 from __future__ import annotations
 
-import argparse
 import json
-import os
-import statistics
-import subprocess
-import sys
-import tempfile
-import time
 from pathlib import Path
 
-ROOT = Path(__file__).resolve().parents[1]
-GOAL_S = 120.0
+from tests import ROOT
+
 VARIANTS = ROOT / "exercises" / "solutions"
 FILES = {"ex3": "ex3_bughunt_forward_noise.py", "ex4": "ex4_completion_reverse_step.py"}
 RUNS = {"ex1": ["toy"], "ex2": ["full", "few_steps"]}
@@ -163,36 +148,3 @@ def make_class(directory: Path, count: int) -> dict[str, str]:
         submission(directory / name, *spec, nested=slot == 1)
         plan[name] = "/".join(str(s) for s in spec)
     return plan
-
-
-def bench(repeats: int = 3, count: int = 100) -> list[float]:
-    """Print the median wall time of grade-dir on `count` synthetic submissions."""
-    times = []
-    load = os.getloadavg()[0]
-    with tempfile.TemporaryDirectory(prefix="z2r-bench-batch-") as tmp:
-        klass = Path(tmp) / "class"
-        make_class(klass, count)
-        for _ in range(repeats):
-            start = time.perf_counter()
-            proc = subprocess.run([sys.executable, "-m", "graders", "grade-dir", str(klass),
-                                   "--json", f"{tmp}/results.json"], cwd=ROOT,
-                                  capture_output=True, text=True)
-            times.append(time.perf_counter() - start)
-            if proc.returncode not in (0, 1):
-                print(f"grade-dir failed (exit {proc.returncode}): {proc.stderr[-800:]}")
-                return times
-    med = statistics.median(times)
-    verdict = "ok" if count != 100 or med <= GOAL_S else "OVER"
-    name = f"grade-dir, {count} submissions"
-    print(f"{name:<34} median {med:7.2f} s  (n={len(times)}, min {min(times):.2f}, max "
-          f"{max(times):.2f})  <= {GOAL_S:g} s  {verdict}  (load before: {load:.2f}, "
-          f"{os.cpu_count()} cores)", flush=True)
-    return times
-
-
-if __name__ == "__main__":
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--repeats", type=int, default=3)
-    parser.add_argument("--count", type=int, default=100)
-    args = parser.parse_args()
-    bench(args.repeats, args.count)

@@ -11,7 +11,7 @@ from pathlib import Path
 import pytest
 
 from graders import cli, grading
-from graders.metadata import ROOT
+from tests import ROOT
 
 SOLUTION3 = ROOT / "exercises/solutions/ex3/solution.py"
 WRONG3 = ROOT / "exercises/solutions/ex3/wrong_swapped.py"

@@ -11,8 +11,8 @@ PYTHONDONTWRITEBYTECODE is removed from the children's environment: with it set,
 re-rewrites Hypothesis's modules (registered as a pytest plugin) on every run, ~0.6 s that a
 learner's normal Python never pays. One unmeasured warm-up run per situation fills the caches.
 
-Not a test (no timing assertion): run with `python -m tests.bench --only graders` or
-`python -m tests.bench_graders [--repeats N]`.
+Not a test (no timing assertion): run with `python -m bench --only graders` or
+`python -m bench.graders [--repeats N]`.
 """
 
 from __future__ import annotations
@@ -27,7 +27,8 @@ import tempfile
 import time
 from pathlib import Path
 
-ROOT = Path(__file__).resolve().parents[1]
+from bench import ROOT
+
 GOAL_S = 2.5
 SOLUTIONS = {ex: f"exercises/solutions/{ex}/solution.py" for ex in ("ex3", "ex4")}
 

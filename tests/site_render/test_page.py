@@ -34,8 +34,8 @@ from site_render.project import (
     write_ledger,
     write_wallclock,
 )
+from tests import ROOT
 
-ROOT = Path(__file__).resolve().parents[1]
 REF = "reference/diffusion.py"
 
 

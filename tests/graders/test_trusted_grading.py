@@ -21,9 +21,9 @@ from pathlib import Path
 import pytest
 
 from graders.evaluator.sandbox import unavailable
-from tests.bench_batch import FILES, code, record
+from tests import ROOT
+from tests.graders.classroom import FILES, code, record
 
-ROOT = Path(__file__).resolve().parents[1]
 WRONG_SIGN = "    return acp ** 0.5 * x0 - (1 - acp) ** 0.5 * noise\n"
 SECRET = "CLASSMATE-SECRET-7f3a"
 

@@ -13,7 +13,8 @@ from site_render import claims
 from site_render.check import run_checks
 from site_render.claims import PredicateError, evaluate, parse_predicate
 from site_render.prose import make_markdown
-from tests.test_site_page import ROOT, append_prose, edit, make_project, messages
+from tests import ROOT
+from tests.site_render.test_page import append_prose, edit, make_project, messages
 
 
 @pytest.fixture

@@ -14,7 +14,7 @@ from hypothesis import settings
 # run, and torch's C extension cannot be imported a second time in one process.
 import graders.properties.forward_noise  # noqa: F401
 import graders.properties.reverse_step  # noqa: F401
-from graders.metadata import ROOT
+from tests import ROOT
 
 pytest_plugins = ("pytester",)
 

@@ -14,9 +14,9 @@ import torch
 
 from reference import diffusion as d
 from reference import plumbing
-from tests.test_reference_record import clouds, polylines
+from tests import ROOT
+from tests.reference.test_record import clouds, polylines
 
-ROOT = Path(__file__).resolve().parents[1]
 SMOKE = ["--denoising_steps", "10", "--model_dim", "32", "--epochs", "2", "--num_demos", "3",
          "--eval_episodes", "3", "--batch_size", "64"]
 PICTURES = ("losses.json", "losses.svg", "ring.svg")

@@ -12,9 +12,7 @@ from graders.draft import sweep
 from graders.draft.knobs import KNOBS, METRICS
 from site_render.build import build
 from site_render.check import run_checks
-from tests.test_site_page import make_project
-
-ROOT = Path(__file__).resolve().parents[1]
+from tests.site_render.test_page import make_project
 
 BUGHUNT_DRAFT = textwrap.dedent('''\
     EXERCISE = {"id": "ex8", "title": "Find the bug: a mutant", "kind": "bughunt", "points": 1,

@@ -2,7 +2,7 @@
 (5 seeds x the base and the knob: 10 reference runs, two at a time). Goal: <= 180 s on the
 2-core machine (issue 14). Also, once, every knob (no goal: the catalogue grows).
 
-Not collected by pytest. Run alone: python -m tests.bench --only draft_predict [--repeats N]
+Not collected by pytest. Run alone: python -m bench --only draft_predict [--repeats N]
 """
 
 from __future__ import annotations
@@ -14,9 +14,8 @@ import tempfile
 import time
 from pathlib import Path
 
-from tests.bench import row
+from bench import ROOT, row
 
-ROOT = Path(__file__).resolve().parents[1]
 GOAL_ONE_KNOB_S = 180.0
 KNOB = "wrong_schedule"  # its runs cost what a base run costs (narrow is cheaper, wide dearer)
 

@@ -10,7 +10,7 @@ from pathlib import Path
 import pytest
 
 from graders import grade
-from graders.metadata import ROOT
+from tests import ROOT
 
 V3, V4 = ROOT / "exercises/solutions/ex3", ROOT / "exercises/solutions/ex4"
 

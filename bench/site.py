@@ -1,6 +1,6 @@
 """Benchmarks for the chapter page (not collected by pytest; `make bench` calls these).
 
-    python -m tests.bench_site      # prints median wall-clock of build and check
+    python -m bench.site      # prints median wall-clock of build and check
 
 Each measurement runs the command as CI does, in a fresh interpreter, so import time counts.
 Goals on the 2-core CI machine kind: build at most 3 s, check at most 1 s."""
@@ -12,9 +12,9 @@ import subprocess
 import sys
 import tempfile
 import time
-from pathlib import Path
 
-ROOT = Path(__file__).resolve().parents[1]
+from bench import ROOT
+
 GOALS = {"build": 3.0, "check": 1.0}
 
 

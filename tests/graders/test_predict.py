@@ -29,8 +29,8 @@ from graders.predict.authoring import false_claims
 from graders.predict.keys import answer_digest, is_intended, seal, unseal
 from graders.predict.runs import reference_sha256
 from graders.predict.state import PredictStateError, load_state, new_state, save_state, state_path
+from tests import ROOT
 
-ROOT = Path(__file__).resolve().parents[1]
 EX1 = load_exercise("ex1")
 EX2 = load_exercise("ex2")
 EXERCISES = {"ex1": EX1, "ex2": EX2}

@@ -18,9 +18,9 @@ from graders.draft.knobs import KNOBS, METRICS
 from graders.metadata import read_exercise
 from graders.predict import load_exercise
 from graders.predict.authoring import explanation, intended_choices
-from tests.test_promote import ENV, PY, _consistent_chapter, git
+from tests import ROOT
+from tests.graders.test_promote import ENV, PY, _consistent_chapter, git
 
-ROOT = Path(__file__).resolve().parents[1]
 RING = "toy_diffusion_ring_hit"
 BASE_RING = [0.965, 0.948, 0.98, 0.967, 0.963]
 
