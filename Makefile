@@ -1,23 +1,46 @@
 # make run   : the reference program at its defaults (CPU) -> outputs/ch1.4-diffusion/
 # make test  : the whole test suite plus the page's drift checks
 # make bench : speed and memory benchmarks (medians), never part of `make test`
+# make lock  : regenerate requirements.lock and requirements-rerun.lock (uv, with hashes)
 # make setup : only the pinned .venv (what run/test/bench build first; the autograder's setup.sh uses it)
 PYTHON ?= python3.11
 VENV   := .venv
 PY     := $(VENV)/bin/python
-STAMP  := $(VENV)/.installed-$(shell sha256sum requirements.lock | cut -c1-12)
+STAMP  := $(VENV)/.installed-$(shell cat requirements.lock pyproject.toml | sha256sum | cut -c1-12)
+RERUN_STAMP := $(VENV)/.rerun-$(shell sha256sum requirements-rerun.lock | cut -c1-12)
+UV_TARGET := --python-version 3.11 --python-platform x86_64-manylinux_2_28 --generate-hashes
+LOCK_MAIN := $(VENV)/bin/uv pip compile pyproject.toml requirements-lerobot.in --extra test \
+	--override lock-overrides.txt $(UV_TARGET) -o requirements.lock
+LOCK_RERUN := $(VENV)/bin/uv pip compile requirements-rerun.in --constraint requirements.lock \
+	$(UV_TARGET) -o requirements-rerun.lock
+# What `pip check` reports because of the overrides (and nothing else may be reported).
+OVERRIDDEN := ^(lerobot 0\.4\.4 has requirement (torch|torchvision)[<>=]|lerobot 0\.4\.4 requires (torchcodec|rerun-sdk), which is not installed)
 
-.PHONY: setup run test bench lint browser clean
+.PHONY: setup run test bench lint browser clean lock
 
-$(STAMP): requirements.lock
+$(STAMP): requirements.lock pyproject.toml
 	@test -x $(PY) || $(PYTHON) -m venv $(VENV)
-	$(PY) -m pip install -q --upgrade pip
-	# Everything pinned, transitive dependencies included; --no-deps skips the resolver.
-	$(PY) -m pip install -q --no-deps -r requirements.lock
-	# lerobot's declared pins conflict with torch 2.14.1: install it on its own, without them.
-	$(PY) -m pip install -q --no-deps lerobot==0.4.4
+	# Every package pinned and hash-checked (requirements.lock: uv's resolution, with lerobot's
+	# torch pins overridden, see lock-overrides.txt). --no-deps: pip's resolver would reject
+	# exactly those overridden pins; the lock is already complete and consistent.
+	$(PY) -m pip install -q --require-hashes --no-deps -r requirements.lock
+	# The project itself, editable (the checkout's code is what runs), for its console scripts.
+	$(PY) -m pip install -q --no-deps --no-build-isolation -e .
+	# pip check may disagree only where lock-overrides.txt says a pin is overridden.
+	@if $(PY) -m pip check | grep -v -E "$(OVERRIDDEN)"; then \
+	  echo "pip check: conflicts beyond those lock-overrides.txt declares (above)"; exit 1; fi
 	@rm -f $(VENV)/.installed-*
 	@touch $@
+
+# The optional rerun extra (for --rerun and lerobot-dataset-viz), hash-checked on top of the lock.
+$(RERUN_STAMP): $(STAMP) requirements-rerun.lock
+	$(PY) -m pip install -q --require-hashes --no-deps -r requirements-rerun.lock
+	@touch $@
+
+# Regenerate the locks (after changing pyproject.toml or an input file); needs the test extra's uv.
+lock: $(STAMP)
+	$(LOCK_MAIN)
+	$(LOCK_RERUN)
 
 setup: $(STAMP)
 
@@ -38,7 +61,7 @@ test: $(STAMP) browser
 lint: $(STAMP)
 	$(VENV)/bin/ruff check .
 
-bench: $(STAMP)
+bench: $(STAMP) $(RERUN_STAMP)
 	$(PY) -m tests.bench
 
 clean:

@@ -21,6 +21,7 @@ from graders.metadata import (
     MetadataError,
     find_exercises,
     get_exercise,
+    root_problem,
 )
 from graders.results import ExerciseResult, gradescope_results, write_json_atomic
 
@@ -336,7 +337,7 @@ def main(argv: list[str] | None = None) -> int:
             parser.print_help(sys.stderr)
             return EXIT_USAGE
         from graders import environment_problem
-        problem = environment_problem()
+        problem = environment_problem() or root_problem(args.root)
         if problem:
             raise CliError(problem)
         if args.time_limit is not None and not args.time_limit > 0:

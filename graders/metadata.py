@@ -29,7 +29,51 @@ from collections.abc import Iterable
 from pathlib import Path
 from typing import Any
 
-ROOT = Path(__file__).resolve().parents[1]
+ROOT_ENV = "Z2R_ROOT"
+# The folder this code sits in: a course checkout when run from one (or installed editable),
+# site-packages when installed as a wheel.
+CODE_ROOT = Path(__file__).resolve().parents[1]
+
+
+def is_course_root(path: Path) -> bool:
+    """A course checkout: the chapter's data and the exercises folder are both there."""
+    return (path / "chapter" / "chapter.toml").is_file() and (path / "exercises").is_dir()
+
+
+def find_root(cwd: Path | None = None) -> Path | None:
+    """The one place that decides which course checkout the commands act on.
+
+    $Z2R_ROOT when set (even if it is no checkout: `root_problem` then says so); else the
+    nearest folder at or above the current directory that is a course root, so an installed
+    command acts on the checkout it is typed in; else the checkout this code belongs to; else
+    None (an installed copy used outside any course)."""
+    if os.environ.get(ROOT_ENV):
+        return Path(os.environ[ROOT_ENV]).resolve()
+    try:
+        here = (cwd or Path.cwd()).resolve()
+    except OSError:  # the current directory was removed
+        here = None
+    for folder in ([here, *here.parents] if here else []):
+        if is_course_root(folder):
+            return folder
+    return CODE_ROOT if is_course_root(CODE_ROOT) else None
+
+
+def root_problem(root: Path) -> str:
+    """'' when `root` is a course checkout, else one line saying what to do."""
+    if is_course_root(root):
+        return ""
+    if os.environ.get(ROOT_ENV):
+        return (f"${ROOT_ENV} is {os.environ[ROOT_ENV]}, which holds no chapter/chapter.toml "
+                "and exercises/: point it at the course's checkout, or unset it")
+    return (f"no course checkout here: neither {Path.cwd()} nor a folder above it holds "
+            "chapter/chapter.toml and exercises/. cd into the course's checkout (or set "
+            f"{ROOT_ENV}=DIR) and run the command again")
+
+
+# Decided once, at import; the commands check it with `root_problem` before they act. Without a
+# checkout it falls back to CODE_ROOT so that importing never fails (e.g. in a sandbox).
+ROOT = find_root() or CODE_ROOT
 STATUSES = ("suggested", "promoted")
 KINDS = ("predict", "bughunt", "completion")
 FILE_PATTERN = re.compile(r"^(ex[0-9]+)_[a-z0-9_]+\.py$")

@@ -290,7 +290,10 @@ def load_demonstrations(args: Args, out: Path) -> dict:
         write_demos(out / "demos", args.num_demos, args.seed,
                     progress=lambda *done_total: progress("demos", *done_total))
     demos = load_demos(Path(args.data) if args.data else out / "demos")  # else: ValueError
-    obs, act = torch.from_numpy(demos["obs"]), torch.from_numpy(demos["action"])
+    # LeRobot's PushT layout stores the pusher (`observation.state`) apart from the block and
+    # target (`observation.environment_state`); side by side they are the env's 10 numbers.
+    obs = torch.from_numpy(np.concatenate([demos["state"], demos["environment_state"]], 1))
+    act = torch.from_numpy(demos["action"])
     mean, std = act.mean(0), act.std(0)
     return {"obs": obs, "act": (act - mean) / std, "act_mean": mean, "act_std": std,
             "episodes": int(demos["episode_index"].max()) + 1}

@@ -32,9 +32,14 @@ from pathlib import Path
 import torch
 
 from reference import diffusion as ref
-from site_render.project import figure_identity, load_chapter, write_text_atomic
+from site_render.project import (  # ROOT: the course checkout, decided in graders/metadata.py
+    ROOT,
+    figure_identity,
+    load_chapter,
+    root_problem,
+    write_text_atomic,
+)
 
-ROOT = Path(__file__).resolve().parents[1]
 COMMAND = "python -m reference.figures"
 SEEDS = (0, 1, 2, 3, 4)
 STEPS = (2, 10, 100)        # the page's denoising-steps controls (ring and PushT)
@@ -297,6 +302,9 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--seeds", type=_seed_list, default=list(SEEDS),
                         help="comma-separated seeds; the first one is drawn (default 0,1,2,3,4)")
     opts = parser.parse_args(argv)
+    if problem := root_problem(ROOT):
+        print(f"error: {problem}", file=sys.stderr)
+        return 2
     torch.set_num_threads(1)  # as the reference's main(): bit-reproducible on one machine
     chapter = load_chapter(ROOT)
     makers = {"ring": ring_figure, "pusht": pusht_figure}

@@ -9,7 +9,7 @@ import sys
 import time
 from pathlib import Path
 
-from site_render.project import ROOT, ChapterError, load_chapter
+from site_render.project import ROOT, ChapterError, load_chapter, root_problem
 from site_render.regions import RegionError
 
 
@@ -115,6 +115,10 @@ def main(argv: list[str] | None = None) -> int:
     measure.add_argument("--allow-dirty", action="store_true",
                          help="measure uncommitted inputs, naming them in the row's commit")
     args = parser.parse_args(argv)
+    problem = root_problem(args.root)
+    if problem:
+        print(f"error: {problem}", file=sys.stderr)
+        return 2
     if args.command == "build" and args.out is None:
         args.out = args.root / "build" / "site"
     handler = {"build": _build, "check": _check, "bless": _bless, "measure": _measure}

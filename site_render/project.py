@@ -6,16 +6,34 @@ from __future__ import annotations
 import csv
 import dataclasses
 import hashlib
+import importlib.util
 import io
 import json
 import os
+import sys
 import tomllib
 from pathlib import Path
 
 from site_render.regions import Region, read_regions
 
 CHAPTER_TOML = "chapter/chapter.toml"
-ROOT = Path(__file__).resolve().parents[1]
+
+
+def _root_finder():
+    """graders/metadata.py, the one place the course root is decided, loaded from its file
+    beside this package (pure stdlib: `import graders` is not needed for it)."""
+    name = "_site_render_root_finder"
+    path = Path(__file__).resolve().parents[1] / "graders" / "metadata.py"
+    spec = importlib.util.spec_from_file_location(name, path)
+    module = importlib.util.module_from_spec(spec)
+    sys.modules[name] = module  # dataclasses look their module up while the file runs
+    spec.loader.exec_module(module)
+    return module
+
+
+_FINDER = _root_finder()
+ROOT = _FINDER.ROOT
+root_problem = _FINDER.root_problem
 WALLCLOCK_FIELDS = ["tier", "minutes", "config_hash", "commit", "date", "status"]
 STATUSES = ("MEASURED", "PENDING")
 

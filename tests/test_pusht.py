@@ -267,28 +267,52 @@ def test_demo_round_trip(written):
     assert (written["a"] / "meta" / "info.json").is_file()
     data = load_demos(written["a"])
     rollouts = written["rollouts"]
-    assert np.array_equal(data["obs"], np.concatenate([r["obs"] for r in rollouts]))
+    obs = np.concatenate([r["obs"] for r in rollouts])
+    # lerobot/pusht's keypoint layout: the pusher apart from the block and target
+    assert np.array_equal(data["state"], obs[:, :2])
+    assert np.array_equal(data["environment_state"], obs[:, 2:])
     assert np.array_equal(data["action"], np.concatenate([r["action"] for r in rollouts]))
+    for key in ("next_reward", "next_done", "next_success"):
+        assert np.array_equal(data[key], np.concatenate([r[key] for r in rollouts])), key
+    assert data["next_reward"].dtype == np.float32 and data["next_done"].dtype == bool
     want_index = np.concatenate([np.full(r["length"], i) for i, r in enumerate(rollouts)])
     assert data["episode_index"].dtype == np.int64
     assert np.array_equal(data["episode_index"], want_index)
-    assert data["obs"].dtype == np.float32 and data["action"].dtype == np.float32
+    assert data["state"].dtype == np.float32 and data["action"].dtype == np.float32
     info = json.loads((written["a"] / "meta" / "info.json").read_text())
     assert info["fps"] == 10 and info["robot_type"] == "pusher_2d"
-    assert info["features"]["observation.state"]["names"][2:4] == ["tee_x", "tee_y"]
-    assert info["features"]["action"]["names"] == ["pusher_vx", "pusher_vy"]
+    features = info["features"]
+    assert features["observation.state"]["names"] == ["pusher_x", "pusher_y"]
+    assert features["observation.environment_state"]["names"][:2] == ["tee_x", "tee_y"]
+    assert features["action"]["names"] == ["pusher_vx", "pusher_vy"]
+    assert {k: features[k]["dtype"] for k in ("next.reward", "next.done", "next.success")} == {
+        "next.reward": "float32", "next.done": "bool", "next.success": "bool"}
     args = json.loads((written["a"] / "z2r_demo_args.json").read_text())
     assert args["episodes"] == 3 and args["seed"] == 40
     assert args["expert_successes"] == sum(r["success"] for r in rollouts)
-    assert args["frames"] == len(data["obs"])
+    assert args["frames"] == len(data["state"])
+
+
+def test_next_columns_follow_each_episode(written):
+    """next.* says what the frame's action led to: done only on an episode's last frame,
+    success only where the expert's episode ended in success, and the env's own rewards."""
+    for i, ep in enumerate(written["rollouts"]):
+        n = ep["length"]
+        assert ep["next_done"].tolist() == [False] * (n - 1) + [True]
+        assert ep["next_success"].tolist() == [False] * (n - 1) + [ep["success"]]
+        assert math.isclose(float(ep["next_reward"].astype(np.float64).sum()), ep["return"],
+                            rel_tol=1e-5)
+        _, rewards = _run(PushTEnv(), 40 + i, ep["action"])
+        assert np.array_equal(rewards.astype(np.float32), ep["next_reward"])
 
 
 def test_demos_are_reproducible(written):
-    from reference.pusht.demos import load_demos
+    from reference.pusht.demos import FEATURES, load_demos
 
     a, b = load_demos(written["a"]), load_demos(written["b"])
-    for key in ("obs", "action", "episode_index"):
-        assert np.array_equal(a[key], b[key])
+    assert len(a) == len(FEATURES) + 1  # every feature, and episode_index
+    for key in a:
+        assert np.array_equal(a[key], b[key]), key
 
 
 def _parquet_contents(path: Path):
@@ -358,7 +382,7 @@ def test_interrupted_write_leaves_nothing(tmp_path):
     assert [p.name for p in tmp_path.iterdir() if p.name != "hf-cache"] == []
 
 
-@pytest.mark.parametrize("kind", ["empty", "missing", "bad_info", "wrong_features"])
+@pytest.mark.parametrize("kind", ["empty", "missing", "bad_info", "wrong_features", "old_layout"])
 def test_load_rejects_non_dataset(tmp_path, kind):
     from reference.pusht.demos import load_demos
 
@@ -371,6 +395,11 @@ def test_load_rejects_non_dataset(tmp_path, kind):
     if kind == "wrong_features":
         (root / "meta").mkdir()
         features = {"observation.state": {"dtype": "float32", "shape": [4]}}
+        (root / "meta" / "info.json").write_text(json.dumps({"features": features}))
+    if kind == "old_layout":  # this project's earlier layout: one 10-number state
+        (root / "meta").mkdir()
+        features = {"observation.state": {"dtype": "float32", "shape": [10]},
+                    "action": {"dtype": "float32", "shape": [2]}}
         (root / "meta" / "info.json").write_text(json.dumps({"features": features}))
     with pytest.raises(ValueError, match=r"python -m reference\.pusht\.demos --episodes N"):
         load_demos(root)
@@ -388,3 +417,57 @@ def test_cli(tmp_path, capsys):
     with pytest.raises(SystemExit) as err:
         main(["--episodes", "0", "--out", str(tmp_path / "x")])
     assert err.value.code == 2
+
+
+# ------------------------------------------------------------------------- gymnasium
+def test_gym_env_passes_gymnasiums_checker():
+    import gymnasium
+    from gymnasium.utils.env_checker import check_env
+
+    from reference.pusht.gym_env import ENV_ID, PushTGymEnv
+
+    env = gymnasium.make(ENV_ID)
+    assert isinstance(env.unwrapped, PushTGymEnv)
+    assert env.spec.max_episode_steps == PushTEnv.MAX_STEPS
+    check_env(env.unwrapped, skip_render_check=True)  # raises on any violation of the API
+    assert env.observation_space.shape == (10,) and env.action_space.shape == (2,)
+    # the "module:id" form imports the module first, as a fresh process would need
+    other = gymnasium.make(f"reference.pusht.gym_env:{ENV_ID}")
+    assert np.array_equal(other.reset(seed=3)[0], PushTEnv().reset(3))
+
+
+def test_gym_env_is_pushtenv_behind_the_five_value_step():
+    import gymnasium
+
+    from reference.pusht.demos import rollout_expert
+    from reference.pusht.gym_env import ENV_ID
+
+    env = gymnasium.make(ENV_ID)
+    ep = rollout_expert(7)
+    obs, info = env.reset(seed=7)
+    assert np.array_equal(obs, ep["obs"][0]) and info["is_success"] is False
+    for t, action in enumerate(ep["action"]):
+        obs, reward, terminated, truncated, info = env.step(action)
+        assert env.observation_space.contains(obs)
+        assert np.float32(reward) == ep["next_reward"][t]
+        assert terminated == bool(ep["next_success"][t]) and not truncated
+        assert info["is_success"] == terminated
+    assert ep["success"] and terminated  # the expert solves seed 7: terminated, not truncated
+
+
+def test_gym_env_truncates_at_the_step_limit():
+    import gymnasium
+
+    from reference.pusht.gym_env import ENV_ID
+
+    env = gymnasium.make(ENV_ID)
+    env.reset(seed=0)
+    steps, terminated, truncated = 0, False, False
+    while not (terminated or truncated):
+        _, _, terminated, truncated, _ = env.step(np.zeros(2, dtype=np.float32))
+        steps += 1
+    assert (steps, terminated, truncated) == (PushTEnv.MAX_STEPS, False, True)
+    # without a seed, the episode seed comes from Gymnasium's generator: reproducible
+    first = [env.reset(seed=5)[1]["episode_seed"], env.reset()[1]["episode_seed"]]
+    again = [env.reset(seed=5)[1]["episode_seed"], env.reset()[1]["episode_seed"]]
+    assert first == again and first[0] == 5 and first[1] != 5

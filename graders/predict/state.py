@@ -19,9 +19,10 @@ import shutil
 import time
 from pathlib import Path
 
+from graders.metadata import ROOT  # the course checkout (decided there)
+
 SCHEMA = 1
 STATE_ENV = "Z2R_STATE_DIR"
-ROOT = Path(__file__).resolve().parents[2]
 
 
 class PredictStateError(Exception):

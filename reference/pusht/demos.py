@@ -18,6 +18,7 @@ import shutil
 import sys
 import tempfile
 import time
+import warnings
 from collections.abc import Callable, Iterator
 from pathlib import Path
 
@@ -32,29 +33,44 @@ ARGS_FILE = "z2r_demo_args.json"
 # No videos are stored; naming a backend only stops lerobot probing for (and warning
 # about) torchcodec.
 VIDEO_BACKEND = "pyav"
+LEROBOT_INSTALL = ("install it without its dependencies (its torch pins conflict with ours; "
+                   "lock-overrides.txt): pip install --no-deps lerobot==0.4.4")
 GENERATE_HINT = "python -m reference.pusht.demos --episodes N --seed S --out DIR"
-STATE_NAMES = [
-    "pusher_x", "pusher_y", "tee_x", "tee_y", "tee_sin", "tee_cos",
-    "target_x", "target_y", "target_sin", "target_cos",
+# LeRobot's PushT keypoint layout (lerobot/pusht_keypoints): the agent's own state apart from
+# the environment's, and per frame what the action led to (next.*). Together the two states are
+# the env's 10-number observation, in its order (OBS_NAMES).
+STATE_NAMES = ["pusher_x", "pusher_y"]
+ENV_STATE_NAMES = [
+    "tee_x", "tee_y", "tee_sin", "tee_cos", "target_x", "target_y", "target_sin", "target_cos",
 ]  # fmt: skip
+OBS_NAMES = STATE_NAMES + ENV_STATE_NAMES
 ACTION_NAMES = ["pusher_vx", "pusher_vy"]
 FEATURES = {
-    "observation.state": {"dtype": "float32", "shape": (10,), "names": STATE_NAMES},
+    "observation.state": {"dtype": "float32", "shape": (2,), "names": STATE_NAMES},
+    "observation.environment_state": {
+        "dtype": "float32", "shape": (8,), "names": ENV_STATE_NAMES,
+    },
     "action": {"dtype": "float32", "shape": (2,), "names": ACTION_NAMES},
+    "next.reward": {"dtype": "float32", "shape": (1,), "names": None},
+    "next.done": {"dtype": "bool", "shape": (1,), "names": None},
+    "next.success": {"dtype": "bool", "shape": (1,), "names": None},
 }
+N_STATE = len(STATE_NAMES)
 
 
 def rollout_expert(seed: int, noise: float = 0.0) -> dict:
     """One expert episode on ``PushTEnv().reset(seed)``.
 
     Returns ``obs`` (n, 10) float32 (the observation each action was chosen from),
-    ``action`` (n, 2) float32, ``success`` bool, ``length`` n and ``return`` (sum of
-    rewards). Action noise, if any, comes from its own generator seeded by ``seed``.
+    ``action`` (n, 2) float32, what each action led to: ``next_reward`` (n,) float32,
+    ``next_done`` and ``next_success`` (n,) bool, and ``success`` bool, ``length`` n and
+    ``return`` (sum of rewards). Action noise, if any, comes from its own generator seeded
+    by ``seed``.
     """
     env = PushTEnv()
     obs = env.reset(seed)
     rng = np.random.Generator(np.random.PCG64([seed, 1])) if noise > 0.0 else None
-    all_obs, all_act = [], []
+    all_obs, all_act, rewards, dones, wins = [], [], [], [], []
     total, info, done = 0.0, {"success": False}, False
     while not done:
         action = expert_action(obs, rng, noise)
@@ -62,9 +78,15 @@ def rollout_expert(seed: int, noise: float = 0.0) -> dict:
         all_act.append(action)
         obs, reward, done, info = env.step(action)
         total += reward
+        rewards.append(reward)
+        dones.append(done)
+        wins.append(info["success"])
     return {
         "obs": np.stack(all_obs).astype(np.float32),
         "action": np.stack(all_act).astype(np.float32),
+        "next_reward": np.array(rewards, dtype=np.float32),
+        "next_done": np.array(dones, dtype=bool),
+        "next_success": np.array(wins, dtype=bool),
         "success": bool(info["success"]),
         "length": len(all_act),
         "return": float(total),
@@ -84,7 +106,13 @@ def _offline_lerobot() -> Iterator[type]:
     os.environ.setdefault("HF_DATASETS_OFFLINE", "1")
     import datasets
     import datasets.config
-    from lerobot.datasets import lerobot_dataset
+    try:
+        from lerobot.datasets import lerobot_dataset
+    except ModuleNotFoundError as err:
+        if not (err.name or "").startswith("lerobot"):
+            raise
+        # `pip install .` cannot bring lerobot (its torch pins conflict with ours): say how.
+        raise ValueError(f"lerobot is not installed; {LEROBOT_INSTALL}") from None
 
     saved = datasets.config.HF_DATASETS_CACHE, lerobot_dataset.embed_images
     bars_were_on = not datasets.utils.are_progress_bars_disabled()
@@ -93,7 +121,10 @@ def _offline_lerobot() -> Iterator[type]:
         datasets.utils.disable_progress_bars()  # one "Map" bar per saved episode otherwise
         lerobot_dataset.embed_images = _embed_images_if_any(saved[1])
         try:
-            yield lerobot_dataset.LeRobotDataset
+            with warnings.catch_warnings():
+                # lerobot's stats histogram of the bool next.* columns, once per episode
+                warnings.filterwarnings("ignore", "Converting input from bool", RuntimeWarning)
+                yield lerobot_dataset.LeRobotDataset
         finally:
             datasets.config.HF_DATASETS_CACHE, lerobot_dataset.embed_images = saved
             if bars_were_on:
@@ -115,6 +146,25 @@ def _embed_images_if_any(embed_images: Callable) -> Callable:
         return dataset
 
     return embed
+
+
+def _store_scalars_flat(ds) -> None:
+    """Let ``ds`` store its one-number features (next.*) under numpy 2.4.
+
+    lerobot 0.4.4 keeps such a feature as an (n, 1) array and hands each row to ``datasets``,
+    whose scalar column encoder calls ``float()`` on it; numpy 2.4 refuses ``float()`` of a
+    1-d array ("only 0-dimensional arrays can be converted"). Handing over the (n,) column
+    instead stores exactly the scalars lerobot means to store (its stats see the (n, 1) form).
+    """
+    save = ds._save_episode_data
+    flat = [key for key, spec in FEATURES.items() if tuple(spec["shape"]) == (1,)]
+
+    def save_flat(episode_buffer: dict) -> dict:
+        for key in flat:
+            episode_buffer[key] = np.asarray(episode_buffer[key]).reshape(-1)
+        return save(episode_buffer)
+
+    ds._save_episode_data = save_flat
 
 
 def write_demos(
@@ -154,10 +204,11 @@ def write_demos(
                 use_videos=False,
                 video_backend=VIDEO_BACKEND,
             )
+            _store_scalars_flat(ds)
             for i in range(episodes):
                 ep = rollout_expert(seed + i)
-                for obs, act in zip(ep["obs"], ep["action"], strict=True):
-                    ds.add_frame({"observation.state": obs, "action": act, "task": TASK})
+                for t in range(ep["length"]):
+                    ds.add_frame(_frame(ep, t))
                 ds.save_episode()
                 successes += ep["success"]
                 frames += ep["length"]
@@ -184,6 +235,21 @@ def write_demos(
     return out
 
 
+def _frame(episode: dict, t: int) -> dict:
+    """Frame ``t`` of a ``rollout_expert`` episode, in FEATURES' layout (dtypes and shapes
+    exactly as LeRobotDataset checks them)."""
+    obs = episode["obs"][t]
+    return {
+        "observation.state": obs[:N_STATE].copy(),
+        "observation.environment_state": obs[N_STATE:].copy(),
+        "action": episode["action"][t],
+        "next.reward": episode["next_reward"][t : t + 1].copy(),
+        "next.done": episode["next_done"][t : t + 1].copy(),
+        "next.success": episode["next_success"][t : t + 1].copy(),
+        "task": TASK,
+    }
+
+
 def read_demo_args(root: str | os.PathLike) -> dict | None:
     """The arguments a dataset was written with, or None if it carries no record."""
     path = Path(root) / ARGS_FILE
@@ -202,9 +268,11 @@ def _not_a_dataset(root: Path, why: str) -> ValueError:
 def load_demos(root: str | os.PathLike) -> dict:
     """Read a dataset written by ``write_demos`` back through LeRobotDataset, offline.
 
-    Returns ``obs`` (N, 10) float32, ``action`` (N, 2) float32 and ``episode_index`` (N,)
-    int64, in frame order. Raises ValueError (naming the command that writes a dataset)
-    if ``root`` is not such a dataset.
+    Returns, in frame order, one array per feature: ``state`` (N, 2) and
+    ``environment_state`` (N, 8) float32 (side by side, the env's observation: OBS_NAMES),
+    ``action`` (N, 2) float32, ``next_reward`` (N,) float32, ``next_done`` and
+    ``next_success`` (N,) bool, and ``episode_index`` (N,) int64. Raises ValueError (naming
+    the command that writes a dataset) if ``root`` is not such a dataset.
     """
     root = Path(root)
     info_path = root / "meta" / "info.json"
@@ -232,15 +300,20 @@ def load_demos(root: str | os.PathLike) -> dict:
         with _offline_lerobot() as LeRobotDataset:
             ds = LeRobotDataset(repo_id, root=root, video_backend=VIDEO_BACKEND)
             hf = ds.hf_dataset.with_format("numpy")
-            obs = np.array(hf["observation.state"][:], dtype=np.float32)
-            action = np.array(hf["action"][:], dtype=np.float32)
-            episode_index = np.array(hf["episode_index"][:], dtype=np.int64)
+            columns = {key: np.asarray(hf[key][:]) for key in (*FEATURES, "episode_index")}
     except Exception as err:  # a half-written or foreign folder: say what to do
         why = f"LeRobotDataset could not read it: {type(err).__name__}: {err}"
         raise _not_a_dataset(root, why) from err
-    if obs.ndim != 2 or obs.shape[1:] != (10,) or action.shape != (len(obs), 2):
-        raise _not_a_dataset(root, f"unexpected shapes {obs.shape} and {action.shape}")
-    return {"obs": obs, "action": action, "episode_index": episode_index.reshape(-1)}
+    n = len(columns["episode_index"])
+    out = {"episode_index": columns.pop("episode_index").astype(np.int64).reshape(-1)}
+    for key, spec in FEATURES.items():
+        value = columns[key].astype(spec["dtype"]).reshape(n, -1)
+        if value.shape != (n, *spec["shape"]):
+            want = (n, *spec["shape"])
+            raise _not_a_dataset(root, f"{key!r} has shape {value.shape}, not {want}")
+        name = key.removeprefix("observation.").replace(".", "_")
+        out[name] = value.reshape(n) if spec["shape"] == (1,) else value
+    return out
 
 
 def main(argv: list[str] | None = None) -> int:
