@@ -31,7 +31,7 @@ def environment_problem() -> str:
     missing = [name for name in NEEDED if importlib.util.find_spec(name) is None]
     if not missing:
         return ""
-    root = Path(__file__).resolve().parents[1]
+    from graders.metadata import ROOT as root  # the course checkout
     return (f"this Python ({sys.executable}) has no {', '.join(missing)}: the chapter's tools "
             f"live in {root / '.venv'}. Run `source .venv/bin/activate` in {root} first "
             "(after `make test` or `make run` created it), then the same command again.")

@@ -36,9 +36,10 @@ VIDEO_BACKEND = "pyav"
 LEROBOT_INSTALL = ("install it without its dependencies (its torch pins conflict with ours; "
                    "lock-overrides.txt): pip install --no-deps lerobot==0.4.4")
 GENERATE_HINT = "python -m reference.pusht.demos --episodes N --seed S --out DIR"
-# LeRobot's PushT keypoint layout (lerobot/pusht_keypoints): the agent's own state apart from
-# the environment's, and per frame what the action led to (next.*). Together the two states are
-# the env's 10-number observation, in its order (OBS_NAMES).
+# The layout of LeRobot's state-only PushT (lerobot/pusht_keypoints): the agent's own state apart
+# from the environment's, and per frame what the action led to (next.*). Our environment state
+# is the block's pose and the target's (theirs: the T's keypoints). Side by side, the two states
+# are the env's 10-number observation, in its order (OBS_NAMES).
 STATE_NAMES = ["pusher_x", "pusher_y"]
 ENV_STATE_NAMES = [
     "tee_x", "tee_y", "tee_sin", "tee_cos", "target_x", "target_y", "target_sin", "target_cos",
