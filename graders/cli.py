@@ -337,7 +337,8 @@ def main(argv: list[str] | None = None) -> int:
             parser.print_help(sys.stderr)
             return EXIT_USAGE
         from graders import environment_problem
-        problem = environment_problem() or root_problem(args.root)
+        # the course checkout found for this directory (an explicit --root is taken as given)
+        problem = environment_problem() or (args.root == ROOT and root_problem(ROOT))
         if problem:
             raise CliError(problem)
         if args.time_limit is not None and not args.time_limit > 0:

@@ -59,16 +59,17 @@ def find_root(cwd: Path | None = None) -> Path | None:
     return CODE_ROOT if is_course_root(CODE_ROOT) else None
 
 
-def root_problem(root: Path) -> str:
-    """'' when `root` is a course checkout, else one line saying what to do."""
-    if is_course_root(root):
+def root_problem(root: Path, needs: str = "exercises") -> str:
+    """'' when `root` holds what a command `needs` (graders: exercises/; the page:
+    chapter/chapter.toml), else one line saying what to do."""
+    if (Path(root) / needs).exists():
         return ""
     if os.environ.get(ROOT_ENV):
-        return (f"${ROOT_ENV} is {os.environ[ROOT_ENV]}, which holds no chapter/chapter.toml "
-                "and exercises/: point it at the course's checkout, or unset it")
+        return (f"${ROOT_ENV} is {os.environ[ROOT_ENV]}, which holds no {needs}: point it at "
+                "the course's checkout, or unset it")
     return (f"no course checkout here: neither {Path.cwd()} nor a folder above it holds "
-            "chapter/chapter.toml and exercises/. cd into the course's checkout (or set "
-            f"{ROOT_ENV}=DIR) and run the command again")
+            f"chapter/chapter.toml and exercises/ (and {root} has no {needs}). cd into the "
+            f"course's checkout (or set {ROOT_ENV}=DIR) and run the command again")
 
 
 # Decided once, at import; the commands check it with `root_problem` before they act. Without a

@@ -302,7 +302,7 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--seeds", type=_seed_list, default=list(SEEDS),
                         help="comma-separated seeds; the first one is drawn (default 0,1,2,3,4)")
     opts = parser.parse_args(argv)
-    if problem := root_problem(ROOT):
+    if problem := root_problem(ROOT, "chapter/chapter.toml"):
         print(f"error: {problem}", file=sys.stderr)
         return 2
     torch.set_num_threads(1)  # as the reference's main(): bit-reproducible on one machine

@@ -115,8 +115,8 @@ def main(argv: list[str] | None = None) -> int:
     measure.add_argument("--allow-dirty", action="store_true",
                          help="measure uncommitted inputs, naming them in the row's commit")
     args = parser.parse_args(argv)
-    problem = root_problem(args.root)
-    if problem:
+    problem = args.root == ROOT and root_problem(ROOT, "chapter/chapter.toml")
+    if problem:  # no course checkout found here (an explicit --root is taken as given)
         print(f"error: {problem}", file=sys.stderr)
         return 2
     if args.command == "build" and args.out is None:
