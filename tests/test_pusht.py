@@ -419,6 +419,21 @@ def test_cli(tmp_path, capsys):
     assert err.value.code == 2
 
 
+def test_cli_without_lerobot_says_how_to_install_it(tmp_path, capsys, monkeypatch):
+    """`pip install .` cannot bring lerobot (its pins conflict with our torch): the writer
+    names the command that adds it, in one line, instead of an import traceback."""
+    from reference.pusht.demos import main
+
+    monkeypatch.setitem(sys.modules, "lerobot", None)  # as if it were not installed
+    monkeypatch.setitem(sys.modules, "lerobot.datasets", None)
+    assert main(["--episodes", "1", "--out", str(tmp_path / "d")]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert err[-1] == ("error: lerobot is not installed; install it without its dependencies "
+                       "(its torch pins conflict with ours; lock-overrides.txt): "
+                       "pip install --no-deps lerobot==0.4.4")
+    assert not (tmp_path / "d").exists()
+
+
 # ------------------------------------------------------------------------- gymnasium
 def test_gym_env_passes_gymnasiums_checker():
     import gymnasium

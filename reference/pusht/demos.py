@@ -335,7 +335,11 @@ def main(argv: list[str] | None = None) -> int:
         print(f"\rrecording episode {done}/{total}", end="", file=sys.stderr, flush=True)
 
     start = time.perf_counter()
-    path = write_demos(ns.out, ns.episodes, ns.seed, progress=show)
+    try:
+        path = write_demos(ns.out, ns.episodes, ns.seed, progress=show)
+    except ValueError as err:  # e.g. lerobot missing: one line saying what to do
+        print(f"\nerror: {err}", file=sys.stderr)
+        return 2
     print(file=sys.stderr)
     args = read_demo_args(path) or {}
     rate = args.get("expert_successes", math.nan) / ns.episodes
