@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import os
 import re
+import shutil
 import subprocess
 import sys
 import sysconfig
@@ -102,9 +103,15 @@ def test_every_override_is_explained_and_only_lerobots_pins_are_broken():
 # --------------------------------------------------------------------------- wheel
 @pytest.fixture(scope="module")
 def wheel(tmp_path_factory) -> Path:
+    # built from a copy: setuptools leaves build/ and *.egg-info in the tree it builds, and a
+    # stale build/lib would ship files the checkout no longer has
+    source = tmp_path_factory.mktemp("source") / "src"
+    shutil.copytree(ROOT, source, ignore=shutil.ignore_patterns(
+        ".git", ".venv", "build", "outputs", ".z2r", "*.egg-info", "__pycache__", ".hypothesis",
+        ".ruff_cache"))
     out = tmp_path_factory.mktemp("wheel")
     subprocess.run([sys.executable, "-m", "pip", "wheel", "--no-deps", "--no-build-isolation",
-                    "-q", "-w", str(out), str(ROOT)], check=True, capture_output=True)
+                    "-q", "-w", str(out), str(source)], check=True, capture_output=True)
     (built,) = out.glob("z2r_ch14_diffusion-*.whl")
     return built
 
