@@ -165,7 +165,9 @@ def test_regions_are_the_seven_in_order():
              if (m := re.fullmatch(r"# --- (region|endregion): ([a-z0-9_]+) ---", line))]
     names = ["setup", "core", "toy", "data", "train", "eval", "report"]
     assert marks == [(k, n) for n in names for k in ("region", "endregion")]
-    assert len(lines) <= 450, "the reference is teaching material: keep it short"
+    # 455: the training step in the open (zero_grad, backward, step) and LeRobot's two-part
+    # state cost a few lines; teaching material stays short
+    assert len(lines) <= 455, "the reference is teaching material: keep it short"
 
 
 def test_parse_args_defaults_and_bad_values(capsys):
