@@ -132,11 +132,11 @@ def _learners_reach(repo: Path, exercise_id: str, status: str) -> None:
     assert tag and status in tag.group(1).split()
 
 
-# One gate of each kind end to end: a code exercise (with its dry run first: the same evidence
-# gives the same digest) and a predict-then-run exercise. ex4's and ex2's gates are the same
-# code paths; their matrices and authoring checks are graded in test_graders_variants and
-# test_predict.
-@pytest.mark.parametrize("exercise_id, dry_first", [("ex3", True), ("ex1", False)])
+# One gate of each kind end to end: a code exercise and a predict-then-run exercise, the cheaper
+# one (ex1) with its dry run first (a dry run changes nothing, and the same evidence gives the
+# same digest). ex4's and ex2's gates are the same code paths; their matrices and authoring
+# checks are graded in tests/graders/test_variants.py and test_predict.py.
+@pytest.mark.parametrize("exercise_id, dry_first", [("ex3", False), ("ex1", True)])
 def test_promotion_end_to_end(shared_repo: Path, exercise_id: str, dry_first: bool) -> None:
     repo = shared_repo
     before = snapshot(repo)

@@ -1,7 +1,7 @@
 """The chapter's claims, measured on real runs of reference/diffusion.py at seed 0 (CPU).
 
-These are the slowest tests in the suite (three full runs, ~2 minutes on 2 cores): they are
-what makes the prose's statements true rather than hoped for.
+These are the slowest tests in the suite (three full runs, side by side): they are what makes
+the prose's statements true rather than hoped for.
 """
 
 import json
@@ -16,13 +16,18 @@ from tests import ROOT
 @pytest.fixture(scope="module")
 def runs(tmp_path_factory):
     out = tmp_path_factory.mktemp("claims")
+    flags = {"default": [], "few_steps": ["--break", "few_steps"],
+             "wrong_schedule": ["--break", "wrong_schedule"]}
+    # The three runs at once: each uses one thread, so on two cores the wall time is well under
+    # three runs' worth.
+    procs = {name: subprocess.Popen([sys.executable, "reference/diffusion.py", "--seed", "0",
+                                     "--out", str(out / name), *extra], cwd=ROOT, text=True,
+                                    stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
+             for name, extra in flags.items()}
     metrics = {}
-    for name, flags in {"default": [], "few_steps": ["--break", "few_steps"],
-                        "wrong_schedule": ["--break", "wrong_schedule"]}.items():
-        res = subprocess.run([sys.executable, "reference/diffusion.py", "--seed", "0",
-                              "--out", str(out / name), *flags], cwd=ROOT, capture_output=True,
-                             text=True, timeout=600)
-        assert res.returncode == 0, res.stderr[-2000:]
+    for name, proc in procs.items():
+        _, err = proc.communicate(timeout=1200)
+        assert proc.returncode == 0, err[-2000:]
         metrics[name] = json.loads((out / name / "metrics.json").read_text())
     return metrics
 
