@@ -219,7 +219,8 @@ class RunRecord:
         return self.out / name
 
 
-INSTALL = ".venv/bin/pip install 'rerun-sdk==0.41.0'   (or: pip install -e '.[rerun]')"
+INSTALL = (".venv/bin/pip install --require-hashes --no-deps -r requirements-rerun.lock   "
+           "(or: pip install -e '.[rerun]')")
 
 
 def open_recorder(path: Path) -> RerunRecording | None:

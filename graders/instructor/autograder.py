@@ -66,7 +66,8 @@ export DEBIAN_FRONTEND=noninteractive
 
 apt-get update -qq
 # bubblewrap: the evaluator's sandbox; make: `make setup`; git: pip's VCS pins, if any.
-apt-get install -y -qq --no-install-recommends bubblewrap make git ca-certificates
+# build-essential: pynput (a lerobot dependency) builds evdev from source
+apt-get install -y -qq --no-install-recommends bubblewrap make git ca-certificates build-essential
 
 # The base image has no Python 3.11: Ubuntu 22.04 ships it in universe, other releases get it
 # from the deadsnakes archive.

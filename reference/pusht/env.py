@@ -93,9 +93,6 @@ class PushTEnv:
         self._done = True
 
     # ------------------------------------------------------------------ state
-    def _yaw(self) -> float:
-        return float(self.data.qpos[self._byaw])
-
     def _obs(self) -> np.ndarray:
         q = self.data.qpos
         yaw = float(q[self._byaw])
