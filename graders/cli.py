@@ -221,27 +221,25 @@ def cmd_autograder(args: argparse.Namespace) -> int:
     return autograder_command(args)
 
 
-# Subcommands: name -> (handler, help, argument setup). Later work adds its own entries.
+# Subcommands: name -> (handler, help, argument setup), one @command per subcommand below.
 COMMANDS: dict[str, tuple[Callable[[argparse.Namespace], int], str,
                           Callable[[argparse.ArgumentParser], None]]] = {}
 
 
-def command(name: str, help: str) -> Callable:
+def command(name: str, help: str, handler: Callable[[argparse.Namespace], int]) -> Callable:
     def register(setup: Callable[[argparse.ArgumentParser], None]) -> Callable:
-        handler = {"status": cmd_status, "check": cmd_check, "predict": cmd_predict,
-                   "promote": cmd_promote, "grade-dir": cmd_grade_dir, "hint": cmd_hint,
-                   "run": cmd_run, "draft": cmd_draft, "autograder": cmd_autograder}[name]
         COMMANDS[name] = (handler, help, setup)
         return setup
     return register
 
 
-@command("status", "one row per exercise: id, kind, state, the next command")
+@command("status", "one row per exercise: id, kind, state, the next command", cmd_status)
 def _status_args(p: argparse.ArgumentParser) -> None:
     pass
 
 
-@command("check", "grade the learner's files (or FILE in place of one); Gradescope JSON")
+@command("check", "grade the learner's files (or FILE in place of one); Gradescope JSON",
+         cmd_check)
 def _check_args(p: argparse.ArgumentParser) -> None:
     p.add_argument("exercises", nargs="*", metavar="EX", help="exercise ids (default: all)")
     p.add_argument("--impl", metavar="FILE", help="grade FILE in place of the exercise's file")
@@ -249,26 +247,28 @@ def _check_args(p: argparse.ArgumentParser) -> None:
                    "(- for stdout; the report then goes to stderr)")
 
 
-@command("predict", "commit a prediction for a predict-then-run exercise")
+@command("predict", "commit a prediction for a predict-then-run exercise", cmd_predict)
 def _predict_args(p: argparse.ArgumentParser) -> None:
     p.add_argument("exercise", metavar="EX")
     p.add_argument("choice", metavar="CHOICE")
     p.add_argument("--again", action="store_true", help="replace an earlier prediction")
 
 
-@command("hint", "the next step of help for EX: its hint, the misconception, a worked check")
+@command("hint", "the next step of help for EX: its hint, the misconception, a worked check",
+         cmd_hint)
 def _hint_args(p: argparse.ArgumentParser) -> None:
     p.add_argument("exercise", metavar="EX")
 
 
 @command("run", "the ring toy with your function in the reference's place, beside the "
-                "reference's numbers (not a grade)")
+                "reference's numbers (not a grade)", cmd_run)
 def _run_args(p: argparse.ArgumentParser) -> None:
     p.add_argument("exercise", metavar="EX")
     p.add_argument("--impl", metavar="FILE", help="run FILE's function instead of yours")
 
 
-@command("promote", "the evidence gate, then an atomic move of EX to exercises/promoted/")
+@command("promote", "the evidence gate, then an atomic move of EX to exercises/promoted/",
+         cmd_promote)
 def _promote_args(p: argparse.ArgumentParser) -> None:
     p.add_argument("exercise", metavar="EX")
     p.add_argument("--dry-run", action="store_true",
@@ -281,7 +281,7 @@ def _promote_args(p: argparse.ArgumentParser) -> None:
 
 
 @command("grade-dir", "grade every submission folder under DIR (or DIR alone when it is one "
-                      "submission), each in its own processes")
+                      "submission), each in its own processes", cmd_grade_dir)
 def _grade_dir_args(p: argparse.ArgumentParser) -> None:
     p.add_argument("dir", metavar="DIR")
     p.add_argument("--json", metavar="PATH",
@@ -302,7 +302,8 @@ def _grade_dir_args(p: argparse.ArgumentParser) -> None:
                         "where the sandbox cannot be had")
 
 
-@command("draft", "the exercise generator: measured candidates into exercises/suggested/")
+@command("draft", "the exercise generator: measured candidates into exercises/suggested/",
+         cmd_draft)
 def _draft_args(p: argparse.ArgumentParser) -> None:
     verbs = p.add_subparsers(dest="verb", metavar="VERB", parser_class=_Parser, required=True)
     bug = verbs.add_parser("bughunt", help="bug-hunt candidates from mutants of a reference region")
@@ -320,7 +321,8 @@ def _draft_args(p: argparse.ArgumentParser) -> None:
 
 
 @command("autograder", "write a Gradescope autograder into DIR: setup.sh, run_autograder, the "
-                       "project's tracked files and DIR/autograder.zip holding them")
+                       "project's tracked files and DIR/autograder.zip holding them",
+         cmd_autograder)
 def _autograder_args(p: argparse.ArgumentParser) -> None:
     p.add_argument("--out", required=True, metavar="DIR",
                    help="a new (or empty) folder to write the bundle and its zip into")

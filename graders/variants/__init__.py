@@ -132,9 +132,21 @@ def kill_matrix(exercise_id: str, root: Path | None = None) -> list[VariantOutco
 
 
 def main(argv: list[str] | None = None) -> int:
-    ids = (argv if argv is not None else sys.argv[1:]) or \
+    import argparse
+    parser = argparse.ArgumentParser(prog="python -m graders.variants",
+                                     description="The kill matrix: every stored variant of each "
+                                     "exercise graded, and the checks that failed.")
+    parser.add_argument("exercises", nargs="*", metavar="EX",
+                        help="exercise ids (default: every folder in exercises/solutions/)")
+    ids = parser.parse_args(argv).exercises or \
         sorted(p.name for p in solutions_folder().iterdir()
                if p.is_dir() and not p.name.startswith("_"))
+    known = {p.name for p in solutions_folder().iterdir() if p.is_dir()}
+    unknown = [ex for ex in ids if ex not in known]
+    if unknown:
+        print(f"error: no stored variants for {', '.join(unknown)} (known: "
+              f"{', '.join(sorted(known))})", file=sys.stderr)
+        return 2
     bad = 0
     for exercise_id in ids:
         print(f"== {exercise_id}")
