@@ -23,7 +23,8 @@ from graders.metadata import (
     get_exercise,
     root_problem,
 )
-from graders.results import ExerciseResult, gradescope_results, write_json_atomic
+from graders.results import ExerciseResult, gradescope_results
+from reference.atomic import write_json_atomic
 
 EXIT_OK, EXIT_FAIL, EXIT_USAGE = 0, 1, 2
 

@@ -16,9 +16,6 @@ Stdlib only (the CLI, the pytest entry and batch grading all use it).
 from __future__ import annotations
 
 import dataclasses
-import json
-import os
-from pathlib import Path
 from typing import Any
 
 STATES = ("not_attempted", "failing", "passing", "predicted", "checked", "error")
@@ -208,12 +205,4 @@ def gradescope_results(results: list[ExerciseResult]) -> dict:
     }
 
 
-def write_json_atomic(path: Path, data: Any) -> None:
-    """Write JSON to a temporary sibling, then rename over the target."""
-    path = Path(path)
-    tmp = path.with_name(f".{path.name}.tmp{os.getpid()}")
-    try:
-        tmp.write_text(json.dumps(data, indent=2, ensure_ascii=False) + "\n", encoding="utf-8")
-        os.replace(tmp, path)
-    finally:
-        tmp.unlink(missing_ok=True)
+

@@ -31,6 +31,24 @@ def write_bytes_atomic(path: Path, data: bytes, mode: int | None = None) -> None
             os.unlink(tmp)
 
 
+def create_atomic(path: Path, data: bytes) -> None:
+    """Create `path` holding `data`, whole or not at all, only if it does not exist yet: the
+    data goes to a temporary sibling, which is then hard-linked into place. The link fails
+    with FileExistsError when the file is there, so this is also a lock."""
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
+    try:
+        with os.fdopen(fd, "wb") as f:
+            f.write(data)
+            f.flush()
+            os.fsync(f.fileno())
+        os.chmod(tmp, 0o644)
+        os.link(tmp, path)
+    finally:
+        os.unlink(tmp)
+
+
 def write_text_atomic(path: Path, text: str) -> None:
     """UTF-8 text with LF line ends, atomically."""
     write_bytes_atomic(path, text.encode("utf-8"))

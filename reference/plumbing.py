@@ -18,6 +18,8 @@ from pathlib import Path
 import numpy as np
 import torch
 
+from reference.atomic import write_text_atomic
+
 
 # --- the command line, built from a dataclass of flags ---
 def arg(default, help: str, **kw):
@@ -146,18 +148,9 @@ def rounded(value):
     return [rounded(v) for v in value] if isinstance(value, list) else value
 
 
-def write_text_atomic(path: Path, text: str) -> None:
-    """Write to a temporary sibling, then rename: an interrupted run leaves the old file or none."""
-    tmp = path.with_name(f".{path.name}.tmp{os.getpid()}")
-    try:
-        tmp.write_text(text, encoding="utf-8")
-        os.replace(tmp, path)
-    finally:
-        tmp.unlink(missing_ok=True)
-
-
 def write_json_atomic(path: Path, data: dict) -> None:
-    """Sorted keys, six significant digits, written atomically (see write_text_atomic)."""
+    """Sorted keys, six significant digits, written atomically (reference/atomic.py): an
+    interrupted run leaves the old file or none."""
     write_text_atomic(path, json.dumps(rounded(data), indent=2, sort_keys=True) + "\n")
 
 

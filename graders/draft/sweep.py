@@ -50,6 +50,7 @@ from graders.draft.knobs import BASE_ARGV, BASE_CONFIG, BASE_TEXT, KNOBS, METRIC
 from graders.metadata import MetadataError, find_exercises
 from graders.predict.keys import answer_digest, seal
 from graders.predict.runs import RunProblem, display_command, launch, read_run, reference_sha256
+from reference.atomic import create_atomic
 
 GENERATOR = "graders.draft.sweep 1"
 SEEDS = (0, 1, 2, 3, 4)
@@ -541,13 +542,7 @@ def _next_id(root: Path) -> str:
 def _write_new(path: Path, text: str) -> None:
     """Write a file that must not exist yet, atomically: a temporary sibling, hard-linked into
     place (the link fails if someone made the file meanwhile), then the temporary removed."""
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(f".{path.name}.tmp{os.getpid()}")
-    try:
-        tmp.write_text(text, encoding="utf-8")
-        os.link(tmp, path)
-    finally:
-        tmp.unlink(missing_ok=True)
+    create_atomic(path, text.encode("utf-8"))
 
 
 # ---- the command -----------------------------------------------------------------------------

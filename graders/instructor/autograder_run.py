@@ -49,7 +49,8 @@ from graders.instructor.autograder import (
     UID_ENV,
 )
 from graders.metadata import ROOT, Exercise, find_exercises
-from graders.results import ExerciseResult, write_json_atomic
+from graders.results import ExerciseResult
+from reference.atomic import write_json_atomic
 
 Say = Callable[[str], None]
 KILL_WAIT_S = 5.0

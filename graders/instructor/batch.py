@@ -48,8 +48,8 @@ from graders.results import (
     ExerciseResult,
     gradescope_results,
     no_score,
-    write_json_atomic,
 )
+from reference.atomic import write_json_atomic, write_text_atomic
 
 DEFAULT_TIMEOUT_S = 30.0
 SEARCH_DEPTH = 4              # folders below a submission searched for a misplaced file
@@ -457,12 +457,7 @@ def write_csv_atomic(path: Path, rows: list[dict],
     writer = csv.DictWriter(text, fieldnames=columns, lineterminator="\n")
     writer.writeheader()
     writer.writerows(rows)
-    tmp = path.with_name(f".{path.name}.tmp{os.getpid()}")
-    try:
-        tmp.write_text(text.getvalue(), encoding="utf-8")
-        os.replace(tmp, path)
-    finally:
-        tmp.unlink(missing_ok=True)
+    write_text_atomic(path, text.getvalue())
 
 
 def summary_text(rows: list[dict]) -> str:

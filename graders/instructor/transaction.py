@@ -25,7 +25,7 @@ from collections.abc import Callable, Iterator
 from pathlib import Path
 from typing import Any
 
-from reference.atomic import write_bytes_atomic
+from reference.atomic import create_atomic, write_bytes_atomic
 
 JOURNAL = "exercises/.promotion-journal.json"
 TRAILER = "Z2R-Promotion"
@@ -196,19 +196,10 @@ def journal_path(root: Path) -> Path:
 def _write_journal(root: Path, move: Move) -> None:
     """Written whole to a temporary file, then linked into place: the link fails when a journal
     exists, so it is also the lock against a second promotion at the same time."""
-    path = journal_path(root)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(f"{path.name}.tmp{os.getpid()}")
     try:
-        with open(tmp, "w", encoding="utf-8") as f:
-            json.dump(dataclasses.asdict(move), f)
-            f.flush()
-            os.fsync(f.fileno())
-        os.link(tmp, path)
+        create_atomic(journal_path(root), json.dumps(dataclasses.asdict(move)).encode())
     except FileExistsError:
         raise PromoteError(f"{JOURNAL} appeared meanwhile: another promotion is running") from None
-    finally:
-        tmp.unlink(missing_ok=True)
 
 
 def _rollback(root: Path, move: Move) -> None:

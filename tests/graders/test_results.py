@@ -12,7 +12,6 @@ from graders.results import (
     ExerciseResult,
     TestResult,
     gradescope_results,
-    write_json_atomic,
 )
 
 
@@ -65,11 +64,7 @@ def test_gradescope_json_has_the_schema_and_honest_totals():
     json.dumps(data)
 
 
-def test_round_trip_and_atomic_write(tmp_path):
+def test_round_trip():
     original = result("failing", [1.0, 0.0], next_step="fix it")
     again = ExerciseResult.from_dict(json.loads(json.dumps(original.to_dict())))
     assert again == original and again.score == 1.0
-    target = tmp_path / "results.json"
-    write_json_atomic(target, {"a": 1})
-    assert json.loads(target.read_text()) == {"a": 1}
-    assert [p.name for p in tmp_path.iterdir()] == ["results.json"]

@@ -194,7 +194,8 @@ def test_write_json_atomic_leaves_no_half_file(tmp_path, monkeypatch):
     def boom(*a, **k):
         raise KeyboardInterrupt
 
-    monkeypatch.setattr(plumbing.os, "replace", boom)
+    from reference import atomic
+    monkeypatch.setattr(atomic.os, "replace", boom)  # the one atomic writer plumbing uses
     with pytest.raises(KeyboardInterrupt):
         plumbing.write_json_atomic(target, {"x": 1.0})
     assert target.read_text() == "old"
