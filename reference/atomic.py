@@ -14,9 +14,8 @@ from pathlib import Path
 from typing import Any
 
 
-def write_bytes_atomic(path: Path, data: bytes, mode: int | None = None) -> None:
-    """Replace `path` by `data` in one rename (its folder is created when missing)."""
-    path = Path(path)
+def _flushed_sibling(path: Path, data: bytes, mode: int | None) -> str:
+    """A temporary file beside `path` holding `data`, on disk (the caller renames or links it)."""
     path.parent.mkdir(parents=True, exist_ok=True)
     fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
     try:
@@ -25,6 +24,16 @@ def write_bytes_atomic(path: Path, data: bytes, mode: int | None = None) -> None
             f.flush()
             os.fsync(f.fileno())
         os.chmod(tmp, 0o644 if mode is None else mode)
+    except BaseException:
+        os.unlink(tmp)
+        raise
+    return tmp
+
+
+def write_bytes_atomic(path: Path, data: bytes, mode: int | None = None) -> None:
+    """Replace `path` by `data` in one rename (its folder is created when missing)."""
+    tmp = _flushed_sibling(Path(path), data, mode)
+    try:
         os.replace(tmp, path)
     finally:
         if os.path.exists(tmp):
@@ -33,17 +42,10 @@ def write_bytes_atomic(path: Path, data: bytes, mode: int | None = None) -> None
 
 def create_atomic(path: Path, data: bytes) -> None:
     """Create `path` holding `data`, whole or not at all, only if it does not exist yet: the
-    data goes to a temporary sibling, which is then hard-linked into place. The link fails
-    with FileExistsError when the file is there, so this is also a lock."""
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
+    temporary sibling is hard-linked into place. The link fails with FileExistsError when the
+    file is there, so this is also a lock."""
+    tmp = _flushed_sibling(Path(path), data, None)
     try:
-        with os.fdopen(fd, "wb") as f:
-            f.write(data)
-            f.flush()
-            os.fsync(f.fileno())
-        os.chmod(tmp, 0o644)
         os.link(tmp, path)
     finally:
         os.unlink(tmp)
