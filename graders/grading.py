@@ -42,6 +42,16 @@ def load_predict() -> Any:
 
 def suite_for(exercise: Exercise) -> Any:
     module_name = SUITES.get(exercise.function or "")
+    grader = (exercise.draft or {}).get("grader")
+    if module_name is None and isinstance(grader, dict) and grader.get("kind") == "agreement":
+        # A generated candidate whose function has no property grader: agreement with the
+        # reference on the region's real inputs (graders/properties/agreement.py).
+        from graders.properties.agreement import NoRealInputs, agreement_suite
+        try:
+            return agreement_suite(str(grader.get("reference")), exercise.function,
+                                   str(grader.get("region", "core")))
+        except NoRealInputs as err:
+            raise GraderUnavailable(f"{exercise.id}: no agreement grader: {err}") from err
     if module_name is None:
         raise GraderUnavailable(f"{exercise.id}: no property grader for function "
                                 f"{exercise.function!r} (known: {', '.join(SUITES)})")
