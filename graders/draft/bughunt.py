@@ -30,6 +30,7 @@ import argparse
 import contextlib
 import dataclasses
 import math
+import re
 import shutil
 import sys
 import tempfile
@@ -46,6 +47,7 @@ from graders.draft.mutate import (
     Rewrite,
     mutants,
     region_functions,
+    replace_docstring,
     rewrites,
     standalone,
 )
@@ -62,6 +64,7 @@ WORKERS = 2              # evaluators running toy runs at once (the machine has 
 RING_HIT_DROP = 0.10
 RADIUS_ERROR_RATIO = 2.0
 POINTS = 6
+DEFAULT_MAX = 6          # candidates written without --max: the best few, not every spelling
 
 
 class DraftError(Exception):
@@ -172,7 +175,7 @@ class Record:
         if not found:
             return "property"
         # A named misconception is a fixed sentence; the graders' fallback quotes numbers.
-        return "diagnosed" if any(ch.isdigit() for ch in found[0]) else "named"
+        return "diagnosed" if re.search(r"(?<![\w.])\d+\.\d+", found[0]) else "named"
 
     def teaching_value(self) -> float:
         """Strongly consequential (severity, 0..1), scaled by how the grader kills it: a
@@ -355,29 +358,20 @@ def grading_exercise(target: Target, exercise_id: str, root: Path,
                     "suggested", meta, None, root, draft)
 
 
-def grade_paths(target: Target, exercise_id: str, root: Path, paths: list[Path],
-                profile: str = "ci", seed: int | None = None) -> list[Any]:
-    """Grade files as exercise `exercise_id` of `target` would grade them."""
+def kill_stage(records: list[Record], root: Path, say: Callable[[str], None]) -> None:
+    """Grade every live mutant with its function's grader (ci profile), one evaluator."""
     from graders.grading import Job, grade_files
     from graders.instructor.promote import hypothesis_run
-    exercise = grading_exercise(target, exercise_id, root)
-    with hypothesis_run(profile, seed), contextlib.redirect_stdout(sys.stderr):
-        return grade_files([Job(exercise, p, p.name) for p in paths])
-
-
-def kill_stage(records: list[Record], root: Path, say: Callable[[str], None]) -> None:
     live = [r for r in records if r.candidate]
-    by_target: dict[str, list[Record]] = {}
-    for r in live:
-        by_target.setdefault(r.target.name, []).append(r)
-    for group in by_target.values():
-        results = grade_paths(group[0].target, "ex0", root, [r.path for r in group])
-        for r, result in zip(group, results, strict=True):
-            r.kill = {"state": result.state,
-                      "failed": list(result.extra_data.get("failed_checks", [])),
-                      "misconceptions": list(result.extra_data.get("misconceptions", []))}
-            if result.state != "failing":
-                r.dropped = f"not gradable: the grader finds it {result.state}"
+    jobs = [Job(grading_exercise(r.target, "ex0", root), r.path, r.path.name) for r in live]
+    with hypothesis_run("ci"), contextlib.redirect_stdout(sys.stderr):
+        results = grade_files(jobs)
+    for r, result in zip(live, results, strict=True):
+        r.kill = {"state": result.state,
+                  "failed": list(result.extra_data.get("failed_checks", [])),
+                  "misconceptions": list(result.extra_data.get("misconceptions", []))}
+        if result.state != "failing":
+            r.dropped = f"not gradable: the grader finds it {result.state}"
     say(f"kill stage: {sum(r.candidate for r in records)} mutants killed by their grader")
 
 
@@ -626,42 +620,65 @@ def _module(doc: str, literal_name: str, literal: dict, code: str) -> str:
             f"{pprint.pformat(literal, width=96, sort_dicts=False)}\n\n\n{body.strip()}\n")
 
 
-def write_candidate(outcome: Outcome, record: Record, exercise_id: str, root: Path,
-                    rank: int) -> Path:
-    """The exercise file and its variants folder; the kill matrix re-measured with this id."""
+def write_candidates(outcome: Outcome, chosen: list[Record], ids: dict[str, str],
+                     root: Path) -> list[tuple[str, Path]]:
+    """Each candidate's exercise file and variants folder. The kill matrix is measured again
+    under the candidate's own id (Hypothesis seeds derive from it), with the ci profile and
+    the learner profile at one seed, in one evaluator for all candidates: a variant is kept
+    only when both agree with what it declares, and a wrong one declares the checks that
+    failed in both."""
+    from graders.grading import Job, grade_files
+    from graders.instructor.promote import hypothesis_run
     from graders.properties.agreement import suggestions
-    target = record.target
-    folder = root / "graders" / "variants" / exercise_id
-    if folder.exists():
-        raise DraftError(f"graders/variants/{exercise_id} exists already")
-    staging = Path(tempfile.mkdtemp(prefix=f"z2r-{exercise_id}-"))
+    staging = Path(tempfile.mkdtemp(prefix="z2r-variants-"))
     try:
-        files = _variant_files(outcome, record, target, staging)
-        results = grade_paths(target, exercise_id, root, [p for p, _ in files])
-        learner = grade_paths(target, exercise_id, root, [p for p, _ in files], "learner", 1)
-        kept = []
-        for (path, spec), ci, lr in zip(files, results, learner, strict=True):
-            if spec["expect"] == "pass":
-                if ci.state == "passing" and lr.state == "passing":
-                    kept.append((path, spec))
-                continue
-            stable = [k for k in ci.extra_data.get("failed_checks", [])
-                      if k in lr.extra_data.get("failed_checks", [])]
-            if ci.state == "failing" and lr.state == "failing" and stable:
-                spec["killed_by"] = stable
-                kept.append((path, spec))
-        folder.mkdir(parents=True)
-        for path, spec in kept:
-            text = path.read_text(encoding="utf-8")
-            text = text.replace("VARIANT = {}", "VARIANT = " + _literal(spec), 1)
-            _atomic_write(folder / path.name, text)
-        name = f"{exercise_id}_bughunt_{target.name}_{record.mutant.mutation.operator}.py"
-        dest = root / "exercises" / "suggested" / name
-        _atomic_write(dest, exercise_source(outcome, record, exercise_id, rank, suggestions(
-            target.name) if target.grader["kind"] == "agreement" else []))
-        return dest
+        plans = []
+        for record in chosen:
+            exercise_id = ids[record.key]
+            folder = root / "graders" / "variants" / exercise_id
+            if folder.exists():
+                raise DraftError(f"graders/variants/{exercise_id} exists already")
+            files = _variant_files(outcome, record, record.target, staging / exercise_id)
+            plans.append((record, exercise_id, folder, files))
+        jobs = [Job(grading_exercise(record.target, exercise_id, root), path, path.name)
+                for record, exercise_id, _, files in plans for path, _ in files]
+        verdicts = {}
+        for profile, seed in (("ci", None), ("learner", 1)):
+            with hypothesis_run(profile, seed), contextlib.redirect_stdout(sys.stderr):
+                verdicts[profile] = grade_files(jobs)
+        written = []
+        k = 0
+        for record, exercise_id, folder, files in plans:
+            kept = []
+            for path, spec in files:
+                ci, lr = verdicts["ci"][k], verdicts["learner"][k]
+                k += 1
+                if spec["expect"] == "pass":
+                    if ci.state == "passing" and lr.state == "passing":
+                        kept.append((path, spec))
+                    continue
+                stable = [c for c in ci.extra_data.get("failed_checks", [])
+                          if c in lr.extra_data.get("failed_checks", [])]
+                if ci.state == "failing" and lr.state == "failing" and stable:
+                    kept.append((path, {**spec, "killed_by": stable}))
+            folder.mkdir(parents=True)
+            for path, spec in kept:
+                text = path.read_text(encoding="utf-8")
+                _atomic_write(folder / path.name,
+                              text.replace("VARIANT = {}", "VARIANT = " + _literal(spec), 1))
+            target = record.target
+            name = f"{exercise_id}_bughunt_{target.name}_{record.mutant.mutation.operator}.py"
+            dest = root / "exercises" / "suggested" / name
+            laws = suggestions(target.name) if target.grader["kind"] == "agreement" else []
+            _atomic_write(dest, exercise_source(outcome, record, exercise_id,
+                                                chosen.index(record) + 1, laws))
+            written.append((exercise_id, dest))
+        return written
     finally:
         shutil.rmtree(staging, ignore_errors=True)
+
+
+MAX_WRONG = 8   # wrong variants stored per candidate: enough for the matrix, quick to grade
 
 
 def _literal(value: dict) -> str:
@@ -672,6 +689,7 @@ def _literal(value: dict) -> str:
 def _variant_files(outcome: Outcome, record: Record, target: Target,
                    staging: Path) -> list[tuple[Path, dict]]:
     files: list[tuple[Path, dict]] = []
+    staging.mkdir(parents=True)
 
     def add(name: str, doc: str, spec: dict, code: str) -> None:
         path = staging / f"{name}.py"
@@ -688,9 +706,10 @@ def _variant_files(outcome: Outcome, record: Record, target: Target,
     for rewrite in rewrites(target.fn, target.graded, outcome.reference):
         add(rewrite.name, f"Correct: {rewrite.summary}.",
             {"expect": "pass", "kind": "correct", "summary": rewrite.summary}, rewrite.source)
+    # The function's other mutants, whatever stopped them being candidates (an exercise's
+    # own bug included): the regrading keeps those the grader kills.
     others = [r for r in outcome.records if r.target.name == target.name and r is not record
-              and r.kill is not None and r.kill["state"] == "failing" and not r.same_as
-              and not r.duplicate_of]
+              and r.behaviour is not None and not r.same_as][:MAX_WRONG]
     for i, other in enumerate(others):
         m = other.mutant.mutation
         add(f"wrong_{m.operator}_{i}", f"Wrong: {_short(m.describe(), 200)}.",
@@ -760,7 +779,9 @@ def exercise_source(outcome: Outcome, record: Record, exercise_id: str, rank: in
     if target.grader["kind"] == "agreement":
         draft["properties_to_add"] = [
             {"property": law.text, "key": law.key} for law in laws]
-    body = record.mutant.source.partition("\n\n\n")
+    stub = replace_docstring(record.mutant.source, target.graded,
+                             f"The chapter's {target.name}, with one expression changed.")
+    body = stub.partition("\n\n\n")
     return (f'"""{exercise_id} — bug hunt (a drafted candidate): {target.graded}.\n\n'
             f"`{target.graded}` below has exactly one wrong expression. It runs, it keeps the "
             "shape, and a model trained with it still sees its loss go down. Find the bug, but "
@@ -786,8 +807,8 @@ def draft_bughunt(args: argparse.Namespace) -> int:
     """The CLI verb: 0 when at least one candidate was drafted (or, with --dry-run, ranked),
     1 when none qualified, 2 on bad usage."""
     root = Path(getattr(args, "root", ROOT))
-    limit = args.max
-    if limit is not None and limit < 1:
+    limit = args.max if args.max is not None else DEFAULT_MAX
+    if limit < 1:
         print("error: --max must be at least 1", file=sys.stderr)
         return 2
     try:
@@ -799,17 +820,15 @@ def draft_bughunt(args: argparse.Namespace) -> int:
         print(f"error: draft bughunt stopped: {err}", file=sys.stderr)
         return 2
     try:
-        chosen = outcome.ranked[:limit] if limit else outcome.ranked
+        chosen = outcome.ranked[:limit]
         ids = dict(zip((r.key for r in chosen), free_ids(root, len(chosen)), strict=True))
         if args.dry_run:
             print(table(outcome, ids))
-            print(f"\nDry run: {len(chosen)} candidate(s) would be written as "
+            print(f"\nDry run: the best {len(chosen)} of {len(outcome.ranked)} would be written as "
                   f"{', '.join(ids.values()) or 'none'}; nothing was written "
                   f"({outcome.seconds:.0f} s).")
             return 0 if chosen else 1
-        for rank, record in enumerate(chosen, start=1):
-            path = write_candidate(outcome, record, ids[record.key], root, rank)
-            outcome.written.append((ids[record.key], path))
+        outcome.written = write_candidates(outcome, chosen, ids, root)
         print(table(outcome, ids))
         print("\nWrote: " + (", ".join(f"{i} ({p.relative_to(root)})" for i, p in outcome.written)
                              or "nothing") + f" ({outcome.seconds:.0f} s of measuring).")

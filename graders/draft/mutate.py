@@ -499,3 +499,20 @@ def _float64_inside(fn: RegionFunction, graded: str) -> str:
         "    return _in_float64(*wide).to(dtype)\n")
     decorators = "".join(f"@{ast.unparse(d)}\n" for d in fn.node.decorator_list)
     return standalone(fn, inner, "_in_float64") + "\n\n" + decorators + wrapper
+
+
+def replace_docstring(source: str, function: str, doc: str) -> str:
+    """`source` (a module) with the docstring of its def `function` replaced by `doc`: a
+    mutant must not keep a docstring that states the formula it breaks."""
+    tree = ast.parse(source)
+    node = next(n for n in tree.body if isinstance(n, ast.FunctionDef) and n.name == function)
+    first = node.body[0] if node.body else None
+    lines = source.splitlines(keepends=True)
+    indent = " " * node.body[0].col_offset
+    new = [f'{indent}"""{doc}"""\n']
+    if isinstance(first, ast.Expr) and isinstance(first.value, ast.Constant) \
+            and isinstance(first.value.value, str):
+        lines[first.lineno - 1:first.end_lineno] = new
+    else:
+        lines[node.body[0].lineno - 1:node.body[0].lineno - 1] = new
+    return "".join(lines)
