@@ -42,10 +42,10 @@ def load_predict() -> Any:
 
 def suite_for(exercise: Exercise) -> Any:
     module_name = SUITES.get(exercise.function or "")
-    grader = (exercise.draft or {}).get("grader")
+    grader = exercise.meta.get("grader")
     if module_name is None and isinstance(grader, dict) and grader.get("kind") == "agreement":
-        # A generated candidate whose function has no property grader: agreement with the
-        # reference on the region's real inputs (graders/properties/agreement.py).
+        # EXERCISE["grader"] of a drafted exercise whose function has no property grader:
+        # agreement with the reference on the region's real inputs (properties/agreement.py).
         from graders.properties.agreement import NoRealInputs, agreement_suite
         try:
             return agreement_suite(str(grader.get("reference")), exercise.function,

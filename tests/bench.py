@@ -65,10 +65,11 @@ def bench_reference(repeats: int) -> None:
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--repeats", type=int, default=3)
-    parser.add_argument("--only", choices=["reference", "graders", "predict", "site", "batch"])
+    parser.add_argument("--only", choices=["reference", "graders", "predict", "site", "batch",
+                                           "draft"])
     args = parser.parse_args()
     parts = {"reference": bench_reference}
-    for name in ("graders", "predict", "site", "batch"):  # each part's own benchmark
+    for name in ("graders", "predict", "site", "batch", "draft"):  # each part's own benchmark
         try:
             parts[name] = importlib.import_module(f"tests.bench_{name}").bench
         except ModuleNotFoundError:

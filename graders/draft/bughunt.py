@@ -156,9 +156,15 @@ class Record:
         m = self.mutant.mutation
         return f"{self.target.name}:{m.operator}:{m.line}:{m.after}"
 
+    confirmed: bool = True                # measured at every seed (False: seed 0 only)
+
     @property
     def candidate(self) -> bool:
         return not self.dropped
+
+    @property
+    def qualified(self) -> bool:
+        return self.candidate and self.confirmed
 
     def severity(self) -> float:
         """Mean ring_hit lost against the reference over the seeds measured."""
@@ -352,19 +358,21 @@ def grading_exercise(target: Target, exercise_id: str, root: Path,
     """An Exercise for grading files as the candidate would be graded (the id seeds it)."""
     meta = {"id": exercise_id, "title": f"draft {target.graded}", "kind": "bughunt",
             "points": POINTS, "function": target.graded, "prompt": "draft", "hint": "draft"}
-    draft = {"generator": GENERATOR, "kind": "bughunt", "grader": target.grader,
-             "mutation": {}, "measurements": {"draft": True}}
+    if target.grader["kind"] == "agreement":
+        meta["grader"] = target.grader
     return Exercise(exercise_id, path or root / "exercises" / "suggested" / "draft.py",
-                    "suggested", meta, None, root, draft)
+                    "suggested", meta, None, root, None)
 
 
 def kill_stage(records: list[Record], root: Path, say: Callable[[str], None]) -> None:
-    """Grade every live mutant with its function's grader (ci profile), one evaluator."""
+    """Grade every live mutant with its function's grader, one evaluator. The learner
+    profile (20 examples a property, a third of ci's) is enough to tell killed from not: the
+    candidates' kill matrices are measured again under both profiles when they are written."""
     from graders.grading import Job, grade_files
     from graders.instructor.promote import hypothesis_run
     live = [r for r in records if r.candidate]
     jobs = [Job(grading_exercise(r.target, "ex0", root), r.path, r.path.name) for r in live]
-    with hypothesis_run("ci"), contextlib.redirect_stdout(sys.stderr):
+    with hypothesis_run("learner"), contextlib.redirect_stdout(sys.stderr):
         results = grade_files(jobs)
     for r, result in zip(live, results, strict=True):
         r.kill = {"state": result.state,
@@ -416,9 +424,10 @@ def consequential(reference: dict, mutant: dict) -> bool:
             or mutant["radius_error"] >= RADIUS_ERROR_RATIO * reference["radius_error"])
 
 
-def toy_stage(records: list[Record], say: Callable[[str], None],
+def toy_stage(records: list[Record], say: Callable[[str], None], needed: int | None = None,
               workers: int = WORKERS) -> dict[int, dict]:
-    """Seed 0 for every live mutant, then the other seeds for those still qualifying."""
+    """Seed 0 for every live mutant; then the other seeds, best first by seed 0's ranking,
+    until `needed` candidates hold at every seed (None: all of them)."""
     from graders.evaluator import LearnerProblem, LearnerStopped, run_toy
     references: dict[int, dict] = {}
 
@@ -463,14 +472,30 @@ def toy_stage(records: list[Record], say: Callable[[str], None],
                         record.dropped = f"not silent: the toy run was stopped ({err.message})"
                         break
 
-    for seeds in (SEEDS[:1], SEEDS[1:]):
-        tasks = [(r, s) for r in records if r.candidate for s in seeds]
+    def run(tasks: list[tuple[Record, int]]) -> None:
         lanes = [tasks[i::workers] for i in range(workers)]
         with ThreadPoolExecutor(max_workers=workers) as pool:
-            for done in pool.map(worker, [lane for lane in lanes if lane]):
-                del done
-    say(f"toy stage: {sum(r.candidate for r in records)} mutants silent and consequential "
-        f"at seeds {', '.join(map(str, SEEDS))}")
+            list(pool.map(worker, [lane for lane in lanes if lane]))
+
+    run([(r, SEEDS[0]) for r in records if r.candidate])
+    say(f"toy stage, seed {SEEDS[0]}: {sum(r.candidate for r in records)} mutants silent and "
+        "consequential")
+    # The other seeds in the order seed 0 ranks them, until `needed` hold at every seed: the
+    # rest are reported as measured at seed 0 only, never drafted.
+    waiting = rank([r for r in records if r.candidate])
+    for r in waiting:
+        r.confirmed = False
+    confirmed = 0
+    while waiting and (needed is None or confirmed < needed):
+        batch_size = len(waiting) if needed is None else max(workers, needed - confirmed)
+        batch, waiting = waiting[:batch_size], waiting[batch_size:]
+        run([(r, seed) for r in batch for seed in SEEDS[1:]])
+        for r in batch:
+            r.confirmed = r.candidate
+        confirmed += sum(r.candidate for r in batch)
+    say(f"toy stage, seeds {', '.join(map(str, SEEDS))}: {confirmed} mutants silent and "
+        f"consequential at every seed" + (f"; {len(waiting)} more measured at seed "
+                                          f"{SEEDS[0]} only" if waiting else ""))
     return references
 
 
@@ -489,8 +514,10 @@ class Outcome:
 
 
 def generate(root: Path, region: str = "core", functions: tuple[str, ...] | None = None,
-             say: Callable[[str], None] = print) -> tuple[Outcome, Path]:
-    """Measure every mutant of the region's gradable functions (`functions`: only these).
+             say: Callable[[str], None] = print, needed: int | None = None
+             ) -> tuple[Outcome, Path]:
+    """Measure every mutant of the region's gradable functions (`functions`: only these),
+    confirming at every seed at least `needed` candidates (None: every one that qualifies).
     Returns the outcome and the scratch folder holding the mutants' files (the caller
     removes it)."""
     start = time.perf_counter()
@@ -519,8 +546,8 @@ def generate(root: Path, region: str = "core", functions: tuple[str, ...] | None
     existing = find_exercises(root)
     static_stage(records, suites, existing, say)
     kill_stage(records, root, say)
-    references = toy_stage(records, say)
-    ranked = rank([r for r in records if r.candidate])
+    references = toy_stage(records, say, needed)
+    ranked = rank([r for r in records if r.qualified])
     return Outcome(region, records, skipped, references, ranked, time.perf_counter() - start,
                    root / "reference" / "diffusion.py"), scratch
 
@@ -568,6 +595,16 @@ def table(outcome: Outcome, ids: dict[str, str] | None = None) -> str:
             lines.append(f"{'':<11}misconception: {_short(r.kill['misconceptions'][0], 110)}")
     if not outcome.ranked:
         lines.append("(none qualified)")
+    early = [r for r in outcome.records if r.candidate and not r.confirmed]
+    if early:
+        lines += ["", f"Also silent, gradable and consequential at seed {SEEDS[0]}, ranked below "
+                  "the candidates above (the other seeds not measured; --max N measures more):"]
+        for r in rank(early):
+            m = r.mutant.mutation
+            t = r.toy[SEEDS[0]]
+            lines.append(f"  {r.target.name:<16}{_short(f'{m.operator} `{m.after}`', 50):<52}"
+                         f"ring_hit {t['mutant']['ring_hit']:.2f}/{t['reference']['ring_hit']:.2f}"
+                         f", {r.killed_by()}")
     lines += ["", "Not drafted:"]
     for r in outcome.records:
         if r.candidate:
@@ -623,10 +660,10 @@ def _module(doc: str, literal_name: str, literal: dict, code: str) -> str:
 def write_candidates(outcome: Outcome, chosen: list[Record], ids: dict[str, str],
                      root: Path) -> list[tuple[str, Path]]:
     """Each candidate's exercise file and variants folder. The kill matrix is measured again
-    under the candidate's own id (Hypothesis seeds derive from it), with the ci profile and
-    the learner profile at one seed, in one evaluator for all candidates: a variant is kept
-    only when both agree with what it declares, and a wrong one declares the checks that
-    failed in both."""
+    under the candidate's own id (Hypothesis seeds derive from it), twice with the learner
+    profile at two seeds, in one evaluator for all candidates: a variant is kept only when
+    both agree with what it declares, and a wrong one declares the checks that failed in both.
+    (The promotion gate measures it once more, with the ci profile and three more seeds.)"""
     from graders.grading import Job, grade_files
     from graders.instructor.promote import hypothesis_run
     from graders.properties.agreement import suggestions
@@ -643,15 +680,15 @@ def write_candidates(outcome: Outcome, chosen: list[Record], ids: dict[str, str]
         jobs = [Job(grading_exercise(record.target, exercise_id, root), path, path.name)
                 for record, exercise_id, _, files in plans for path, _ in files]
         verdicts = {}
-        for profile, seed in (("ci", None), ("learner", 1)):
-            with hypothesis_run(profile, seed), contextlib.redirect_stdout(sys.stderr):
-                verdicts[profile] = grade_files(jobs)
+        for name, seed in (("first", None), ("second", 1)):
+            with hypothesis_run("learner", seed), contextlib.redirect_stdout(sys.stderr):
+                verdicts[name] = grade_files(jobs)
         written = []
         k = 0
         for record, exercise_id, folder, files in plans:
             kept = []
             for path, spec in files:
-                ci, lr = verdicts["ci"][k], verdicts["learner"][k]
+                ci, lr = verdicts["first"][k], verdicts["second"][k]
                 k += 1
                 if spec["expect"] == "pass":
                     if ci.state == "passing" and lr.state == "passing":
@@ -678,7 +715,7 @@ def write_candidates(outcome: Outcome, chosen: list[Record], ids: dict[str, str]
         shutil.rmtree(staging, ignore_errors=True)
 
 
-MAX_WRONG = 8   # wrong variants stored per candidate: enough for the matrix, quick to grade
+MAX_WRONG = 5   # wrong variants stored per candidate: enough for the matrix, quick to grade
 
 
 def _literal(value: dict) -> str:
@@ -760,6 +797,8 @@ def exercise_source(outcome: Outcome, record: Record, exercise_id: str, rank: in
         "reflection": {"variable": "WHY_LOSS_FALLS",
                        "question": "Why does the training loss still fall with the bug in place?"},
     }
+    if target.grader["kind"] == "agreement":  # graders.grading.suite_for reads it
+        exercise["grader"] = target.grader
     measurements = {
         "config": toy_argv(0)[:-2],
         "seeds": list(SEEDS),
@@ -812,7 +851,9 @@ def draft_bughunt(args: argparse.Namespace) -> int:
         print("error: --max must be at least 1", file=sys.stderr)
         return 2
     try:
-        outcome, scratch = generate(root, args.region, say=lambda s: print(s, file=sys.stderr))
+        # `functions` is not a command-line option: the tests and the bench narrow a run
+        outcome, scratch = generate(root, args.region, getattr(args, "functions", None),
+                                    say=lambda s: print(s, file=sys.stderr), needed=limit)
     except RegionNotFound as err:
         print(f"error: {err}", file=sys.stderr)
         return 2

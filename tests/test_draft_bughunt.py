@@ -1,0 +1,211 @@
+"""`python -m graders draft bughunt`: mutants of the reference, measured in the evaluator.
+
+The mutation operators and rewrites are checked on the reference's own text (no evaluator);
+the agreement grader on time_embedding's reference and mutants; the generator end to end in a
+scratch repository, narrowed to q_sample (one generator run shared by the tests below: it
+trains the ring toy about ten times), then one drafted candidate through the promotion gate
+and promoted for real in that scratch repository."""
+
+from __future__ import annotations
+
+import ast
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+from graders.draft.mutate import (
+    RegionNotFound,
+    mutants,
+    region_functions,
+    replace_docstring,
+    rewrites,
+)
+from graders.metadata import read_exercise, read_literal
+from tests.test_promote import ENV, cli, git, make_repo
+
+ROOT = Path(__file__).resolve().parents[1]
+PY = sys.executable
+
+
+def _core() -> dict:
+    return {fn.name: fn for fn in region_functions("core")}
+
+
+# ---- mutants and rewrites, on the reference's own text -------------------------------------
+def test_the_core_region_has_its_functions_in_file_order() -> None:
+    assert list(_core()) == ["time_embedding", "make_schedule", "q_sample", "posterior_mean",
+                             "diffusion_loss", "p_sample_loop"]
+    with pytest.raises(RegionNotFound, match="no region 'nope'.*setup, core, toy"):
+        region_functions("nope")
+
+
+def test_q_sample_mutants_include_ex3s_bug_in_the_reference_layout() -> None:
+    found = {(m.mutation.operator, m.mutation.after): m for m in
+             mutants(_core()["q_sample"], "forward_noise")}
+    bug = found[("drop_sqrt", "1 - acp")]
+    # the very line ex3 ships: the reference's layout, renamed, parenthesised only as needed
+    assert "    return acp ** 0.5 * x0 + (1 - acp) * noise\n" in bug.source
+    assert "def forward_noise(x0: torch.Tensor, noise: torch.Tensor, acp)" in bug.source
+    assert ("flip_sign", "acp ** 0.5 * x0 - (1 - acp) ** 0.5 * noise") in found
+    assert ("one_minus", "acp") in found
+    for mutant in found.values():
+        tree = ast.parse(mutant.source)
+        assert [n.name for n in tree.body if isinstance(n, ast.FunctionDef)] == ["forward_noise"]
+        assert mutant.source.startswith("from __future__ import annotations\n")
+
+
+def test_only_arguments_of_one_kind_are_swapped() -> None:
+    kinds = {"x_t": "data", "x0": "data", "beta_t": "s", "acp_t": "s", "acp_prev": "s"}
+    found = mutants(_core()["posterior_mean"], "reverse_posterior_mean",
+                    swappable=lambda a, b: kinds[a] == kinds[b])
+    swaps = sorted(m.mutation.before for m in found if m.mutation.operator == "swap_names")
+    assert swaps == ["acp_t and acp_prev", "beta_t and acp_prev", "beta_t and acp_t",
+                     "x_t and x0"]
+
+
+def test_index_shifts_and_dropped_clamps_are_found_where_the_code_has_them() -> None:
+    ops = {(m.mutation.operator, m.mutation.after) for m in
+           mutants(_core()["p_sample_loop"], "p_sample_loop")}
+    assert ("shift_index", "acp[t - 1]") in ops and ("shift_index", "sigma[t + 1]") in ops
+    schedule = {(m.mutation.operator, m.mutation.before) for m in
+                mutants(_core()["make_schedule"], "make_schedule")}
+    assert ("drop_clamp", "var.clamp(min=1e-20)") in schedule
+
+
+def test_rewrites_keep_the_meaning_and_parse() -> None:
+    import torch
+
+    import reference.diffusion as rd
+    fn = _core()["q_sample"]
+    found = {r.name: r for r in rewrites(fn, "forward_noise")}
+    assert set(found) == {"correct_tensor_sqrt", "correct_commuted", "correct_float64_inside"}
+    x0, noise = torch.randn(4, 2), torch.randn(4, 2)
+    acp = torch.rand(4, 1)
+    want = rd.q_sample(x0, noise, acp)
+    for rewrite in found.values():  # the reference's own rewrites: trusted, run here
+        space: dict = {}
+        exec(compile(rewrite.source, rewrite.name, "exec"), space)
+        got = space["forward_noise"](x0, noise, acp)
+        assert got.dtype == want.dtype and torch.allclose(got, want, atol=1e-6), rewrite.name
+
+
+def test_a_stub_docstring_is_replaced_without_touching_the_code() -> None:
+    bug = next(m for m in mutants(_core()["q_sample"], "forward_noise")
+               if m.mutation.after == "1 - acp")
+    stub = replace_docstring(bug.source, "forward_noise", "One expression is changed.")
+    assert "sqrt(1 - acp) noise" not in stub and '"""One expression is changed."""' in stub
+    assert stub.splitlines()[-1] == bug.source.splitlines()[-1]
+
+
+# ---- the agreement grader --------------------------------------------------------------------
+def test_the_agreement_grader_passes_the_reference_and_kills_a_mutant(tmp_path: Path) -> None:
+    from graders.draft.bughunt import grading_exercise, targets
+    from graders.grading import Job, grade_files
+    found = {t.name: t for t in targets("core", ROOT)[0]}
+    target = found["time_embedding"]
+    assert target.grader == {"kind": "agreement", "reference": "time_embedding",
+                             "region": "core"}
+    fn = _core()["time_embedding"]
+    files = {"correct": next(r for r in rewrites(fn, "time_embedding")
+                             if r.name == "correct_float64_inside").source,
+             "wrong": next(m for m in mutants(fn, "time_embedding")
+                           if m.mutation.operator == "flip_sign").source}
+    paths = []
+    for name, source in files.items():
+        paths.append(tmp_path / f"{name}.py")
+        paths[-1].write_text(source)
+    exercise = grading_exercise(target, "ex90", ROOT)
+    correct, wrong = grade_files([Job(exercise, p, p.name) for p in paths])
+    assert correct.state == "passing", correct.report()
+    assert wrong.state == "failing"
+    assert "agrees_on_real_inputs" in wrong.extra_data["failed_checks"]
+    assert "returns_tensor" not in wrong.extra_data["failed_checks"]  # silent: shapes kept
+    assert "T = 2 steps" in wrong.report()  # the message names the real use it failed on
+
+
+# ---- the generator, end to end in a scratch repository ----------------------------------------
+def _draft(repo: Path, *args: str, functions: tuple[str, ...] | None = None
+           ) -> subprocess.CompletedProcess:
+    """The CLI verb in the scratch repository, optionally narrowed to some functions (not a
+    command-line option: through the same entry point, with the narrowing added)."""
+    code = ("import sys\nfrom graders.cli import build_parser\n"
+            "from graders.draft.bughunt import draft_bughunt\n"
+            "args = build_parser().parse_args(['draft', 'bughunt', *sys.argv[1:]])\n"
+            f"args.functions = {functions!r}\n"
+            "sys.exit(draft_bughunt(args))\n")
+    return subprocess.run([PY, "-c", code, *args], cwd=repo, env=ENV, capture_output=True,
+                          text=True, timeout=1200)
+
+
+@pytest.fixture(scope="module")
+def drafted(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, subprocess.CompletedProcess]:
+    repo = make_repo(tmp_path_factory.mktemp("draft"))
+    done = _draft(repo, "--max", "2", functions=("q_sample",))
+    return repo, done
+
+
+def test_bad_usage_is_one_line_and_exit_2(tmp_path: Path) -> None:
+    done = subprocess.run([PY, "-m", "graders", "draft", "bughunt", "--region", "nope",
+                           "--dry-run"], cwd=ROOT, env=ENV, capture_output=True, text=True)
+    assert done.returncode == 2
+    assert done.stderr.strip().splitlines()[-1].startswith("error: no region 'nope'")
+    assert "Traceback" not in done.stderr
+    done = subprocess.run([PY, "-m", "graders", "draft", "bughunt", "--max", "0"], cwd=ROOT,
+                          env=ENV, capture_output=True, text=True)
+    assert done.returncode == 2 and "--max must be at least 1" in done.stderr
+
+
+def test_the_generator_drafts_ranked_measured_candidates(drafted) -> None:
+    repo, done = drafted
+    assert done.returncode == 0, done.stdout + done.stderr
+    out = done.stdout
+    # ex3's own bug is found, and reported as its duplicate rather than written
+    assert "drop_sqrt `1 - acp`" in out and "duplicate of ex3" in out
+    assert "Wrote: ex5 (exercises/suggested/ex5_bughunt_q_sample_" in out
+    files = sorted((repo / "exercises" / "suggested").glob("ex[56]_bughunt_q_sample_*.py"))
+    assert len(files) == 2
+    for rank, path in enumerate(files, start=1):
+        exercise = read_exercise(path, "suggested", repo)
+        assert exercise.kind == "bughunt" and exercise.function == "forward_noise"
+        draft = exercise.draft
+        assert draft["kind"] == "bughunt" and draft["mutation"]["function"] == "q_sample"
+        assert draft["grader"]["kind"] == "property"
+        m = draft["measurements"]
+        assert m["rank"] == rank and m["seeds"] == [0, 1, 2]
+        for seed in ("0", "1", "2"):  # silent and consequential, as measured, at every seed
+            ref, mine = m["toy"][seed]["reference"], m["toy"][seed]["mutant"]
+            assert mine["loss_last"] <= 0.9 * mine["loss_first"]
+            assert ref["ring_hit"] - mine["ring_hit"] >= 0.1 or \
+                mine["radius_error"] >= 2 * ref["radius_error"] or \
+                mine["modes_covered"] < ref["modes_covered"]
+        assert m["kill"]["state"] == "failing" and m["kill"]["failed"]
+        # the stub does not state the formula it breaks
+        assert "sqrt(1 - acp)" not in path.read_text().split("def forward_noise")[1]
+        variants = repo / "graders" / "variants" / exercise.id
+        kinds = [read_literal(p, "VARIANT")["kind"] for p in variants.glob("*.py")]
+        assert kinds.count("solution") == 1 and kinds.count("correct") >= 1
+        assert kinds.count("wrong") >= 3
+    first = read_exercise(files[0], "suggested", repo).draft["measurements"]["teaching_value"]
+    second = read_exercise(files[1], "suggested", repo).draft["measurements"]["teaching_value"]
+    assert first >= second
+
+
+def test_a_drafted_candidate_passes_the_gate_and_is_promoted(drafted) -> None:
+    repo, done = drafted
+    assert done.returncode == 0, done.stderr
+    git(repo, "add", "-A")
+    git(repo, "commit", "-q", "-m", "scratch: the drafted candidates")
+    dry = cli(repo, "promote", "ex5", "--dry-run", "--seeds", "2")
+    assert dry.returncode == 0, dry.stdout + dry.stderr
+    for item in range(1, 7):
+        assert f"[ok]   {item}." in dry.stdout, dry.stdout
+    promoted = cli(repo, "promote", "ex5", "--seeds", "2")
+    assert promoted.returncode == 0, promoted.stdout + promoted.stderr
+    target = next((repo / "exercises" / "promoted").glob("ex5_bughunt_q_sample_*.py"))
+    assert read_literal(target, "PROMOTION")["evidence_sha256"]
+    assert "Z2R-Promotion: promote ex5" in git(repo, "log", "-1", "--format=%B")
+    solution = "graders/variants/ex5/solution.py"
+    checked = cli(repo, "check", "ex5", "--impl", solution)
+    assert checked.returncode == 0 and "ex5: passing" in checked.stdout
