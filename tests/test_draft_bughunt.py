@@ -125,6 +125,28 @@ def test_the_agreement_grader_passes_the_reference_and_kills_a_mutant(tmp_path: 
     assert "T = 2 steps" in wrong.report()  # the message names the real use it failed on
 
 
+def test_a_mutant_that_hangs_costs_one_time_limit(tmp_path: Path) -> None:
+    from graders.draft.bughunt import _each_in_evaluators
+    files = {"hangs": "def forward_noise(x0, noise, acp):\n    while True:\n        pass\n",
+             "fine": "def forward_noise(x0, noise, acp):\n    return x0 + noise\n"}
+    paths = []
+    for name, text in files.items():
+        paths.append(tmp_path / f"{name}.py")
+        paths[-1].write_text(text)
+    seen: dict[str, str] = {}
+
+    def work(path: Path, evaluator) -> None:
+        import torch
+        fn = evaluator.load(path.name, "forward_noise", ("x0", "noise", "acp"),
+                            display=path.name, call_limit=1.0)
+        seen[path.stem] = str(fn(torch.ones(1), torch.ones(1), 0.5).tolist())
+
+    _each_in_evaluators(paths, lambda p: p, work,
+                        lambda p, why: seen.__setitem__(p.stem, f"stopped: {why}"))
+    assert seen["hangs"].startswith("stopped:") and "did not return within 1 s" in seen["hangs"]
+    assert seen["fine"] == "[2.0]"  # graded afterwards, in a fresh evaluator
+
+
 # ---- the generator, end to end in a scratch repository ----------------------------------------
 def _draft(repo: Path, *args: str, functions: tuple[str, ...] | None = None
            ) -> subprocess.CompletedProcess:

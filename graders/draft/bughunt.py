@@ -20,8 +20,10 @@ solution, the semantics-preserving rewrites that pass as correct variants, the o
 mutants of the same function as wrong variants.
 
 Order of the stages, cheapest first, so most mutants cost a few calls: the static checks and the
-duplicate test (one evaluator), the kill (graders.grading.grade_files), then the toy runs, seed
-0 first and the other seeds only for what seed 0 found consequential, on WORKERS evaluators.
+duplicate test (one evaluator), the kill (graders.grading.grade_files), then the toy runs on
+WORKERS evaluators: seed 0 for every mutant left, then the other seeds in the order seed 0
+ranks them, until `--max` candidates hold at every seed. A mutant that hangs or crashes its
+evaluator costs one time limit; the others go on in a fresh one.
 """
 
 from __future__ import annotations
@@ -44,7 +46,6 @@ from graders.draft.mutate import (
     Mutant,
     RegionFunction,
     RegionNotFound,
-    Rewrite,
     mutants,
     region_functions,
     replace_docstring,
@@ -64,7 +65,7 @@ WORKERS = 2              # evaluators running toy runs at once (the machine has 
 RING_HIT_DROP = 0.10
 RADIUS_ERROR_RATIO = 2.0
 POINTS = 6
-DEFAULT_MAX = 6          # candidates written without --max: the best few, not every spelling
+DEFAULT_MAX = 5          # candidates written without --max: the best few, not every spelling
 
 
 class DraftError(Exception):
@@ -365,12 +366,13 @@ def grading_exercise(target: Target, exercise_id: str, root: Path,
 
 
 def kill_stage(records: list[Record], root: Path, say: Callable[[str], None]) -> None:
-    """Grade every live mutant with its function's grader, one evaluator. The learner
-    profile (20 examples a property, a third of ci's) is enough to tell killed from not: the
-    candidates' kill matrices are measured again under both profiles when they are written."""
+    """Grade every live mutant (and every duplicate: it may become a wrong variant) with its
+    function's grader, one evaluator. The learner profile (20 examples a property, a third of
+    ci's) is enough to tell killed from not; a candidate's wrong variants are graded again
+    under its own id when it is written, and declare the checks that failed both times."""
     from graders.grading import Job, grade_files
     from graders.instructor.promote import hypothesis_run
-    live = [r for r in records if r.candidate]
+    live = [r for r in records if r.candidate or (r.duplicate_of and r.behaviour is not None)]
     jobs = [Job(grading_exercise(r.target, "ex0", root), r.path, r.path.name) for r in live]
     with hypothesis_run("learner"), contextlib.redirect_stdout(sys.stderr):
         results = grade_files(jobs)
@@ -378,7 +380,7 @@ def kill_stage(records: list[Record], root: Path, say: Callable[[str], None]) ->
         r.kill = {"state": result.state,
                   "failed": list(result.extra_data.get("failed_checks", [])),
                   "misconceptions": list(result.extra_data.get("misconceptions", []))}
-        if result.state != "failing":
+        if result.state != "failing" and r.candidate:
             r.dropped = f"not gradable: the grader finds it {result.state}"
     say(f"kill stage: {sum(r.candidate for r in records)} mutants killed by their grader")
 
@@ -510,7 +512,6 @@ class Outcome:
     seconds: float
     reference: Path
     written: list[tuple[str, Path]] = dataclasses.field(default_factory=list)
-    corrects: dict[str, list[Rewrite]] = dataclasses.field(default_factory=dict)
 
 
 def generate(root: Path, region: str = "core", functions: tuple[str, ...] | None = None,
@@ -581,13 +582,13 @@ def table(outcome: Outcome, ids: dict[str, str] | None = None) -> str:
     head = (f"{'rank':<5}{'id':<6}{'function':<16}{'mutation':<44}{'grader':<10}"
             f"{'ring_hit mutant / reference per seed':<40}{'loss':<14}{'value':<6}")
     lines += [head, "-" * len(head)]
-    for rank, r in enumerate(outcome.ranked, start=1):
+    for place, r in enumerate(outcome.ranked, start=1):
         m = r.mutant.mutation
         hits = "  ".join(f"{t['mutant']['ring_hit']:.2f}/{t['reference']['ring_hit']:.2f}"
                          for _, t in sorted(r.toy.items()))
         first = r.toy[SEEDS[0]]["mutant"]
         grader = r.killed_by()
-        lines.append(f"{rank:<5}{ids.get(r.key, '-'):<6}{r.target.name:<16}"
+        lines.append(f"{place:<5}{ids.get(r.key, '-'):<6}{r.target.name:<16}"
                      f"{_short(f'{m.operator} `{m.after}`', 43):<44}{grader:<10}{hits:<40}"
                      f"{first['loss_first']:.2f}->{first['loss_last']:.2f}    "
                      f"{r.teaching_value():<6.3f}")
@@ -659,17 +660,19 @@ def _module(doc: str, literal_name: str, literal: dict, code: str) -> str:
 
 def write_candidates(outcome: Outcome, chosen: list[Record], ids: dict[str, str],
                      root: Path) -> list[tuple[str, Path]]:
-    """Each candidate's exercise file and variants folder. The kill matrix is measured again
-    under the candidate's own id (Hypothesis seeds derive from it), twice with the learner
-    profile at two seeds, in one evaluator for all candidates: a variant is kept only when
-    both agree with what it declares, and a wrong one declares the checks that failed in both.
-    (The promotion gate measures it once more, with the ci profile and three more seeds.)"""
+    """Each candidate's exercise file and variants folder. The variants are graded once more
+    under the candidate's own id (Hypothesis seeds derive from it) with the learner profile
+    at another seed, in one evaluator for all candidates: a wrong variant is kept when it fails
+    and declares the checks that failed both here and in the kill stage; a correct one (graded
+    once per function: the same file for every candidate) when it passes. The promotion gate
+    measures the matrix again, with the ci profile and three more seeds."""
     from graders.grading import Job, grade_files
     from graders.instructor.promote import hypothesis_run
     from graders.properties.agreement import suggestions
     staging = Path(tempfile.mkdtemp(prefix="z2r-variants-"))
     try:
         plans = []
+        jobs, where = [], {}
         for record in chosen:
             exercise_id = ids[record.key]
             folder = root / "graders" / "variants" / exercise_id
@@ -677,26 +680,29 @@ def write_candidates(outcome: Outcome, chosen: list[Record], ids: dict[str, str]
                 raise DraftError(f"graders/variants/{exercise_id} exists already")
             files = _variant_files(outcome, record, record.target, staging / exercise_id)
             plans.append((record, exercise_id, folder, files))
-        jobs = [Job(grading_exercise(record.target, exercise_id, root), path, path.name)
-                for record, exercise_id, _, files in plans for path, _ in files]
-        verdicts = {}
-        for name, seed in (("first", None), ("second", 1)):
-            with hypothesis_run("learner", seed), contextlib.redirect_stdout(sys.stderr):
-                verdicts[name] = grade_files(jobs)
+            for path, _spec, other in files:
+                key = (record.target.name, path.name) if other is None else (exercise_id,
+                                                                              path.name)
+                if key not in where:
+                    where[key] = len(jobs)
+                    jobs.append(Job(grading_exercise(record.target, exercise_id, root), path,
+                                    path.name))
+        with hypothesis_run("learner", 1), contextlib.redirect_stdout(sys.stderr):
+            verdicts = grade_files(jobs)
         written = []
-        k = 0
         for record, exercise_id, folder, files in plans:
             kept = []
-            for path, spec in files:
-                ci, lr = verdicts["first"][k], verdicts["second"][k]
-                k += 1
-                if spec["expect"] == "pass":
-                    if ci.state == "passing" and lr.state == "passing":
+            for path, spec, other in files:
+                key = (record.target.name, path.name) if other is None else (exercise_id,
+                                                                              path.name)
+                result = verdicts[where[key]]
+                if other is None:
+                    if result.state == "passing":
                         kept.append((path, spec))
                     continue
-                stable = [c for c in ci.extra_data.get("failed_checks", [])
-                          if c in lr.extra_data.get("failed_checks", [])]
-                if ci.state == "failing" and lr.state == "failing" and stable:
+                before = (other.kill or {}).get("failed", [])
+                stable = [c for c in result.extra_data.get("failed_checks", []) if c in before]
+                if result.state == "failing" and stable:
                     kept.append((path, {**spec, "killed_by": stable}))
             folder.mkdir(parents=True)
             for path, spec in kept:
@@ -723,17 +729,18 @@ def _literal(value: dict) -> str:
     return pprint.pformat(value, width=96, sort_dicts=False)
 
 
-def _variant_files(outcome: Outcome, record: Record, target: Target,
-                   staging: Path) -> list[tuple[Path, dict]]:
-    files: list[tuple[Path, dict]] = []
+def _variant_files(outcome: Outcome, record: Record, target: Target, staging: Path
+                   ) -> list[tuple[Path, dict, Record | None]]:
+    """(file, VARIANT spec, the mutant it is, None for the solution and the rewrites)."""
+    files: list[tuple[Path, dict, Record | None]] = []
     staging.mkdir(parents=True)
 
-    def add(name: str, doc: str, spec: dict, code: str) -> None:
+    def add(name: str, doc: str, spec: dict, code: str, other: Record | None = None) -> None:
         path = staging / f"{name}.py"
         head, _, body = code.partition("\n\n\n")
         path.write_text(f'"""{doc}"""\n\n{head.strip()}\n\nVARIANT = {{}}\n\n\n{body.strip()}\n',
                         encoding="utf-8")
-        files.append((path, spec))
+        files.append((path, spec, other))
 
     solution = standalone(target.fn, target.fn.node, target.graded,
                           _solution_text(target, outcome.reference))
@@ -746,12 +753,12 @@ def _variant_files(outcome: Outcome, record: Record, target: Target,
     # The function's other mutants, whatever stopped them being candidates (an exercise's
     # own bug included): the regrading keeps those the grader kills.
     others = [r for r in outcome.records if r.target.name == target.name and r is not record
-              and r.behaviour is not None and not r.same_as][:MAX_WRONG]
+              and r.kill is not None and r.kill["state"] == "failing"][:MAX_WRONG]
     for i, other in enumerate(others):
         m = other.mutant.mutation
         add(f"wrong_{m.operator}_{i}", f"Wrong: {_short(m.describe(), 200)}.",
             {"expect": "fail", "kind": "wrong", "summary": _short(
-                f"{m.operator}: {m.before} -> {m.after}", 160)}, other.mutant.source)
+                f"{m.operator}: {m.before} -> {m.after}", 160)}, other.mutant.source, other)
     return files
 
 
