@@ -36,6 +36,7 @@ import re
 import shutil
 import sys
 import tempfile
+import textwrap
 import time
 from collections.abc import Callable
 from concurrent.futures import ThreadPoolExecutor
@@ -650,14 +651,6 @@ def _atomic_write(path: Path, text: str) -> None:
         tmp.unlink(missing_ok=True)
 
 
-def _module(doc: str, literal_name: str, literal: dict, code: str) -> str:
-    """A variant file: docstring, its literal, then the code (its own imports first)."""
-    import pprint
-    head, _, body = code.partition("\n\n\n")
-    return (f'"""{doc}"""\n\n{head.strip()}\n\n{literal_name} = '
-            f"{pprint.pformat(literal, width=96, sort_dicts=False)}\n\n\n{body.strip()}\n")
-
-
 def write_candidates(outcome: Outcome, chosen: list[Record], ids: dict[str, str],
                      root: Path) -> list[tuple[str, Path]]:
     """Each candidate's exercise file and variants folder. The variants are graded once more
@@ -738,6 +731,7 @@ def _variant_files(outcome: Outcome, record: Record, target: Target, staging: Pa
     def add(name: str, doc: str, spec: dict, code: str, other: Record | None = None) -> None:
         path = staging / f"{name}.py"
         head, _, body = code.partition("\n\n\n")
+        doc = textwrap.fill(doc, 96)
         path.write_text(f'"""{doc}"""\n\n{head.strip()}\n\nVARIANT = {{}}\n\n\n{body.strip()}\n',
                         encoding="utf-8")
         files.append((path, spec, other))
@@ -828,14 +822,18 @@ def exercise_source(outcome: Outcome, record: Record, exercise_id: str, rank: in
     stub = replace_docstring(record.mutant.source, target.graded,
                              f"The chapter's {target.name}, with one expression changed.")
     body = stub.partition("\n\n\n")
+    intro = textwrap.fill(
+        f"`{target.graded}` below has exactly one wrong expression. It runs, it keeps the "
+        "shape, and a model trained with it still sees its loss go down. Find the bug, but "
+        "first write one sentence in WHY_LOSS_FALLS.", 96)
+    origin = textwrap.fill(
+        "Drafted by the exercise generator (python -m graders draft bughunt); the DRAFT "
+        "literal says what was changed and what qualified it.", 96)
     return (f'"""{exercise_id} — bug hunt (a drafted candidate): {target.graded}.\n\n'
-            f"`{target.graded}` below has exactly one wrong expression. It runs, it keeps the "
-            "shape, and a model trained with it still sees its loss go down. Find the bug, but "
-            "first write one sentence in WHY_LOSS_FALLS.\n\n"
+            f"{intro}\n\n"
             f"    pytest -k {exercise_id}                      (checks this file)\n"
             f"    python -m graders check {exercise_id}        (the same, as a report)\n\n"
-            "Drafted by the exercise generator (python -m graders draft bughunt); the DRAFT "
-            'literal says what was changed and what qualified it.\n"""\n\n'
+            f'{origin}\n"""\n\n'
             f"{body[0].strip()}\n\n"
             "# Metadata, read by the graders and the page without running this file (keep it a "
             "literal).\n"

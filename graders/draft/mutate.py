@@ -96,22 +96,34 @@ def _top_level_names(tree: ast.Module) -> Iterator[str]:
 
 
 def standalone(fn: RegionFunction, node: ast.FunctionDef, graded: str,
-               text: str | None = None) -> str:
+               text: str | None = None, extra: frozenset[str] = frozenset()) -> str:
     """A module defining `node` as `graded`, with the imports its free names need: the
     libraries by their usual names, the reference's own names from reference.diffusion.
-    `text`: the def as it should read (the reference's own layout); else ast.unparse."""
+    `text`: the def as it should read (the reference's own layout); else ast.unparse.
+    `extra`: libraries to import whatever the def uses (for code appended after it)."""
     if text is None:
         node = copy.deepcopy(node)
         node.name = graded
         ast.fix_missing_locations(node)
         text = ast.unparse(node)
     free = _free_names(node) - set(dir(builtins))
-    lines = ["from __future__ import annotations", ""]
-    lines += sorted(MODULES[n] for n in free | {"torch"} if n in MODULES)
+    # Libraries also for names only annotations use: a linter counts those as uses.
+    libraries = free | extra | (_annotation_names(node) & set(MODULES))
+    groups = [["from __future__ import annotations"],
+              [MODULES[n] for n in ("math",) if n in libraries],
+              [MODULES[n] for n in ("torch", "nn") if n in libraries]]
     ours = sorted(n for n in free if n not in MODULES and n in fn.module_names and n != fn.name)
     if ours:
-        lines.append(f"from reference.diffusion import {', '.join(ours)}")
-    return "\n".join(lines) + "\n\n\n" + text.rstrip("\n") + "\n"
+        groups.append([f"from reference.diffusion import {', '.join(ours)}"])
+    head = "\n\n".join("\n".join(g) for g in groups if g)  # isort's groups, in its order
+    return head + "\n\n\n" + text.rstrip("\n") + "\n"
+
+
+def _annotation_names(node: ast.FunctionDef) -> set[str]:
+    args = [*node.args.posonlyargs, *node.args.args, *node.args.kwonlyargs]
+    notes = [a.annotation for a in args if a.annotation is not None]
+    notes += [node.returns] if node.returns is not None else []
+    return {sub.id for note in notes for sub in ast.walk(note) if isinstance(sub, ast.Name)}
 
 
 def _free_names(node: ast.FunctionDef) -> set[str]:
@@ -335,6 +347,8 @@ def _text_of(source: Source, node: ast.AST) -> str:
     """A replacement's text: built from the original text of the parts it reuses."""
     if hasattr(node, "lineno") and node.lineno and _inside(source, node):
         return source.segment(node)
+    if isinstance(node, ast.BinOp) and (kept := _rearranged(source, node)) is not None:
+        return kept
     if isinstance(node, ast.BinOp):
         least = _PRECEDENCE.get(type(node.op), 0)
         right_least = least + (0 if isinstance(node.op, (ast.Add, ast.Mult)) else 1)
@@ -347,6 +361,35 @@ def _text_of(source: Source, node: ast.AST) -> str:
     if isinstance(node, ast.Subscript):
         return f"{_text_of(source, node.value)}[{ast.unparse(node.slice)}]"
     return ast.unparse(node)
+
+
+def _symbol(op: ast.operator) -> str:
+    return ast.unparse(ast.BinOp(ast.Name("a"), op, ast.Name("b")))[2:-2]
+
+
+def _rearranged(source: Source, new: ast.BinOp) -> str | None:
+    """The text of a binary operation made from an original one by changing its operator or
+    exchanging its operands, keeping the original's line breaks between them; None when it
+    is not such an operation."""
+    text = "".join(source.lines)
+    for orig in ast.walk(source.fn.node):
+        if not isinstance(orig, ast.BinOp):
+            continue
+        left, right = source.span(orig.left), source.span(orig.right)
+        gap = text[left[1]:right[0]]
+        if orig.left is new.left and orig.right is new.right:
+            old_symbol, new_symbol = _symbol(orig.op), _symbol(new.op)
+            if gap.count(old_symbol) != 1:
+                return None
+            start, end = source.span(orig)
+            return text[start:left[1]] + gap.replace(old_symbol, new_symbol) + text[right[0]:end]
+        if orig.left is new.right and orig.right is new.left and type(orig.op) is type(new.op):
+            least = _PRECEDENCE.get(type(new.op), 0)
+            right_least = least + (0 if isinstance(new.op, (ast.Add, ast.Mult)) else 1)
+            bare = gap.replace("(", "").replace(")", "")  # the operands bring their own
+            return (_wrap(new.left, source.segment(new.left), least) + bare
+                    + _wrap(new.right, source.segment(new.right), right_least))
+    return None
 
 
 def _inside(source: Source, node: ast.AST) -> bool:
@@ -460,7 +503,8 @@ def rewrites(fn: RegionFunction, graded: str, reference: Path = REFERENCE) -> li
         out.append(Rewrite("correct_commuted", "the operands of the outermost + or * of each "
                            "statement exchanged", commuted))
     out.append(Rewrite("correct_float64_inside", "the same arithmetic in float64, the result "
-                       "cast back to the dtype the inputs ask for", _float64_inside(fn, graded)))
+                       "cast back to the dtype the inputs ask for",
+                       _float64_inside(fn, graded, source)))
     return out
 
 
@@ -478,15 +522,23 @@ class _Float64(ast.NodeTransformer):
         return node
 
 
-def _float64_inside(fn: RegionFunction, graded: str) -> str:
+def _float64_inside(fn: RegionFunction, graded: str, source: Source) -> str:
     """The function's body run on float64 copies of its floating tensors (float32 constants
     and .float() promoted too); the result cast to the first floating tensor argument's dtype,
     or to float32 when there is none (what the reference returns then)."""
     inner = _Float64().visit(copy.deepcopy(fn.node))
-    inner.decorator_list = []
-    inner = _renamed(inner, "_in_float64")
+    ast.fix_missing_locations(inner)
+    replacements = []
+    for node in ast.walk(fn.node):
+        if isinstance(node, ast.Attribute) and isinstance(node.value, ast.Name) \
+                and node.value.id == "torch" and node.attr == "float32":
+            replacements.append((node, "torch.float64"))
+        elif isinstance(node, ast.Call) and isinstance(node.func, ast.Attribute) \
+                and node.func.attr == "float" and not node.args:
+            replacements.append((node, f"{source.segment(node.func.value)}.double()"))
+    text = source.render(replacements, "_in_float64", inner)
     params = ", ".join(fn.params) + ("," if len(fn.params) == 1 else "")
-    signature = ast.unparse(fn.node.args)
+    signature = ast.unparse(fn.node.args).replace("=", " = ")
     wrapper = (
         f"def {graded}({signature}):\n"
         '    """The same computation in float64, cast back at the end."""\n'
@@ -497,8 +549,8 @@ def _float64_inside(fn: RegionFunction, graded: str) -> str:
         "    wide = [a.double() if isinstance(a, torch.Tensor) and a.is_floating_point() else a\n"
         "            for a in args]\n"
         "    return _in_float64(*wide).to(dtype)\n")
-    decorators = "".join(f"@{ast.unparse(d)}\n" for d in fn.node.decorator_list)
-    return standalone(fn, inner, "_in_float64") + "\n\n" + decorators + wrapper
+    module = standalone(fn, inner, "_in_float64", text, extra=frozenset({"torch"}))
+    return module + "\n\n" + wrapper
 
 
 def replace_docstring(source: str, function: str, doc: str) -> str:
