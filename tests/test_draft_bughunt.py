@@ -123,6 +123,10 @@ def test_the_agreement_grader_passes_the_reference_and_kills_a_mutant(tmp_path: 
     assert "agrees_on_real_inputs" in wrong.extra_data["failed_checks"]
     assert "returns_tensor" not in wrong.extra_data["failed_checks"]  # silent: shapes kept
     assert "T = 2 steps" in wrong.report()  # the message names the real use it failed on
+    # what the draft would ask a person to add: laws that hold for the reference
+    from graders.properties.agreement import suggestions
+    laws = {law.key: law.text for law in suggestions("time_embedding")}
+    assert set(laws) == {"bounded", "rowwise"} and "[-1, 1]" in laws["bounded"]
 
 
 def test_a_mutant_that_hangs_costs_one_time_limit(tmp_path: Path) -> None:
