@@ -773,6 +773,12 @@ def exercise_source(outcome: Outcome, record: Record, exercise_id: str, rank: in
     phase = "training (the forward process)" if target.toy_target == "q_sample" else \
         "sampling (the reverse loop)" if target.toy_target == "posterior_mean" else \
         "the denoiser's input" if target.toy_target == "time_embedding" else "the toy run"
+    if m.operator == "swap_names":
+        change = "two of its arguments are used in each other's place"
+        fix = "Fix it by putting them back where they belong, and change nothing else."
+    else:
+        change = "exactly one expression is changed"
+        fix = "Fix it by changing that one expression, and nothing else."
     exercise = {
         "id": exercise_id,
         "title": f"Bug hunt (drafted): {target.graded}",
@@ -781,8 +787,8 @@ def exercise_source(outcome: Outcome, record: Record, exercise_id: str, rank: in
         "function": target.graded,
         "prompt": (
             f"`{target.graded}({', '.join(target.params)})` below is the chapter's "
-            f"`{target.name}` (region `{outcome.region}` of `reference/diffusion.py`) with "
-            "exactly one small change. Nothing crashes: it returns the right shape and dtype, "
+            f"`{target.name}` (region `{outcome.region}` of `reference/diffusion.py`), except "
+            f"that {change}. Nothing crashes: it returns the right shape and dtype, "
             "and a ring-toy model trained with it still sees its loss fall, yet the samples "
             f"come out wrong (measured: ring_hit at most {worst:.2f} against the reference's "
             f"{ref_hit:.2f} or more, over seeds {', '.join(map(str, SEEDS))}; it acts on "
@@ -790,7 +796,7 @@ def exercise_source(outcome: Outcome, record: Record, exercise_id: str, rank: in
             "1. **Before you change any code**, write one sentence in `WHY_LOSS_FALLS`: why "
             "does the loss keep falling with the bug in place?\n"
             f"2. Run `pytest -k {exercise_id}` and read which checks fail, and on what input.\n"
-            "3. Fix it by changing that one expression, and nothing else."),
+            f"3. {fix}"),
         "hint": (
             f"Read `{target.graded}` beside the chapter's formula for `{target.name}`, one "
             "term at a time, and evaluate each term by hand on the smallest failing input "
@@ -820,12 +826,12 @@ def exercise_source(outcome: Outcome, record: Record, exercise_id: str, rank: in
         draft["properties_to_add"] = [
             {"property": law.text, "key": law.key} for law in laws]
     stub = replace_docstring(record.mutant.source, target.graded,
-                             f"The chapter's {target.name}, with one expression changed.")
+                             f"The chapter's {target.name}, except that {change}.")
     body = stub.partition("\n\n\n")
     intro = textwrap.fill(
-        f"`{target.graded}` below has exactly one wrong expression. It runs, it keeps the "
-        "shape, and a model trained with it still sees its loss go down. Find the bug, but "
-        "first write one sentence in WHY_LOSS_FALLS.", 96)
+        f"`{target.graded}` below is the chapter's `{target.name}`, except that {change}. "
+        "It runs, it keeps the shape, and a model trained with it still sees its loss go "
+        "down. Find the bug, but first write one sentence in WHY_LOSS_FALLS.", 96)
     origin = textwrap.fill(
         "Drafted by the exercise generator (python -m graders draft bughunt); the DRAFT "
         "literal says what was changed and what qualified it.", 96)
