@@ -659,8 +659,7 @@ def write_candidates(outcome: Outcome, chosen: list[Record], ids: dict[str, str]
     and declares the checks that failed both here and in the kill stage; a correct one (graded
     once per function: the same file for every candidate) when it passes. The promotion gate
     measures the matrix again, with the ci profile and three more seeds."""
-    from graders.grading import Job, grade_files
-    from graders.instructor.promote import hypothesis_run
+    from graders.grading import Job
     from graders.properties.agreement import suggestions
     staging = Path(tempfile.mkdtemp(prefix="z2r-variants-"))
     try:
@@ -680,8 +679,7 @@ def write_candidates(outcome: Outcome, chosen: list[Record], ids: dict[str, str]
                     where[key] = len(jobs)
                     jobs.append(Job(grading_exercise(record.target, exercise_id, root), path,
                                     path.name))
-        with hypothesis_run("learner", 1), contextlib.redirect_stdout(sys.stderr):
-            verdicts = grade_files(jobs)
+        verdicts = regrade_isolated(jobs, root)
         written = []
         for record, exercise_id, folder, files in plans:
             kept = []
@@ -690,12 +688,12 @@ def write_candidates(outcome: Outcome, chosen: list[Record], ids: dict[str, str]
                                                                               path.name)
                 result = verdicts[where[key]]
                 if other is None:
-                    if result.state == "passing":
+                    if result["state"] == "passing":
                         kept.append((path, spec))
                     continue
                 before = (other.kill or {}).get("failed", [])
-                stable = [c for c in result.extra_data.get("failed_checks", []) if c in before]
-                if result.state == "failing" and stable:
+                stable = [c for c in result["failed"] if c in before]
+                if result["state"] == "failing" and stable:
                     kept.append((path, {**spec, "killed_by": stable}))
             folder.mkdir(parents=True)
             for path, spec in kept:
@@ -712,6 +710,50 @@ def write_candidates(outcome: Outcome, chosen: list[Record], ids: dict[str, str]
         return written
     finally:
         shutil.rmtree(staging, ignore_errors=True)
+
+
+def regrade_isolated(jobs: list[Any], root: Path) -> list[dict]:
+    """Grade `jobs` (learner profile, Hypothesis seed 1) in fresh processes, one per graded
+    function, each importing only that function's grader: {"state", "failed"} per job.
+
+    Why not here: which checks fail can depend on what else the process has imported (seen:
+    reverse_posterior_mean's `linear` fails a mutant after graders.properties.forward_noise
+    was imported, and passes it in a process without it, as in `check` and the gate). The
+    kill stage ran with every grader imported; a wrong variant declares only the checks that
+    failed in both settings."""
+    import json
+    import subprocess
+    groups: dict[str, list[int]] = {}
+    for i, job in enumerate(jobs):
+        groups.setdefault(job.exercise.function, []).append(i)
+    out: list[dict] = [{}] * len(jobs)
+    for indices in groups.values():
+        spec = [{"id": jobs[i].exercise.id, "meta": jobs[i].exercise.meta,
+                 "path": str(jobs[i].path)} for i in indices]
+        done = subprocess.run([sys.executable, "-m", "graders.draft.bughunt", "--regrade"],
+                              input=json.dumps(spec), capture_output=True, text=True, cwd=root,
+                              timeout=1800)
+        if done.returncode != 0:
+            raise DraftError(f"regrading the variants failed: {done.stderr.strip()[-500:]}")
+        for i, verdict in zip(indices, json.loads(done.stdout), strict=True):
+            out[i] = verdict
+    return out
+
+
+def _regrade_main() -> int:
+    """The child side of regrade_isolated: JSON jobs on stdin, JSON verdicts on stdout."""
+    import json
+
+    from graders.grading import Job, grade_files
+    from graders.instructor.promote import hypothesis_run
+    spec = json.loads(sys.stdin.read())
+    jobs = [Job(Exercise(s["id"], Path(s["path"]), "suggested", s["meta"], None, ROOT, None),
+                Path(s["path"]), Path(s["path"]).name) for s in spec]
+    with hypothesis_run("learner", 1), contextlib.redirect_stdout(sys.stderr):
+        results = grade_files(jobs)
+    print(json.dumps([{"state": r.state, "failed": list(r.extra_data.get("failed_checks", []))}
+                      for r in results]))
+    return 0
 
 
 MAX_WRONG = 5   # wrong variants stored per candidate: enough for the matrix, quick to grade
@@ -892,3 +934,6 @@ def draft_bughunt(args: argparse.Namespace) -> int:
     finally:
         shutil.rmtree(scratch, ignore_errors=True)
 
+
+if __name__ == "__main__" and sys.argv[1:] == ["--regrade"]:
+    sys.exit(_regrade_main())
