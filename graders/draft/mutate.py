@@ -444,10 +444,34 @@ class Rewrite:
 
 def _tensor_sqrt(source: Source, node: ast.AST) -> ast.AST | None:
     if isinstance(node, ast.BinOp) and isinstance(node.op, ast.Pow) and _is_const(node.right, 0.5):
-        return ast.Call(ast.Attribute(ast.Call(ast.Attribute(ast.Name("torch", ast.Load()),
-                                                             "as_tensor", ast.Load()),
-                                               [node.left], []), "sqrt", ast.Load()), [], [])
+        return ast.Call(ast.Attribute(node.left, "sqrt", ast.Load()), [], [])
     return None
+
+
+def _sqrt_inputs(fn: RegionFunction) -> list[str]:
+    """The parameters under a `** 0.5`, directly or through one local assignment."""
+    bases = [n.left for n in ast.walk(fn.node) if isinstance(n, ast.BinOp)
+             and isinstance(n.op, ast.Pow) and _is_const(n.right, 0.5)]
+    names = {s.id for b in bases for s in ast.walk(b) if isinstance(s, ast.Name)}
+    for stmt in fn.node.body:
+        if isinstance(stmt, ast.Assign) and len(stmt.targets) == 1 \
+                and isinstance(stmt.targets[0], ast.Name) and stmt.targets[0].id in names:
+            names |= {s.id for s in ast.walk(stmt.value) if isinstance(s, ast.Name)}
+    return [p for p in fn.params if p in names]
+
+
+def _with_tensors(text: str, params: list[str]) -> str:
+    """The def `text` with `p = torch.as_tensor(p)` for each of `params` first (after the
+    docstring): a Python float has no .sqrt(), a tensor does."""
+    node = ast.parse(text).body[0]
+    body = node.body
+    first = body[1] if len(body) > 1 and isinstance(body[0], ast.Expr) \
+        and isinstance(body[0].value, ast.Constant) else body[0]
+    lines = text.splitlines(keepends=True)
+    indent = " " * first.col_offset
+    lines[first.lineno - 1:first.lineno - 1] = [f"{indent}{p} = torch.as_tensor({p})\n"
+                                                 for p in params]
+    return "".join(lines)
 
 
 def _commuted(source: Source, node: ast.AST) -> ast.AST | None:
@@ -484,9 +508,9 @@ def _rewrite_all(fn: RegionFunction, source: Source, graded: str, rule: Callable
 
 def _rewrite_text(source: Source, node: ast.AST) -> str:
     if isinstance(node, ast.Call) and isinstance(node.func, ast.Attribute) \
-            and node.func.attr == "sqrt":
-        inner = node.func.value.args[0]
-        return f"torch.as_tensor({_text_of(source, inner)}).sqrt()"
+            and node.func.attr == "sqrt" and not node.args:
+        inner = node.func.value
+        return f"{_wrap(inner, _text_of(source, inner), 5)}.sqrt()"
     return _text_of(source, node)
 
 
@@ -496,8 +520,12 @@ def rewrites(fn: RegionFunction, graded: str, reference: Path = REFERENCE) -> li
     out = []
     sqrt = _rewrite_all(fn, source, graded, _tensor_sqrt, outermost=False)
     if sqrt:
-        out.append(Rewrite("correct_tensor_sqrt", "every ** 0.5 as torch.as_tensor(...).sqrt()",
-                           sqrt))
+        head, _, text = sqrt.partition("\n\n\n")
+        params = _sqrt_inputs(fn)
+        text = _with_tensors(text, params)
+        out.append(Rewrite("correct_tensor_sqrt", f"{', '.join(params)} made tensors "
+                           "(torch.as_tensor), every ** 0.5 as .sqrt()",
+                           standalone(fn, fn.node, graded, text, extra=frozenset({"torch"}))))
     commuted = _rewrite_all(fn, source, graded, _commuted, outermost=True)
     if commuted:
         out.append(Rewrite("correct_commuted", "the operands of the outermost + or * of each "
