@@ -694,7 +694,11 @@ def write_candidates(outcome: Outcome, chosen: list[Record], ids: dict[str, str]
                 before = (other.kill or {}).get("failed", [])
                 stable = [c for c in result["failed"] if c in before]
                 if result["state"] == "failing" and stable:
-                    kept.append((path, {**spec, "killed_by": stable}))
+                    # The first of them in the suite's order only: a later check can fail at
+                    # one Hypothesis seed and pass at another (seen: `linear` on a weight of
+                    # 1e8, whose float32 rounding exceeds the allowance only on some draws);
+                    # the first is the one whose fixed inputs or explicit examples catch it.
+                    kept.append((path, {**spec, "killed_by": stable[:1]}))
             folder.mkdir(parents=True)
             for path, spec in kept:
                 text = path.read_text(encoding="utf-8")
