@@ -872,7 +872,7 @@ def exercise_source(outcome: Outcome, record: Record, exercise_id: str, rank: in
         draft["properties_to_add"] = [
             {"property": law.text, "key": law.key} for law in laws]
     stub = replace_docstring(record.mutant.source, target.graded,
-                             f"The chapter's {target.name}, except that {change}.")
+                             f"The chapter's {target.name}, with one change (see the prompt).")
     body = stub.partition("\n\n\n")
     intro = textwrap.fill(
         f"`{target.graded}` below is the chapter's `{target.name}`, except that {change}. "
