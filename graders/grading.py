@@ -35,15 +35,25 @@ def load_predict() -> Any:
 
 
 def suite_for(exercise: Exercise) -> Any:
-    """The property suite EXERCISE["grader"] names (GraderUnavailable when it cannot be had)."""
-    name = exercise.grader
+    """The suite EXERCISE["grader"] names (GraderUnavailable when it cannot be had): a module
+    with a SUITE, or {"kind": "agreement", "reference": NAME, "region": REGION} for a drafted
+    exercise whose function has no property grader (agreement with the reference on the
+    region's real inputs, graders/properties/agreement.py)."""
+    grader = exercise.grader
+    if isinstance(grader, dict):
+        from graders.properties.agreement import NoRealInputs, agreement_suite
+        try:
+            return agreement_suite(str(grader.get("reference")), exercise.function,
+                                   str(grader.get("region", "core")))
+        except NoRealInputs as err:
+            raise GraderUnavailable(f"{exercise.id}: no agreement grader: {err}") from err
     try:
-        suite = getattr(importlib.import_module(name), "SUITE", None) if name else None
+        suite = getattr(importlib.import_module(grader), "SUITE", None) if grader else None
     except Exception as err:  # a broken grader module is the harness's problem
-        raise GraderUnavailable(f"{exercise.id}: its grader {name} does not import "
+        raise GraderUnavailable(f"{exercise.id}: its grader {grader} does not import "
                                 f"({type(err).__name__}: {err})") from err
     if suite is None or getattr(suite, "function", None) != exercise.function:
-        raise GraderUnavailable(f"{exercise.id}: {name or 'no grader'} has no SUITE for "
+        raise GraderUnavailable(f"{exercise.id}: {grader or 'no grader'} has no SUITE for "
                                 f"{exercise.function!r} (EXERCISE['grader'] names the module)")
     return suite
 

@@ -9,8 +9,9 @@ is one file `exercises/{suggested,promoted}/exN_<name>.py` holding a top-level l
 
 (predict exercises add "choices" {"A": text, ...} and a salted answer hash; bughunt and
 completion add "function", the name the learner writes, and "grader", the module whose SUITE
-grades it; any exercise may add "effort" {"reading_minutes": N, "runs": N} for the page, and
-"visibility", when a learner sees each check on Gradescope, see `VISIBILITIES`), and optionally
+grades it (or {"kind": "agreement", ...}: graders/properties/agreement.py); any exercise may
+add "effort" {"reading_minutes": N, "runs": N} for the page, and "visibility", when a learner
+sees each check on Gradescope, see `VISIBILITIES`), and optionally
 `PROMOTION = None`, the promotion record a tool rewrites with `set_literal`. A candidate written
 by the exercise generator (graders/draft/) also holds `DRAFT = {"generator": VERSION, "kind":
 "bughunt" | "predict", "mutation" | "knob": {...}, "measurements": {...}}`: what was changed and
@@ -161,8 +162,9 @@ class Exercise:
         return dict(value.get("checks") or {}) if isinstance(value, dict) else {}
 
     @property
-    def grader(self) -> str | None:
-        """The module whose SUITE grades the function (bughunt and completion exercises)."""
+    def grader(self) -> str | dict | None:
+        """The module whose SUITE grades the function, or the agreement grader's spec (bughunt
+        and completion exercises; graders.grading.suite_for reads it)."""
         return self.meta.get("grader")
 
     @property
@@ -280,9 +282,13 @@ def validate(path: Path, meta: Any, line: int = 1) -> dict:
         if not isinstance(function, str) or not function.isidentifier():
             problems.append(f"a {kind} exercise needs 'function': the name the learner writes")
         grader = meta.get("grader")
-        if not isinstance(grader, str) or not MODULE_PATTERN.match(grader):
+        agreement = isinstance(grader, dict) and grader.get("kind") == "agreement" and all(
+            isinstance(grader.get(k), str) and grader[k].isidentifier()
+            for k in ("reference", "region"))
+        if not agreement and not (isinstance(grader, str) and MODULE_PATTERN.match(grader)):
             problems.append(f"a {kind} exercise needs 'grader': the module whose SUITE grades "
-                            "it, e.g. \"graders.properties.forward_noise\"")
+                            "it, e.g. \"graders.properties.forward_noise\", or {\"kind\": "
+                            "\"agreement\", \"reference\": NAME, \"region\": REGION}")
     effort = meta.get("effort")
     if effort is not None and not (
             isinstance(effort, dict) and set(effort) <= {"reading_minutes", "runs"}
