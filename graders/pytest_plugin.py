@@ -12,6 +12,7 @@ Collection reads metadata only (no torch): deselected exercises cost nothing.
 
 from __future__ import annotations
 
+import re
 from pathlib import Path
 from typing import Any
 
@@ -56,6 +57,7 @@ def pytest_collection_modifyitems(session: pytest.Session, config: pytest.Config
     """Once `-k` has chosen, start the evaluator child of every selected code exercise: its
     torch import then overlaps this process's own (the learner's wait is the longer of the
     two, not their sum)."""
+    _exactly_the_named_exercise(config, items)
     spare = config.stash.get(_SPARE, None)
     config.stash[_SPARE] = None
     started = config.stash.setdefault(_STARTED, {})
@@ -71,6 +73,19 @@ def pytest_collection_modifyitems(session: pytest.Session, config: pytest.Config
             spare = None
     if spare is not None:
         spare.close()
+
+
+def _exactly_the_named_exercise(config: pytest.Config, items: list[pytest.Item]) -> None:
+    """`pytest -k ex1` means ex1: pytest's -k matches substrings, so without this it would
+    grade ex10, ex11, ... too once the generator has drafted them."""
+    named = re.fullmatch(r"\s*(ex[0-9]+)\s*", config.option.keyword or "")
+    if not named:
+        return
+    others = [item for item in items
+              if getattr(item, "exercise", None) is not None and item.exercise.id != named[1]]
+    if others:
+        config.hook.pytest_deselected(items=others)
+        items[:] = [item for item in items if item not in others]
 
 
 def pytest_unconfigure(config: pytest.Config) -> None:

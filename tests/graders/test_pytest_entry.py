@@ -108,3 +108,16 @@ def test_the_repository_configuration_points_bare_pytest_at_the_exercises():
     assert config["testpaths"] == ["exercises"]
     assert config["pythonpath"] == ["."] and config["addopts"] == "-p no:cacheprovider"
     assert "graders.pytest_plugin" in (ROOT / "conftest.py").read_text()
+
+
+def test_k_with_an_id_never_takes_the_ids_it_prefixes(repo):
+    """`-k ex3` matches "ex30" too as a substring; the learner asked for ex3 alone."""
+    folder = repo.path / "exercises" / "suggested"
+    text = (ROOT / "exercises/suggested" / EX3).read_text().replace('"id": "ex3"', '"id": "ex30"')
+    (folder / "ex30_bughunt_forward_noise.py").write_text(text)
+    result = repo.runpytest("--collect-only", "-q", "-k", "ex3")
+    nodes = [line for line in result.outlines if "::" in line]
+    assert nodes == [f"exercises/suggested/{EX3}::ex3"], result.outlines
+    result = repo.runpytest("--collect-only", "-q", "-k", "ex30")
+    assert [line for line in result.outlines if "::" in line] == [
+        "exercises/suggested/ex30_bughunt_forward_noise.py::ex30"]
