@@ -382,7 +382,7 @@ def kill_stage(records: list[Record], root: Path, say: Callable[[str], None]) ->
     ci's) is enough to tell killed from not; a candidate's wrong variants are graded again
     under its own id when it is written, and declare the checks that failed both times."""
     from graders.grading import Job, grade_files
-    from graders.instructor.promote import hypothesis_run
+    from graders.instructor.evidence import hypothesis_run
     live = [r for r in records if r.candidate or (r.duplicate_of and r.behaviour is not None)]
     jobs = [Job(grading_exercise(r.target, "ex0", root), r.path, r.path.name) for r in live]
     with hypothesis_run("learner"), contextlib.redirect_stdout(sys.stderr):
@@ -759,7 +759,7 @@ def _regrade_main() -> int:
     import json
 
     from graders.grading import Job, grade_files
-    from graders.instructor.promote import hypothesis_run
+    from graders.instructor.evidence import hypothesis_run
     spec = json.loads(sys.stdin.read())
     jobs = [Job(Exercise(s["id"], Path(s["path"]), "suggested", s["meta"], None, ROOT, None),
                 Path(s["path"]), Path(s["path"]).name) for s in spec]
