@@ -321,7 +321,10 @@ def test_an_empty_submission(tree: Path) -> None:
 
 def _free_uid() -> int:
     import pwd
-    for uid in range(61000, 62000):
+    # Start where this process's id points: a second test run beside this one (make test twice)
+    # then picks another uid, and neither one's clean-up kills the other's learner processes.
+    start = os.getpid() % 1000
+    for uid in (61000 + (start + i) % 1000 for i in range(1000)):
         try:
             pwd.getpwuid(uid)
         except KeyError:
