@@ -1,8 +1,9 @@
-"""`python -m graders`: status, check, predict, promote and grade-dir.
+"""`python -m graders`: status, check, predict, hint, run, promote, grade-dir, draft and
+autograder.
 
-Exit codes (DESIGN.md): 0 every graded item passes, 1 something fails (or is not attempted),
-2 bad usage or a broken environment. Every message names what went wrong; no command ends in
-a bare traceback.
+Exit codes (ARCHITECTURE.md, "Contracts"): 0 every graded item passes, 1 something fails (or
+is not attempted), 2 bad usage or a broken environment. Every message names what went wrong;
+no command ends in a bare traceback.
 """
 
 from __future__ import annotations

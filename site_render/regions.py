@@ -1,4 +1,4 @@
-"""Named code regions and their fingerprints (the contract in DESIGN.md).
+"""Named code regions and their fingerprints (the contract in ARCHITECTURE.md, "Contracts").
 
 A region starts at a line `# --- region: NAME ---` and ends at `# --- endregion: NAME ---`.
 Regions are flat (no nesting), unique and closed. The fingerprint is the sha256 of the UTF-8

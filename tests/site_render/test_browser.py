@@ -23,7 +23,8 @@ FLAGS = ["--headless", "--no-sandbox", "--disable-gpu", "--disable-background-ne
 
 
 def fingerprints_by_hand(path: Path) -> dict[str, str]:
-    """The DESIGN.md contract recomputed line by line, without site_render."""
+    """The region contract (ARCHITECTURE.md, "Contracts") recomputed line by line, without
+    site_render."""
     out, name, body = {}, None, []
     for line in path.read_text().replace("\r\n", "\n").split("\n"):
         if line.startswith("# --- region: "):

@@ -1,4 +1,5 @@
-"""Region markers and fingerprints (DESIGN.md contract), independent of the real file's hashes."""
+"""Region markers and fingerprints (the contract in ARCHITECTURE.md), independent of the real
+file's hashes."""
 
 from __future__ import annotations
 
