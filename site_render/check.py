@@ -248,7 +248,8 @@ def _slug(text: str) -> str:  # as build.py names headings
     return re.sub(r"[^a-z0-9]+", "-", text.lower()).strip("-") or "section"
 
 
-def check_anchors(chapter: Chapter, regions: dict[str, list[Region]]) -> list[Problem]:
+def check_anchors(chapter: Chapter, regions: dict[str, list[Region]],
+                  exercises: list[str] | None) -> list[Problem]:
     """Links inside the page (`[ex1](#exercise-ex1)`) must point at something the page has:
     a heading, an exercise card, a code panel or the colophon."""
     rel = chapter.rel("prose")
@@ -258,7 +259,7 @@ def check_anchors(chapter: Chapter, regions: dict[str, list[Region]]) -> list[Pr
         return []
     tokens = prose.make_markdown().parse(text)
     targets = {"colophon"}
-    targets |= {f"exercise-{e}" for e in exercise_ids(chapter.root) or ()}
+    targets |= {f"exercise-{e}" for e in exercises or ()}
     targets |= {f"code-{r.name}" for found in regions.values() for r in found}
     items = list(prose.walk(tokens))
     for i, item in enumerate(items):
@@ -299,8 +300,9 @@ def run_checks(root: Path | None = None) -> list[Problem]:
         read_checktimes(chapter)
     except ChapterError as err:
         problems.append(_problem_from(err))
-    problems += answers.folds(chapter.meta, regions, exercise_ids(chapter.root))[1]
+    exercises = exercise_ids(chapter.root)  # the metadata is read once for both checks
+    problems += answers.folds(chapter.meta, regions, exercises)[1]
     problems += check_prose(chapter, regions, broken, figures, not unreadable)
-    problems += check_anchors(chapter, regions)
+    problems += check_anchors(chapter, regions, exercises)
     return problems
 

@@ -7,8 +7,6 @@ variants, graded once through the evaluator as the promotion gate grades it.
 
 from __future__ import annotations
 
-import os
-
 import pytest
 
 from tests import ROOT
@@ -20,20 +18,14 @@ __all__ = ["ROOT"]
 def kill_matrix() -> dict[str, object]:
     """{"ex3/wrong_swapped": VariantOutcome, ...}: every stored variant of ex3 and ex4, graded
     in one evaluator per exercise with the derandomized `ci` profile."""
+    from graders.instructor.evidence import hypothesis_run
     from graders.metadata import get_exercise
     from graders.variants import find_variants, grade_variants, outcome_of
-    saved = os.environ.get("HYPOTHESIS_PROFILE")
-    os.environ["HYPOTHESIS_PROFILE"] = "ci"
-    try:
-        outcomes = {}
+    outcomes = {}
+    with hypothesis_run("ci"):
         for exercise_id in ("ex3", "ex4"):
             variants = find_variants(exercise_id)
             results = grade_variants(variants, get_exercise(exercise_id, ROOT))
             outcomes.update({f"{exercise_id}/{v.name}": outcome_of(v, r)
                              for v, r in zip(variants, results, strict=True)})
-        return outcomes
-    finally:
-        if saved is None:
-            os.environ.pop("HYPOTHESIS_PROFILE", None)
-        else:
-            os.environ["HYPOTHESIS_PROFILE"] = saved
+    return outcomes
