@@ -41,6 +41,22 @@ settings.register_profile("thorough", max_examples=2000, derandomize=False, dead
 GRADING_EXAMPLES = {"learner": 20, "ci": 60, "thorough": 1000}
 
 
+def _draw_only_from_the_strategies() -> None:
+    """Hypothesis (from 6.131) also mixes in literal constants it finds in the source of the
+    local modules loaded at the time of a draw, and caches them in .hypothesis/constants/ in
+    the current directory. Which of the project's modules are loaded differs between
+    `pytest -k ex3`, `python -m graders check` and the promotion gate, so the same file at the
+    same seed could be given different cases, hence a different verdict (seen: ex4's
+    wrong_prev_denominator failed `linear` at seed 2 only when forward_noise was not imported).
+    The graders' cases come from their strategies and explicit examples alone."""
+    from hypothesis.internal.conjecture import providers
+    empty = providers.Constants()
+    providers._get_local_constants = lambda: empty
+
+
+_draw_only_from_the_strategies()
+
+
 class ProfileError(RuntimeError):
     """HYPOTHESIS_PROFILE names a profile nobody registered (a broken environment)."""
 

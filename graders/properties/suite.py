@@ -185,6 +185,76 @@ def printed_summary(learner: RemoteFunction | None, label: str) -> str:
             f"\n… [{total - kept:,} more characters not shown]")
 
 
+@dataclasses.dataclass
+class _Report:
+    """What one grading knows beside its checks (the exercise, the learner's handle, the
+    help ladder's step) and how it turns a state, the checks' results and a message into the
+    ExerciseResult the learner reads."""
+    suite: Suite
+    exercise: Exercise
+    evaluator: Evaluator
+    shown: str
+    next_step: str
+    ladder: int
+    extra: dict[str, Any]
+    reflection: str = ""
+    learner: RemoteFunction | None = None
+
+    @property
+    def share(self) -> float:
+        return self.exercise.points / len(self.suite.properties)
+
+    def result(self, state: str, tests: list[TestResult], message: str) -> ExerciseResult:
+        notes = [message] + ([self.reflection] if self.reflection else [])
+        if state != "passing":
+            notes += self._help()
+        printed = printed_summary(self.learner, f"Your code ({self.shown})")
+        if printed:
+            notes.append(printed)
+            self.extra["printed_characters"] = self.learner.printed_total
+        done = state == "passing"
+        exercise = self.exercise
+        return ExerciseResult(exercise.id, state, tests, self.extra, "\n\n".join(notes),
+                              exercise.title, exercise.kind, exercise.points,
+                              "" if done else self.next_step)
+
+    def _help(self) -> list[str]:
+        """The ladder's help for a result that does not pass (graders.properties.ladder)."""
+        notes = []
+        if self.ladder >= 1 and self.exercise.hint:
+            notes.append(f"Hint: {self.exercise.hint}")
+        if self.ladder >= 3 and self.suite.worked is not None and self.learner is not None \
+                and not self.evaluator.dead:
+            try:
+                notes.append(self.suite.worked(self.learner))
+            except (LearnerProblem, LearnerStopped):
+                pass
+        more = next_help(self.exercise.id, self.ladder)
+        return notes + ([more] if more else [])
+
+    def all_failed(self, state: str, note: str, message: str, **flags: Any) -> ExerciseResult:
+        """Every check failed with the same note (nothing could be checked)."""
+        tests = [TestResult(p.title, 0.0, self.share, "failed", note)
+                 for p in self.suite.properties]
+        self.extra["failed_checks"] = [p.key for p in self.suite.properties]
+        self.extra.update(flags)
+        return self.result(state, tests, message)
+
+    def stopped(self, err: LearnerStopped, message: str) -> ExerciseResult:
+        return self.all_failed("error" if err.kind == "protocol" else "failing",
+                               f"not run: {err.message}", f"{message}: {err.message}",
+                               **{_STOP_FLAGS[err.kind]: True})
+
+
+@dataclasses.dataclass
+class _Checked:
+    """The properties' outcome: one TestResult each, the keys that failed, and the stop that
+    cut the run short (a hang, a crash, a broken channel), if any."""
+    tests: list[TestResult] = dataclasses.field(default_factory=list)
+    failed: list[str] = dataclasses.field(default_factory=list)
+    stopped: LearnerStopped | None = None
+
+
 def run_suite(suite: Suite, exercise: Exercise, path: Path, evaluator: Evaluator, *,
               name: str, shown: str, next_step: str, call_limit: float | None = None,
               budget: float | None = None, ladder: int = 0) -> ExerciseResult:
@@ -192,133 +262,108 @@ def run_suite(suite: Suite, exercise: Exercise, path: Path, evaluator: Evaluator
     code runs only in the evaluator's child; every verdict is decided here."""
     call_limit = call_limit if call_limit is not None else float(
         exercise.meta.get("time_limit_s", CALL_LIMIT_S))
-    budget = budget if budget is not None else BUDGET_S
-    share = exercise.points / len(suite.properties)
     extra: dict[str, Any] = {"kind": exercise.kind, "file": shown, "profile": profile_name(),
                              "sandbox": "bubblewrap" if evaluator.sandboxed else "none",
                              "hint_level": ladder}
-    reflection_text = _reflection(exercise, path, extra)
-    loaded: list[RemoteFunction] = []
-
-    def result(state: str, tests: list[TestResult], message: str) -> ExerciseResult:
-        notes = [message] + ([reflection_text] if reflection_text else [])
-        if state != "passing":
-            if ladder >= 1 and exercise.hint:
-                notes.append(f"Hint: {exercise.hint}")
-            if ladder >= 3 and suite.worked is not None and loaded and not evaluator.dead:
-                try:
-                    notes.append(suite.worked(loaded[0]))
-                except (LearnerProblem, LearnerStopped):
-                    pass
-            more = next_help(exercise.id, ladder)
-            if more:
-                notes.append(more)
-        printed = printed_summary(loaded[0] if loaded else None, f"Your code ({shown})")
-        if printed:
-            notes.append(printed)
-            extra["printed_characters"] = loaded[0].printed_total
-        done = state == "passing"
-        return ExerciseResult(exercise.id, state, tests, extra, "\n\n".join(notes),
-                              exercise.title, exercise.kind, exercise.points,
-                              "" if done else next_step)
-
-    def all_failed(state: str, note: str, message: str, **flags: Any) -> ExerciseResult:
-        tests = [TestResult(p.title, 0.0, share, "failed", note) for p in suite.properties]
-        extra["failed_checks"] = [p.key for p in suite.properties]
-        extra.update(flags)
-        return result(state, tests, message)
-
+    report = _Report(suite, exercise, evaluator, shown, next_step, ladder, extra)
+    report.reflection = _reflection(exercise, path, extra)
     started = time.perf_counter()
     try:
-        learner = evaluator.load(name, suite.function, suite.params, display=shown,
-                                 call_limit=call_limit, budget=budget)
-        loaded.append(learner)
+        report.learner = evaluator.load(name, suite.function, suite.params, display=shown,
+                                        call_limit=call_limit,
+                                        budget=budget if budget is not None else BUDGET_S)
     except LearnerStopped as err:
-        return all_failed("error" if err.kind == "protocol" else "failing",
-                          f"not run: {err.message}", f"Your file cannot be graded: "
-                          f"{err.message}", **{_STOP_FLAGS[err.kind]: True})
+        return report.stopped(err, "Your file cannot be graded")
     except LearnerProblem as err:
-        return all_failed("failing", f"not run: {err}", f"Your file cannot be graded yet: {err}")
-
+        return report.all_failed("failing", f"not run: {err}",
+                                 f"Your file cannot be graded yet: {err}")
     try:
-        suite.probe(learner)
+        suite.probe(report.learner)
     except NotAttempted as err:
-        return all_failed("not_attempted", f"not attempted: {err}",
-                          suite.not_attempted_text or f"Not attempted: {err}.")
+        return report.all_failed("not_attempted", f"not attempted: {err}",
+                                 suite.not_attempted_text or f"Not attempted: {err}.")
     except LearnerStopped as err:
-        return all_failed("error" if err.kind == "protocol" else "failing",
-                          f"not run: {err.message}", f"Grading stopped: {err.message}",
-                          **{_STOP_FLAGS[err.kind]: True})
+        return report.stopped(err, "Grading stopped")
     except (LearnerProblem, PropertyFailure, Exception):
         pass  # the properties below report it, each in its own terms
 
-    tests: list[TestResult] = []
-    failed: list[str] = []
-    stop: str | None = None
-    stopped: LearnerStopped | None = None
-    seed_key = f"{exercise.id}:v{exercise.meta.get('version', 1)}"
-    for prop in suite.properties:
-        if stop:
-            tests.append(TestResult(prop.title, 0.0, share, "failed", f"not run: {stop}"))
-            failed.append(prop.key)
+    checked = _run_properties(report, f"{exercise.id}:v{exercise.meta.get('version', 1)}")
+    extra["failed_checks"] = checked.failed
+    extra["calls"] = report.learner.calls
+    extra["grading_seconds"] = round(time.perf_counter() - started, 3)
+    if not checked.failed:
+        return report.result("passing", checked.tests, f"All {len(checked.tests)} checks pass.")
+    return _failing(report, checked)
+
+
+def _run_properties(report: _Report, seed_key: str) -> _Checked:
+    """Each property in turn; after a stop the rest are reported as not run, not waited for."""
+    checked = _Checked()
+    share, function = report.share, report.suite.function
+    for prop in report.suite.properties:
+        if checked.stopped is not None:
+            note = f"not run: an earlier call stopped grading ({checked.stopped.message})"
+            checked.tests.append(TestResult(prop.title, 0.0, share, "failed", note))
+            checked.failed.append(prop.key)
             continue
         try:
-            _run_property(prop, learner, seed_key)
+            _run_property(prop, report.learner, seed_key)
         except LearnerStopped as err:
-            stop = f"an earlier call stopped grading ({err.message})"
-            stopped = err
-            extra[_STOP_FLAGS[err.kind]] = True
-            tests.append(TestResult(prop.title, 0.0, share, "failed", err.message))
-            failed.append(prop.key)
+            checked.stopped = err
+            report.extra[_STOP_FLAGS[err.kind]] = True
+            output = err.message
         except (PropertyFailure, LearnerProblem) as err:
-            tests.append(TestResult(prop.title, 0.0, share, "failed", str(err)))
-            failed.append(prop.key)
+            output = str(err)
         except Flaky as err:  # FlakyFailure too: the same case passed once and failed once
-            tests.append(TestResult(prop.title, 0.0, share, "failed",
-                                    _flaky_message(err, suite.function)))
-            failed.append(prop.key)
+            output = _flaky_message(err, function)
         except (HypothesisException, Exception) as err:
-            raise GraderBug(f"the {prop.key} check of {exercise.id} broke: "
+            raise GraderBug(f"the {prop.key} check of {report.exercise.id} broke: "
                             f"{type(err).__name__}: {err}") from err
         else:
-            tests.append(TestResult(prop.title, share, share, "passed", ""))
-    extra["failed_checks"] = failed
-    extra["calls"] = learner.calls
-    extra["grading_seconds"] = round(time.perf_counter() - started, 3)
+            checked.tests.append(TestResult(prop.title, share, share, "passed", ""))
+            continue
+        checked.tests.append(TestResult(prop.title, 0.0, share, "failed", output))
+        checked.failed.append(prop.key)
+    return checked
 
-    if not failed:
-        return result("passing", tests, f"All {len(tests)} checks pass.")
+
+def _failing(report: _Report, checked: _Checked) -> ExerciseResult:
+    """The result of a run with failed checks: the diagnosis (shown from the ladder's step 2),
+    an error for a forged or broken channel, not attempted for the shipped bug untouched."""
+    suite, learner, extra = report.suite, report.learner, report.extra
     misconceptions: list[str] = []
-    if not stop:
+    if checked.stopped is None:
         try:
-            misconceptions = suite.diagnose(learner, set(failed))
+            misconceptions = suite.diagnose(learner, set(checked.failed))
         except (LearnerProblem, LearnerStopped, PropertyFailure, ArithmeticError,
                 ValueError, TypeError, RuntimeError):
             misconceptions = []  # a diagnosis is a bonus; its own trouble is not reported
     extra["misconceptions"] = misconceptions
-    if stopped is not None and stopped.kind == "protocol":  # a forged or broken channel
-        return result("error", tests, f"Graded as an error: {stopped.message}")
-    shown_misconceptions = misconceptions if ladder >= 2 else []   # the ladder's step 2
-    lines = [f"{len(failed)} of {len(tests)} checks fail."]
-    lines += [f"Likely misconception: {m}" for m in shown_misconceptions]
-    if misconceptions and not shown_misconceptions:
+    if checked.stopped is not None and checked.stopped.kind == "protocol":
+        return report.result("error", checked.tests,
+                             f"Graded as an error: {checked.stopped.message}")
+    shown = misconceptions if report.ladder >= 2 else []   # the ladder's step 2
+    lines = [f"{len(checked.failed)} of {len(checked.tests)} checks fail."]
+    lines += [f"Likely misconception: {m}" for m in shown]
+    if misconceptions and not shown:
         lines.append(f"The pattern of failures is a known one: "
-                     f"python -m graders hint {exercise.id} names it once you ask.")
+                     f"python -m graders hint {report.exercise.id} names it once you ask.")
     message = "\n".join(lines)
-    if suite.untouched is not None and not stop:
+    if suite.untouched is not None and checked.stopped is None:
         try:
             untouched = suite.untouched(learner)
         except (LearnerProblem, LearnerStopped, Exception):
             untouched = False
         if untouched:
-            for test in tests:
+            for test in checked.tests:
                 test.score = 0.0
             extra["untouched"] = True
-            return result("not_attempted", tests, f"{suite.not_attempted_text}\n\n{message}")
-    first = next((t for t in tests if not t.passed), None)
-    if first is not None and shown_misconceptions:  # once, on the first failure read
-        first.output = f"{first.output}\nLikely misconception: {shown_misconceptions[0]}"
-    return result("failing", tests, message)
+            return report.result("not_attempted", checked.tests,
+                                 f"{suite.not_attempted_text}\n\n{message}")
+    first = next((t for t in checked.tests if not t.passed), None)
+    if first is not None and shown:  # once, on the first failure read
+        first.output = f"{first.output}\nLikely misconception: {shown[0]}"
+    return report.result("failing", checked.tests, message)
 
 
 def _reflection(exercise: Exercise, path: Path, extra: dict) -> str:

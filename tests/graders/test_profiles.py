@@ -77,3 +77,45 @@ def test_activate_from_env_loads_the_profile_for_the_session(monkeypatch):
         assert activate_from_env() is None
     finally:
         settings.load_profile(before)
+
+
+DRAWS = """
+import sys
+sys.path.insert(0, sys.argv[1])
+if sys.argv[2] == "graders":
+    import graders.profiles  # noqa: F401
+import local_constants  # noqa: F401  a local module holding one distinctive constant
+from hypothesis import given, seed, settings, strategies as st
+drawn = []
+
+@seed(1)
+@settings(max_examples=300, database=None)
+@given(st.floats(allow_nan=False))
+def draw(x):
+    drawn.append(x)
+
+draw()
+print(sum(x == 7357.25 for x in drawn))
+"""
+
+
+def test_cases_come_from_the_strategies_not_from_the_loaded_modules_constants(tmp_path):
+    """Hypothesis draws literal constants of the loaded local modules; the graders turn that
+    off, so the cases (and the verdict) cannot depend on which modules happen to be loaded."""
+    import subprocess
+    import sys
+
+    from tests import ROOT
+    (tmp_path / "local_constants.py").write_text("MAGIC = 7357.25\n")
+    counts = {}
+    for mode in ("plain", "graders"):
+        (tmp_path / mode).mkdir()
+        done = subprocess.run([sys.executable, "-c", DRAWS, str(tmp_path), mode],
+                              cwd=tmp_path / mode,
+                              env={"PATH": "/usr/bin:/bin", "PYTHONPATH": str(ROOT)},
+                              capture_output=True, text=True, timeout=120)
+        assert done.returncode == 0, done.stderr
+        counts[mode] = int(done.stdout)
+    assert counts["plain"] > 0, "plain Hypothesis no longer draws module constants: drop the fix"
+    assert counts["graders"] == 0
+    assert not (tmp_path / "graders" / ".hypothesis").exists()  # nothing cached in the cwd
