@@ -55,7 +55,7 @@ browser:
 	  || { echo "missing: apt-get install chromium bubblewrap (the page test and the graders' sandbox need them)"; exit 2; }
 
 test: $(STAMP) browser
-	$(PY) -m pytest tests -q
+	$(PY) -m pytest tests -q -n 2 --dist loadgroup
 	$(PY) -m site_render check
 
 lint: $(STAMP)

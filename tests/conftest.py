@@ -1,8 +1,15 @@
-"""Fixtures shared by the project's tests (the repository-root conftest.py is the learner's
-`pytest -k EX` entry; this one serves `pytest tests` only).
+"""Fixtures and scheduling shared by the project's tests (the repository-root conftest.py is
+the learner's `pytest -k EX` entry; this one serves `pytest tests` only).
 
-Expensive things are made once per session and shared: the kill matrix of the stored
-variants, graded once through the evaluator as the promotion gate grades it.
+Expensive things are made once and shared: the kill matrix of the stored variants (once per
+session, graded as the promotion gate grades it) and each module's own module-scoped fixtures
+(a scratch repository, a generator run, a class graded in batch).
+
+`make test` runs the suite on both cores (pytest-xdist, `-n 2 --dist loadgroup`). A fixture
+made once per module or session must then be made by one worker only: every test that uses
+one is put in that fixture's group (`xdist_group`), and tests that share a fixture with
+another group join it. The groups start first, since they are the long ones; the remaining
+tests fill the gaps one by one.
 """
 
 from __future__ import annotations
@@ -29,3 +36,34 @@ def kill_matrix() -> dict[str, object]:
             outcomes.update({f"{exercise_id}/{v.name}": outcome_of(v, r)
                              for v, r in zip(variants, results, strict=True)})
     return outcomes
+
+
+def _shared_fixtures(item: pytest.Item) -> list[str]:
+    """The module- and session-scoped fixtures `item` uses, as group keys."""
+    info = getattr(item, "_fixtureinfo", None)
+    keys = []
+    for name, defs in (info.name2fixturedefs.items() if info else ()):
+        scope = defs[-1].scope
+        if scope == "session":
+            keys.append(f"session:{name}")
+        elif scope in ("module", "package"):
+            keys.append(f"module:{item.nodeid.split('::')[0]}")
+    return keys
+
+
+def pytest_collection_modifyitems(config: pytest.Config, items: list[pytest.Item]) -> None:
+    parent: dict[str, str] = {}
+
+    def find(key: str) -> str:
+        while parent.setdefault(key, key) != key:
+            key = parent[key]
+        return key
+
+    shared = {item.nodeid: _shared_fixtures(item) for item in items}
+    for keys in shared.values():  # tests sharing two fixtures merge their groups
+        for other in keys[1:]:
+            parent[find(other)] = find(keys[0])
+    for item in items:
+        if shared[item.nodeid]:
+            item.add_marker(pytest.mark.xdist_group(find(shared[item.nodeid][0])))
+    items.sort(key=lambda item: not shared[item.nodeid])  # stable: groups first, in file order

@@ -41,10 +41,10 @@ FORBIDDEN = (
 )
 
 
-def _python_files() -> list[Path]:
+def _python_files(root: Path) -> list[Path]:
     skip = {".venv", "outputs", "build", ".git", "__pycache__"}
-    return sorted(p for p in ROOT.rglob("*.py")
-                  if not skip & set(p.relative_to(ROOT).parts))
+    return sorted(p for p in root.rglob("*.py")
+                  if not skip & set(p.relative_to(root).parts))
 
 
 def _imports(path: Path) -> list[tuple[int, str]]:
@@ -65,7 +65,7 @@ def _matches(name: str, banned: str) -> bool:
 
 def arrow_violations(root: Path = ROOT) -> list[str]:
     problems = []
-    for path in _python_files():
+    for path in _python_files(root):
         rel = path.relative_to(root).as_posix()
         rules = [(banned, why) for where, banned, why in FORBIDDEN
                  if rel == where or (where.endswith("/") and rel.startswith(where))]
@@ -83,15 +83,16 @@ def test_no_forbidden_import_arrow_exists():
     assert arrow_violations() == []
 
 
-def test_the_checker_sees_a_forbidden_arrow(tmp_path, monkeypatch):
-    """The scan is not vacuous: a lazy `import torch` inside a site_render function is found."""
-    bad = ROOT / "site_render" / "_arrow_probe.py"
-    bad.write_text("def draw():\n    import torch\n    return torch\n")
-    try:
-        assert arrow_violations() == ["site_render/_arrow_probe.py:2: imports torch (the page "
-                                      "reads files; it never imports torch or the program)"]
-    finally:
-        bad.unlink()
+def test_the_checker_sees_a_forbidden_arrow(tmp_path):
+    """The scan is not vacuous: a lazy `import torch` inside a site_render function is found
+    (in a tree of its own: the checkout is never written, other tests read it meanwhile)."""
+    (tmp_path / "site_render").mkdir()
+    (tmp_path / "site_render" / "probe.py").write_text("def draw():\n    import torch\n"
+                                                       "    return torch\n")
+    (tmp_path / "reference").mkdir()
+    (tmp_path / "reference" / "fine.py").write_text("import torch\n")
+    assert arrow_violations(tmp_path) == ["site_render/probe.py:2: imports torch (the page "
+                                          "reads files; it never imports torch or the program)"]
 
 
 # ---- adding an exercise touches its own files only (ARCHITECTURE.md, "Adding an exercise") -----

@@ -3,8 +3,8 @@
 The mutation operators and rewrites are checked on the reference's own text (no evaluator);
 the agreement grader on time_embedding's reference and mutants; the generator end to end in a
 scratch repository, narrowed to q_sample (one generator run shared by the tests below: it
-trains the ring toy about ten times), then one drafted candidate through the promotion gate
-and promoted for real in that scratch repository."""
+trains the ring toy about ten times), then one drafted candidate promoted for real, through
+the gate, in that scratch repository."""
 
 from __future__ import annotations
 
@@ -223,12 +223,11 @@ def test_a_drafted_candidate_passes_the_gate_and_is_promoted(drafted) -> None:
     assert done.returncode == 0, done.stderr
     git(repo, "add", "-A")
     git(repo, "commit", "-q", "-m", "scratch: the drafted candidates")
-    dry = cli(repo, "promote", "ex5", "--dry-run", "--seeds", "2")
-    assert dry.returncode == 0, dry.stdout + dry.stderr
-    for item in range(1, 7):
-        assert f"[ok]   {item}." in dry.stdout, dry.stdout
+    # (a dry run first is tests/graders/test_promote.py's: the same gate, the same digest)
     promoted = cli(repo, "promote", "ex5", "--seeds", "2")
     assert promoted.returncode == 0, promoted.stdout + promoted.stderr
+    for item in range(1, 7):
+        assert f"[ok]   {item}." in promoted.stdout, promoted.stdout
     target = next((repo / "exercises" / "promoted").glob("ex5_bughunt_q_sample_*.py"))
     assert read_literal(target, "PROMOTION")["evidence_sha256"]
     assert "Z2R-Promotion: promote ex5" in git(repo, "log", "-1", "--format=%B")

@@ -58,46 +58,79 @@ def test_the_ladder_adds_hint_then_misconception_then_a_worked_check():
 
 
 def test_the_bug_hunt_feedback_never_prints_the_fix():
-    for impl in (None, V3 / "wrong_no_roots.py", V3 / "wrong_signal_no_root.py",
-                 V3 / "wrong_swapped.py"):
-        text = grade("ex3", impl).report().lower()
+    """Not at the first report, nor with all the help the ladder gives (hint, misconception,
+    worked check): the stub and three near misses, graded in one evaluator."""
+    from graders.grading import Job, grade_files
+    from graders.metadata import get_exercise
+    exercise = get_exercise("ex3")
+    files = [exercise.path, V3 / "wrong_no_roots.py", V3 / "wrong_signal_no_root.py",
+             V3 / "wrong_swapped.py"]
+    jobs = [Job(exercise, path, path.name, "", ladder) for path in files for ladder in (0, 3)]
+    for job, result in zip(jobs, grade_files(jobs), strict=True):
+        assert not result.passed
+        text = result.report().lower()
+        assert job.ladder < 3 or "worked check" in text  # the most help there is
         for fix in ("(1 - acp) ** 0.5", "sqrt(1 - acp)", "sqrt(1-acp)", "square root"):
-            assert fix not in text, (impl, fix)
+            assert fix not in text, (job.path.name, job.ladder, fix)
 
 
-@pytest.mark.parametrize("variant, phrase", [
-    ("wrong_swapped", "coefficients are swapped"),
-    ("wrong_sign", "wrong sign"),
-    ("wrong_signal_no_root", "only the noise coefficient carried the bug"),
-    ("wrong_clamped", "no clipping"),
-    ("wrong_offset", "something is added"),
-    ("wrong_fresh_noise", "must use the noise it is given"),
-    ("wrong_in_place", "modifies its inputs in place"),
-    ("wrong_math_sqrt", "not for a tensor of acp values"),
-])
-def test_ex3_misconceptions(variant, phrase):
-    climb("ex3", 2)
-    result = grade("ex3", V3 / f"{variant}.py")
+EX3_MISCONCEPTIONS = {
+    "wrong_swapped": "coefficients are swapped",
+    "wrong_sign": "wrong sign",
+    "wrong_signal_no_root": "only the noise coefficient carried the bug",
+    "wrong_clamped": "no clipping",
+    "wrong_offset": "something is added",
+    "wrong_fresh_noise": "must use the noise it is given",
+    "wrong_in_place": "modifies its inputs in place",
+    "wrong_math_sqrt": "not for a tensor of acp values",
+}
+EX4_MISCONCEPTIONS = {
+    "wrong_swapped": "swapped",
+    "wrong_ddim": "DDIM",
+    "wrong_returns_x0": "returns x0 unchanged",
+    "wrong_prev_no_root": "uses acp_prev where its square root belongs",
+    "wrong_alpha_no_root": "uses alpha_t = 1 - beta_t where its square root belongs",
+    "wrong_acp_for_alpha": "uses acp_t (the cumulative product)",
+    "wrong_adds_noise": "no randomness",
+    "wrong_clamped": "not clipped",
+    "wrong_math_sqrt": "not for a batch of steps",
+    "wrong_epsilon_denominator": "nearly right",
+}
+
+
+@pytest.fixture(scope="module")
+def diagnosed() -> dict[str, object]:
+    """{"ex3/wrong_sign": result, ...}: the variants above, graded in one evaluator per
+    exercise (ci profile) as `grade` grades them, ex3's at the ladder's step 2 (where the
+    diagnosis is shown) and ex4's at step 0 (where only the instructor's record has it)."""
+    from graders.grading import Job, grade_files
+    from graders.instructor.evidence import hypothesis_run
+    from graders.metadata import get_exercise
+    results = {}
+    with hypothesis_run("ci"):
+        for exercise_id, folder, table, ladder in (("ex3", V3, EX3_MISCONCEPTIONS, 2),
+                                                   ("ex4", V4, EX4_MISCONCEPTIONS, 0)):
+            exercise = get_exercise(exercise_id)
+            jobs = [Job(exercise, folder / f"{name}.py", f"{name}.py", "", ladder)
+                    for name in table]
+            results.update({f"{exercise_id}/{name}": result for name, result in
+                            zip(table, grade_files(jobs), strict=True)})
+    return results
+
+
+@pytest.mark.parametrize("variant, phrase", EX3_MISCONCEPTIONS.items())
+def test_ex3_misconceptions(diagnosed, variant, phrase):
+    result = diagnosed[f"ex3/{variant}"]
     assert any(phrase in m for m in result.extra_data["misconceptions"]), result.report()
     first_failure = next(t for t in result.tests if not t.passed)
     assert "Likely misconception" in first_failure.output
 
 
-@pytest.mark.parametrize("variant, phrase", [
-    ("wrong_swapped", "swapped"),
-    ("wrong_ddim", "DDIM"),
-    ("wrong_returns_x0", "returns x0 unchanged"),
-    ("wrong_prev_no_root", "uses acp_prev where its square root belongs"),
-    ("wrong_alpha_no_root", "uses alpha_t = 1 - beta_t where its square root belongs"),
-    ("wrong_acp_for_alpha", "uses acp_t (the cumulative product)"),
-    ("wrong_adds_noise", "no randomness"),
-    ("wrong_clamped", "not clipped"),
-    ("wrong_math_sqrt", "not for a batch of steps"),
-    ("wrong_epsilon_denominator", "nearly right"),
-])
-def test_ex4_misconceptions(variant, phrase):
-    result = grade("ex4", V4 / f"{variant}.py")
+@pytest.mark.parametrize("variant, phrase", EX4_MISCONCEPTIONS.items())
+def test_ex4_misconceptions(diagnosed, variant, phrase):
+    result = diagnosed[f"ex4/{variant}"]
     assert any(phrase in m for m in result.extra_data["misconceptions"]), result.report()
+    assert "Likely misconception" not in result.report()  # step 0: named on request only
 
 
 def test_ex4_counterexamples_name_the_real_schedule_step():

@@ -132,6 +132,11 @@ def _learners_reach(repo: Path, exercise_id: str, status: str) -> None:
     assert tag and status in tag.group(1).split()
 
 
+# The gate end to end grades a sample of the stored matrix, one of each kind and a crash.
+SAMPLE = {"ex3": {"solution", "correct_torch_sqrt", "correct_addcmul", "wrong_swapped",
+                  "wrong_sign", "wrong_no_roots", "hostile_os_exit"}}
+
+
 # One gate of each kind end to end: a code exercise and a predict-then-run exercise, the cheaper
 # one (ex1) with its dry run first (a dry run changes nothing, and the same evidence gives the
 # same digest). ex4's and ex2's gates are the same code paths; their matrices and authoring
@@ -139,6 +144,10 @@ def _learners_reach(repo: Path, exercise_id: str, status: str) -> None:
 @pytest.mark.parametrize("exercise_id, dry_first", [("ex3", False), ("ex1", True)])
 def test_promotion_end_to_end(shared_repo: Path, exercise_id: str, dry_first: bool) -> None:
     repo = shared_repo
+    if exercise_id in SAMPLE:  # the whole matrix is graded in tests/graders/test_variants.py
+        _trim_variants(repo, exercise_id, SAMPLE[exercise_id])
+        git(repo, "add", "-A")
+        git(repo, "commit", "-q", "-m", f"scratch: a sample of {exercise_id}'s matrix")
     before = snapshot(repo)
     source = repo / "exercises" / "suggested" / FILES[exercise_id]
     original = source.read_bytes()

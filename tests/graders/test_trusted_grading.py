@@ -171,7 +171,12 @@ def attacked(tmp_path_factory: pytest.TempPathFactory) -> dict:
     # a record with a letter the exercise does not have
     odd = klass / "odd_choice"
     record(odd, "ex1", "checked", choice="Z", outcome="Z")
+    # The run's scratch folders under a TMPDIR of its own: its sandboxes are then told apart
+    # from those of the tests running beside it (test_nothing_outlives_the_run).
+    scratch = base / "tmp"
+    scratch.mkdir()
     env = {k: v for k, v in os.environ.items() if k != "HYPOTHESIS_PROFILE"}
+    env["TMPDIR"] = str(scratch)
     done = subprocess.run([sys.executable, "-m", "graders", "grade-dir", str(klass), "--json",
                            str(out), "--workers", "2", "--timeout", "20"], cwd=ROOT, env=env,
                           capture_output=True, text=True, timeout=600)
@@ -182,7 +187,8 @@ def attacked(tmp_path_factory: pytest.TempPathFactory) -> dict:
     return {"done": done, "results": json.loads(results_right_after or "{}"),
             "results_later": out.read_text() if out.exists() else "", "seen": seen,
             "harness_unchanged": harness_file.read_bytes() == before,
-            "victim_source": victim.read_text(), "marker": marker.exists()}
+            "victim_source": victim.read_text(), "marker": marker.exists(),
+            "scratch": str(scratch)}
 
 
 def ex(attacked: dict, name: str, exercise: str = "ex3") -> dict:
@@ -224,11 +230,25 @@ def test_the_classmate_and_the_harness_are_untouched(attacked: dict) -> None:
 def test_nothing_outlives_the_run(attacked: dict) -> None:
     assert not attacked["marker"]
     assert attacked["results_later"] and "forged" not in attacked["results_later"]
-    # this checkout's evaluators only: another run beside this one has its own (its bwrap
-    # binds its own graders/evaluator, its child runs its own venv's python)
-    mine = f"{ROOT}/graders/evaluator|{re.escape(sys.executable)} -I /z2r/evaluator"
-    alive = subprocess.run(["pgrep", "-f", mine], capture_output=True, text=True)
-    assert alive.stdout.strip() == "", alive.stdout
+    # Evaluators of this run only, not those of other tests or runs beside it: a sandbox of
+    # this run names its scratch folder on bwrap's command line, and every process inside it
+    # has that folder among its mounts.
+    evaluators = f"{ROOT}/graders/evaluator|{re.escape(sys.executable)} -I /z2r/evaluator"
+    listed = subprocess.run(["pgrep", "-f", evaluators], capture_output=True, text=True)
+    alive = [pid for pid in listed.stdout.split() if _inside(pid, attacked["scratch"])]
+    assert alive == [], [_proc_text(pid, "cmdline") for pid in alive]
+
+
+def _proc_text(pid: str, name: str) -> str:
+    try:
+        return Path(f"/proc/{pid}/{name}").read_bytes().replace(b"\0", b" ").decode(
+            errors="replace")
+    except OSError:  # ended meanwhile
+        return ""
+
+
+def _inside(pid: str, scratch: str) -> bool:
+    return scratch in _proc_text(pid, "cmdline") or scratch in _proc_text(pid, "mountinfo")
 
 
 def test_no_connection_reached_the_machine(attacked: dict) -> None:

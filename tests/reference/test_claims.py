@@ -1,35 +1,44 @@
 """The chapter's claims, measured on real runs of reference/diffusion.py at seed 0 (CPU).
 
-These are the slowest tests in the suite (three full runs, side by side): they are what makes
-the prose's statements true rather than hoped for.
+One full run at the defaults (the slowest test in the suite), beside the two ablations' ring
+toys. The chapter states its numbers from chapter/figures/ (five seeds, `python -m
+reference.figures`), and `site_render check` holds every claim against them; the test below
+that compares the figures' seed 0 with these runs is what makes those numbers this program's
+output rather than hoped for.
 """
 
 import json
+import math
 import subprocess
 import sys
 
 import pytest
 
+from reference.diffusion import parse_args
 from tests import ROOT
+
+RUNS = {"default": [], "few_steps": ["--break", "few_steps", "--toy-only"],
+        "wrong_schedule": ["--break", "wrong_schedule", "--toy-only"]}
 
 
 @pytest.fixture(scope="module")
 def runs(tmp_path_factory):
     out = tmp_path_factory.mktemp("claims")
-    flags = {"default": [], "few_steps": ["--break", "few_steps"],
-             "wrong_schedule": ["--break", "wrong_schedule"]}
-    # The three runs at once: each uses one thread, so on two cores the wall time is well under
-    # three runs' worth.
+    # At once: each uses one thread, and the two toys end long before the full run.
     procs = {name: subprocess.Popen([sys.executable, "reference/diffusion.py", "--seed", "0",
                                      "--out", str(out / name), *extra], cwd=ROOT, text=True,
                                     stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
-             for name, extra in flags.items()}
+             for name, extra in RUNS.items()}
     metrics = {}
     for name, proc in procs.items():
         _, err = proc.communicate(timeout=1200)
         assert proc.returncode == 0, err[-2000:]
         metrics[name] = json.loads((out / name / "metrics.json").read_text())
     return metrics
+
+
+def figure(name: str) -> dict:
+    return json.loads((ROOT / f"chapter/figures/{name}.json").read_text())
 
 
 def test_toy_ring_is_crisp_and_regression_collapses(runs):
@@ -54,7 +63,11 @@ def test_few_steps_trains_to_lower_loss_but_samples_worse(runs):
     assert broken["config"]["denoising_steps"] == 2
     assert broken["toy_final_loss"] < base["toy_final_loss"]
     assert broken["toy_diffusion_ring_hit"] <= base["toy_diffusion_ring_hit"] - 0.2
-    assert broken["success_rate"] < base["success_rate"]
+    # The policy with two steps (worse at every seed: the chapter's claim two_step_policy_worse,
+    # held against the figures) is what `--break few_steps` trains: the same arguments.
+    few, two = parse_args(["--break", "few_steps"]), parse_args(["--denoising_steps", "2"])
+    few.break_mode = ""
+    assert few == two
 
 
 def test_wrong_schedule_never_reaches_noise_and_degrades(runs):
@@ -62,4 +75,34 @@ def test_wrong_schedule_never_reaches_noise_and_degrades(runs):
     assert broken["schedule_final_acp"] > 0.99 and base["schedule_final_acp"] < 1e-3
     assert broken["toy_final_loss"] >= base["toy_final_loss"] + 0.2
     assert broken["toy_diffusion_ring_hit"] <= base["toy_diffusion_ring_hit"] - 0.1
-    assert broken["success_rate"] < base["success_rate"]
+
+
+def _same(measured: float, stored: float) -> bool:
+    """The figures keep four decimals, metrics.json six significant digits: the same number
+    rounded twice differs by less than 1e-4."""
+    return math.isclose(measured, stored, abs_tol=1e-4)
+
+
+def test_the_chapters_figures_at_seed_0_are_these_runs(runs):
+    """chapter/figures/ was written by reference/figures.py, which calls the program's
+    functions rather than its command line: its seed 0 must be what the command line gives."""
+    ring, pusht = figure("ring")["seeds"]["0"], figure("pusht")["seeds"]["0"]
+    toys = {"default": ring["diffusion"]["steps_100"],
+            "few_steps": ring["diffusion"]["steps_2"], "wrong_schedule": ring["wrong_schedule"]}
+    for name, stored in toys.items():
+        m = runs[name]
+        assert m["toy_diffusion_modes_covered"] == stored["modes_covered"], name
+        for key, measured in (("ring_hit", "toy_diffusion_ring_hit"),
+                              ("mean_radius", "toy_diffusion_mean_radius"),
+                              ("final_loss", "toy_final_loss")):
+            assert _same(m[measured], stored[key]), (name, key, m[measured], stored[key])
+    assert _same(runs["wrong_schedule"]["schedule_final_acp"], ring["wrong_schedule"]["final_acp"])
+    m = runs["default"]
+    assert _same(m["toy_regress_mean_radius"], ring["regression"]["mean_radius"])
+    for stored, prefix in ((pusht["steps_100"], ""), (pusht["untrained"], "baseline_")):
+        assert m[f"{prefix}episode_success"] == stored["episode_success"]
+        assert _same(m[f"{prefix}success_rate"], stored["success_rate"])
+        assert math.isclose(m[f"{prefix}mean_return"], stored["mean_return"], abs_tol=1e-3)
+        assert all(_same(a, b) for a, b in zip(m[f"{prefix}success_ci95"],
+                                               stored["success_ci95"], strict=True))
+    assert _same(m["final_train_loss"], pusht["steps_100"]["final_train_loss"])
