@@ -39,11 +39,14 @@ def kill_matrix() -> dict[str, object]:
 
 
 def _shared_fixtures(item: pytest.Item) -> list[str]:
-    """The module- and session-scoped fixtures `item` uses, as group keys."""
+    """The module- and session-scoped fixtures of this folder that `item` uses, as group keys
+    (pytest's own, such as tmp_path_factory, are cheap and made by every worker)."""
     info = getattr(item, "_fixtureinfo", None)
     keys = []
     for name, defs in (info.name2fixturedefs.items() if info else ()):
         scope = defs[-1].scope
+        if not getattr(defs[-1].func, "__module__", "").startswith("tests."):
+            continue
         if scope == "session":
             keys.append(f"session:{name}")
         elif scope in ("module", "package"):
