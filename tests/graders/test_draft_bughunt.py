@@ -24,7 +24,7 @@ from graders.draft.mutate import (
 )
 from graders.metadata import read_exercise, read_literal
 from tests import ROOT
-from tests.graders.test_promote import ENV, cli, git, make_repo
+from tests.graders.test_promote import ENV, git, make_repo, promote_and_check
 
 PY = sys.executable
 
@@ -223,14 +223,6 @@ def test_a_drafted_candidate_passes_the_gate_and_is_promoted(drafted) -> None:
     assert done.returncode == 0, done.stderr
     git(repo, "add", "-A")
     git(repo, "commit", "-q", "-m", "scratch: the drafted candidates")
-    # (a dry run first is tests/graders/test_promote.py's: the same gate, the same digest)
-    promoted = cli(repo, "promote", "ex5", "--seeds", "2")
-    assert promoted.returncode == 0, promoted.stdout + promoted.stderr
-    for item in range(1, 7):
-        assert f"[ok]   {item}." in promoted.stdout, promoted.stdout
-    target = next((repo / "exercises" / "promoted").glob("ex5_bughunt_q_sample_*.py"))
-    assert read_literal(target, "PROMOTION")["evidence_sha256"]
-    assert "Z2R-Promotion: promote ex5" in git(repo, "log", "-1", "--format=%B")
-    solution = "exercises/solutions/ex5/solution.py"
-    checked = cli(repo, "check", "ex5", "--impl", solution)
-    assert checked.returncode == 0 and "ex5: passing" in checked.stdout
+    # The code exercises' gate end to end (test_promote.py does a predict exercise's).
+    name = next((repo / "exercises" / "suggested").glob("ex5_bughunt_q_sample_*.py")).name
+    promote_and_check(repo, "ex5", name)

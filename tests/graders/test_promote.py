@@ -118,8 +118,8 @@ def shared_repo(tmp_path_factory: pytest.TempPathFactory) -> Path:
 
 
 # ---- end to end, through the CLI -------------------------------------------------------------
-def _learners_reach(repo: Path, exercise_id: str, status: str) -> None:
-    rel = f"exercises/{status}/{FILES[exercise_id]}"
+def _learners_reach(repo: Path, exercise_id: str, name: str, status: str) -> None:
+    rel = f"exercises/{status}/{name}"
     collected = subprocess.run([PY, "-m", "pytest", "--collect-only", "-q", "-k", exercise_id],
                                cwd=repo, env=ENV, capture_output=True, text=True)
     assert f"{rel}::{exercise_id}" in collected.stdout, collected.stdout + collected.stderr
@@ -132,38 +132,22 @@ def _learners_reach(repo: Path, exercise_id: str, status: str) -> None:
     assert tag and status in tag.group(1).split()
 
 
-# The gate end to end grades a sample of the stored matrix, one of each kind and a crash.
-SAMPLE = {"ex3": {"solution", "correct_torch_sqrt", "correct_addcmul", "wrong_swapped",
-                  "wrong_sign", "wrong_no_roots", "hostile_os_exit"}}
-
-
-# One gate of each kind end to end: a code exercise and a predict-then-run exercise, the cheaper
-# one (ex1) with its dry run first (a dry run changes nothing, and the same evidence gives the
-# same digest). ex4's and ex2's gates are the same code paths; their matrices and authoring
-# checks are graded in tests/graders/test_variants.py and test_predict.py.
-@pytest.mark.parametrize("exercise_id, dry_first", [("ex3", False), ("ex1", True)])
-def test_promotion_end_to_end(shared_repo: Path, exercise_id: str, dry_first: bool) -> None:
-    repo = shared_repo
-    if exercise_id in SAMPLE:  # the whole matrix is graded in tests/graders/test_variants.py
-        _trim_variants(repo, exercise_id, SAMPLE[exercise_id])
-        git(repo, "add", "-A")
-        git(repo, "commit", "-q", "-m", f"scratch: a sample of {exercise_id}'s matrix")
+def promote_and_check(repo: Path, exercise_id: str, name: str, dry_digest: str | None = None
+                      ) -> None:
+    """`promote EX --seeds 2` for real on the committed scratch repository, and everything a
+    promotion must leave: the six items, the file moved with only its PROMOTION literal
+    added, one commit holding exactly the move, learners finding it, a second promotion
+    refused. Used for one exercise of each kind: ex1 here (a dry run first, `dry_digest`) and a
+    drafted bug hunt in test_draft_bughunt.py."""
     before = snapshot(repo)
-    source = repo / "exercises" / "suggested" / FILES[exercise_id]
+    source = repo / "exercises" / "suggested" / name
     original = source.read_bytes()
-    dry_digest = None
-    if dry_first:
-        dry = cli(repo, "promote", exercise_id, "--dry-run", "--seeds", "2")
-        assert dry.returncode == 0, dry.stdout + dry.stderr
-        assert "[FAIL]" not in dry.stdout and dry.stdout.count("[ok]") == 6
-        assert "Dry run: every item holds; nothing was changed." in dry.stdout
-        assert snapshot(repo) == before  # a dry run changes nothing
-        dry_digest = digest_of(dry.stdout)
-
     done = cli(repo, "promote", exercise_id, "--seeds", "2")
     assert done.returncode == 0, done.stdout + done.stderr
-    assert done.stdout.count("[ok]") == 6 and "Promoted:" in done.stdout
-    target = repo / "exercises" / "promoted" / FILES[exercise_id]
+    for item in range(1, 7):
+        assert f"[ok]   {item}." in done.stdout, done.stdout
+    assert "Promoted:" in done.stdout
+    target = repo / "exercises" / "promoted" / name
     assert not source.exists() and target.is_file()
     record = read_literal(target, "PROMOTION")
     assert record["evidence_sha256"] == digest_of(done.stdout)
@@ -182,17 +166,32 @@ def test_promotion_end_to_end(shared_repo: Path, exercise_id: str, dry_first: bo
     # One commit holding exactly the move, the trailer naming it; nothing else left over.
     assert git(repo, "rev-parse", "HEAD~1").strip() == before["head"].strip()
     changed = git(repo, "show", "--name-status", "--format=", "HEAD").split("\n")
-    assert changed[0].startswith("R") and FILES[exercise_id] in changed[0]
+    assert changed[0].startswith("R") and name in changed[0]
     assert f"Z2R-Promotion: promote {exercise_id}" in git(repo, "log", "-1", "--format=%B")
     assert git(repo, "status", "--porcelain", "--untracked-files=all") == ""
-    _learners_reach(repo, exercise_id, "promoted")
-    if exercise_id in ("ex3", "ex4"):
-        solution = f"exercises/solutions/{exercise_id}/solution.py"
-        checked = cli(repo, "check", exercise_id, "--impl", solution)
+    _learners_reach(repo, exercise_id, name, "promoted")
+    solution = repo / "exercises" / "solutions" / exercise_id / "solution.py"
+    if solution.is_file():  # a code exercise: its reference solution passes where it now is
+        checked = cli(repo, "check", exercise_id, "--impl", str(solution))
         assert checked.returncode == 0 and f"{exercise_id}: passing" in checked.stdout
 
     again = cli(repo, "promote", exercise_id)  # already promoted: bad usage, says how to undo
     assert again.returncode == 2 and f"promote --undo {exercise_id}" in again.stderr
+
+
+# A predict-then-run exercise end to end, its dry run first (a dry run changes nothing, and the
+# same evidence gives the same digest). The code exercises' gate runs end to end on a drafted bug
+# hunt (test_draft_bughunt.py); the stored matrices of ex3 and ex4 are graded in
+# tests/graders/test_variants.py, and ex2's authoring checks in test_predict.py.
+def test_promotion_end_to_end(shared_repo: Path) -> None:
+    repo = shared_repo
+    before = snapshot(repo)
+    dry = cli(repo, "promote", "ex1", "--dry-run", "--seeds", "2")
+    assert dry.returncode == 0, dry.stdout + dry.stderr
+    assert "[FAIL]" not in dry.stdout and dry.stdout.count("[ok]") == 6
+    assert "Dry run: every item holds; nothing was changed." in dry.stdout
+    assert snapshot(repo) == before  # a dry run changes nothing
+    promote_and_check(repo, "ex1", FILES["ex1"], dry_digest=digest_of(dry.stdout))
 
 
 def test_undo_returns_a_promoted_exercise(quick_repo: Path) -> None:
@@ -211,7 +210,7 @@ def test_undo_returns_a_promoted_exercise(quick_repo: Path) -> None:
     assert read_literal(back, "PROMOTION", "absent") is None
     assert "Z2R-Promotion: undo ex4" in git(repo, "log", "-1", "--format=%B")
     assert git(repo, "status", "--porcelain", "--untracked-files=all") == ""
-    _learners_reach(repo, "ex4", "suggested")
+    _learners_reach(repo, "ex4", FILES["ex4"], "suggested")
 
 
 # ---- refusals ----------------------------------------------------------------------------------
