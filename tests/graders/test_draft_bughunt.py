@@ -101,7 +101,7 @@ def test_a_stub_docstring_is_replaced_without_touching_the_code() -> None:
 
 # ---- the agreement grader --------------------------------------------------------------------
 def test_the_agreement_grader_passes_the_reference_and_kills_a_mutant(tmp_path: Path) -> None:
-    from graders.draft.bughunt import grading_exercise, targets
+    from graders.draft.measure import grading_exercise, targets
     from graders.grading import Job, grade_files
     found = {t.name: t for t in targets("core", ROOT)[0]}
     target = found["time_embedding"]
@@ -130,7 +130,7 @@ def test_the_agreement_grader_passes_the_reference_and_kills_a_mutant(tmp_path: 
 
 
 def test_a_mutant_that_hangs_costs_one_time_limit(tmp_path: Path) -> None:
-    from graders.draft.bughunt import _each_in_evaluators
+    from graders.draft.measure import _each_in_evaluators
     files = {"hangs": "def forward_noise(x0, noise, acp):\n    while True:\n        pass\n",
              "fine": "def forward_noise(x0, noise, acp):\n    return x0 + noise\n"}
     paths = []

@@ -165,9 +165,12 @@ def test_stale_demos_folder_is_never_reused(tmp_path):
 def test_interrupted_run_leaves_old_metrics_intact(tmp_path):
     (tmp_path / "metrics.json").write_text('{"old": true}\n')
     env = {**os.environ, "PYTHONUNBUFFERED": "1"}  # the toy's line arrives when it is printed
+    # Ctrl-C reaches the run as at a terminal even when the suite itself was started in the
+    # background (`make test &`): a shell starts background jobs with SIGINT ignored, and a
+    # Python started with it ignored keeps ignoring it.
     proc = subprocess.Popen([sys.executable, "reference/diffusion.py", "--out", str(tmp_path)],
                             cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
-                            env=env)
+                            env=env, preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL))
     # Interrupt while the demonstrations are being written, found by watching for them rather
     # than after a fixed delay: on a busy machine `import torch` alone can outlast one.
     try:
