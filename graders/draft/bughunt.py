@@ -25,6 +25,9 @@ duplicate test (one evaluator), the kill (graders.grading.grade_files), then the
 WORKERS evaluators: seed 0 for every mutant left, then the other seeds in the order seed 0
 ranks them, until `--max` candidates hold at every seed. A mutant that hangs or crashes its
 evaluator costs one time limit; the others go on in a fresh one.
+
+The stages and their thresholds (LOSS_FALL, SEEDS, WORKERS, `consequential`) are in
+graders/draft/measure.py; writing the chosen candidates is graders/draft/candidates.py.
 """
 
 from __future__ import annotations
