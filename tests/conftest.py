@@ -2,8 +2,10 @@
 the learner's `pytest -k EX` entry; this one serves `pytest tests` only).
 
 Expensive things are made once and shared: the kill matrix of the stored variants (once per
-session, graded as the promotion gate grades it) and each module's own module-scoped fixtures
-(a scratch repository, a generator run, a class graded in batch).
+session, graded as the promotion gate grades it), the reference runs the instructor's tools
+make (one store of runs for the session, $Z2R_RUN_STORE, which scratch repositories inherit),
+and each module's own module-scoped fixtures (a scratch repository, a generator run, a class
+graded in batch).
 
 `make test` runs the suite on both cores (pytest-xdist, `-n 2 --dist loadgroup`). A fixture
 made once per module or session must then be made by one worker only: every test that uses
@@ -14,8 +16,13 @@ tests fill the gaps one by one.
 
 from __future__ import annotations
 
+import os
+import shutil
+import tempfile
+
 import pytest
 
+from graders.predict.runs import STORE_ENV
 from tests import ROOT
 
 __all__ = ["ROOT"]
@@ -36,6 +43,20 @@ def kill_matrix() -> dict[str, object]:
             outcomes.update({f"{exercise_id}/{v.name}": outcome_of(v, r)
                              for v, r in zip(variants, results, strict=True)})
     return outcomes
+
+
+def pytest_configure(config: pytest.Config) -> None:
+    """One store of reference runs for the session: made by the controller before the workers
+    start, so they (and every process a test starts) inherit it."""
+    if not hasattr(config, "workerinput"):
+        config._z2r_store = tempfile.mkdtemp(prefix="z2r-run-store-")
+        os.environ[STORE_ENV] = config._z2r_store
+
+
+def pytest_unconfigure(config: pytest.Config) -> None:
+    store = getattr(config, "_z2r_store", None)
+    if store:
+        shutil.rmtree(store, ignore_errors=True)
 
 
 def _shared_fixtures(item: pytest.Item) -> list[str]:

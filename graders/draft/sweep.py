@@ -3,8 +3,8 @@ from measured knob sweeps.
 
 For each knob of graders/draft/knobs.py, the reference runs `--toy-only` at the exercise
 configuration and with the knob turned, at seeds 0-4 (through graders.predict.runs, the path a
-learner's check takes; runs whose metrics match the configuration and the code are reused from
-outputs/draft/predict/). A knob qualifies on a metric when
+learner's check takes; runs of the same configuration and reference code are reused from its
+store, outputs/runs/). A knob qualifies on a metric when
 
 - the change (knob minus base, paired by seed) has the same sign at every seed;
 - even the smallest of the five changes is at least 1.5 noise bands. The band is 3 sigma_pair,
@@ -39,7 +39,6 @@ import hashlib
 import io
 import json
 import math
-import os
 import random
 import statistics
 import sys
@@ -49,7 +48,7 @@ from pathlib import Path
 from graders.draft.knobs import BASE_ARGV, BASE_CONFIG, BASE_TEXT, KNOBS, METRICS, Knob, Metric
 from graders.metadata import MetadataError, find_exercises
 from graders.predict.keys import answer_digest, seal
-from graders.predict.runs import RunProblem, display_command, launch, read_run, reference_sha256
+from graders.predict.runs import RunProblem, store_dir, stored_runs
 from reference.atomic import create_atomic
 
 GENERATOR = "graders.draft.sweep 1"
@@ -77,34 +76,14 @@ def run_spec(knob: Knob | None, seed: int) -> dict:
     return {"argv": argv, "config": config}
 
 
-def measure(knobs: list[Knob], cache: Path, parallel: int | None = None) -> dict[str, list[dict]]:
-    """{run name: [metrics at each seed of SEEDS]} for the base and every knob. A run already
-    in `cache` is reused when read_run accepts it (same configuration, same reference code);
-    the rest run, at most one process per core at a time. RunProblem if one fails."""
-    parallel = max(1, parallel or min(2, os.cpu_count() or 1))
-    code = reference_sha256()
-    wanted = {(name, seed): run_spec(knob, seed) for name, knob in
-              [(BASE, None), *((k.name, k) for k in knobs)] for seed in SEEDS}
-    dirs = {key: cache / key[0] / f"seed{key[1]}" for key in wanted}
-
-    def read(key: tuple[str, int]) -> dict:
-        spec = wanted[key]
-        return read_run(key[0], spec, dirs[key], code, display_command(spec, dirs[key])).metrics
-
-    found, missing = {}, []
-    for key in wanted:
-        try:
-            found[key] = read(key)
-        except RunProblem:
-            missing.append(key)
-    for start in range(0, len(missing), parallel):
-        chunk = missing[start:start + parallel]
-        launch({f"{n}-seed{s}": wanted[(n, s)] for n, s in chunk},
-               {f"{n}-seed{s}": dirs[(n, s)] for n, s in chunk})
-        for key in chunk:
-            found[key] = read(key)
-    names = [BASE, *(k.name for k in knobs)]
-    return {name: [found[(name, seed)] for seed in SEEDS] for name in names}
+def measure(knobs: list[Knob], parallel: int | None = None) -> dict[str, list[dict]]:
+    """{run name: [metrics at each seed of SEEDS]} for the base and every knob, from the store
+    of reference runs (graders.predict.runs.stored_runs: a run of the same configuration and
+    reference code is reused; the rest run now). RunProblem if one fails."""
+    named = [(BASE, None), *((k.name, k) for k in knobs)]
+    found = stored_runs({f"{name}-seed{seed}": run_spec(knob, seed)
+                         for name, knob in named for seed in SEEDS}, parallel)
+    return {name: [found[f"{name}-seed{seed}"].metrics for seed in SEEDS] for name, _ in named}
 
 
 # ---- deciding --------------------------------------------------------------------------------
@@ -574,11 +553,11 @@ def table(rows: list[Row]) -> str:
     return "\n".join(fmt.format(*x) for x in [head, *lines])
 
 
-def sweep(knob_names: list[str], root: Path, cache: Path, dry_run: bool,
+def sweep(knob_names: list[str], root: Path, dry_run: bool,
           say=print) -> tuple[list[Row], list[Path]]:
     """Measure, decide, rank and (unless dry_run) write. (rows in ranked order, files written)."""
     knobs = [KNOBS[n] for n in knob_names]
-    runs = measure(knobs, cache)
+    runs = measure(knobs)
     rows = []
     for knob in knobs:
         found = effects(knob, runs)
@@ -629,10 +608,9 @@ def draft_predict(args) -> int:
         print(f"error: no knob {name!r}; the knobs are: {', '.join(KNOBS)}", file=sys.stderr)
         return EXIT_USAGE
     names = [name] if name else list(KNOBS)
-    cache = root / "outputs" / "draft" / "predict"
     dry_run = bool(getattr(args, "dry_run", False))
     try:
-        rows, written = sweep(names, root, cache, dry_run)
+        rows, written = sweep(names, root, dry_run)
     except RunProblem as err:
         print(f"error: a reference run failed, nothing was written:\n{err}", file=sys.stderr)
         return EXIT_USAGE
@@ -640,7 +618,7 @@ def draft_predict(args) -> int:
         print(f"error: {err}", file=sys.stderr)
         return EXIT_USAGE
     print(f"draft predict ({GENERATOR}): {len(names)} knob(s), seeds "
-          f"{SEEDS[0]}-{SEEDS[-1]}, runs in {cache}")
+          f"{SEEDS[0]}-{SEEDS[-1]}, runs in {store_dir()}")
     print(table(rows))
     drafted = [r for r in rows if r.rank]
     print(f"\nA knob qualifies when every seed moves the metric the same way, the smallest "

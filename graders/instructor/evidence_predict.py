@@ -130,7 +130,7 @@ def _one_outcome_per_seed(ctx: PredictContext, item: Item) -> None:
         rest = seeds[1:]
     item.saw(f"reference seeds {', '.join(map(str, seeds))}:")
     try:
-        outcomes += reference_outcomes(ex, rest, ctx.work / "seeds")
+        outcomes += reference_outcomes(ex, rest)
     except RunProblem as err:
         item.problem(f"the reference failed: {err}: {fix}")
 

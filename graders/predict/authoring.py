@@ -4,28 +4,19 @@ An exercise is sound when its answer key names exactly one choice, no measuremen
 choices hold at once, and on the reference program, at several seeds, exactly one choice holds
 and it is the intended one. The reference runs are real `reference/diffusion.py --toy-only`
 processes launched through `graders.predict.runs` (the path a learner's check takes), with only
-the seed changed, at most one process per core at a time.
+the seed changed, at most one process per core at a time, and kept in its store of runs.
 """
 
 from __future__ import annotations
 
 import dataclasses
-import os
-from pathlib import Path
 
 from hypothesis import HealthCheck, Verbosity, given, settings
 from hypothesis import strategies as st
 
 from graders.predict import PredictExercise, measured_outcome
 from graders.predict.keys import is_intended, unseal
-from graders.predict.runs import (
-    REQUIRED_METRICS,
-    RunProblem,
-    display_command,
-    launch,
-    read_run,
-    reference_sha256,
-)
+from graders.predict.runs import REQUIRED_METRICS, RunProblem, stored_runs
 
 DISJOINT_EXAMPLES = 400
 
@@ -119,29 +110,16 @@ def outcome_of(ex: PredictExercise, seed: int, metrics: dict) -> SeedOutcome:
     return SeedOutcome(seed, metrics, holding, outcome)
 
 
-def reference_outcomes(ex: PredictExercise, seeds: list[int], work: Path,
+def reference_outcomes(ex: PredictExercise, seeds: list[int],
                        parallel: int | None = None) -> list[SeedOutcome]:
-    """Run the reference for every run of the exercise at each seed (under `work/`), read the
-    metrics back through `read_run` and evaluate the predicates. RunProblem on a failed run."""
-    parallel = max(1, parallel or min(2, os.cpu_count() or 1))
-    jobs = [(seed, name, seeded_spec(spec, seed)) for seed in seeds
-            for name, spec in ex.runs.items()]
-    dirs = {f"seed{seed}-{name}": Path(work) / f"seed{seed}" / name for seed, name, _ in jobs}
-    for start in range(0, len(jobs), parallel):
-        chunk = jobs[start:start + parallel]
-        launch({f"seed{s}-{n}": spec for s, n, spec in chunk},
-               {f"seed{s}-{n}": dirs[f"seed{s}-{n}"] for s, n, _ in chunk})
-    code = reference_sha256()
-    outcomes = []
-    for seed in seeds:
-        metrics = {}
-        for name, spec in ex.runs.items():
-            seeded = seeded_spec(spec, seed)
-            directory = dirs[f"seed{seed}-{name}"]
-            metrics[name] = read_run(name, seeded, directory, code,
-                                     display_command(seeded, directory)).metrics
-        outcomes.append(outcome_of(ex, seed, metrics))
-    return outcomes
+    """The reference run for every run of the exercise at each seed (from the store of
+    `stored_runs`, or run now), read back through `read_run`, and the predicates evaluated.
+    RunProblem on a failed run."""
+    specs = {(seed, name): seeded_spec(spec, seed) for seed in seeds
+             for name, spec in ex.runs.items()}
+    found = stored_runs({f"seed{s}-{n}": spec for (s, n), spec in specs.items()}, parallel)
+    return [outcome_of(ex, seed, {name: found[f"seed{seed}-{name}"].metrics
+                                  for name in ex.runs}) for seed in seeds]
 
 
 def false_claims(ex: PredictExercise, choice: str, metrics: dict) -> list[str]:

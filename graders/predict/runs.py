@@ -5,6 +5,11 @@ When the graders launch it they also write `DIR/run.json` (start and finish time
 SHA-256), so the start time is exact. A run the learner made by hand has only the metrics file;
 its start is then estimated as the file's modification time minus the recorded wall time, which
 leaves out the interpreter start-up (a second or two on the lenient side).
+
+The instructor's tools (the draft sweep, the authoring check, the promotion gate's seeds) take
+their runs from one store instead, `stored_runs`: the program is deterministic, so a finished
+run of the same reference code with the same arguments is reused rather than made again. A
+learner's check never uses the store: its run must start after the prediction.
 """
 
 from __future__ import annotations
@@ -15,6 +20,7 @@ import json
 import math
 import os
 import secrets
+import shutil
 import subprocess
 import sys
 import time
@@ -25,6 +31,7 @@ from graders.predict.state import ROOT
 from reference.atomic import write_json_atomic
 
 OUTPUTS_ENV = "Z2R_EXERCISE_OUTPUTS"
+STORE_ENV = "Z2R_RUN_STORE"
 REFERENCE = ROOT / "reference" / "diffusion.py"
 RUN_TIMEOUT_S = 300  # a toy run takes seconds; this only catches a hung process
 # The numbers every predicate may rely on; a metrics file without them cannot settle anything.
@@ -220,3 +227,69 @@ def launch(specs: dict[str, dict], dirs: dict[str, Path],
             "metrics_sha256": hashlib.sha256(metrics_path.read_bytes()).hexdigest()})
     if failures:
         raise RunProblem("failed", "\n".join(failures))
+
+
+# ---- the instructor's store of reference runs ------------------------------------------------
+def store_dir() -> Path:
+    """$Z2R_RUN_STORE, else `outputs/runs/` at the repo root."""
+    return Path(os.environ.get(STORE_ENV) or ROOT / "outputs" / "runs")
+
+
+def code_key(root: Path = ROOT) -> str:
+    """What a stored run depends on besides its arguments: every source file of the reference
+    package (the toy imports more than diffusion.py) and the torch release."""
+    from importlib import metadata
+    digest = hashlib.sha256()
+    for path in sorted((root / "reference").rglob("*.py")):
+        digest.update(path.relative_to(root).as_posix().encode() + b"\0" + path.read_bytes())
+    try:
+        digest.update(metadata.version("torch").encode())
+    except metadata.PackageNotFoundError:
+        pass
+    return digest.hexdigest()
+
+
+def stored_runs(specs: dict[str, dict], parallel: int | None = None) -> dict[str, RunEvidence]:
+    """The finished reference run of each spec: from the store when one made by this code with
+    these exact arguments is there and read_run accepts it, else run now (at most `parallel`
+    processes at a time, one per core by default) and stored. RunProblem if a run fails.
+
+    A run is made in a temporary folder and renamed into place whole, so a store folder is
+    either complete or absent; two processes making the same run at once both succeed, and
+    one of the two results is kept (they are the same numbers)."""
+    parallel = max(1, parallel or min(2, os.cpu_count() or 1))
+    store, key, code = store_dir(), code_key(), reference_sha256()
+    dirs = {name: store / hashlib.sha256(json.dumps([key, spec["argv"]]).encode()).hexdigest()[:24]
+            for name, spec in specs.items()}  # a folder per (code, arguments)
+
+    def read(name: str) -> RunEvidence:
+        spec = specs[name]
+        return read_run(name, spec, dirs[name], code, display_command(spec, dirs[name]))
+
+    found, missing = {}, []
+    for name in specs:
+        try:
+            found[name] = read(name)
+        except RunProblem:
+            missing.append(name)
+    for start in range(0, len(missing), parallel):
+        chunk = missing[start:start + parallel]
+        temps = {name: store / f".making-{dirs[name].name}-{secrets.token_hex(4)}"
+                 for name in chunk}
+        try:
+            launch({name: specs[name] for name in chunk}, temps)
+            for name in chunk:
+                try:
+                    os.rename(temps[name], dirs[name])
+                except OSError:  # made meanwhile by another process, or an unusable leftover
+                    try:
+                        found[name] = read(name)
+                        continue
+                    except RunProblem:
+                        shutil.rmtree(dirs[name], ignore_errors=True)
+                        os.rename(temps[name], dirs[name])
+                found[name] = read(name)
+        finally:
+            for temp in temps.values():
+                shutil.rmtree(temp, ignore_errors=True)
+    return {name: found[name] for name in specs}

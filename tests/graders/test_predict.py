@@ -4,10 +4,10 @@ the authoring check on the reference at seeds 0-4, and one real predict -> check
 from __future__ import annotations
 
 import ast
-import dataclasses
 import hashlib
 import json
 import os
+import shutil
 import subprocess
 import sys
 import time
@@ -25,7 +25,7 @@ from graders.predict import (
     predict_status,
     recorded_result,
 )
-from graders.predict.authoring import false_claims
+from graders.predict.authoring import false_claims, reference_outcomes
 from graders.predict.keys import answer_digest, is_intended, seal, unseal
 from graders.predict.runs import reference_sha256
 from graders.predict.state import PredictStateError, load_state, new_state, save_state, state_path
@@ -441,38 +441,22 @@ def test_predict_then_check_end_to_end(roots: dict, ex) -> None:
 
 def test_authoring_check_on_the_reference_seeds_0_to_4() -> None:
     """Exactly one choice holds for each exercise on the reference at seeds 0-4, and it is the
-    intended one. Runs the toy in this process (one torch import), each distinct run once."""
-    import torch
-
-    from reference.diffusion import parse_args, run_toy
-    threads = torch.get_num_threads()
-    torch.set_num_threads(1)  # as the reference's main() does: same numbers as a real run
-    try:
-        cache: dict[tuple, dict] = {}
-        table = []
-        for seed in range(5):
-            for ex in (EX1, EX2):
-                metrics = {}
-                for name, spec in ex.runs.items():
-                    args = dataclasses.replace(parse_args(spec["argv"]), seed=seed)
-                    key = tuple(sorted(dataclasses.asdict(args).items()))
-                    if key not in cache:
-                        kind = "wrong_schedule" if args.break_mode == "wrong_schedule" else "cosine"
-                        cache[key] = run_toy(args, kind)
-                    metrics[name] = cache[key]
-                found = holding(ex, metrics)
-                table.append((seed, ex.id, measured_outcome(ex, metrics)[0],
-                              {f"{r}.{k}": round(metrics[r][k], 3) for _, r, k in ex.numbers}))
-                assert found == [intended(ex)], f"{ex.id} seed {seed}: {found} hold on {metrics}"
-                # the right letter's reason: the numbers its text states hold too
-                assert ex.claims.get(found[0]), f"{ex.id}: no CLAIMS for the right choice"
-                wrong = false_claims(ex, found[0], metrics)
-                assert not wrong, f"{ex.id} seed {seed}: choice {found[0]} says {wrong}"
-        print("\nauthoring check (seed, exercise, outcome, numbers):")
-        for row in table:
-            print(*row)
-    finally:
-        torch.set_num_threads(threads)
+    intended one, with the numbers its text states. The runs come from the session's store
+    (the draft sweep makes the same ones), as the promotion gate takes them."""
+    table = []
+    for ex in (EX1, EX2):
+        for outcome in reference_outcomes(ex, list(range(5))):
+            seed, metrics, found = outcome.seed, outcome.metrics, outcome.holding
+            table.append((seed, ex.id, outcome.outcome,
+                          {f"{r}.{k}": round(metrics[r][k], 3) for _, r, k in ex.numbers}))
+            assert found == [intended(ex)], f"{ex.id} seed {seed}: {found} hold on {metrics}"
+            # the right letter's reason: the numbers its text states hold too
+            assert ex.claims.get(found[0]), f"{ex.id}: no CLAIMS for the right choice"
+            wrong = false_claims(ex, found[0], metrics)
+            assert not wrong, f"{ex.id} seed {seed}: choice {found[0]} says {wrong}"
+    print("\nauthoring check (seed, exercise, outcome, numbers):")
+    for row in table:
+        print(*row)
 
 
 def test_a_running_experiment_says_what_runs_and_for_how_long() -> None:
@@ -496,3 +480,36 @@ def test_a_right_letter_with_a_wrong_reason_is_caught() -> None:
     assert false_claims(EX2, "B", metrics) == ["with 2 steps the mean radius is under 0.9"]
     metrics["few_steps"]["toy_diffusion_mean_radius"] = 0.8
     assert false_claims(EX2, "B", metrics) == []
+
+
+# ---- the instructor's store of reference runs --------------------------------------------------
+SMALL_TOY = {"argv": ["--toy-only", "--seed", "0", "--denoising_steps", "10", "--model_dim", "32",
+                      "--device", "cpu"],
+             "config": {"toy_only": True, "seed": 0, "denoising_steps": 10, "model_dim": 32}}
+
+
+def test_the_store_reuses_a_finished_run_and_remakes_a_broken_one(tmp_path, monkeypatch):
+    from graders.predict.runs import STORE_ENV, stored_runs
+    monkeypatch.setenv(STORE_ENV, str(tmp_path / "store"))
+    (first,) = stored_runs({"small": SMALL_TOY}).values()
+    assert first.source == "graders" and first.directory.parent == tmp_path / "store"
+    made = json.loads((first.directory / "run.json").read_text())["run_id"]
+    (again,) = stored_runs({"other name": SMALL_TOY}).values()  # the name is not the key
+    assert again.directory == first.directory and again.metrics == first.metrics
+    assert json.loads((again.directory / "run.json").read_text())["run_id"] == made  # not rerun
+    (first.directory / "metrics.json").write_text('{"toy_final_loss": ')  # a damaged store
+    (fixed,) = stored_runs({"small": SMALL_TOY}).values()
+    assert json.loads((fixed.directory / "run.json").read_text())["run_id"] != made
+    assert fixed.metrics["toy_final_loss"] == first.metrics["toy_final_loss"]  # deterministic
+    assert [p.name for p in (tmp_path / "store").iterdir()] == [first.directory.name]
+
+
+def test_a_stored_run_belongs_to_the_whole_reference_package_and_the_arguments(tmp_path):
+    from graders.predict.runs import code_key
+    shutil.copytree(ROOT / "reference", tmp_path / "reference",
+                    ignore=shutil.ignore_patterns("__pycache__"))
+    before = code_key(tmp_path)
+    assert before == code_key(ROOT)
+    plumbing = tmp_path / "reference" / "plumbing.py"
+    plumbing.write_text(plumbing.read_text() + "\n# a change outside diffusion.py\n")
+    assert code_key(tmp_path) != before

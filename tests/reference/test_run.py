@@ -170,7 +170,8 @@ def test_interrupted_run_leaves_old_metrics_intact(tmp_path):
     # Python started with it ignored keeps ignoring it.
     proc = subprocess.Popen([sys.executable, "reference/diffusion.py", "--out", str(tmp_path)],
                             cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
-                            env=env, preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL))
+                            env=env,
+                            preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL))
     # Interrupt while the demonstrations are being written, found by watching for them rather
     # than after a fixed delay: on a busy machine `import torch` alone can outlast one.
     try:
