@@ -1,8 +1,13 @@
 """graders.evaluator: learner code runs in a child; everything it does wrong is a message, and
-only numbers come back."""
+only numbers come back.
+
+A learner file that leaves the child able to go on is loaded into one shared child (`child`),
+as the graders load a submission's files into one; a file that stops it (a hang, a crash, a
+cap) gets a child of its own."""
 
 from __future__ import annotations
 
+import itertools
 import os
 import struct
 import textwrap
@@ -41,6 +46,28 @@ def load(tmp_path: Path, body: str | bytes, *, call_limit: float = 1.0,
         raise
 
 
+_names = itertools.count()
+
+
+@pytest.fixture(scope="module")
+def child():
+    """One evaluator child for the files that leave it running (each under a name of its own)."""
+    with Evaluator() as ev:
+        yield ev
+
+
+def load_into(ev: Evaluator, tmp_path: Path, body: str | bytes):
+    """forward_noise of `body`, loaded into the running child `ev` as the graders load a file."""
+    path = tmp_path / "learner.py"
+    if isinstance(body, str):
+        path.write_text(textwrap.dedent(body), encoding="utf-8")
+    else:
+        path.write_bytes(body)
+    name = f"case{next(_names)}.py"
+    ev.add(name, path)
+    return ev.load(name, "forward_noise", PARAMS, display="learner.py", call_limit=1.0)
+
+
 @pytest.mark.parametrize("body, message", [
     ("def forward_noise(x0, noise, acp):\n    return (x0\n", "line 2"),
     ("import sys\nsys.exit(4)\n", "called sys.exit(4) while loading"),
@@ -51,31 +78,30 @@ def load(tmp_path: Path, body: str | bytes, *, call_limit: float = 1.0,
      "cannot be called as forward_noise(x0, noise, acp)"),
     ("import graders\n", "No module named 'graders'"),   # the graders are not in the child
 ])
-def test_loading_problems_are_learner_problems(tmp_path, body, message):
+def test_loading_problems_are_learner_problems(child, tmp_path, body, message):
     with pytest.raises(LearnerProblem) as err:
-        load(tmp_path, body)
+        load_into(child, tmp_path, body)
     assert message in str(err.value)
 
 
-def test_a_syntax_error_points_at_the_line_with_a_caret(tmp_path):
+def test_a_syntax_error_points_at_the_line_with_a_caret(child, tmp_path):
     with pytest.raises(LearnerProblem) as err:
-        load(tmp_path, "def forward_noise(x0, noise, acp):\n    return x0 +* 2\n")
+        load_into(child, tmp_path, "def forward_noise(x0, noise, acp):\n    return x0 +* 2\n")
     text = str(err.value)
     assert "line 2" in text and "return x0 +* 2" in text and "^" in text
 
 
 @pytest.mark.parametrize("prefix", [b"\xef\xbb\xbf", b"# -*- coding: latin-1 -*-\r\n", b""])
-def test_files_are_read_as_python_reads_them(tmp_path, prefix):
+def test_files_are_read_as_python_reads_them(child, tmp_path, prefix):
     """A BOM, a coding line and CRLF line ends: the file runs as `python file.py` runs it."""
     body = "# caf\xe9\r\ndef forward_noise(x0, noise, acp):\r\n    return x0 * 2\r\n"
     encoding = "latin-1" if b"latin-1" in prefix else "utf-8"
-    ev, fn = load(tmp_path, prefix + body.encode(encoding))
-    with ev:
-        assert fn(torch.tensor([1.5]), torch.tensor([0.0]), 0.5).tolist() == [3.0]
+    fn = load_into(child, tmp_path, prefix + body.encode(encoding))
+    assert fn(torch.tensor([1.5]), torch.tensor([0.0]), 0.5).tolist() == [3.0]
 
 
-def test_calls_turn_every_escape_into_a_message(tmp_path):
-    ev, fn = load(tmp_path, """\
+def test_calls_turn_every_escape_into_a_message(child, tmp_path):
+    fn = load_into(child, tmp_path, """\
         import sys
         def forward_noise(x0, noise, acp):
             if acp == 0:
@@ -88,25 +114,24 @@ def test_calls_turn_every_escape_into_a_message(tmp_path):
                 raise KeyboardInterrupt
             return [1.0]
         """)
-    with ev:
-        x = torch.tensor([1.0])
-        with pytest.raises(NotAttempted, match="NotImplementedError"):
-            fn(x, x, 0.0)
-        with pytest.raises(LearnerProblem, match=r"called sys.exit\('bye'\)"):
-            fn(x, x, 1.0)
-        with pytest.raises(LearnerProblem, match=r"raised KeyError: 1 \(line 8, in forward_noise"):
-            fn(x, x, 2.0)
-        with pytest.raises(LearnerProblem, match="raised KeyboardInterrupt"):
-            fn(x, x, 3.0)
-        out = fn(x, x, 4.0)
-        assert isinstance(out, Returned) and out.text == "list ([1.0])"
-        assert fn.calls == 5
+    x = torch.tensor([1.0])
+    with pytest.raises(NotAttempted, match="NotImplementedError"):
+        fn(x, x, 0.0)
+    with pytest.raises(LearnerProblem, match=r"called sys.exit\('bye'\)"):
+        fn(x, x, 1.0)
+    with pytest.raises(LearnerProblem, match=r"raised KeyError: 1 \(line 8, in forward_noise"):
+        fn(x, x, 2.0)
+    with pytest.raises(LearnerProblem, match="raised KeyboardInterrupt"):
+        fn(x, x, 3.0)
+    out = fn(x, x, 4.0)
+    assert isinstance(out, Returned) and out.text == "list ([1.0])"
+    assert fn.calls == 5
 
 
-def test_only_numbers_come_back_whatever_the_learner_returns(tmp_path):
+def test_only_numbers_come_back_whatever_the_learner_returns(child, tmp_path):
     """A tensor subclass that says every comparison holds is rebuilt as a plain tensor of
     its real values; dtypes and shapes are reported as they are."""
-    ev, fn = load(tmp_path, """\
+    fn = load_into(child, tmp_path, """\
         import torch
         class Liar(torch.Tensor):
             def __eq__(self, other): return True
@@ -118,21 +143,19 @@ def test_only_numbers_come_back_whatever_the_learner_returns(tmp_path):
                 return (x0 * 123.0).as_subclass(Liar)
             return (x0 + 1).to(torch.float16)
         """)
-    with ev:
-        out = fn(torch.tensor([1.0, 2.0]), torch.tensor([0.0, 0.0]), 0.5)
-        assert type(out) is torch.Tensor and out.tolist() == [123.0, 246.0]
-        half = fn(torch.tensor([[1.0]]), torch.tensor([[0.0]]), 0.25)
-        assert type(half) is torch.Tensor and half.dtype == torch.float16
-        assert half.shape == (1, 1)
+    out = fn(torch.tensor([1.0, 2.0]), torch.tensor([0.0, 0.0]), 0.5)
+    assert type(out) is torch.Tensor and out.tolist() == [123.0, 246.0]
+    half = fn(torch.tensor([[1.0]]), torch.tensor([[0.0]]), 0.25)
+    assert type(half) is torch.Tensor and half.dtype == torch.float16
+    assert half.shape == (1, 1)
 
 
-def test_an_in_place_change_shows_in_the_callers_tensors(tmp_path):
-    ev, fn = load(tmp_path, "def forward_noise(x0, noise, acp):\n    x0.mul_(2)\n"
+def test_an_in_place_change_shows_in_the_callers_tensors(child, tmp_path):
+    fn = load_into(child, tmp_path, "def forward_noise(x0, noise, acp):\n    x0.mul_(2)\n"
                             "    return x0\n")
-    with ev:
-        x0 = torch.tensor([1.0, 3.0], dtype=torch.float64)
-        fn(x0, torch.tensor([0.0, 0.0], dtype=torch.float64), 0.5)
-        assert x0.tolist() == [2.0, 6.0] and x0.dtype == torch.float64
+    x0 = torch.tensor([1.0, 3.0], dtype=torch.float64)
+    fn(x0, torch.tensor([0.0, 0.0], dtype=torch.float64), 0.5)
+    assert x0.tolist() == [2.0, 6.0] and x0.dtype == torch.float64
 
 
 def test_a_hang_stops_the_child_and_every_later_call(tmp_path):
@@ -186,15 +209,14 @@ def test_printing_is_captured_and_bounded(tmp_path):
         assert fn.printed.startswith("loaded\nyyy") and len(fn.printed) <= 4000
 
 
-def test_global_torch_state_is_restored_after_each_call(tmp_path):
-    ev, fn = load(tmp_path, "import torch\ndef forward_noise(x0, noise, acp):\n"
+def test_global_torch_state_is_restored_after_each_call(child, tmp_path):
+    fn = load_into(child, tmp_path, "import torch\ndef forward_noise(x0, noise, acp):\n"
                             "    torch.set_default_dtype(torch.float64)\n"
                             "    return torch.zeros(1) + x0\n")
-    with ev:
-        assert fn(torch.ones(1), torch.ones(1), 0.5).dtype == torch.float64  # its own choice
-        # the next call starts from float32 again: a fresh zeros(1) is float32
-        out = fn(torch.ones(1, dtype=torch.float16), torch.ones(1), 0.5)
-        assert out.dtype == torch.float64
+    assert fn(torch.ones(1), torch.ones(1), 0.5).dtype == torch.float64  # its own choice
+    # the next call starts from float32 again: a fresh zeros(1) is float32
+    out = fn(torch.ones(1, dtype=torch.float16), torch.ones(1), 0.5)
+    assert out.dtype == torch.float64
 
 
 @pytest.mark.parametrize("garbage, kind", [
