@@ -96,7 +96,12 @@ def test_trained_and_untrained_see_the_same_noise(smoke_demos):
 
 def test_smoke_run_metrics_and_determinism(tmp_path):
     res = run([*SMOKE, "--out", str(tmp_path / "a")], tmp_path)
+    # The second run finds a demonstrations folder left by someone else: it must make its own.
+    stale = tmp_path / "b" / "demos"
+    stale.mkdir(parents=True)
+    (stale / "leftover.txt").write_text("from another run")
     run([*SMOKE, "--out", str(tmp_path / "b")], tmp_path)
+    assert not (stale / "leftover.txt").exists(), "a stale demos folder was reused"
     assert_no_progress_bar(res)
     assert_pictures(tmp_path / "a", res, {"toy_diffusion": d.TOY_ITERS,
                                           "toy_regressor": d.TOY_ITERS, "policy": 2})
@@ -111,7 +116,7 @@ def test_smoke_run_metrics_and_determinism(tmp_path):
                 "success_ci95", "mean_return", "baseline_success_rate", "baseline_mean_return",
                 "baseline_success_ci95", "schedule_final_acp", "provenance"):
         assert key in a, key
-    assert a["config"]["eval_episodes"] == 3 and a["demo_episodes"] == 3
+    assert a["config"]["eval_episodes"] == 3 and a["demo_episodes"] == b["demo_episodes"] == 3
     assert set(a["provenance"]) >= {"code_sha256", "wall_time_s", "torch"}
     a.pop("provenance"), b.pop("provenance")
     assert a == b, "same seed and arguments must give identical metrics"
@@ -146,20 +151,14 @@ def test_bad_data_folder_says_how_to_make_one(tmp_path):
     assert not (tmp_path / "o" / "metrics.json").exists()
 
 
-def test_nonsense_flags_are_argparse_errors(tmp_path):
-    for bad in (["--denoising_steps", "0"], ["--eval_episodes", "-1"], ["--break", "x"]):
-        res = run([*bad, "--out", str(tmp_path)], tmp_path, check=False)
-        assert res.returncode == 2 and "usage:" in res.stderr
-
-
-def test_stale_demos_folder_is_never_reused(tmp_path):
-    stale = tmp_path / "demos"
-    stale.mkdir(parents=True)
-    (stale / "leftover.txt").write_text("from another run")
-    run([*SMOKE, "--out", str(tmp_path)], tmp_path)
-    assert not (stale / "leftover.txt").exists()
-    m = json.loads((tmp_path / "metrics.json").read_text())
-    assert m["demo_episodes"] == 3
+def test_nonsense_flags_are_argparse_errors(tmp_path, capsys):
+    res = run(["--denoising_steps", "0", "--out", str(tmp_path)], tmp_path, check=False)
+    assert res.returncode == 2 and "usage:" in res.stderr  # as typed at a shell
+    for bad in (["--eval_episodes", "-1"], ["--break", "x"]):  # the same parser, in process
+        with pytest.raises(SystemExit) as stop:
+            d.parse_args([*bad, "--out", str(tmp_path)])
+        assert stop.value.code == 2 and "usage:" in capsys.readouterr().err
+    assert not list(tmp_path.iterdir())
 
 
 def test_interrupted_run_leaves_old_metrics_intact(tmp_path):
