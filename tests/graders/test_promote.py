@@ -222,6 +222,12 @@ def _trim_variants(repo: Path, exercise_id: str, keep: set[str]) -> None:
 
 
 def test_a_passing_stub_and_a_surviving_variant_are_refused(tmp_path: Path) -> None:
+    """Items 1 and 2 of a code exercise's gate, run in this process on a scratch tree whose
+    stub passes and whose matrix has a survivor. (How a refusal is reported and that it
+    changes nothing: the predict refusal below, through the CLI.)"""
+    from graders.grading import suite_for
+    from graders.metadata import get_exercise
+    from graders.variants import find_variants, solutions_folder
     repo = make_repo(tmp_path)
     _trim_variants(repo, "ex3", {"solution", "correct_torch_sqrt", "wrong_swapped", "wrong_sign",
                                  "wrong_no_roots"})
@@ -233,19 +239,17 @@ def test_a_passing_stub_and_a_surviving_variant_are_refused(tmp_path: Path) -> N
     (folder / "wrong_survivor.py").write_text(survivor)
     stub = repo / "exercises" / "suggested" / FILES["ex3"]
     stub.write_text(stub.read_text().replace("(1 - acp) * noise", "(1 - acp) ** 0.5 * noise"))
-    git(repo, "add", "-A")
-    git(repo, "commit", "-q", "-m", "scratch: a stub that passes, a variant that survives")
-    before = snapshot(repo)
-    done = cli(repo, "promote", "ex3", "--seeds", "2")
-    assert done.returncode == 1, done.stdout + done.stderr
-    report = done.stdout
+    exercise = get_exercise("ex3", repo)
+    context = evidence_code.CodeContext(exercise, repo, [0, 1], suite_for(exercise),
+                                        find_variants("ex3", solutions_folder(repo)))
+    items = evidence.run_checks(evidence_code.CODE_CHECKS[:2], context)
+    report = "\n".join(line for item in items for line in item.lines())
     assert "[FAIL] 1. stub fails, solution passes" in report
     assert "the stub already passes" in report
     assert "[FAIL] 2. kill matrix" in report and "wrong_survivor" in report
     assert "what to do: wrong_survivor: make a check kill it" in report
-    assert "[ok]   4." in report and "[ok]   6." in report  # the other items are still shown
-    assert "Not promoted" in report and "the tree is unchanged" in report
-    assert snapshot(repo) == before
+    assert [p.name for p in folder.iterdir() if p.name.startswith("wrong_survivor")] == \
+        ["wrong_survivor.py"]
 
 
 def test_an_ambiguous_predict_outcome_is_refused(tmp_path: Path) -> None:
@@ -263,6 +267,8 @@ def test_an_ambiguous_predict_outcome_is_refused(tmp_path: Path) -> None:
     report = done.stdout
     assert "[FAIL] 2. choices exclusive" in report and "make the PREDICATES" in report
     assert "[FAIL] 3." in report and "2 choices hold (A, B): ambiguous" in report
+    assert "[ok]   4." in report and "[ok]   6." in report  # the other items are still shown
+    assert "Not promoted" in report and "the tree is unchanged" in report
     assert snapshot(repo) == before
 
 
