@@ -98,37 +98,17 @@ EX4_MISCONCEPTIONS = {
 }
 
 
-@pytest.fixture(scope="module")
-def diagnosed() -> dict[str, object]:
-    """{"ex3/wrong_sign": result, ...}: the variants above, graded in one evaluator per
-    exercise (ci profile) as `grade` grades them, ex3's at the ladder's step 2 (where the
-    diagnosis is shown) and ex4's at step 0 (where only the instructor's record has it)."""
-    from graders.grading import Job, grade_files
-    from graders.instructor.evidence import hypothesis_run
-    from graders.metadata import get_exercise
-    results = {}
-    with hypothesis_run("ci"):
-        for exercise_id, folder, table, ladder in (("ex3", V3, EX3_MISCONCEPTIONS, 2),
-                                                   ("ex4", V4, EX4_MISCONCEPTIONS, 0)):
-            exercise = get_exercise(exercise_id)
-            jobs = [Job(exercise, folder / f"{name}.py", f"{name}.py", "", ladder)
-                    for name in table]
-            results.update({f"{exercise_id}/{name}": result for name, result in
-                            zip(table, grade_files(jobs), strict=True)})
-    return results
-
-
 @pytest.mark.parametrize("variant, phrase", EX3_MISCONCEPTIONS.items())
-def test_ex3_misconceptions(diagnosed, variant, phrase):
-    result = diagnosed[f"ex3/{variant}"]
+def test_ex3_misconceptions(kill_matrix, variant, phrase):
+    """The diagnosis of each stored misconception, from the session's kill matrix (graded as
+    `grade` grades, ci profile). The ladder shows it from step 2: see the ladder test above."""
+    result = kill_matrix[f"ex3/{variant}"].result
     assert any(phrase in m for m in result.extra_data["misconceptions"]), result.report()
-    first_failure = next(t for t in result.tests if not t.passed)
-    assert "Likely misconception" in first_failure.output
 
 
 @pytest.mark.parametrize("variant, phrase", EX4_MISCONCEPTIONS.items())
-def test_ex4_misconceptions(diagnosed, variant, phrase):
-    result = diagnosed[f"ex4/{variant}"]
+def test_ex4_misconceptions(kill_matrix, variant, phrase):
+    result = kill_matrix[f"ex4/{variant}"].result
     assert any(phrase in m for m in result.extra_data["misconceptions"]), result.report()
     assert "Likely misconception" not in result.report()  # step 0: named on request only
 
