@@ -409,12 +409,14 @@ def toy_stage(records: list[Record], say: Callable[[str], None], needed: int | N
     def one(record: Record, seed: int, evaluator: Any) -> None:
         fn = evaluator.load(record.path.name, record.target.graded, record.target.params,
                             display=record.path.name)
+        first = seed not in references  # the reference's toy at a seed is trained once
         runs = run_toy(evaluator, fn, record.target.toy_target, toy_argv(seed),
-                       seconds=RUN_LIMIT_S)
-        ref = runs["reference"]
-        if "error" in ref:
-            raise DraftError(f"the reference's own toy run failed: {ref['error']}")
-        references[seed] = ring_metrics(ref["samples"], ref["loss_first"], ref["loss_last"])
+                       seconds=RUN_LIMIT_S, with_reference=first)
+        if first:
+            ref = runs["reference"]
+            if "error" in ref:
+                raise DraftError(f"the reference's own toy run failed: {ref['error']}")
+            references[seed] = ring_metrics(ref["samples"], ref["loss_first"], ref["loss_last"])
         mine = runs["yours"]
         if "error" in mine:
             record.dropped = f"not silent: the toy run stops ({mine['error'][:80]})"

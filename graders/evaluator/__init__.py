@@ -347,16 +347,19 @@ class Evaluator:
 
 
 def run_toy(evaluator: Evaluator, fn: RemoteFunction, target: str, argv: list[str],
-            seconds: float = 300.0) -> dict[str, Any]:
+            seconds: float = 300.0, with_reference: bool = True) -> dict[str, Any]:
     """The ring toy trained and sampled with the reference's `target` and with the learner's
     function in its place, in the evaluator child: {"reference"|"yours": {"samples": tensor
-    (n, 2), "loss_first", "loss_last"} or {"error": text}}. Raises LearnerStopped."""
+    (n, 2), "loss_first", "loss_last"} or {"error": text}} ("yours" alone when not
+    `with_reference`: a caller that has the reference's run at these arguments). Raises
+    LearnerStopped."""
     import torch
     header, payload = evaluator.request({"op": "run_toy", "slot": fn.slot, "target": target,
-                                         "argv": argv}, b"", seconds, f"the toy run with {fn.name}")
+                                         "argv": argv, "reference": with_reference}, b"",
+                                        seconds, f"the toy run with {fn.name}")
     runs = header.get("runs")
     out: dict[str, Any] = {}
-    for who in ("reference", "yours"):
+    for who in ("reference", "yours") if with_reference else ("yours",):
         run = runs.get(who) if isinstance(runs, dict) else None
         if not isinstance(run, dict):
             evaluator._stop("the toy run sent back no result", "protocol")

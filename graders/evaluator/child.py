@@ -231,8 +231,9 @@ class Evaluator:
 
     def run_toy(self, req: dict) -> None:
         """Train and sample the ring toy twice, with the reference's function and with the
-        learner's in its place (`target`: q_sample or posterior_mean). Not a grade: the trusted
-        side only shows what comes back. The samples return as float64 bytes."""
+        learner's in its place (`target`: q_sample or posterior_mean), or only with the
+        learner's when `reference` is false. Not a grade: the trusted side only shows what
+        comes back. The samples return as float64 bytes."""
         fn, display = self.functions[str(req["slot"])]
         import reference.diffusion as rd
         torch = self.torch
@@ -241,7 +242,8 @@ class Evaluator:
         original = getattr(rd, target)
         chunks: list[bytes] = []
         runs: dict = {}
-        for who, impl in (("reference", original), ("yours", fn)):
+        both = (("reference", original), ("yours", fn))
+        for who, impl in both if req.get("reference", True) is not False else both[1:]:
             setattr(rd, target, impl)
             try:
                 with torch.random.fork_rng():

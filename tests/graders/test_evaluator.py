@@ -352,3 +352,20 @@ def test_a_huge_returned_tensor_is_described_not_sent(tmp_path):
         out = fn(torch.ones(2), torch.ones(2), 0.5)
     assert isinstance(out, Returned) and out.shape == (3000, 3000)
     assert "too large to send back" in out.text
+
+
+def test_the_toy_without_the_reference_trains_the_learners_function_alone(child):
+    """The bug-hunt generator trains the reference's toy once per seed and asks only for the
+    mutant's after that: the mutant's run is the same whether the reference's ran first."""
+    from graders.evaluator import run_toy
+    from graders.run_toy import ARGV
+    child.add("solution3.py", ROOT / "exercises/solutions/ex3/solution.py")
+    fn = child.load("solution3.py", "forward_noise", PARAMS, display="solution.py")
+    both = run_toy(child, fn, "q_sample", ARGV)
+    alone = run_toy(child, fn, "q_sample", ARGV, with_reference=False)
+    assert set(both) == {"reference", "yours"} and set(alone) == {"yours"}
+    assert torch.equal(alone["yours"]["samples"], both["yours"]["samples"])
+    assert alone["yours"]["loss_last"] == both["yours"]["loss_last"]
+    header, _ = child.request({"op": "run_toy", "slot": fn.slot, "target": "q_sample",
+                               "argv": ARGV, "reference": False}, b"", 300, "the toy run")
+    assert set(header["runs"]) == {"yours"}  # the child did not train the reference's
