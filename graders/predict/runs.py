@@ -249,6 +249,21 @@ def code_key(root: Path = ROOT) -> str:
     return digest.hexdigest()
 
 
+def remove_abandoned(store: Path) -> list[str]:
+    """Remove the temporary folders of runs whose process was killed before it could clean up
+    (older than twice a run's time limit, so no live run's); their names."""
+    cutoff = time.time() - 2 * RUN_TIMEOUT_S
+    gone = []
+    for temp in store.glob(".making-*") if store.is_dir() else ():
+        try:
+            if temp.stat().st_mtime < cutoff:
+                shutil.rmtree(temp, ignore_errors=True)
+                gone.append(temp.name)
+        except FileNotFoundError:  # another process removed it first
+            pass
+    return gone
+
+
 def stored_runs(specs: dict[str, dict], parallel: int | None = None) -> dict[str, RunEvidence]:
     """The finished reference run of each spec: from the store when one made by this code with
     these exact arguments is there and read_run accepts it, else run now (at most `parallel`
@@ -259,6 +274,7 @@ def stored_runs(specs: dict[str, dict], parallel: int | None = None) -> dict[str
     one of the two results is kept (they are the same numbers)."""
     parallel = max(1, parallel or min(2, os.cpu_count() or 1))
     store, key, code = store_dir(), code_key(), reference_sha256()
+    remove_abandoned(store)
     dirs = {name: store / hashlib.sha256(json.dumps([key, spec["argv"]]).encode()).hexdigest()[:24]
             for name, spec in specs.items()}  # a folder per (code, arguments)
 

@@ -513,3 +513,17 @@ def test_a_stored_run_belongs_to_the_whole_reference_package_and_the_arguments(t
     plumbing = tmp_path / "reference" / "plumbing.py"
     plumbing.write_text(plumbing.read_text() + "\n# a change outside diffusion.py\n")
     assert code_key(tmp_path) != before
+
+
+def test_the_store_removes_only_abandoned_temporary_folders(tmp_path):
+    from graders.predict.runs import RUN_TIMEOUT_S, remove_abandoned
+    old, live, kept = (tmp_path / ".making-old", tmp_path / ".making-live", tmp_path / "abc123")
+    for folder in (old, live, kept):
+        folder.mkdir()
+        (folder / "run.log").write_text("...")
+    stale = time.time() - 2 * RUN_TIMEOUT_S - 60
+    os.utime(old, (stale, stale))
+    os.utime(kept, (stale, stale))  # a finished stored run is never swept, however old
+    assert remove_abandoned(tmp_path) == [".making-old"]
+    assert sorted(p.name for p in tmp_path.iterdir()) == [".making-live", "abc123"]
+    assert remove_abandoned(tmp_path / "no such store") == []
