@@ -30,14 +30,19 @@ from tests import ROOT
 PARAMS = ("x0", "noise", "acp")
 
 
-def load(tmp_path: Path, body: str | bytes, *, call_limit: float = 1.0,
-         budget: float | None = None, limits: Limits | None = None):
+def write(tmp_path: Path, body: str | bytes) -> Path:
+    """The learner's file: text (dedented) or exact bytes."""
     path = tmp_path / "learner.py"
     if isinstance(body, str):
         path.write_text(textwrap.dedent(body), encoding="utf-8")
     else:
         path.write_bytes(body)
-    ev = Evaluator({"learner.py": path}, limits=limits)
+    return path
+
+
+def load(tmp_path: Path, body: str | bytes, *, call_limit: float = 1.0,
+         budget: float | None = None, limits: Limits | None = None):
+    ev = Evaluator({"learner.py": write(tmp_path, body)}, limits=limits)
     try:
         return ev, ev.load("learner.py", "forward_noise", PARAMS, display="learner.py",
                            call_limit=call_limit, budget=budget)
@@ -58,13 +63,8 @@ def child():
 
 def load_into(ev: Evaluator, tmp_path: Path, body: str | bytes):
     """forward_noise of `body`, loaded into the running child `ev` as the graders load a file."""
-    path = tmp_path / "learner.py"
-    if isinstance(body, str):
-        path.write_text(textwrap.dedent(body), encoding="utf-8")
-    else:
-        path.write_bytes(body)
     name = f"case{next(_names)}.py"
-    ev.add(name, path)
+    ev.add(name, write(tmp_path, body))
     return ev.load(name, "forward_noise", PARAMS, display="learner.py", call_limit=1.0)
 
 
