@@ -16,6 +16,7 @@ only: the graders are not importable here.
 
 from __future__ import annotations
 
+import gc
 import inspect
 import io
 import os
@@ -290,12 +291,20 @@ def main() -> int:
     os.dup2(null, 0)
     os.dup2(2, 1)
     os.environ.setdefault("OMP_NUM_THREADS", "1")
+    # torch's import makes about 180,000 objects that live as long as the process. The
+    # collector would scan them again and again while they are made, and in every full
+    # collection after; with it paused during the imports and those objects frozen (left out
+    # of every later collection), the child is ready ~0.3 s of CPU sooner. Learner code runs
+    # with the collector on, as in any interpreter.
+    gc.disable()
     import torch
     torch.set_num_threads(1)
     # A learner who draws random numbers gets the same ones on every run: same verdict.
     import random
 
     import numpy
+    gc.freeze()
+    gc.enable()
     random.seed(0)
     numpy.random.seed(0)
     torch.manual_seed(0)

@@ -335,6 +335,10 @@ def _run_pool(code: dict[str, list[tuple[str, str, int, str]]], exercises: list[
     pending = list(code)
     tries: collections.Counter = collections.Counter()
     context = multiprocessing.get_context("forkserver")
+    # The workers fork from a server that has imported torch and the graders once, instead of
+    # each importing them again (~2 s of CPU a worker). Nothing of a submission is loaded
+    # there: the server starts before any grading.
+    context.set_forkserver_preload(["torch", "graders.grading"])
     while pending:
         with concurrent.futures.ProcessPoolExecutor(workers, mp_context=context,
                                                     initializer=_worker_start) as pool:

@@ -128,8 +128,8 @@ def test_smoke_run_metrics_and_determinism(tmp_path):
     assert a["toy_final_loss"] == pytest.approx(sum(toy[-100:]) / 100, rel=1e-5)
 
 
-def test_toy_only_runs_toy_and_report_only(tmp_path):
-    res = run(["--toy-only", "--denoising_steps", "10", "--model_dim", "32", "--out",
+def test_toy_only_runs_the_toy_and_rerun_records_or_says_how_to_install(tmp_path):
+    res = run(["--toy-only", "--rerun", "--denoising_steps", "10", "--model_dim", "32", "--out",
                str(tmp_path)], tmp_path)
     m = json.loads((tmp_path / "metrics.json").read_text())
     assert "toy_diffusion_ring_hit" in m and "success_rate" not in m
@@ -137,7 +137,16 @@ def test_toy_only_runs_toy_and_report_only(tmp_path):
     assert "toy (" in res.stdout
     assert_no_progress_bar(res)
     assert_pictures(tmp_path, res, {"toy_diffusion": d.TOY_ITERS, "toy_regressor": d.TOY_ITERS})
-    assert sorted(p.name for p in tmp_path.iterdir()) == sorted(["metrics.json", *PICTURES])
+    try:
+        import rerun  # noqa: F401  (the optional extra)
+    except ImportError:
+        assert "rerun-sdk is not installed" in res.stderr and "pip install" in res.stderr
+        recording = []
+    else:
+        assert (tmp_path / "diffusion.rrd").stat().st_size > 10_000
+        recording = ["diffusion.rrd"]
+    assert sorted(p.name for p in tmp_path.iterdir()) == sorted(["metrics.json", *PICTURES,
+                                                                 *recording])
 
 
 def test_bad_data_folder_says_how_to_make_one(tmp_path):
@@ -203,16 +212,3 @@ def test_write_json_atomic_leaves_no_half_file(tmp_path, monkeypatch):
         plumbing.write_json_atomic(target, {"x": 1.0})
     assert target.read_text() == "old"
     assert [p.name for p in tmp_path.iterdir()] == ["metrics.json"], "no temporary file left"
-
-
-def test_rerun_flag_records_or_says_how_to_install(tmp_path):
-    res = run(["--toy-only", "--rerun", "--denoising_steps", "5", "--model_dim", "16", "--out",
-               str(tmp_path)], tmp_path)
-    assert (tmp_path / "metrics.json").exists()
-    try:
-        import rerun  # noqa: F401  (the optional extra)
-    except ImportError:
-        assert "rerun-sdk is not installed" in res.stderr and "pip install" in res.stderr
-        assert not (tmp_path / "diffusion.rrd").exists()
-    else:
-        assert (tmp_path / "diffusion.rrd").stat().st_size > 10_000
