@@ -41,11 +41,12 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--repeats", type=int, default=3)
     parser.add_argument("--only", choices=["reference", "training", "graders", "predict", "site",
-                                           "batch", "draft", "draft_predict", "lerobot"])
+                                           "batch", "draft", "draft_predict", "lerobot",
+                                           "startup"])
     args = parser.parse_args()
     parts = {"reference": bench_reference}
     for name in ("training", "graders", "predict", "site", "batch", "draft", "draft_predict",
-                 "lerobot"):
+                 "lerobot", "startup"):
         parts[name] = importlib.import_module(f"bench.{name}").bench
     for name, bench in parts.items():
         if args.only in (None, name):
