@@ -368,7 +368,7 @@ def run(argv: list[str] | None = None) -> Any:
     """Entry for `python -m graders`."""
     code = main(argv)
     # What is alive now lives until the process ends: leaving it out of the collector's last
-    # passes saves ~0.3 s of CPU at exit once torch is imported (a gc.freeze(); exit handlers
+    # passes saves ~0.4 s of CPU at exit once torch is imported (a gc.freeze(); exit handlers
     # and finalizers still run).
     import gc
     gc.freeze()

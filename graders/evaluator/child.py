@@ -294,7 +294,7 @@ def main() -> int:
     # torch's import makes about 180,000 objects that live as long as the process. The
     # collector would scan them again and again while they are made, and in every full
     # collection after; with it paused during the imports and those objects frozen (left out
-    # of every later collection), the child is ready ~0.3 s of CPU sooner. Learner code runs
+    # of every later collection), the child is ready ~0.15 s of CPU sooner. Learner code runs
     # with the collector on, as in any interpreter.
     gc.disable()
     import torch
