@@ -26,7 +26,7 @@ import subprocess
 import sys
 from collections.abc import Callable
 
-from bench import ROOT
+from bench import ROOT, row
 
 GOALS = {"evaluator child": 1.0, "check ex3": 2.0}
 
@@ -70,13 +70,11 @@ def bench(repeats: int = 7) -> dict[str, float]:
             samples[name].append(_cpu_of(action))
     medians = {name: statistics.median(xs) for name, xs in samples.items()}
     base = medians["import torch"]
-    for name, xs in samples.items():
-        ratio = medians[name] / base
+    for name, xs in samples.items():  # each goal is a ratio, in seconds of this run's import
         goal = GOALS.get(name)
-        verdict = "" if goal is None else (f"goal <= {goal:g}x  " +
-                                           ("ok" if ratio <= goal else "OVER"))
-        print(f"{name + ' (CPU)':<34} median {medians[name]:7.2f} s  (n={len(xs)}, "
-              f"min {min(xs):.2f})  {ratio:4.2f}x import torch  {verdict}", flush=True)
+        row(f"{name} (CPU)", xs, None if goal is None else round(goal * base, 2),
+            f"{medians[name] / base:.2f}x import torch"
+            + ("" if goal is None else f" (goal <= {goal:g}x)"))
     return medians
 
 
