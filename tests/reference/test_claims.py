@@ -83,9 +83,23 @@ def _same(measured: float, stored: float) -> bool:
     return math.isclose(measured, stored, abs_tol=1e-4)
 
 
+# How many of the 50 held-out PushT episodes may end the other way than in chapter/figures/ when
+# this machine's CPU is not the one that made them. Each run is bit-reproducible on one machine,
+# but MKL, oneDNN and ATen pick their kernels by CPU, so the trained weights differ in the last
+# bits and a borderline episode can flip. Seen: one episode (21 of seed 0), on an AMD EPYC with
+# AVX-512, with every library version the figures record; the ring toys, the losses and the
+# untrained policy's episodes were the same there. A figures.py that trained or evaluated
+# anything differently from the command line disagrees on far more: that AMD run disagreed with
+# the figures' 10-step policy of the same seed on 17 episodes, and with other seeds' on 18 to 25.
+CPU_FLIPS = 3
+
+
 def test_the_chapters_figures_at_seed_0_are_these_runs(runs):
     """chapter/figures/ was written by reference/figures.py, which calls the program's
-    functions rather than its command line: its seed 0 must be what the command line gives."""
+    functions rather than its command line: its seed 0 must be what the command line gives.
+    On the machine that made the figures that is exact; on another CPU the same but for at most
+    CPU_FLIPS borderline episodes (then the aggregates, which follow from the episodes, are
+    checked against the episodes this run had)."""
     ring, pusht = figure("ring")["seeds"]["0"], figure("pusht")["seeds"]["0"]
     toys = {"default": ring["diffusion"]["steps_100"],
             "few_steps": ring["diffusion"]["steps_2"], "wrong_schedule": ring["wrong_schedule"]}
@@ -99,10 +113,15 @@ def test_the_chapters_figures_at_seed_0_are_these_runs(runs):
     assert _same(runs["wrong_schedule"]["schedule_final_acp"], ring["wrong_schedule"]["final_acp"])
     m = runs["default"]
     assert _same(m["toy_regress_mean_radius"], ring["regression"]["mean_radius"])
-    for stored, prefix in ((pusht["steps_100"], ""), (pusht["untrained"], "baseline_")):
-        assert m[f"{prefix}episode_success"] == stored["episode_success"]
-        assert _same(m[f"{prefix}success_rate"], stored["success_rate"])
-        assert math.isclose(m[f"{prefix}mean_return"], stored["mean_return"], abs_tol=1e-3)
-        assert all(_same(a, b) for a, b in zip(m[f"{prefix}success_ci95"],
-                                               stored["success_ci95"], strict=True))
     assert _same(m["final_train_loss"], pusht["steps_100"]["final_train_loss"])
+    for stored, prefix in ((pusht["steps_100"], ""), (pusht["untrained"], "baseline_")):
+        episodes, kept = m[f"{prefix}episode_success"], stored["episode_success"]
+        assert len(episodes) == len(kept) == stored["episodes"]
+        flipped = [i for i, (a, b) in enumerate(zip(episodes, kept)) if a != b]
+        assert len(flipped) <= CPU_FLIPS, (prefix, "episodes that differ:", flipped)
+        assert math.isclose(m[f"{prefix}success_rate"], sum(episodes) / len(episodes))
+        if not flipped:
+            assert _same(m[f"{prefix}success_rate"], stored["success_rate"])
+            assert math.isclose(m[f"{prefix}mean_return"], stored["mean_return"], abs_tol=1e-3)
+            assert all(_same(a, b) for a, b in zip(m[f"{prefix}success_ci95"],
+                                                   stored["success_ci95"], strict=True))
