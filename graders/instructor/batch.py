@@ -274,16 +274,7 @@ def grade_class(directory: Path, *, root: Path = ROOT, workers: int | None = Non
     `sandbox_label`: how the verdicts were reached, for extra_data["sandbox"]; `single`:
     `directory` is one submission, whatever it holds (the Gradescope autograder's case)."""
     start = time.monotonic()
-    directory = Path(directory).resolve()
-    if single and not directory.is_dir():
-        raise BatchError(f"{directory}: not a folder")
-    folders = [directory] if single else submissions(directory)
-    workers = (os.cpu_count() or 1) if workers is None else workers
-    if workers < 1:
-        raise BatchError("--workers must be at least 1")
-    timeout = DEFAULT_TIMEOUT_S if timeout is None else timeout
-    if not timeout > 0:
-        raise BatchError("--timeout must be a positive number of seconds")
+    folders, workers, timeout = _arguments(directory, workers, timeout, single=single)
     try:
         exercises = find_exercises(root)
     except MetadataError as err:
@@ -323,6 +314,23 @@ def grade_class(directory: Path, *, root: Path = ROOT, workers: int | None = Non
         for result in results[folder.name].values():
             result.extra_data["sandbox"] = label
     return ClassResults(exercises, results, time.monotonic() - start)
+
+
+def _arguments(directory: Path, workers: int | None, timeout: float | None, *,
+               single: bool = False) -> tuple[list[Path], int, float]:
+    """The submission folders, the worker count and the timeout, or the BatchError that says
+    which argument is wrong (checked before anything else, the sandbox included)."""
+    directory = Path(directory).resolve()
+    if single and not directory.is_dir():
+        raise BatchError(f"{directory}: not a folder")
+    folders = [directory] if single else submissions(directory)
+    workers = (os.cpu_count() or 1) if workers is None else workers
+    if workers < 1:
+        raise BatchError("--workers must be at least 1")
+    timeout = DEFAULT_TIMEOUT_S if timeout is None else timeout
+    if not timeout > 0:
+        raise BatchError("--timeout must be a positive number of seconds")
+    return folders, workers, timeout
 
 
 def _run_pool(code: dict[str, list[tuple[str, str, int, str]]], exercises: list[Exercise],
@@ -519,6 +527,7 @@ def grade_dir_command(directory: Path, *, root: Path = ROOT, json_path: str | No
         problem = _writable(target)
         if problem:
             raise BatchError(problem)
+    _arguments(directory, workers, timeout)  # a wrong argument is said before a missing sandbox
     missing = sandbox_unavailable()
     if missing and not no_sandbox:
         raise BatchError(f"grade-dir runs every submission in a sandbox, and {missing}; "

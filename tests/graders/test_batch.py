@@ -15,6 +15,7 @@ from pathlib import Path
 import pytest
 
 from graders import cli
+from graders.instructor import batch
 from graders.instructor.batch import (
     ClassResults,
     gradebook_columns,
@@ -317,7 +318,12 @@ def test_the_summary_counts(tmp_path: Path) -> None:
     (["grade-dir", "CLASS", "--csv", "CLASS/a.csv", "--gradebook", "CLASS/a.csv"],
      "three different files"),
 ])
-def test_bad_usage_exits_2(tmp_path: Path, capsys, argv: list[str], message: str) -> None:
+@pytest.mark.parametrize("bwrap", ["installed", "missing"])
+def test_bad_usage_exits_2(tmp_path: Path, capsys, monkeypatch, argv: list[str], message: str,
+                           bwrap: str) -> None:
+    """A wrong argument is what is said, on a machine without bubblewrap too."""
+    if bwrap == "missing":
+        monkeypatch.setattr(batch, "sandbox_unavailable", lambda: "bubblewrap is not installed")
     (tmp_path / "empty").mkdir()
     (tmp_path / "class" / "someone").mkdir(parents=True)
     argv = [a.replace("EMPTY", str(tmp_path / "empty")).replace("CLASS", str(tmp_path / "class"))
