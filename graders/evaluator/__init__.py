@@ -44,6 +44,7 @@ STDERR_TAIL = 1500
 REAL_DTYPES = ("float32", "float64", "float16", "bfloat16", "int8", "int16", "int32",
                "int64", "uint8", "bool")
 PRINTED_LIMIT = 4000
+LEAVE_S = 1.0                     # how long a child asked to leave has before it is killed
 MAX_ELEMENTS = 1 << 20
 
 
@@ -291,6 +292,20 @@ class Evaluator:
         self._send(header, payload)
         return self._receive(seconds, what)
 
+    def _leave(self) -> None:
+        """Ask a live child to leave and give it LEAVE_S to do so. It ends at once (os._exit:
+        nothing to save), and a process that ends is reaped, up through the sandbox's own
+        processes: its CPU time then counts in this process's children's time, as a learner's
+        check costs it (the promotion gate's time budget reads that). A child that does not
+        leave is killed, as every child is."""
+        if self.proc is None or self.dead or not self.ready or self.proc.poll() is not None:
+            return
+        try:
+            wire.write_frame(self._out, {"op": "bye"}, b"", time.monotonic() + LEAVE_S)
+            self.proc.wait(timeout=LEAVE_S)
+        except (wire.WireError, OSError, subprocess.TimeoutExpired):
+            pass
+
     def kill(self) -> None:
         if self.proc is None:
             return
@@ -305,8 +320,7 @@ class Evaluator:
         if self.closed:
             return
         self.closed = True
-        # Killed, not asked to leave: it has nothing to save, and a clean exit of an
-        # interpreter that imported torch costs ~0.4 s of a learner's run.
+        self._leave()
         self.kill()  # the group and the sandbox: nothing it started outlives it
         for stream in (self.proc.stdin, self.proc.stdout) if self.proc else ():
             with contextlib.suppress(OSError):

@@ -276,7 +276,7 @@ class Evaluator:
             elif op == "run_toy":
                 self.run_toy(req)
             elif op == "bye":
-                return 0
+                os._exit(0)  # no interpreter shutdown: ~0.4 s for one that imported torch
             else:
                 self.reply({"ok": False, "problem": f"unknown request {op!r}"})
 

@@ -7,6 +7,11 @@ scratch folder holding the one copy of what it grades. It does not see the harne
 class folder, other submissions or the grader's processes. When the grader dies the sandbox
 dies (`--die-with-parent`), and when the sandbox's first process dies every process in its PID
 namespace dies with it, so nothing a submission starts outlives its evaluator.
+
+That first process is the child itself (`--as-pid-1`, no reaper of bwrap's between them), so
+bwrap reaps it and its CPU time reaches the grader's children's time, as a learner's check
+costs it. As its namespace's PID 1, a signal it sends itself without a handler (SIGKILL,
+SIGTERM) does nothing; a fault, or any signal from outside, still ends it.
 """
 
 from __future__ import annotations
@@ -55,6 +60,7 @@ def command(child_argv: list[str], scratch: Path, evaluator_dir: Path,
     if bwrap is None:
         raise RuntimeError(f"the sandbox needs bwrap: {INSTALL_HINT}")
     argv = [bwrap, "--unshare-all", "--unshare-user", "--die-with-parent", "--new-session",
+            "--as-pid-1",
             "--uid", str(NOBODY), "--gid", str(NOBODY), "--disable-userns",
             "--cap-drop", "ALL", "--clearenv", "--setenv", "HOME", SCRATCH,
             "--setenv", "PATH", "/usr/bin:/bin", "--setenv", "LANG", "C.UTF-8",

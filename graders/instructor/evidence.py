@@ -32,7 +32,10 @@ from graders.metadata import Exercise
 
 DEFAULT_SEEDS = {"bughunt": 3, "completion": 3, "predict": 5}
 MIN_SEEDS = 2
-CHECK_BUDGET_S = {"bughunt": 10.0, "completion": 10.0, "predict": 60.0}
+# CPU seconds of one `python -m graders check EX`, its evaluator child included. About half is
+# two imports of torch (the check's and the child's), 5-7 s together on this project's 2-core
+# VM (seen: a bug hunt's whole check took 6.6-7.4 s there), less on a laptop.
+CHECK_BUDGET_S = {"bughunt": 20.0, "completion": 20.0, "predict": 60.0}
 
 
 @dataclasses.dataclass

@@ -200,6 +200,26 @@ def test_a_crash_is_reported_with_how_the_child_ended(tmp_path):
         assert err.value.kind == "crashed" and "exit code 3" in err.value.message
 
 
+def test_the_childs_cpu_time_counts_in_the_callers_children(tmp_path):
+    """A closed evaluator's child is reaped through the sandbox, so its CPU time shows in the
+    caller's RUSAGE_CHILDREN: what the promotion gate's time budget reads of a learner check."""
+    import resource
+    def children() -> float:
+        usage = resource.getrusage(resource.RUSAGE_CHILDREN)
+        return usage.ru_utime + usage.ru_stime
+
+    before = children()
+    ev, fn = load(tmp_path, "import time\ndef forward_noise(x0, noise, acp):\n"
+                            "    start = time.process_time()\n"
+                            "    while time.process_time() - start < 0.3:\n        pass\n"
+                            "    return x0 * 0 + time.process_time()\n")
+    with ev:
+        used = float(fn(torch.ones(1), torch.ones(1), 0.5))  # the child's own CPU time so far
+        assert ev.sandboxed, "make test installs bubblewrap: this is about its processes"
+    assert used >= 0.3
+    assert children() - before >= used
+
+
 def test_printing_is_captured_and_bounded(tmp_path):
     ev, fn = load(tmp_path, "print('loaded')\ndef forward_noise(x0, noise, acp):\n"
                             "    print('y' * 10_000)\n    return x0\n")
