@@ -117,7 +117,7 @@ def test_the_chapters_figures_at_seed_0_are_these_runs(runs):
     for stored, prefix in ((pusht["steps_100"], ""), (pusht["untrained"], "baseline_")):
         episodes, kept = m[f"{prefix}episode_success"], stored["episode_success"]
         assert len(episodes) == len(kept) == stored["episodes"]
-        flipped = [i for i, (a, b) in enumerate(zip(episodes, kept)) if a != b]
+        flipped = [i for i, (a, b) in enumerate(zip(episodes, kept, strict=True)) if a != b]
         assert len(flipped) <= CPU_FLIPS, (prefix, "episodes that differ:", flipped)
         assert math.isclose(m[f"{prefix}success_rate"], sum(episodes) / len(episodes))
         if not flipped:
