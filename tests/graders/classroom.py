@@ -24,11 +24,12 @@ def {name}(*args):
         pass
 '''
 SEGFAULT = '''
-import faulthandler
+import ctypes
 
 
 def {name}(*args):
-    faulthandler._sigsegv()
+    ctypes.string_at(0)  # a real invalid read (the child is its sandbox's PID 1: a signal it
+                         # sent itself, as faulthandler._sigsegv does, would be ignored)
 '''
 OS_EXIT = '''
 import os
