@@ -253,7 +253,13 @@ def grade_submission(submission: Path, isolation: Isolation, *, root: Path = ROO
                      timeout: float | None = None, say: Say = print
                      ) -> tuple[list[Exercise], dict[str, ExerciseResult], str]:
     """Grade one submission folder: (exercises, {id: result}, the folder's path as shown)."""
-    from graders.instructor.batch import grade_class, grade_record, locate_file, not_submitted
+    from graders.instructor.batch import (
+        grade_class,
+        grade_record,
+        locate_file,
+        not_submitted,
+        submission_line,
+    )
     from graders.results import no_score
     exercises = find_exercises(root)
     folder = effective_submission(submission)
@@ -275,10 +281,11 @@ def grade_submission(submission: Path, isolation: Isolation, *, root: Path = ROO
         _flat_records(folder, exercises, found)
         return exercises, found, shown
     graded = grade_class(folder, root=root, workers=1, timeout=timeout,
-                         sandbox=isolation.mode == "bubblewrap", say=say,
+                         sandbox=isolation.mode == "bubblewrap", say=lambda line: None,
                          run_as=isolation.run_as, sandbox_label=isolation.label, single=True)
-    found = next(iter(graded.by_submission.values()))
+    name, found = next(iter(graded.by_submission.items()))
     _flat_records(folder, exercises, found)
+    say(f"[1/1] {submission_line(name, exercises, found)}")  # with the flat records counted
     return exercises, found, shown
 
 

@@ -393,9 +393,12 @@ def test_a_hostile_submission_under_the_learner_uid(tree: Path, mark: Path) -> N
 @NEEDS_BWRAP
 def test_a_hostile_submission_in_the_sandbox(tree: Path, mark: Path) -> None:
     _hostile(tree, mark)
-    _, data = run_autograder(tree, Z2R_AUTOGRADER_SANDBOX="bubblewrap")
+    done, data = run_autograder(tree, Z2R_AUTOGRADER_SANDBOX="bubblewrap")
     assert _mode(data) == "bubblewrap"
     _assert_hostile_contained(tree, mark, data)
+    # the log's line for the submission counts the flat ex1.json as results.json does
+    line = next(x for x in done.stdout.splitlines() if x.startswith("[1/1] "))
+    assert f"{data['score']:g}/15" in line and "ex1 checked" in line, line
 
 
 def test_no_sandbox_and_no_learner_uid_runs_no_code(tree: Path) -> None:

@@ -83,23 +83,25 @@ def _same(measured: float, stored: float) -> bool:
     return math.isclose(measured, stored, abs_tol=1e-4)
 
 
-# How many of the 50 held-out PushT episodes may end the other way than in chapter/figures/ when
-# this machine's CPU is not the one that made them. Each run is bit-reproducible on one machine,
-# but MKL, oneDNN and ATen pick their kernels by CPU, so the trained weights differ in the last
-# bits and a borderline episode can flip. Seen: one episode (21 of seed 0), on an AMD EPYC with
-# AVX-512, with every library version the figures record; the ring toys, the losses and the
-# untrained policy's episodes were the same there. A figures.py that trained or evaluated
-# anything differently from the command line disagrees on far more: that AMD run disagreed with
-# the figures' 10-step policy of the same seed on 17 episodes, and with other seeds' on 18 to 25.
-CPU_FLIPS = 3
+# How many of the 50 held-out PushT episodes of the trained policy may end the other way than in
+# chapter/figures/ when this machine's CPU is not the one that made them. Each run is
+# bit-reproducible on one machine, but MKL, oneDNN and ATen pick their kernels by CPU, so the
+# trained weights differ in the last bits, and a rollout of 300 contact-rich steps carries that
+# into whether a borderline episode succeeds. Seen on an AMD EPYC with AVX-512, every library
+# version as the figures record: `python -m reference.figures` flipped 0 to 10 episodes of each
+# of its 15 trained policies (seed 0 at 100 steps: one, episode 21), while every final loss, every
+# ring-toy number and every untrained episode stayed the same. So the comparison that shows the
+# command line trains what figures.py trains is the loss (to 1e-4) and the toys; the episodes
+# must then be the figures' exactly, or, on another CPU, differ in at most CPU_FLIPS.
+CPU_FLIPS = 12
 
 
 def test_the_chapters_figures_at_seed_0_are_these_runs(runs):
     """chapter/figures/ was written by reference/figures.py, which calls the program's
     functions rather than its command line: its seed 0 must be what the command line gives.
-    On the machine that made the figures that is exact; on another CPU the same but for at most
-    CPU_FLIPS borderline episodes (then the aggregates, which follow from the episodes, are
-    checked against the episodes this run had)."""
+    On the machine that made the figures that is exact; on another CPU the losses and toys are
+    still the same, and the trained policy's episodes the same but for at most CPU_FLIPS
+    borderline ones (its aggregates are then checked against this run's own episodes)."""
     ring, pusht = figure("ring")["seeds"]["0"], figure("pusht")["seeds"]["0"]
     toys = {"default": ring["diffusion"]["steps_100"],
             "few_steps": ring["diffusion"]["steps_2"], "wrong_schedule": ring["wrong_schedule"]}
@@ -114,11 +116,12 @@ def test_the_chapters_figures_at_seed_0_are_these_runs(runs):
     m = runs["default"]
     assert _same(m["toy_regress_mean_radius"], ring["regression"]["mean_radius"])
     assert _same(m["final_train_loss"], pusht["steps_100"]["final_train_loss"])
-    for stored, prefix in ((pusht["steps_100"], ""), (pusht["untrained"], "baseline_")):
+    for stored, prefix, flips in ((pusht["steps_100"], "", CPU_FLIPS),
+                                  (pusht["untrained"], "baseline_", 0)):
         episodes, kept = m[f"{prefix}episode_success"], stored["episode_success"]
         assert len(episodes) == len(kept) == stored["episodes"]
         flipped = [i for i, (a, b) in enumerate(zip(episodes, kept, strict=True)) if a != b]
-        assert len(flipped) <= CPU_FLIPS, (prefix, "episodes that differ:", flipped)
+        assert len(flipped) <= flips, (prefix, "episodes that differ:", flipped)
         assert math.isclose(m[f"{prefix}success_rate"], sum(episodes) / len(episodes))
         if not flipped:
             assert _same(m[f"{prefix}success_rate"], stored["success_rate"])
