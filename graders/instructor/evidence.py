@@ -32,9 +32,9 @@ from graders.metadata import Exercise
 
 DEFAULT_SEEDS = {"bughunt": 3, "completion": 3, "predict": 5}
 MIN_SEEDS = 2
-# CPU seconds of one `python -m graders check EX`, its evaluator child included. About half is
-# two imports of torch (the check's and the child's), 5-7 s together on this project's 2-core
-# VM (seen: a bug hunt's whole check took 6.6-7.4 s there), less on a laptop.
+# CPU seconds of one `python -m graders check EX`, its evaluator child included. Most of it is
+# two imports of torch (the check's and the child's), 2-3.5 s each on this project's shared
+# 2-core VM, where a bug hunt's whole check took 6.6-7.4 s; a laptop needs less.
 CHECK_BUDGET_S = {"bughunt": 20.0, "completion": 20.0, "predict": 60.0}
 
 

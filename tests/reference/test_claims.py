@@ -90,9 +90,10 @@ def _same(measured: float, stored: float) -> bool:
 # into whether a borderline episode succeeds. Seen on an AMD EPYC with AVX-512, every library
 # version as the figures record: `python -m reference.figures` flipped 0 to 10 episodes of each
 # of its 15 trained policies (seed 0 at 100 steps: one, episode 21), while every final loss, every
-# ring-toy number and every untrained episode stayed the same. So the comparison that shows the
-# command line trains what figures.py trains is the loss (to 1e-4) and the toys; the episodes
-# must then be the figures' exactly, or, on another CPU, differ in at most CPU_FLIPS.
+# ring-toy number and every untrained episode stayed the same. So what shows that the command
+# line trains what figures.py trains is the loss (to 1e-4), the toys and the untrained episodes,
+# all exact; the trained episodes must be the figures', or, on another CPU, differ in at most
+# CPU_FLIPS.
 CPU_FLIPS = 12
 
 
