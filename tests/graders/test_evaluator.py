@@ -212,7 +212,8 @@ def test_the_childs_cpu_time_counts_in_the_callers_children(tmp_path):
     ev, fn = load(tmp_path, "import time\ndef forward_noise(x0, noise, acp):\n"
                             "    start = time.process_time()\n"
                             "    while time.process_time() - start < 0.3:\n        pass\n"
-                            "    return x0 * 0 + time.process_time()\n")
+                            "    return x0 * 0 + time.process_time()\n",
+                  call_limit=120.0)  # 0.3 s of CPU can take many seconds on a busy machine
     with ev:
         used = float(fn(torch.ones(1), torch.ones(1), 0.5))  # the child's own CPU time so far
         assert ev.sandboxed, "make test installs bubblewrap: this is about its processes"
