@@ -11,7 +11,9 @@ is one file `exercises/{suggested,promoted}/exN_<name>.py` holding a top-level l
 completion add "function", the name the learner writes, and "grader", the module whose SUITE
 grades it (or {"kind": "agreement", ...}: graders/properties/agreement.py); any exercise may
 add "effort" {"reading_minutes": N, "runs": N} for the page, and "visibility", when a learner
-sees each check on Gradescope, see `VISIBILITIES`), and optionally
+sees each check on Gradescope, see `VISIBILITIES`; a bug hunt may add "stub", the shipped
+function's `function_fingerprint`, so that a file whose function is still that one is graded
+*not attempted*, however many checks its bug lets pass), and optionally
 `PROMOTION = None`, the promotion record a tool rewrites with `set_literal`. A candidate written
 by the exercise generator (graders/draft/) also holds `DRAFT = {"generator": VERSION, "kind":
 "bughunt" | "predict", "mutation" | "knob": {...}, "measurements": {...}}`: what was changed and
@@ -24,6 +26,7 @@ from __future__ import annotations
 
 import ast
 import dataclasses
+import hashlib
 import io
 import os
 import pprint
@@ -168,6 +171,11 @@ class Exercise:
         return self.meta.get("grader")
 
     @property
+    def stub(self) -> str | None:
+        """The shipped function's `function_fingerprint`, when the metadata gives one."""
+        return self.meta.get("stub")
+
+    @property
     def reflection(self) -> dict | None:
         """{"variable": NAME, "question": text}: a written answer, read and passed on, ungraded."""
         return self.meta.get("reflection")
@@ -179,6 +187,34 @@ class Exercise:
             return self.path.resolve().relative_to(base.resolve()).as_posix()
         except ValueError:
             return str(self.path)
+
+
+FINGERPRINT = re.compile(r"[0-9a-f]{64}")
+
+
+def function_fingerprint(source: str, function: str) -> str | None:
+    """sha256 of the top-level function `function` as Python reads it: its syntax tree without
+    the docstring, so that comments, layout and the docstring do not count. The last definition
+    of that name is the one Python keeps. None when the source does not parse or defines no such
+    function."""
+    try:
+        tree = ast.parse(source)
+    except (SyntaxError, ValueError, RecursionError, MemoryError):
+        return None
+    defs = [node for node in tree.body if isinstance(node, (ast.FunctionDef, ast.AsyncFunctionDef))
+            and node.name == function]
+    if not defs:
+        return None
+    node = defs[-1]
+    if node.body and isinstance(node.body[0], ast.Expr) \
+            and isinstance(node.body[0].value, ast.Constant) \
+            and isinstance(node.body[0].value.value, str):
+        node.body = node.body[1:]
+    try:
+        text = ast.dump(node, include_attributes=False)
+    except RecursionError:
+        return None
+    return hashlib.sha256(text.encode("utf-8")).hexdigest()
 
 
 def read_literals(path: Path, names: Iterable[str]) -> dict[str, tuple[Any, int]]:
@@ -289,6 +325,11 @@ def validate(path: Path, meta: Any, line: int = 1) -> dict:
             problems.append(f"a {kind} exercise needs 'grader': the module whose SUITE grades "
                             "it, e.g. \"graders.properties.forward_noise\", or {\"kind\": "
                             "\"agreement\", \"reference\": NAME, \"region\": REGION}")
+    stub = meta.get("stub")
+    if stub is not None and not (kind == "bughunt" and isinstance(stub, str)
+                                 and FINGERPRINT.fullmatch(stub)):
+        problems.append("'stub' is for a bughunt exercise: the shipped function's fingerprint, "
+                        "64 hex digits (graders.metadata.function_fingerprint)")
     effort = meta.get("effort")
     if effort is not None and not (
             isinstance(effort, dict) and set(effort) <= {"reading_minutes", "runs"}

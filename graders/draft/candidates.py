@@ -30,7 +30,7 @@ from graders.draft.mutate import (
     rewrites,
     standalone,
 )
-from graders.metadata import ROOT, Exercise, find_exercises
+from graders.metadata import ROOT, Exercise, find_exercises, function_fingerprint
 from graders.variants import solutions_folder
 from reference.atomic import write_text_atomic
 
@@ -261,6 +261,10 @@ def exercise_source(outcome: Outcome, record: Record, exercise_id: str, rank: in
                        "question": "Why does the training loss still fall with the bug in place?"},
     }
     exercise["grader"] = target.metadata_grader  # graders.grading.suite_for reads it
+    stub = replace_docstring(record.mutant.source, target.graded,
+                             f"The chapter's {target.name}, with one change (see the prompt).")
+    # A file whose function is still this code is not attempted, whatever checks its bug passes.
+    exercise["stub"] = function_fingerprint(stub, target.graded)
     measurements = {
         "config": toy_argv(0)[:-2],
         "seeds": list(SEEDS),
@@ -280,8 +284,6 @@ def exercise_source(outcome: Outcome, record: Record, exercise_id: str, rank: in
     if target.grader["kind"] == "agreement":
         draft["properties_to_add"] = [
             {"property": law.text, "key": law.key} for law in laws]
-    stub = replace_docstring(record.mutant.source, target.graded,
-                             f"The chapter's {target.name}, with one change (see the prompt).")
     body = stub.partition("\n\n\n")
     intro = textwrap.fill(
         f"`{target.graded}` below is the chapter's `{target.name}`, except that {change}. "

@@ -10,7 +10,9 @@ one.
 
 Outcomes are kept apart: a function that raises NotImplementedError on its first call (or a
 bug hunt whose function still behaves exactly like the shipped stub) is *not attempted* and
-earns nothing; a failing check is a failure; a grader that breaks is an *error*, never a pass.
+earns nothing, and so does a bug hunt whose function's code is still the shipped one
+(EXERCISE["stub"], compared without running it); a failing check is a failure; a grader that
+breaks is an *error*, never a pass.
 """
 
 from __future__ import annotations
@@ -27,6 +29,7 @@ from hypothesis import strategies as st
 from hypothesis.errors import Flaky, HypothesisException
 
 from graders.evaluator import (
+    FILE_LIMIT,
     Evaluator,
     LearnerProblem,
     LearnerStopped,
@@ -34,7 +37,7 @@ from graders.evaluator import (
     RemoteFunction,
     Returned,
 )
-from graders.metadata import Exercise, read_literal
+from graders.metadata import Exercise, function_fingerprint, read_literal
 from graders.profiles import grading_settings, profile_name, stable_seed
 from graders.properties.ladder import next_help
 from graders.results import ExerciseResult, TestResult
@@ -199,6 +202,7 @@ class _Report:
     extra: dict[str, Any]
     reflection: str = ""
     learner: RemoteFunction | None = None
+    shipped: bool = False          # the function's code is still the shipped stub's
 
     @property
     def share(self) -> float:
@@ -267,6 +271,7 @@ def run_suite(suite: Suite, exercise: Exercise, path: Path, evaluator: Evaluator
                              "hint_level": ladder}
     report = _Report(suite, exercise, evaluator, shown, next_step, ladder, extra)
     report.reflection = _reflection(exercise, path, extra)
+    report.shipped = _code_is_shipped(exercise, path)
     started = time.perf_counter()
     try:
         report.learner = evaluator.load(name, suite.function, suite.params, display=shown,
@@ -349,21 +354,47 @@ def _failing(report: _Report, checked: _Checked) -> ExerciseResult:
         lines.append(f"The pattern of failures is a known one: "
                      f"python -m graders hint {report.exercise.id} names it once you ask.")
     message = "\n".join(lines)
-    if suite.untouched is not None and checked.stopped is None:
-        try:
-            untouched = suite.untouched(learner)
-        except (LearnerProblem, LearnerStopped, Exception):
-            untouched = False
-        if untouched:
-            for test in checked.tests:
-                test.score = 0.0
-            extra["untouched"] = True
-            return report.result("not_attempted", checked.tests,
-                                 f"{suite.not_attempted_text}\n\n{message}")
+    untouched = _still_shipped(report) if checked.stopped is None else ""
+    if untouched:
+        for test in checked.tests:
+            test.score = 0.0
+        extra["untouched"] = True
+        return report.result("not_attempted", checked.tests, f"{untouched}\n\n{message}")
     first = next((t for t in checked.tests if not t.passed), None)
     if first is not None and shown:  # once, on the first failure read
         first.output = f"{first.output}\nLikely misconception: {shown[0]}"
     return report.result("failing", checked.tests, message)
+
+
+def _code_is_shipped(exercise: Exercise, path: Path) -> bool:
+    """The learner's function, read (never run) from `path`, is still the stub's code: its
+    fingerprint is the EXERCISE["stub"] a drafted bug hunt carries."""
+    if not exercise.stub or not exercise.function:
+        return False
+    try:
+        if path.stat().st_size > FILE_LIMIT:
+            return False
+        source = path.read_text(encoding="utf-8")
+    except (OSError, UnicodeError):
+        return False
+    return function_fingerprint(source, exercise.function) == exercise.stub
+
+
+def _still_shipped(report: _Report) -> str:
+    """The not-attempted text when the learner's function is still the shipped bug, by its
+    code (`_code_is_shipped`) or by its behaviour (the suite's `untouched`); "" otherwise."""
+    suite = report.suite
+    if report.shipped:
+        return (f"Not attempted yet: {suite.function} is still the code you were given, bug "
+                "included. The checks below are your clues: which properties hold, which fail, "
+                "and on what smallest input.")
+    if suite.untouched is None:
+        return ""
+    try:
+        untouched = suite.untouched(report.learner)
+    except (LearnerProblem, LearnerStopped, Exception):
+        untouched = False
+    return suite.not_attempted_text if untouched else ""
 
 
 def _reflection(exercise: Exercise, path: Path, extra: dict) -> str:

@@ -22,7 +22,7 @@ from graders.draft.mutate import (
     replace_docstring,
     rewrites,
 )
-from graders.metadata import read_exercise, read_literal
+from graders.metadata import function_fingerprint, read_exercise, read_literal
 from tests import ROOT
 from tests.graders.test_promote import ENV, git, make_repo, promote_and_check
 
@@ -195,6 +195,7 @@ def test_the_generator_drafts_ranked_measured_candidates(drafted) -> None:
     for rank, path in enumerate(files, start=1):
         exercise = read_exercise(path, "suggested", repo)
         assert exercise.kind == "bughunt" and exercise.function == "forward_noise"
+        assert exercise.stub == function_fingerprint(path.read_text(), "forward_noise")
         draft = exercise.draft
         assert draft["kind"] == "bughunt" and draft["mutation"]["function"] == "q_sample"
         assert draft["grader"]["kind"] == "property"
@@ -225,4 +226,39 @@ def test_a_drafted_candidate_passes_the_gate_and_is_promoted(drafted) -> None:
     git(repo, "commit", "-q", "-m", "scratch: the drafted candidates")
     # The code exercises' gate end to end (test_promote.py does a predict exercise's).
     name = next((repo / "exercises" / "suggested").glob("ex5_bughunt_q_sample_*.py")).name
-    promote_and_check(repo, "ex5", name)
+    gate = promote_and_check(repo, "ex5", name)
+    assert "shipped stub: not attempted, 0/6 (ci profile)" in gate, gate
+
+
+def test_a_drafted_stub_left_as_shipped_is_not_attempted(drafted, tmp_path: Path) -> None:
+    """Its bug lets some checks pass, yet the file as shipped (or only re-commented) earns
+    nothing: its function's code is EXERCISE["stub"]. Any change to the code is graded."""
+    import dataclasses
+
+    from graders.grading import Job, grade_files
+    repo, done = drafted
+    assert done.returncode == 0, done.stderr
+    path = next((repo / "exercises" / "suggested").glob("ex6_bughunt_q_sample_*.py"))
+    exercise = read_exercise(path, "suggested", repo)
+    text = path.read_text()
+    recommented = tmp_path / "recommented.py"
+    recommented.write_text(
+        text.replace("def forward_noise(", "# I looked at this.\ndef forward_noise(")
+        .replace("with one change (see the prompt).", "Still buggy."))
+    assert recommented.read_text() != text
+    variants = repo / "exercises" / "solutions" / exercise.id
+    wrong = next(p for p in sorted(variants.glob("wrong_*.py")))
+    files = [path, recommented, wrong, variants / "solution.py"]
+    shipped, touched_only_comments, other_bug, fixed = grade_files(
+        [Job(exercise, p, p.name) for p in files])
+    for result in (shipped, touched_only_comments):
+        assert result.state == "not_attempted" and result.score == 0, result.report()
+        assert "still the code you were given" in result.report()
+        assert result.extra_data["untouched"] is True
+    assert other_bug.state == "failing", other_bug.report()
+    assert fixed.state == "passing", fixed.report()
+    # Without the fingerprint, the same stub earns partial credit: what EXERCISE["stub"] stops.
+    unmarked = dataclasses.replace(exercise, meta={k: v for k, v in exercise.meta.items()
+                                                   if k != "stub"})
+    [partial] = grade_files([Job(unmarked, path, path.name)])
+    assert partial.state == "failing" and 0 < partial.score < exercise.points, partial.report()

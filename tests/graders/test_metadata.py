@@ -15,6 +15,7 @@ from graders.metadata import (
     ExerciseNotFound,
     MetadataError,
     find_exercises,
+    function_fingerprint,
     get_exercise,
     read_literal,
     read_literals,
@@ -137,6 +138,9 @@ def test_a_syntax_error_in_the_learners_code_does_not_hide_the_metadata(tmp_path
     (('"points": 2', '"points": 2, "effort": {"runs": -1}'), "'effort' must be"),
     (('"title": "A title",', ''), "missing 'title'"),
     (('"points": 2', '"points": len("ab")'), "must be a plain literal"),
+    (('"points": 2', '"points": 2, "stub": "abc"'), "'stub' is for a bughunt exercise"),
+    (('"kind": "bughunt"', '"kind": "completion", "stub": "' + "0" * 64 + '"'),
+     "'stub' is for a bughunt exercise"),
 ])
 def test_malformed_metadata_is_rejected_with_the_file_and_what_to_fix(tmp_path, change, message):
     root = make_root(tmp_path, {"suggested/ex3_bughunt_x.py": GOOD.replace(*change)})
@@ -189,3 +193,19 @@ def test_a_generator_draft_is_read_and_a_malformed_one_named(tmp_path):
         find_exercises(root)
     assert find_exercises(make_root(tmp_path / "c", {"suggested/ex3_bughunt_x.py": GOOD})
                           )[0].draft is None
+
+
+def test_a_functions_fingerprint_is_its_code_not_its_layout_or_docstring():
+    base = "def f(x):\n    return 1 - x  # one minus\n"
+    same = ['def f(x):\n    """Told differently."""\n    return (1 - x)\n',
+            "import os\n\n\ndef f(x):\n\n    return 1-x\n",
+            "def f(x): return 1 - x\n"]
+    other = ["def f(x):\n    return 1 + x\n", "def f(y):\n    return 1 - y\n",
+             "def f(x):\n    return 1 - x\n\n\ndef f(x):\n    return x\n"]  # the last def wins
+    want = function_fingerprint(base, "f")
+    assert want is not None and len(want) == 64
+    assert all(function_fingerprint(text, "f") == want for text in same)
+    assert all(function_fingerprint(text, "f") != want for text in other)
+    assert function_fingerprint(base, "g") is None
+    assert function_fingerprint("def f(x:\n", "f") is None
+    assert function_fingerprint("class C:\n    def f(x):\n        return 1 - x\n", "f") is None

@@ -133,12 +133,12 @@ def _learners_reach(repo: Path, exercise_id: str, name: str, status: str) -> Non
 
 
 def promote_and_check(repo: Path, exercise_id: str, name: str, dry_digest: str | None = None
-                      ) -> None:
+                      ) -> str:
     """`promote EX --seeds 2` for real on the committed scratch repository, and everything a
     promotion must leave: the six items, the file moved with only its PROMOTION literal
     added, one commit holding exactly the move, learners finding it, a second promotion
-    refused. Used for one exercise of each kind: ex1 here (a dry run first, `dry_digest`) and a
-    drafted bug hunt in test_draft_bughunt.py."""
+    refused; returns the gate's report. Used for one exercise of each kind: ex1 here (a dry
+    run first, `dry_digest`) and a drafted bug hunt in test_draft_bughunt.py."""
     before = snapshot(repo)
     source = repo / "exercises" / "suggested" / name
     original = source.read_bytes()
@@ -177,6 +177,7 @@ def promote_and_check(repo: Path, exercise_id: str, name: str, dry_digest: str |
 
     again = cli(repo, "promote", exercise_id)  # already promoted: bad usage, says how to undo
     assert again.returncode == 2 and f"promote --undo {exercise_id}" in again.stderr
+    return done.stdout
 
 
 # A predict-then-run exercise end to end, its dry run first (a dry run changes nothing, and the
