@@ -93,6 +93,10 @@ p = u(); print(p or 'bubblewrap works'); sys.exit(1 if p else 0)"; then
     echo "setup.sh: the bubblewrap sandbox works in this image"
 else
     echo "setup.sh: no bubblewrap sandbox here; learner code will run as __LEARNER__"
+    # ... who must be able to run the venv's Python (the check every run makes, made now)
+    .venv/bin/python -c "import sys; from graders.instructor.autograder_run import \
+choose_isolation as c; i = c('uid', '__LEARNER__'); print('setup.sh:', i.problem or \
+'__LEARNER__ can run the venv'); sys.exit(1 if i.problem else 0)"
 fi
 """
 
@@ -150,7 +154,7 @@ Settings for the assignment:
   memory peaked at about 1.1 GB together when measured); CPU: 1 or more; timeout: 10 minutes
   is ample (a submission took 10-25 s on a busy 2-core machine).
 - Base image: Ubuntu (22.04 is the default); `setup.sh` installs Python 3.11, bubblewrap and
-  make, then runs `make setup` (about 6 GB: torch ships as a CUDA build that runs on the CPU).
+  make, then runs `make setup` (about 7 GB: torch ships as a CUDA build that runs on the CPU).
 
 Learners upload their exercise files (flat, drag and drop), or a zip or repository of their
 checkout (with `.z2r/` for the predict-then-run exercises; `ex1.json`, `ex2.json` from

@@ -31,6 +31,7 @@ import pwd
 import shutil
 import signal
 import stat
+import subprocess
 import sys
 import tempfile
 import time
@@ -177,7 +178,28 @@ def choose_isolation(mode: str, uid_spec: str) -> Isolation:
         return Isolation("none", f"uid {uid} already runs {len(busy)} process(es) "
                          f"({', '.join(map(str, busy[:5]))}), so it is not a user of its own "
                          "for grading")
+    problem = _cannot_run_python(uid, gid)
+    if problem:
+        return Isolation("none", problem)
     return Isolation("uid", run_as=(uid, gid))
+
+
+def _cannot_run_python(uid: int, gid: int, python: str = sys.executable) -> str:
+    """'' when uid:gid can start `python` (this interpreter) and find torch in it, as an
+    evaluator child running as that uid must; else why not (say, a Python under a folder only
+    root enters)."""
+    find = "import importlib.util, sys; sys.exit(importlib.util.find_spec('torch') is None)"
+    try:
+        done = subprocess.run([python, "-I", "-c", find], user=uid, group=gid,
+                              extra_groups=[], cwd="/", stdin=subprocess.DEVNULL,
+                              capture_output=True, timeout=60)
+    except (OSError, subprocess.SubprocessError) as err:
+        return (f"the learner uid {uid} cannot start {python} ({type(err).__name__}: "
+                f"{err}); install Python where every user may read and run it")
+    if done.returncode != 0:
+        return (f"the learner uid {uid} can start {python} but cannot import torch "
+                "from it; the venv must be readable by every user")
+    return ""
 
 
 def _close_for_others(path: Path) -> None:

@@ -390,6 +390,29 @@ def test_a_hostile_submission_under_the_learner_uid(tree: Path, mark: Path) -> N
     assert processes_of(uid) == []
 
 
+@pytest.mark.skipif(os.geteuid() != 0, reason="running a process as another uid needs root")
+def test_a_learner_uid_that_cannot_run_the_python_is_refused_with_the_reason() -> None:
+    """Without bubblewrap, a learner uid that cannot start the venv's Python (one installed
+    under a folder only root enters, as pyenv's under /root) runs no code, and the reason is
+    named: setup.sh makes the same check when Gradescope builds the image."""
+    from graders.instructor.autograder_run import _cannot_run_python, choose_isolation
+    uid = _free_uid()
+    hidden = Path(tempfile.mkdtemp(prefix="z2r-hidden-python-", dir="/tmp"))  # 0700
+    try:
+        (hidden / "python").symlink_to(sys.executable)
+        problem = _cannot_run_python(uid, uid, str(hidden / "python"))
+        assert f"uid {uid} cannot start {hidden / 'python'} (PermissionError" in problem
+        assert "where every user may read and run it" in problem
+    finally:
+        shutil.rmtree(hidden)
+    isolation = choose_isolation("uid", str(uid))  # this machine's own interpreter
+    if _reachable_by_others(Path(sys.executable)):
+        assert isolation.mode == "uid", isolation.problem
+    else:
+        assert isolation.mode == "none" and f"cannot start {sys.executable}" in isolation.problem
+    assert processes_of(uid) == []
+
+
 @NEEDS_BWRAP
 def test_a_hostile_submission_in_the_sandbox(tree: Path, mark: Path) -> None:
     _hostile(tree, mark)
