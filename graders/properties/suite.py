@@ -372,7 +372,7 @@ def _code_is_shipped(exercise: Exercise, path: Path) -> bool:
     if not exercise.stub or not exercise.function:
         return False
     try:
-        if path.stat().st_size > FILE_LIMIT:
+        if not path.is_file() or path.stat().st_size > FILE_LIMIT:
             return False
         source = path.read_text(encoding="utf-8")
     except (OSError, UnicodeError):
