@@ -12,8 +12,8 @@ completion add "function", the name the learner writes, and "grader", the module
 grades it (or {"kind": "agreement", ...}: graders/properties/agreement.py); any exercise may
 add "effort" {"reading_minutes": N, "runs": N} for the page, and "visibility", when a learner
 sees each check on Gradescope, see `VISIBILITIES`; a bug hunt may add "stub", the shipped
-function's `function_fingerprint`, so that a file whose function is still that one is graded
-*not attempted*, however many checks its bug lets pass), and optionally
+file's `code_fingerprint`, so that a file whose code is still that one is graded *not
+attempted*, however many checks its bug lets pass), and optionally
 `PROMOTION = None`, the promotion record a tool rewrites with `set_literal`. A candidate written
 by the exercise generator (graders/draft/) also holds `DRAFT = {"generator": VERSION, "kind":
 "bughunt" | "predict", "mutation" | "knob": {...}, "measurements": {...}}`: what was changed and
@@ -172,7 +172,7 @@ class Exercise:
 
     @property
     def stub(self) -> str | None:
-        """The shipped function's `function_fingerprint`, when the metadata gives one."""
+        """The shipped file's `code_fingerprint`, when the metadata gives one."""
         return self.meta.get("stub")
 
     @property
@@ -189,29 +189,31 @@ class Exercise:
             return str(self.path)
 
 
+LITERALS = ("EXERCISE", "PROMOTION", "DRAFT")   # the metadata a tool reads from an exercise file
 FINGERPRINT = re.compile(r"[0-9a-f]{64}")
 
 
-def function_fingerprint(source: str, function: str) -> str | None:
-    """sha256 of the top-level function `function` as Python reads it: its syntax tree without
-    the docstring, so that comments, layout and the docstring do not count. The last definition
-    of that name is the one Python keeps. None when the source does not parse or defines no such
-    function."""
+def code_fingerprint(source: str, answers: Iterable[str] = ()) -> str | None:
+    """sha256 of a file's code as Python reads it: its syntax tree without docstrings and
+    without the top-level assignments to the metadata literals (EXERCISE, PROMOTION, DRAFT)
+    and to `answers` (the variable of a written answer), so that comments, layout, docstrings,
+    metadata and answers do not count, and any other change does. None when the source does
+    not parse."""
+    skipped = {*LITERALS, *answers}
     try:
         tree = ast.parse(source)
     except (SyntaxError, ValueError, RecursionError, MemoryError):
         return None
-    defs = [node for node in tree.body if isinstance(node, (ast.FunctionDef, ast.AsyncFunctionDef))
-            and node.name == function]
-    if not defs:
-        return None
-    node = defs[-1]
-    if node.body and isinstance(node.body[0], ast.Expr) \
-            and isinstance(node.body[0].value, ast.Constant) \
-            and isinstance(node.body[0].value.value, str):
-        node.body = node.body[1:]
+    tree.body = [node for node in tree.body if _assignment(node)[0] not in skipped]
     try:
-        text = ast.dump(node, include_attributes=False)
+        for node in list(ast.walk(tree)):
+            body = getattr(node, "body", None)
+            if isinstance(node, (ast.Module, ast.FunctionDef, ast.AsyncFunctionDef, ast.ClassDef)) \
+                    and body and isinstance(body[0], ast.Expr) \
+                    and isinstance(body[0].value, ast.Constant) \
+                    and isinstance(body[0].value.value, str):
+                node.body = body[1:] or [ast.Pass()]
+        text = ast.dump(tree, include_attributes=False)
     except RecursionError:
         return None
     return hashlib.sha256(text.encode("utf-8")).hexdigest()
@@ -328,8 +330,8 @@ def validate(path: Path, meta: Any, line: int = 1) -> dict:
     stub = meta.get("stub")
     if stub is not None and not (kind == "bughunt" and isinstance(stub, str)
                                  and FINGERPRINT.fullmatch(stub)):
-        problems.append("'stub' is for a bughunt exercise: the shipped function's fingerprint, "
-                        "64 hex digits (graders.metadata.function_fingerprint)")
+        problems.append("'stub' is for a bughunt exercise: the shipped file's fingerprint, "
+                        "64 hex digits (graders.metadata.code_fingerprint)")
     effort = meta.get("effort")
     if effort is not None and not (
             isinstance(effort, dict) and set(effort) <= {"reading_minutes", "runs"}
@@ -400,7 +402,7 @@ def read_exercise(path: Path, status: str, root: Path | None = None) -> Exercise
     match = FILE_PATTERN.match(path.name)
     if not match:
         raise MetadataError(f"{path}: exercise files are named exN_<lowercase_name>.py")
-    found = read_literals(path, ["EXERCISE", "PROMOTION", "DRAFT"])
+    found = read_literals(path, LITERALS)
     if "EXERCISE" not in found:
         raise MetadataError(f"{path}: no top-level EXERCISE = {{...}} metadata literal")
     meta, line = found["EXERCISE"]

@@ -30,12 +30,13 @@ from graders.draft.mutate import (
     rewrites,
     standalone,
 )
-from graders.metadata import ROOT, Exercise, find_exercises, function_fingerprint
+from graders.metadata import ROOT, Exercise, code_fingerprint, find_exercises
 from graders.variants import solutions_folder
 from reference.atomic import write_text_atomic
 
 VERSION = "1"
 GENERATOR = f"graders.draft.bughunt {VERSION}"
+REFLECTION = "WHY_LOSS_FALLS"   # the written answer's variable in a drafted file
 
 
 def short_text(text: str, width: int) -> str:
@@ -257,14 +258,10 @@ def exercise_source(outcome: Outcome, record: Record, exercise_id: str, rank: in
             f"Read `{target.graded}` beside the chapter's formula for `{target.name}`, one "
             "term at a time, and evaluate each term by hand on the smallest failing input "
             "the report shows."),
-        "reflection": {"variable": "WHY_LOSS_FALLS",
+        "reflection": {"variable": REFLECTION,
                        "question": "Why does the training loss still fall with the bug in place?"},
     }
     exercise["grader"] = target.metadata_grader  # graders.grading.suite_for reads it
-    stub = replace_docstring(record.mutant.source, target.graded,
-                             f"The chapter's {target.name}, with one change (see the prompt).")
-    # A file whose function is still this code is not attempted, whatever checks its bug passes.
-    exercise["stub"] = function_fingerprint(stub, target.graded)
     measurements = {
         "config": toy_argv(0)[:-2],
         "seeds": list(SEEDS),
@@ -284,6 +281,8 @@ def exercise_source(outcome: Outcome, record: Record, exercise_id: str, rank: in
     if target.grader["kind"] == "agreement":
         draft["properties_to_add"] = [
             {"property": law.text, "key": law.key} for law in laws]
+    stub = replace_docstring(record.mutant.source, target.graded,
+                             f"The chapter's {target.name}, with one change (see the prompt).")
     body = stub.partition("\n\n\n")
     intro = textwrap.fill(
         f"`{target.graded}` below is the chapter's `{target.name}`, except that {change}. "
@@ -292,21 +291,31 @@ def exercise_source(outcome: Outcome, record: Record, exercise_id: str, rank: in
     origin = textwrap.fill(
         "Drafted by the exercise generator (python -m graders draft bughunt); the DRAFT "
         "literal says what was changed and what qualified it.", 96)
-    return (f'"""{exercise_id} — bug hunt (a drafted candidate): {target.graded}.\n\n'
-            f"{intro}\n\n"
-            f"    pytest -k {exercise_id}                      (checks this file)\n"
-            f"    python -m graders check {exercise_id}        (the same, as a report)\n\n"
-            f'{origin}\n"""\n\n'
-            f"{body[0].strip()}\n\n"
-            "# Metadata, read by the graders and the page without running this file (keep it a "
-            "literal).\n"
-            f"EXERCISE = {_literal(exercise)}\n\n"
-            "# Written by `python -m graders promote`; leave it as it is.\nPROMOTION = None\n\n"
-            "# Written by the exercise generator: the mutation and the measurements behind it.\n"
-            f"DRAFT = {_literal(draft)}\n\n"
-            "# Your one sentence, before you fix anything (not graded; your instructor reads "
-            'it):\nWHY_LOSS_FALLS = ""\n\n\n'
-            f"{body[2].strip()}\n")
+
+    def text() -> str:
+        return (f'"""{exercise_id} — bug hunt (a drafted candidate): {target.graded}.\n\n'
+                f"{intro}\n\n"
+                f"    pytest -k {exercise_id}                      (checks this file)\n"
+                f"    python -m graders check {exercise_id}        (the same, as a report)\n\n"
+                f'{origin}\n"""\n\n'
+                f"{body[0].strip()}\n\n"
+                "# Metadata, read by the graders and the page without running this file (keep "
+                "it a literal).\n"
+                f"EXERCISE = {_literal(exercise)}\n\n"
+                "# Written by `python -m graders promote`; leave it as it is.\n"
+                "PROMOTION = None\n\n"
+                "# Written by the exercise generator: the mutation and the measurements behind "
+                "it.\n"
+                f"DRAFT = {_literal(draft)}\n\n"
+                "# Your one sentence, before you fix anything (not graded; your instructor reads "
+                f'it):\n{REFLECTION} = ""\n\n\n'
+                f"{body[2].strip()}\n")
+
+    # A file whose code is still the stub's is not attempted, whatever checks its bug passes
+    # (the fingerprint reads neither the metadata nor the answer, so it can be in EXERCISE).
+    exercise["stub"] = ""
+    exercise["stub"] = code_fingerprint(text(), [REFLECTION])
+    return text()
 
 
 

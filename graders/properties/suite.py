@@ -10,7 +10,7 @@ one.
 
 Outcomes are kept apart: a function that raises NotImplementedError on its first call (or a
 bug hunt whose function still behaves exactly like the shipped stub) is *not attempted* and
-earns nothing, and so does a bug hunt whose function's code is still the shipped one
+earns nothing, and so does a bug hunt whose file's code is still the shipped one
 (EXERCISE["stub"], compared without running it); a failing check is a failure; a grader that
 breaks is an *error*, never a pass.
 """
@@ -37,7 +37,7 @@ from graders.evaluator import (
     RemoteFunction,
     Returned,
 )
-from graders.metadata import Exercise, function_fingerprint, read_literal
+from graders.metadata import Exercise, code_fingerprint, read_literal
 from graders.profiles import grading_settings, profile_name, stable_seed
 from graders.properties.ladder import next_help
 from graders.results import ExerciseResult, TestResult
@@ -202,7 +202,7 @@ class _Report:
     extra: dict[str, Any]
     reflection: str = ""
     learner: RemoteFunction | None = None
-    shipped: bool = False          # the function's code is still the shipped stub's
+    shipped: bool = False          # the file's code is still the shipped stub's
 
     @property
     def share(self) -> float:
@@ -367,9 +367,10 @@ def _failing(report: _Report, checked: _Checked) -> ExerciseResult:
 
 
 def _code_is_shipped(exercise: Exercise, path: Path) -> bool:
-    """The learner's function, read (never run) from `path`, is still the stub's code: its
-    fingerprint is the EXERCISE["stub"] a drafted bug hunt carries."""
-    if not exercise.stub or not exercise.function:
+    """The learner's file, read (never run) from `path`, still holds the stub's code: its
+    fingerprint is the EXERCISE["stub"] a drafted bug hunt carries (the written answer and the
+    metadata do not count)."""
+    if not exercise.stub:
         return False
     try:
         if not path.is_file() or path.stat().st_size > FILE_LIMIT:
@@ -377,7 +378,8 @@ def _code_is_shipped(exercise: Exercise, path: Path) -> bool:
         source = path.read_text(encoding="utf-8")
     except (OSError, UnicodeError):
         return False
-    return function_fingerprint(source, exercise.function) == exercise.stub
+    answers = [exercise.reflection["variable"]] if exercise.reflection else []
+    return code_fingerprint(source, answers) == exercise.stub
 
 
 def _still_shipped(report: _Report) -> str:

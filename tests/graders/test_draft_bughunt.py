@@ -22,7 +22,7 @@ from graders.draft.mutate import (
     replace_docstring,
     rewrites,
 )
-from graders.metadata import function_fingerprint, read_exercise, read_literal
+from graders.metadata import code_fingerprint, read_exercise, read_literal
 from tests import ROOT
 from tests.graders.test_promote import ENV, git, make_repo, promote_and_check
 
@@ -195,7 +195,7 @@ def test_the_generator_drafts_ranked_measured_candidates(drafted) -> None:
     for rank, path in enumerate(files, start=1):
         exercise = read_exercise(path, "suggested", repo)
         assert exercise.kind == "bughunt" and exercise.function == "forward_noise"
-        assert exercise.stub == function_fingerprint(path.read_text(), "forward_noise")
+        assert exercise.stub == code_fingerprint(path.read_text(), ["WHY_LOSS_FALLS"])
         draft = exercise.draft
         assert draft["kind"] == "bughunt" and draft["mutation"]["function"] == "q_sample"
         assert draft["grader"]["kind"] == "property"
@@ -231,8 +231,9 @@ def test_a_drafted_candidate_passes_the_gate_and_is_promoted(drafted) -> None:
 
 
 def test_a_drafted_stub_left_as_shipped_is_not_attempted(drafted, tmp_path: Path) -> None:
-    """Its bug lets some checks pass, yet the file as shipped (or only re-commented) earns
-    nothing: its function's code is EXERCISE["stub"]. Any change to the code is graded."""
+    """Its bug lets some checks pass, yet the file as shipped (re-commented, or with only its
+    written answer filled in) earns nothing: its code is EXERCISE["stub"]. Any change to the
+    code is graded, even one that leaves the bug in place."""
     import dataclasses
 
     from graders.grading import Job, grade_files
@@ -241,23 +242,28 @@ def test_a_drafted_stub_left_as_shipped_is_not_attempted(drafted, tmp_path: Path
     path = next((repo / "exercises" / "suggested").glob("ex6_bughunt_q_sample_*.py"))
     exercise = read_exercise(path, "suggested", repo)
     text = path.read_text()
-    recommented = tmp_path / "recommented.py"
-    recommented.write_text(
-        text.replace("def forward_noise(", "# I looked at this.\ndef forward_noise(")
-        .replace("with one change (see the prompt).", "Still buggy."))
-    assert recommented.read_text() != text
+    edits = {
+        "recommented": text.replace("def forward_noise(", "# I looked.\ndef forward_noise(")
+        .replace("with one change (see the prompt).", "Still buggy."),
+        "answered": text.replace('WHY_LOSS_FALLS = ""', 'WHY_LOSS_FALLS = "It still fits."'),
+        "rebound": text + "\n\nforward_noise = forward_noise\n",  # code changed, bug kept
+    }
+    for name, edited in edits.items():
+        assert edited != text, name
+        (tmp_path / f"{name}.py").write_text(edited)
     variants = repo / "exercises" / "solutions" / exercise.id
     wrong = next(p for p in sorted(variants.glob("wrong_*.py")))
-    files = [path, recommented, wrong, variants / "solution.py"]
-    shipped, touched_only_comments, other_bug, fixed = grade_files(
+    files = [path, *(tmp_path / f"{name}.py" for name in edits), wrong, variants / "solution.py"]
+    shipped, recommented, answered, rebound, other_bug, fixed = grade_files(
         [Job(exercise, p, p.name) for p in files])
-    for result in (shipped, touched_only_comments):
+    for result in (shipped, recommented, answered):
         assert result.state == "not_attempted" and result.score == 0, result.report()
         assert "still the code you were given" in result.report()
         assert result.extra_data["untouched"] is True
+    assert rebound.state == "failing" and 0 < rebound.score < exercise.points, rebound.report()
     assert other_bug.state == "failing", other_bug.report()
     assert fixed.state == "passing", fixed.report()
-    # Without the fingerprint, the same stub earns partial credit: what EXERCISE["stub"] stops.
+    # Without the fingerprint, the stub itself earns that partial credit: what "stub" stops.
     unmarked = dataclasses.replace(exercise, meta={k: v for k, v in exercise.meta.items()
                                                    if k != "stub"})
     [partial] = grade_files([Job(unmarked, path, path.name)])

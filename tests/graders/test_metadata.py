@@ -14,8 +14,8 @@ from graders.metadata import (
     ROOT,
     ExerciseNotFound,
     MetadataError,
+    code_fingerprint,
     find_exercises,
-    function_fingerprint,
     get_exercise,
     read_literal,
     read_literals,
@@ -195,17 +195,36 @@ def test_a_generator_draft_is_read_and_a_malformed_one_named(tmp_path):
                           )[0].draft is None
 
 
-def test_a_functions_fingerprint_is_its_code_not_its_layout_or_docstring():
-    base = "def f(x):\n    return 1 - x  # one minus\n"
-    same = ['def f(x):\n    """Told differently."""\n    return (1 - x)\n',
-            "import os\n\n\ndef f(x):\n\n    return 1-x\n",
-            "def f(x): return 1 - x\n"]
-    other = ["def f(x):\n    return 1 + x\n", "def f(y):\n    return 1 - y\n",
-             "def f(x):\n    return 1 - x\n\n\ndef f(x):\n    return x\n"]  # the last def wins
-    want = function_fingerprint(base, "f")
+def test_a_files_fingerprint_is_its_code_not_its_layout_docs_metadata_or_answer():
+    base = textwrap.dedent('''\
+        """The exercise."""
+        import math
+
+        EXERCISE = {"id": "ex5"}
+        PROMOTION = None
+        WHY = ""
+
+
+        def f(x):
+            """What f does."""
+            return 1 - x  # one minus
+        ''')
+    same = [base.replace('"""The exercise."""', '"""Told differently."""'),
+            base.replace('"""What f does."""', "# no docstring"),
+            base.replace("return 1 - x  # one minus", "return (1 -\n            x)"),
+            base.replace('{"id": "ex5"}', '{"id": "ex5", "stub": "0" * 64}'),
+            base.replace('PROMOTION = None', 'PROMOTION = {"date": "2026-12-21"}'),
+            base.replace('WHY = ""', 'WHY = "Because the noise is still predictable."'),
+            base + "\nDRAFT = {}\n"]
+    other = [base.replace("1 - x", "1 + x"),
+             base.replace("import math", "import math as m"),
+             base.replace("def f(x)", "def f(y)").replace("1 - x", "1 - y"),
+             base + "\n\nf = abs\n",                           # rebound after the def
+             base + "\n\ndef f(x):\n    return x\n",          # a second def wins
+             base + "\nSCALE = 2\n"]                            # a constant the code may use
+    want = code_fingerprint(base, ["WHY"])
     assert want is not None and len(want) == 64
-    assert all(function_fingerprint(text, "f") == want for text in same)
-    assert all(function_fingerprint(text, "f") != want for text in other)
-    assert function_fingerprint(base, "g") is None
-    assert function_fingerprint("def f(x:\n", "f") is None
-    assert function_fingerprint("class C:\n    def f(x):\n        return 1 - x\n", "f") is None
+    assert [code_fingerprint(text, ["WHY"]) == want for text in same] == [True] * len(same)
+    assert [code_fingerprint(text, ["WHY"]) != want for text in other] == [True] * len(other)
+    assert code_fingerprint(base) != want   # the answer counts unless it is named
+    assert code_fingerprint("def f(x:\n") is None
