@@ -26,7 +26,7 @@ from graders.instructor.evidence import (
     unusable,
 )
 from graders.instructor.transaction import run_interruptibly
-from graders.metadata import Exercise, MetadataError
+from graders.metadata import Exercise, MetadataError, code_fingerprint
 
 MIN_VARIANTS = {"wrong": 3, "correct": 1}      # an empty kill matrix would prove nothing
 
@@ -129,11 +129,20 @@ def _stable(ctx: CodeContext, item: Item) -> None:
 
 
 def _stub_defines(exercise: Exercise, params: tuple[str, ...]) -> list[str]:
-    """Problems with the stub's function: it must be defined and take the graded parameters."""
+    """Problems with the stub's function: it must be defined and take the graded parameters,
+    and a fingerprint in EXERCISE["stub"] must be this file's (else the stub, edited since,
+    would earn credit for the checks its bug passes)."""
     try:
-        tree = ast.parse(exercise.path.read_text(encoding="utf-8"))
+        source = exercise.path.read_text(encoding="utf-8")
+        tree = ast.parse(source)
     except (SyntaxError, OSError, UnicodeDecodeError) as err:
         return [f"the stub does not parse ({err})"]
+    if exercise.stub:
+        answers = [exercise.reflection["variable"]] if exercise.reflection else []
+        now = code_fingerprint(source, answers)
+        if now != exercise.stub:
+            return [f"EXERCISE['stub'] is not this file's code fingerprint: the stub's code "
+                    f"changed after it was taken; set it to {now!r}"]
     defs = [n for n in tree.body if isinstance(n, ast.FunctionDef) and n.name == exercise.function]
     if not defs:
         return [f"the stub defines no top-level function {exercise.function}"]

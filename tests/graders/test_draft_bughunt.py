@@ -268,3 +268,21 @@ def test_a_drafted_stub_left_as_shipped_is_not_attempted(drafted, tmp_path: Path
                                                    if k != "stub"})
     [partial] = grade_files([Job(unmarked, path, path.name)])
     assert partial.state == "failing" and 0 < partial.score < exercise.points, partial.report()
+
+
+def test_the_gate_refuses_a_drafted_stub_edited_after_its_fingerprint(drafted, tmp_path) -> None:
+    """An instructor who changes a drafted stub's code before promoting it must renew
+    EXERCISE["stub"]: the gate's metadata item says so and gives the new value."""
+    from graders.instructor.evidence_code import _stub_defines
+    repo, done = drafted
+    assert done.returncode == 0, done.stderr
+    path = next((repo / "exercises" / "suggested").glob("ex6_bughunt_q_sample_*.py"))
+    params = ("x0", "noise", "acp")
+    assert _stub_defines(read_exercise(path, "suggested", repo), params) == []
+    edited = tmp_path / path.name
+    edited.write_text(path.read_text().replace("def forward_noise(", "SCALE = 1\n\n\n"
+                                                "def forward_noise("))
+    problems = _stub_defines(read_exercise(edited, "suggested", repo), params)
+    want = code_fingerprint(edited.read_text(), ["WHY_LOSS_FALLS"])
+    assert problems == [f"EXERCISE['stub'] is not this file's code fingerprint: the stub's "
+                        f"code changed after it was taken; set it to {want!r}"]
