@@ -175,6 +175,10 @@ class Exercise:
         """The shipped file's `code_fingerprint`, when the metadata gives one."""
         return self.meta.get("stub")
 
+    def fingerprint(self, source: str) -> str | None:
+        """`code_fingerprint` of a file of this exercise, its written answer not counted."""
+        return code_fingerprint(source, [self.reflection["variable"]] if self.reflection else [])
+
     @property
     def reflection(self) -> dict | None:
         """{"variable": NAME, "question": text}: a written answer, read and passed on, ungraded."""

@@ -26,7 +26,7 @@ from graders.instructor.evidence import (
     unusable,
 )
 from graders.instructor.transaction import run_interruptibly
-from graders.metadata import Exercise, MetadataError, code_fingerprint
+from graders.metadata import Exercise, MetadataError
 
 MIN_VARIANTS = {"wrong": 3, "correct": 1}      # an empty kill matrix would prove nothing
 
@@ -138,8 +138,7 @@ def _stub_defines(exercise: Exercise, params: tuple[str, ...]) -> list[str]:
     except (SyntaxError, OSError, UnicodeDecodeError) as err:
         return [f"the stub does not parse ({err})"]
     if exercise.stub:
-        answers = [exercise.reflection["variable"]] if exercise.reflection else []
-        now = code_fingerprint(source, answers)
+        now = exercise.fingerprint(source)
         if now != exercise.stub:
             return [f"EXERCISE['stub'] is not this file's code fingerprint: the stub's code "
                     f"changed after it was taken; set it to {now!r}"]

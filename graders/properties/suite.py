@@ -37,7 +37,7 @@ from graders.evaluator import (
     RemoteFunction,
     Returned,
 )
-from graders.metadata import Exercise, code_fingerprint, read_literal
+from graders.metadata import Exercise, read_literal
 from graders.profiles import grading_settings, profile_name, stable_seed
 from graders.properties.ladder import next_help
 from graders.results import ExerciseResult, TestResult
@@ -378,8 +378,7 @@ def _code_is_shipped(exercise: Exercise, path: Path) -> bool:
         source = path.read_text(encoding="utf-8")
     except (OSError, UnicodeError):
         return False
-    answers = [exercise.reflection["variable"]] if exercise.reflection else []
-    return code_fingerprint(source, answers) == exercise.stub
+    return exercise.fingerprint(source) == exercise.stub
 
 
 def _still_shipped(report: _Report) -> str:
