@@ -405,11 +405,17 @@ def test_a_learner_uid_that_cannot_run_the_python_is_refused_with_the_reason() -
         assert "where every user may read and run it" in problem
     finally:
         shutil.rmtree(hidden)
-    isolation = choose_isolation("uid", str(uid))  # this machine's own interpreter
-    if _reachable_by_others(Path(sys.executable)):
-        assert isolation.mode == "uid", isolation.problem
-    else:
-        assert isolation.mode == "none" and f"cannot start {sys.executable}" in isolation.problem
+    # This machine's own interpreter, against what that uid can really do with it.
+    isolation = choose_isolation("uid", str(uid))
+    try:
+        imports = subprocess.run([sys.executable, "-I", "-c", "import torch"], user=uid,
+                                 group=uid, extra_groups=[], cwd="/", capture_output=True,
+                                 timeout=120).returncode == 0
+    except PermissionError:
+        imports = False
+    assert isolation.mode == ("uid" if imports else "none"), isolation.problem
+    if not imports:
+        assert f"uid {uid} can" in isolation.problem and sys.executable in isolation.problem
     assert processes_of(uid) == []
 
 
