@@ -12,6 +12,8 @@ Every way the child can misbehave ends as an exception with a learner-facing mes
 LearnerProblem (the function raised, the file does not load), NotAttempted (it raises
 NotImplementedError), LearnerStopped (no reply in time, the child died, or it sent a frame
 that is malformed or oversized; the child is then killed, with anything it started).
+Every text that comes from the child reaches a report through `visible`: a learner's print or
+error message cannot clear a terminal, move its cursor or reorder what an instructor reads.
 """
 
 from __future__ import annotations
@@ -28,6 +30,7 @@ import subprocess
 import sys
 import tempfile
 import time
+import unicodedata
 from collections.abc import Callable
 from pathlib import Path
 from typing import Any
@@ -53,9 +56,11 @@ class Limits:
     call_s: float = 2.0              # one call of the learner's function
     load_s: float = 10.0             # loading the learner's file
     start_s: float = 120.0           # the child's start (imports torch; a busy machine is slow)
-    memory: int = 6 << 30            # address space (torch alone maps ~3.3 GB)
+    memory: int = 6 << 30            # address space of a process (torch alone maps ~3.3
+                                     # GB), and as root the memory of the whole sandbox
+    cpus: float = 1.0                # as root: the cores the whole sandbox may keep busy
     file_size: int = 64 << 20        # bytes the child may write to one file
-    processes: int = 256             # RLIMIT_NPROC inside the sandbox
+    processes: int = 64              # processes (and threads) inside the sandbox
     exercise_s: float | None = None  # wall-clock for one exercise's calls (batch --timeout)
     # (uid, gid) an unsandboxed child drops to before it runs anything: the autograder's
     # fallback where bubblewrap cannot make namespaces (a container run as root)
@@ -118,7 +123,7 @@ def copy_regular(src: Path, dest: Path, limit: int = FILE_LIMIT) -> str:
 
 
 def _limit_child(limits: Limits, sandboxed: bool,
-                 cap: _sandbox.ProcessCap | None = None) -> Callable[[], None]:
+                 cap: _sandbox.Cgroups | None = None) -> Callable[[], None]:
     def apply() -> None:  # runs in the forked child, before exec
         if cap is not None:
             cap.enter()
@@ -164,7 +169,7 @@ class Evaluator:
             sandbox = not _sandbox.unavailable()
         self.sandboxed = bool(sandbox)
         self.proc: subprocess.Popen | None = None
-        self._cap: _sandbox.ProcessCap | None = None
+        self._cap: _sandbox.Cgroups | None = None
         self.ready = False
         self.dead: LearnerStopped | None = None
         self.closed = False
@@ -198,7 +203,8 @@ class Evaluator:
         self._stderr = open(self._tmp / "stderr.txt", "w+b")  # noqa: SIM115
         env = {"PATH": "/usr/bin:/bin", "LANG": "C.UTF-8", "OMP_NUM_THREADS": "1",
                "HOME": str(self.scratch), "PYTHONDONTWRITEBYTECODE": "1"}
-        self._cap = _sandbox.ProcessCap(self.limits.processes) if self.sandboxed else None
+        self._cap = _sandbox.Cgroups(self.limits.processes, self.limits.memory,
+                                     self.limits.cpus) if self.sandboxed else None
         self.proc = subprocess.Popen(argv, stdin=subprocess.PIPE, stdout=subprocess.PIPE,
                                      stderr=self._stderr, cwd=cwd, env=env,
                                      start_new_session=True,
@@ -221,7 +227,7 @@ class Evaluator:
             self._stderr.flush()
             size = os.fstat(self._stderr.fileno()).st_size
             self._stderr.seek(max(0, size - STDERR_TAIL))
-            return self._stderr.read().decode("utf-8", "replace").strip()
+            return visible(self._stderr.read().decode("utf-8", "replace").strip())
         except (OSError, ValueError):
             return ""
 
@@ -392,7 +398,24 @@ def run_toy(evaluator: Evaluator, fn: RemoteFunction, target: str, argv: list[st
 
 
 def _text(value: Any, limit: int) -> str:
-    return value[:limit] if isinstance(value, str) else ""
+    return visible(value[:limit]) if isinstance(value, str) else ""
+
+
+def visible(text: str) -> str:
+    """`text` with each control, format or line-separator character other than a newline or
+    a tab written out as its escape (ESC as \\x1b, a right-to-left override as \\u202e; a
+    CRLF line end is a newline)."""
+    if text.isprintable():
+        return text
+    return "".join(ch if ch in "\n\t" or not _hidden(ch) else
+                   f"\\x{ord(ch):02x}" if ord(ch) < 0x100 else
+                   f"\\u{ord(ch):04x}" if ord(ch) < 0x10000 else f"\\U{ord(ch):08x}"
+                   for ch in text.replace("\r\n", "\n"))
+
+
+def _hidden(ch: str) -> bool:
+    category = unicodedata.category(ch)
+    return category[0] == "C" or category in ("Zl", "Zp")
 
 
 class RemoteFunction:
@@ -452,16 +475,18 @@ class RemoteFunction:
         after = header.get("after")
         if not isinstance(after, list) or len(after) != len(args):
             raise _Malformed("no state of the arguments")
-        for arg, spec in zip(args, after, strict=True):
+        for k, (arg, spec) in enumerate(zip(args, after, strict=True)):
             if isinstance(arg, torch.Tensor):
                 value = _rebuild(spec, payload)
                 if isinstance(value, torch.Tensor) and value.shape == arg.shape:
                     if not torch.equal(value.to(arg.dtype), arg):
                         with torch.no_grad():
                             arg.copy_(value.to(arg.dtype))
-                elif isinstance(value, torch.Tensor):
-                    with torch.no_grad():
-                        arg.set_(value.to(arg.dtype).clone())
+                elif isinstance(value, torch.Tensor):  # never resized here: the caller's
+                    raise LearnerProblem(               # code relies on its shapes
+                        f"{self.name} changed the shape of its argument {k + 1} in place, "
+                        f"from {tuple(arg.shape)} to {tuple(value.shape)}; a graded function "
+                        "must leave its inputs as they are")
         error = _text(header.get("error"), 2000)
         if status == "ok":
             return _rebuild(header.get("out"), payload)

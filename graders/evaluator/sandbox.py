@@ -3,7 +3,8 @@
 Each child gets its own user, PID, mount, IPC, UTS, cgroup and network namespaces, runs as
 uid/gid 65534 (nobody), and sees only a read-only view of the system libraries, the Python
 installation and venv, and the evaluator's own folder (`child.py`, `wire.py`), plus a private
-scratch folder holding the one copy of what it grades. It does not see the harness tree, the
+scratch folder holding the one copy of what it grades. It may write only to a /tmp and a
+/dev/shm of TMP_SIZE each. It does not see the harness tree, the
 class folder, other submissions or the grader's processes. When the grader dies the sandbox
 dies (`--die-with-parent`), and when the sandbox's first process dies every process in its PID
 namespace dies with it, so nothing a submission starts outlives its evaluator.
@@ -31,9 +32,9 @@ NOBODY = 65534
 SCRATCH = "/scratch"          # where the child's private folder appears inside the sandbox
 EVALUATOR = "/z2r/evaluator"  # where graders/evaluator/ appears
 LIBRARY = "/z2r/lib"          # where the importable library (the reference package) appears
-TMP_SIZE = 64 << 20           # bytes of the sandbox's writable /tmp
+TMP_SIZE = 64 << 20           # bytes of the sandbox's writable /tmp, and of its /dev/shm
 INSTALL_HINT = "install bubblewrap (Debian/Ubuntu: apt-get install bubblewrap)"
-PIDS_CGROUP = Path("/sys/fs/cgroup/pids")   # cgroup v1's process-count controller
+CGROUPS = Path("/sys/fs/cgroup")   # where cgroup v1 mounts its controllers
 
 
 def _system_paths() -> list[str]:
@@ -66,7 +67,10 @@ def command(child_argv: list[str], scratch: Path, evaluator_dir: Path,
             "--setenv", "PATH", "/usr/bin:/bin", "--setenv", "LANG", "C.UTF-8",
             "--setenv", "OMP_NUM_THREADS", "1", "--setenv", "PYTHONDONTWRITEBYTECODE", "1"]
     # /tmp first: a venv or a checkout under /tmp is then bound on top of it, not hidden by it
-    argv += ["--size", str(TMP_SIZE), "--tmpfs", "/tmp", "--proc", "/proc", "--dev", "/dev"]
+    argv += ["--size", str(TMP_SIZE), "--tmpfs", "/tmp", "--proc", "/proc", "--dev", "/dev",
+             # bwrap's /dev is a tmpfs the child owns, sized by the machine's memory: the
+             # child gets a small /dev/shm of its own, and the rest of /dev read-only
+             "--size", str(TMP_SIZE), "--tmpfs", "/dev/shm", "--remount-ro", "/dev"]
     for path in _system_paths():
         argv += ["--ro-bind", path, path]
     argv += ["--ro-bind", str(scratch), SCRATCH,   # the copies, read-only, added as they come
@@ -104,49 +108,64 @@ def _run_probe(probe: list[str]) -> str:
     return ""
 
 
-class ProcessCap:
-    """At most `limit` processes in one sandbox, counted by a pids cgroup of its own.
+class Cgroups:
+    """Limits on everything one sandbox runs, together: at most `processes` processes,
+    `memory` bytes of memory (what its processes use, its /tmp and /dev/shm included) and
+    `cpus` cores of CPU time. Each is a cgroup of the sandbox's own in cgroup v1's pids,
+    memory and cpu controllers, made when the grader runs as root (CI, the Gradescope image,
+    an instructor's machine graded as root); a controller that is not mounted is skipped.
 
-    RLIMIT_NPROC is not enough when the grader runs as root: the sandbox's uid 65534 maps to
-    root outside, and the kernel exempts root from that limit. A pids cgroup (cgroup v1, as
-    root) counts every process in the sandbox whatever its uid. Where none can be made, the
-    cap is the rlimit alone (effective for a grader that is not root)."""
+    The rlimits the child gets are per process: 16 processes each under the address-space
+    limit, or 200 processes spinning in sessions of their own, could still take a machine's
+    memory or both its cores from the submissions graded beside them. And RLIMIT_NPROC alone
+    does not hold when the grader is root: the sandbox's uid 65534 maps to root outside, which
+    the kernel exempts from that limit."""
 
-    def __init__(self, limit: int):
-        self.path: Path | None = None
-        if os.geteuid() != 0 or not (PIDS_CGROUP / "cgroup.procs").exists():
+    PERIOD_US = 100_000   # the CPU quota's period (cgroup v1's default)
+
+    def __init__(self, processes: int, memory: int, cpus: float = 1.0):
+        self.paths: list[Path] = []
+        if os.geteuid() != 0:
             return
-        path = PIDS_CGROUP / f"z2r-{os.getpid()}-{id(self):x}"
-        try:
-            path.mkdir()
-            (path / "pids.max").write_text(f"{limit}\n")
-        except OSError:
-            with contextlib.suppress(OSError):
-                path.rmdir()
-            return
-        self.path = path
+        settings = {"pids": {"pids.max": processes},
+                    "memory": {"memory.limit_in_bytes": memory},
+                    "cpu": {"cpu.cfs_period_us": self.PERIOD_US,
+                            "cpu.cfs_quota_us": int(cpus * self.PERIOD_US)}}
+        for controller, values in settings.items():
+            base = CGROUPS / controller
+            if not (base / "cgroup.procs").exists():
+                continue
+            path = base / f"z2r-{os.getpid()}-{id(self):x}"
+            try:
+                path.mkdir()
+                for name, value in values.items():
+                    (path / name).write_text(f"{value}\n")
+            except OSError:
+                with contextlib.suppress(OSError):
+                    path.rmdir()
+                continue
+            self.paths.append(path)
 
     def enter(self) -> None:
-        """Put the calling process (a child before exec) into the cgroup."""
-        if self.path is not None:
-            (self.path / "cgroup.procs").write_text(f"{os.getpid()}\n")
+        """Put the calling process (a child before exec) into each cgroup."""
+        for path in self.paths:
+            (path / "cgroup.procs").write_text(f"{os.getpid()}\n")
 
     def remove(self) -> None:
-        """Kill whatever is still in the cgroup, then remove it (it must be empty first)."""
-        if self.path is None:
-            return
+        """Kill whatever is still in the cgroups, then remove them (each must be empty)."""
         deadline = time.monotonic() + 5.0
-        while time.monotonic() < deadline:
-            try:
-                pids = (self.path / "cgroup.procs").read_text().split()
-            except OSError:
-                pids = []
-            for pid in pids:
-                with contextlib.suppress(OSError, ValueError):
-                    os.kill(int(pid), signal.SIGKILL)
-            try:
-                self.path.rmdir()
-                break
-            except OSError:
-                time.sleep(0.02)
-        self.path = None
+        for path in self.paths:
+            while time.monotonic() < deadline:
+                try:
+                    pids = (path / "cgroup.procs").read_text().split()
+                except OSError:
+                    pids = []
+                for pid in pids:
+                    with contextlib.suppress(OSError, ValueError):
+                        os.kill(int(pid), signal.SIGKILL)
+                try:
+                    path.rmdir()
+                    break
+                except OSError:
+                    time.sleep(0.02)
+        self.paths = []

@@ -40,7 +40,7 @@ from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
-from graders.evaluator import FILE_LIMIT, Limits, copy_regular
+from graders.evaluator import FILE_LIMIT, Limits, copy_regular, visible
 from graders.evaluator.sandbox import unavailable as sandbox_unavailable
 from graders.metadata import FILE_PATTERN, ROOT, Exercise, MetadataError, find_exercises
 from graders.results import (
@@ -130,17 +130,24 @@ def locate_file(sub: Path, exercise: Exercise) -> tuple[Path | None, str]:
     for candidate in (sub / name, sub / "exercises" / "promoted" / name,
                       sub / "exercises" / "suggested" / name):
         if os.path.lexists(candidate):
-            problem = _regular(candidate, FILE_LIMIT)
-            return (None, f"{candidate.relative_to(sub)} {problem}") if problem \
-                else (candidate, "")
+            return _submitted_file(sub, candidate)
     found = [p for p in _walk(sub, SEARCH_DEPTH) if p.name == name]
     if len(found) > 1:
         listed = ", ".join(str(p.relative_to(sub)) for p in found[:5])
         return None, f"{name} is there {len(found)} times ({listed}); submit one"
-    if found:
-        problem = _regular(found[0], FILE_LIMIT)
-        return (None, f"{found[0].relative_to(sub)} {problem}") if problem else (found[0], "")
-    return None, ""
+    return _submitted_file(sub, found[0]) if found else (None, "")
+
+
+def _submitted_file(sub: Path, path: Path) -> tuple[Path | None, str]:
+    """(path, '') when it is a regular file of the submission's own, reached through no
+    symbolic link (a linked `exercises/` folder would grade a classmate's file as this
+    learner's); else (None, the problem)."""
+    rel = path.relative_to(sub)
+    linked = _symlink_on_the_way(sub, rel.parts)
+    if linked:
+        return None, f"{linked} is a symbolic link; submit the files themselves"
+    problem = _regular(path, FILE_LIMIT)
+    return (None, f"{rel} {problem}") if problem else (path, "")
 
 
 # ---- prediction records: plain data, read here ----------------------------------------------
@@ -233,7 +240,7 @@ def grade_code(submission: str, files: list[tuple[str, str, int, str]], root: st
     graders/instructor/autograder_run.py)."""
     from graders.grading import Job, grade_files
     exercises = {e.id: e for e in find_exercises(Path(root))}
-    jobs = [Job(exercises[ex_id], Path(path), f"{submission}/{shown}", "", ladder)
+    jobs = [Job(exercises[ex_id], Path(path), visible(f"{submission}/{shown}"), "", ladder)
             for ex_id, path, ladder, shown in files]
     limits = Limits(call_s=time_limit or Limits.call_s, exercise_s=timeout,
                     run_as=None if sandbox else run_as)
@@ -337,41 +344,57 @@ def _run_pool(code: dict[str, list[tuple[str, str, int, str]]], exercises: list[
               results: dict[str, dict[str, ExerciseResult]], *, root: Path, workers: int,
               timeout: float, time_limit: float | None, sandbox: bool,
               finished: Callable[[str], None], run_as: tuple[int, int] | None = None) -> None:
-    """Grade the code files, one task per submission, in `workers` trusted processes. A
-    worker that dies costs its submissions an error verdict after one retry, nothing more."""
-    by_id = {e.id: e for e in exercises}
-    pending = list(code)
-    tries: collections.Counter = collections.Counter()
+    """Grade the code files, one task per submission, in `workers` trusted processes.
+
+    Submissions graded side by side share the machine, so one of them can starve another of
+    CPU until it times out, or (unsandboxed, or through the kernel's OOM killer) kill the
+    worker process that other tasks were waiting in. So a submission that timed out beside
+    others, or whose worker died, is graded again afterwards alone, and that verdict is the
+    one kept (extra_data["graded_alone"]). Alone, a submission can only hurt itself: one
+    whose worker dies then is an error verdict, for review by hand."""
     context = multiprocessing.get_context("forkserver")
     # The workers fork from a server that has imported torch and the graders once, instead of
     # each importing them again (~2 s of CPU a worker). Nothing of a submission is loaded
     # there: the server starts before any grading.
     context.set_forkserver_preload(["torch", "graders.grading"])
-    while pending:
-        with concurrent.futures.ProcessPoolExecutor(workers, mp_context=context,
+    by_id = {e.id: e for e in exercises}
+
+    def run(names: list[str], size: int, alone: bool) -> list[str]:
+        """Grade `names` in a pool of `size`; the names to grade again alone."""
+        again = []
+        with concurrent.futures.ProcessPoolExecutor(size, mp_context=context,
                                                     initializer=_worker_start) as pool:
             futures = {pool.submit(grade_code, name, code[name], str(root), sandbox, timeout,
-                                   time_limit, run_as): name for name in pending}
-            pending = []
+                                   time_limit, run_as): name for name in names}
             for future in concurrent.futures.as_completed(futures):
                 name = futures[future]
                 try:
                     graded = [ExerciseResult.from_dict(d) for d in future.result()]
                 except concurrent.futures.process.BrokenProcessPool:
-                    tries[name] += 1
-                    if tries[name] < 2:
-                        pending.append(name)
+                    if not alone:
+                        again.append(name)
                         continue
                     graded = [no_score(by_id[ex_id], "the grading worker for this "
-                                           "submission died twice; graded 0, review it by "
-                                           "hand") for ex_id, *_ in code[name]]
+                                           "submission died, also when it was graded alone; "
+                                           "graded 0, review it by hand")
+                              for ex_id, *_ in code[name]]
                 except Exception as err:  # the grader itself broke: an error verdict
                     graded = [no_score(by_id[ex_id], f"grading broke ({type(err).__name__}:"
                                            f" {err}); graded 0, review it by hand")
                               for ex_id, *_ in code[name]]
                 for (ex_id, *_), result in zip(code[name], graded, strict=True):
                     results[name][ex_id] = result
+                    if alone:
+                        result.extra_data["graded_alone"] = True
+                if not alone and size > 1 and len(names) > 1 and \
+                        any(r.extra_data.get("timed_out") for r in graded):
+                    again.append(name)
+                    continue
                 finished(name)
+        return again
+
+    for name in run(list(code), workers, alone=False):
+        run([name], 1, alone=True)
 
 
 def submission_line(name: str, exercises: list[Exercise],
@@ -384,7 +407,7 @@ def submission_line(name: str, exercises: list[Exercise],
         note = " (timed out)" if r.extra_data.get("timed_out") else \
             " (crashed)" if r.extra_data.get("crashed") else ""
         parts.append(f"{e.id} {r.state_label}{note}")
-    return f"{name}: {score:g}/{total:g} — " + ", ".join(parts)
+    return f"{visible(name)}: {score:g}/{total:g} — " + ", ".join(parts)
 
 
 # ---- the summary -----------------------------------------------------------------------------
@@ -445,9 +468,12 @@ def gradebook_columns(exercises: list[Exercise]) -> tuple[str, ...]:
 
 
 def _cell(text: str) -> str:
-    """A folder name as a spreadsheet shows it: one starting with =, +, - or @ would be read
-    as a formula, so it gets a leading apostrophe (what spreadsheets take as "text")."""
-    return f"'{text}" if text[:1] in ("=", "+", "-", "@") else text
+    """A folder name as a spreadsheet shows it: its control characters written out (a bare
+    carriage return would start a new row for some readers), and one starting with =, +, -,
+    @ or a tab, which a spreadsheet would read as a formula, with a leading apostrophe (what
+    spreadsheets take as "text")."""
+    text = visible(text)
+    return f"'{text}" if text[:1] in ("=", "+", "-", "@", "\t") else text
 
 
 def gradebook_rows(results: ClassResults) -> list[dict]:

@@ -144,12 +144,43 @@ def test_hanging_and_crashing_submissions_stop_nothing_else(graded: dict) -> Non
     assert "did not return within 2 s" in hard[0]["output"]  # native or not: the call's limit
     assert extra(graded, "hard_hang", "ex4")["timed_out"] is True
     assert extra(graded, "hard_hang", "ex3")["state"] == "passing"
+    # a timeout beside other submissions may be theirs: graded again alone, and that counts
+    assert extra(graded, "hard_hang", "ex4")["graded_alone"] is True
+    assert extra(graded, "py_hang", "ex3")["graded_alone"] is True
+    assert "graded_alone" not in extra(graded, "good", "ex3")
+    assert "graded_alone" not in extra(graded, "crash", "ex3")
     crash3 = graded_tests(graded, "crash", "ex3")[0]
     crash4 = graded_tests(graded, "crash", "ex4")[0]
     assert "ended with exit code 3" in crash3["output"]
     assert "killed by signal 11 (SIGSEGV)" in crash4["output"]
     syntax = graded_tests(graded, "syntax", "ex3")
     assert all("does not parse" in t["output"] for t in syntax)
+
+
+KILLER = """
+import os
+import signal
+
+os.kill(os.getppid(), signal.SIGKILL)  # unsandboxed, its parent is the grading worker
+"""
+
+
+def test_a_submission_that_kills_its_worker_costs_no_classmate_anything(tmp_path: Path):
+    # Without the sandbox (grade-dir --no-sandbox), learner code can kill the worker process
+    # that classmates' tasks wait in; they are graded again alone, and only the killer loses.
+    klass = tmp_path / "class"
+    (klass / "a_killer").mkdir(parents=True)
+    (klass / "a_killer" / FILES["ex3"]).write_text(KILLER)
+    for name in ("b_victim", "c_victim"):
+        submission(klass / name, "solution", None)
+    graded = batch.grade_class(klass, workers=1, sandbox=False, say=lambda line: None)
+    found = graded.by_submission
+    for name in ("b_victim", "c_victim"):
+        assert found[name]["ex3"].state == "passing", found[name]["ex3"].message
+        assert found[name]["ex3"].extra_data["graded_alone"] is True
+    killer = found["a_killer"]["ex3"]
+    assert killer.state == "error" and killer.score == 0
+    assert "died, also when it was graded alone" in killer.message
 
 
 def test_no_network_and_the_harness_cannot_be_replaced(graded: dict) -> None:
@@ -249,6 +280,24 @@ def test_a_gradebook_cell_is_never_a_formula() -> None:
     assert gradebook_columns([ex3]) == ("student", "ex3", "total")
     assert rows == [{"student": "'=HYPERLINK(1)", "ex3": "6", "total": "6"},
                     {"student": "alice", "ex3": "1", "total": "1"}]
+
+
+def test_a_folder_name_cannot_forge_a_gradebook_row(tmp_path: Path) -> None:
+    # A bare carriage return is not quoted by the csv module; a reader would see a second
+    # "bob" with the forger's points. Control characters are written out, a tab is text.
+    ex3 = get_exercise("ex3")
+    by = {"zz\rbob": {"ex3": _result("ex3", "failing", [True, False])},
+          "\t=1+1": {"ex3": _result("ex3", "failing", [True, False])},
+          "\x1b[2Jeve": {"ex3": _result("ex3", "failing", [True, False])},
+          "bob": {"ex3": _result("ex3", "passing", [True] * 6)}}
+    results = ClassResults([ex3], by, 0.0)
+    book = tmp_path / "book.csv"
+    batch.write_csv_atomic(book, gradebook_rows(results), gradebook_columns([ex3]))
+    read = list(csv.DictReader(book.open(encoding="utf-8", newline="")))
+    assert [r["student"] for r in read] == ["zz\\x0dbob", "'\t=1+1", "\\x1b[2Jeve", "bob"]
+    assert [r["total"] for r in read] == ["1", "1", "1", "6"]
+    assert batch.submission_line("\x1b[2Jeve", [ex3], by["\x1b[2Jeve"]).startswith(
+        "\\x1b[2Jeve: 1/2 ")
 
 
 # ---- the pieces -------------------------------------------------------------------------------

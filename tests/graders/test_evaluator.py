@@ -230,6 +230,28 @@ def test_printing_is_captured_and_bounded(tmp_path):
         assert fn.printed.startswith("loaded\nyyy") and len(fn.printed) <= 4000
 
 
+def test_terminal_controls_in_what_the_learner_prints_or_raises_are_written_out(child,
+                                                                                 tmp_path):
+    fn = load_into(child, tmp_path, "import sys\ndef forward_noise(x0, noise, acp):\n"
+                            "    print('\\x1b[2J\\x1b[Hex3: passing (6/6 points)\\rX')\n"
+                            "    raise ValueError('\\u202eok\\x1b[8m')\n")
+    with pytest.raises(LearnerProblem) as raised:
+        fn(torch.ones(1), torch.ones(1), 0.5)
+    assert "ValueError: \\u202eok\\x1b[8m" in str(raised.value)
+    assert fn.printed == "\\x1b[2J\\x1b[Hex3: passing (6/6 points)\\x0dX\n"  # newline kept
+
+
+def test_a_function_that_resizes_its_argument_is_told_so(child, tmp_path):
+    # Resizing the caller's tensor to match would break the grader's own code after the call.
+    fn = load_into(child, tmp_path, "import torch\ndef forward_noise(x0, noise, acp):\n"
+                            "    acp.set_(torch.zeros(2, dtype=acp.dtype))\n    return x0\n")
+    acp = torch.tensor(0.5)
+    with pytest.raises(LearnerProblem, match=r"changed the shape of its argument 3 in place, "
+                                             r"from \(\) to \(2,\)"):
+        fn(torch.ones(1), torch.ones(1), acp)
+    assert acp.shape == () and acp.item() == 0.5
+
+
 def test_global_torch_state_is_restored_after_each_call(child, tmp_path):
     fn = load_into(child, tmp_path, "import torch\ndef forward_noise(x0, noise, acp):\n"
                             "    torch.set_default_dtype(torch.float64)\n"
@@ -267,7 +289,7 @@ def test_a_forged_or_broken_frame_is_an_error_never_a_crash(tmp_path, garbage, k
 
 
 def test_the_sandbox_hides_the_harness_and_the_machine(tmp_path):
-    from graders.evaluator.sandbox import unavailable
+    from graders.evaluator.sandbox import TMP_SIZE, unavailable
     if unavailable():
         pytest.skip(f"no sandbox here: {unavailable()}")  # make test installs bubblewrap
     harness = ROOT
@@ -277,6 +299,10 @@ def test_the_sandbox_hides_the_harness_and_the_machine(tmp_path):
             pids = [p for p in os.listdir('/proc') if p.isdigit()]
             seen = [os.getuid(), len(pids) <= 3, os.path.exists({str(harness / "graders")!r}),
                     os.path.exists({str(tmp_path)!r})]
+            for room in ('/tmp', '/dev/shm'):  # every folder it may write to is small
+                info = os.statvfs(room)
+                seen.append(info.f_blocks * info.f_frsize <= {TMP_SIZE})
+            seen.append(os.access('/dev', os.W_OK))
             try:
                 socket.create_connection(('127.0.0.1', 22), timeout=1)
                 seen.append('net')
@@ -287,7 +313,7 @@ def test_the_sandbox_hides_the_harness_and_the_machine(tmp_path):
     with ev:
         with pytest.raises(LearnerProblem) as err:
             fn(torch.ones(1), torch.ones(1), 0.5)
-    assert "[65534, True, False, False, 'no net']" in str(err.value)
+    assert "[65534, True, False, False, True, True, False, 'no net']" in str(err.value)
 
 
 def test_wire_rejects_a_truncated_frame():
@@ -364,6 +390,41 @@ def test_processes_and_memory_are_capped(tmp_path):
             fn(torch.ones(1), torch.ones(1), 0.5)
         with pytest.raises(LearnerProblem, match="16 GB refused"):
             fn(torch.ones(1), torch.ones(1), 0.25)
+
+
+def test_as_root_the_whole_sandbox_shares_one_cpu_and_memory_limit(tmp_path):
+    # Per-process rlimits leave a sandbox free to start many processes that each stay under
+    # them; as root, each sandbox has cgroups of its own that count them together.
+    from graders.evaluator.sandbox import unavailable
+    if unavailable():
+        pytest.skip(f"no sandbox here: {unavailable()}")
+    if os.geteuid() != 0:
+        pytest.skip("cgroups are made only when the grader runs as root")
+    ev, fn = load(tmp_path, """\
+        import os, time
+        def forward_noise(x0, noise, acp):
+            for _ in range(3):
+                if os.fork() == 0:
+                    end = time.monotonic() + 1.5
+                    while time.monotonic() < end:
+                        pass
+                    os._exit(0)
+            for _ in range(3):
+                os.wait()
+            return x0
+        """, call_limit=60.0, limits=Limits(cpus=0.5, memory=5 << 30))
+    with ev:
+        fn(torch.ones(1), torch.ones(1), 0.5)
+        paths = {p.parent.name: p for p in ev._cap.paths}
+        assert set(paths) == {"pids", "memory", "cpu"}
+        for path in paths.values():
+            assert str(ev.proc.pid) in (path / "cgroup.procs").read_text().split()
+        assert int((paths["memory"] / "memory.limit_in_bytes").read_text()) == 5 << 30
+        assert int((paths["pids"] / "pids.max").read_text()) == Limits().processes
+        assert int((paths["cpu"] / "cpu.cfs_quota_us").read_text()) == 50_000  # per 100 ms
+        stat = dict(line.split() for line in (paths["cpu"] / "cpu.stat").read_text().splitlines())
+        assert int(stat["nr_throttled"]) > 0  # three spinning processes, half a core
+    assert all(not p.exists() for p in paths.values())  # removed with the evaluator
 
 
 def test_a_huge_returned_tensor_is_described_not_sent(tmp_path):

@@ -168,6 +168,9 @@ def attacked(tmp_path_factory: pytest.TempPathFactory) -> dict:
     record(good, "ex1", "checked")
     (klass / "linker").mkdir()
     (klass / "linker" / ".z2r").symlink_to(good / ".z2r")
+    # a code file reached through a linked folder: the classmate's solution, as one's own
+    (klass / "dirlinker" / "exercises").mkdir(parents=True)
+    (klass / "dirlinker" / "exercises" / "promoted").symlink_to(good)
     # a record with a letter the exercise does not have
     odd = klass / "odd_choice"
     record(odd, "ex1", "checked", choice="Z", outcome="Z")
@@ -270,6 +273,14 @@ def test_symlinked_and_hand_made_records_are_refused(attacked: dict) -> None:
     odd = ex(attacked, "odd_choice", "ex1")
     assert odd["state"] == "error" and "'Z'" in output(attacked, "odd_choice", "ex1")
     assert ex(attacked, "victim", "ex1")["self_reported"] is True
+
+
+def test_a_classmates_file_behind_a_linked_folder_is_refused(attacked: dict) -> None:
+    linked = ex(attacked, "dirlinker")
+    assert linked["state"] == "failing" and attacked["results"]["dirlinker"]["score"] == 0
+    assert "exercises/promoted is a symbolic link" in output(attacked, "dirlinker")
+    assert SECRET not in json.dumps(attacked["results"]["dirlinker"])
+    assert ex(attacked, "victim")["state"] == "passing"
 
 
 def test_check_cannot_be_forged_from_the_learners_file(tmp_path: Path) -> None:
