@@ -284,7 +284,16 @@ def _agreement_examples() -> list[Case]:
     return [Case(tensor([0.0]), tensor([1.0]), 0.5, "float"),
             Case(tensor([1.0]), tensor([0.0]), 0.25, "float"),
             Case(tensor([[1.0], [2.0]], f64), tensor([[0.5], [-1.0]], f64),
-                 tensor([[0.25], [0.64]], f64), "rows")]
+                 tensor([[0.25], [0.64]], f64), "rows"),
+            _training_batch()]
+
+
+def _training_batch() -> Case:
+    """A batch the size the chapter trains with (256 ring points, one acp per row): the drawn
+    cases stay small for speed, and a function must not be right on small inputs only."""
+    g = torch.Generator().manual_seed(0)
+    return Case(torch.randn(256, 2, generator=g), torch.randn(256, 2, generator=g),
+                torch.rand(256, 1, generator=g), "rows")
 
 
 def _endpoint_examples() -> list[Case]:

@@ -398,7 +398,19 @@ def _case(x_t: list, x0: list, step: Step, form: str = "float",
 def _agreement_examples() -> list[Case]:
     mid = _step(100, 50)
     return [_case([0.0], [1.0], mid), _case([1.0], [0.0], mid),
-            _case([1.0], [0.0], _step(1000, 500), "tensor", torch.float64)]
+            _case([1.0], [0.0], _step(1000, 500), "tensor", torch.float64), _sampler_batch()]
+
+
+def _sampler_batch() -> Case:
+    """A batch the size the chapter samples (256 ring points), each row at its own step of
+    T = 100: the drawn cases stay small for speed, and a function must not be right on small
+    inputs only."""
+    g = torch.Generator().manual_seed(0)
+    chosen = [_step(100, int(t)) for t in torch.randint(0, 100, (256,), generator=g)]
+    columns = [tensor([getattr(s, k) for s in chosen]).reshape(256, 1)
+               for k in ("beta", "acp", "acp_prev")]
+    return Case(torch.randn(256, 2, generator=g), torch.randn(256, 2, generator=g), *columns,
+                "rows", chosen)
 
 
 def _last_step_examples() -> list[Case]:
