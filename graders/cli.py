@@ -252,7 +252,8 @@ def _check_args(p: argparse.ArgumentParser) -> None:
 @command("predict", "commit a prediction for a predict-then-run exercise", cmd_predict)
 def _predict_args(p: argparse.ArgumentParser) -> None:
     p.add_argument("exercise", metavar="EX")
-    p.add_argument("choice", metavar="CHOICE")
+    p.add_argument("choice", metavar="CHOICE", nargs="?",
+                   help="your letter; without it, the question is shown")
     p.add_argument("--again", action="store_true", help="replace an earlier prediction")
 
 

@@ -56,6 +56,7 @@ from graders.draft.measure import (
     toy_stage,
 )
 from graders.draft.mutate import (
+    Mutation,
     RegionNotFound,
     mutants,
 )
@@ -104,6 +105,12 @@ def generate(root: Path, region: str = "core", functions: tuple[str, ...] | None
 
 
 # ---- the table -------------------------------------------------------------------------------
+def _mutation_text(m: Mutation, width: int) -> str:
+    """A mutation as the table shows it, with its line: the same change at two places of one
+    function (the two `1 - acp_t` of posterior_mean) reads as two rows."""
+    return short_text(f"line {m.line}: {m.operator} `{m.after}`", width)
+
+
 def table(outcome: Outcome, ids: dict[str, str] | None = None) -> str:
     ids = ids or {}
     lines = [f"Bug-hunt candidates from region {outcome.region!r}, ranked by teaching value "
@@ -118,7 +125,7 @@ def table(outcome: Outcome, ids: dict[str, str] | None = None) -> str:
         first = r.toy[SEEDS[0]]["mutant"]
         grader = r.killed_by()
         lines.append(f"{place:<5}{ids.get(r.key, '-'):<6}{r.target.name:<16}"
-                     f"{short_text(f'{m.operator} `{m.after}`', 43):<44}{grader:<10}{hits:<40}"
+                     f"{_mutation_text(m, 43):<44}{grader:<10}{hits:<40}"
                      f"{first['loss_first']:.2f}->{first['loss_last']:.2f}    "
                      f"{r.teaching_value():<6.3f}")
         if r.kill["misconceptions"]:
@@ -132,7 +139,7 @@ def table(outcome: Outcome, ids: dict[str, str] | None = None) -> str:
         for r in rank(early):
             m = r.mutant.mutation
             t = r.toy[SEEDS[0]]
-            lines.append(f"  {r.target.name:<16}{short_text(f'{m.operator} `{m.after}`', 50):<52}"
+            lines.append(f"  {r.target.name:<16}{_mutation_text(m, 50):<52}"
                          f"ring_hit {t['mutant']['ring_hit']:.2f}/{t['reference']['ring_hit']:.2f}"
                          f", {r.killed_by()}")
     lines += ["", "Not drafted:"]
@@ -142,7 +149,7 @@ def table(outcome: Outcome, ids: dict[str, str] | None = None) -> str:
         if r.same_as:
             continue  # counted below
         m = r.mutant.mutation
-        lines.append(f"  {r.target.name:<16}{short_text(f'{m.operator} `{m.after}`', 50):<52}"
+        lines.append(f"  {r.target.name:<16}{_mutation_text(m, 50):<52}"
                      f"{short_text(r.dropped, 110)}")
     twins = sum(bool(r.same_as) for r in outcome.records)
     if twins:

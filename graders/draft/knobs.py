@@ -176,15 +176,4 @@ KNOBS = {k.name: k for k in (
              "samples land on the ring",
              "fifty steps already walk the samples onto the ring, so four times as many add "
              "nothing the metric can see")}),
-    Knob("policy_lr", "a thirty times smaller learning rate", ("--lr", "0.0001"),
-         {"lr": 0.0001},
-         "it uses `--lr 0.0001`, thirty times smaller than the default 0.003",
-         "Read what the --lr flag's help says it is for.",
-         {"toy_diffusion_ring_hit": Mechanisms(
-             "a smaller learning rate under-trains the denoiser in the same number of steps, "
-             "so fewer samples reach the ring",
-             "a smaller learning rate makes training steadier, so more samples land on the "
-             "ring",
-             "--lr sets the PushT policy's learning rate; the ring toy trains with its own "
-             "fixed budget, so nothing it measures changes")}),
 )}

@@ -91,7 +91,9 @@ def submissions(directory: Path) -> list[Path]:
     found = sorted((p for p in directory.iterdir() if not p.name.startswith(".")
                     and p.is_dir() and not p.is_symlink()), key=lambda p: _natural(p.name))
     if not found:
-        raise BatchError(f"{directory} has no submission folders (one sub-folder per learner)")
+        raise BatchError(f"{directory} has no submission folders (one sub-folder per learner), "
+                         "and no exercise file, exercises/ or .z2r/ of one learner either: "
+                         "nothing to grade")
     return found
 
 
@@ -501,14 +503,18 @@ def write_csv_atomic(path: Path, rows: list[dict],
 def summary_text(rows: list[dict]) -> str:
     lines = []
     for row in rows:
+        # every submission in exactly one of the counts: complete, not attempted, ..., error
         line = (f"{row['exercise']} ({row['kind']}): {row['complete']} of {row['submissions']} "
-                f"complete ({row['complete_rate']}); not attempted {row['not_attempted']}, "
-                f"error {row['error']}, timed out {row['timed_out']}")
+                f"complete ({row['complete_rate']}); not attempted {row['not_attempted']}, ")
         if row["kind"] == "predict":
-            line += (f"; predictions {row['predictions'] or 'none'}, right "
+            line += (f"predicted but not checked {row['predicted']}, error {row['error']}; "
+                     f"predictions {row['predictions'] or 'none'}, right "
                      f"{row['predictions_right']} of {row['predictions_checked']} checked")
-        elif row["top_misconceptions"]:
-            line += f"\n    most often: {row['top_misconceptions']}"
+        else:
+            line += (f"failing {row['failing']} (timed out {row['timed_out']}), "
+                     f"error {row['error']}")
+            if row["top_misconceptions"]:
+                line += f"\n    most often: {row['top_misconceptions']}"
         lines.append(line)
     return "\n".join(lines)
 

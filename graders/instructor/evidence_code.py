@@ -192,7 +192,8 @@ def _time_budget(ctx: CodeContext, item: Item) -> None:
             item.problem(f"{label}: exit code {code}, expected {want}: "
                          f"{stderr.strip() or 'see its report'}")
     if ctx.seconds_per_seed:
-        item.saw(f"grading all variants at one seed: {max(ctx.seconds_per_seed):.1f} s at most")
+        item.saw(f"for comparison, not against the budget: grading all the variants at one "
+                 f"seed took {max(ctx.seconds_per_seed):.1f} s at most")
     item.saw(f"budget {budget:g} s (EXERCISE['check_budget_s'] overrides it)")
 
 

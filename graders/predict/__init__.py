@@ -185,12 +185,16 @@ def _error(exercise, message: str) -> ExerciseResult:
 
 
 def _not_attempted(ex: PredictExercise) -> ExerciseResult:
-    # Nothing measured, nothing explained: the prompt and the choices only.
-    lines = ["Not attempted: predict first, then check. The question:", "",
-             _wrap(ex.meta["prompt"], "  "), ""]
+    return _result(ex, "not_attempted", "Not attempted: predict first, then check. "
+                   + question_text(ex), {"prediction": None}, ex.predict_command())
+
+
+def question_text(ex: PredictExercise) -> str:
+    """The question and its choices, as `check` shows them before a prediction: nothing
+    measured, nothing explained."""
+    lines = ["The question:", "", _wrap(ex.meta["prompt"], "  "), ""]
     lines += [_wrap(f"({c}) {text}", "  ", "      ") for c, text in ex.choices.items()]
-    return _result(ex, "not_attempted", "\n".join(lines), {"prediction": None},
-                   ex.predict_command())
+    return "\n".join(lines)
 
 
 def _wrap(text: str, first: str, rest: str | None = None, width: int = 92) -> str:
@@ -200,14 +204,19 @@ def _wrap(text: str, first: str, rest: str | None = None, width: int = 92) -> st
 
 
 # --- the three entry points ---------------------------------------------------------------------
-def predict(exercise, choice: str, again: bool = False, *,
+def predict(exercise, choice: str | None, again: bool = False, *,
             state_root: str | os.PathLike | None = None,
             outputs_root: str | os.PathLike | None = None) -> int:
-    """Commit `choice` for `exercise`; print the commitment and the run command. Exit code."""
+    """Commit `choice` for `exercise`; print the commitment and the run command. Exit code.
+    Without a choice: the question and the command that answers it (exit 2, nothing kept)."""
     try:
         ex = load_exercise(exercise)
     except LOAD_ERRORS as err:
         print(f"error: {err}", file=sys.stderr)
+        return 2
+    if choice is None:  # `predict EX` alone: the question, and how to answer it
+        print(f"{ex.id} — {ex.meta.get('title', '')}\n\n{question_text(ex)}\n\n"
+              f"Commit your answer first, then run the check:  {ex.predict_command()}")
         return 2
     letter = str(choice).strip().upper()
     if letter not in ex.choices:

@@ -356,6 +356,11 @@ def test_the_summary_counts(tmp_path: Path) -> None:
     r1 = rows["ex1"]
     assert r1["predictions"] == "A 2; B 1" and r1["predictions_checked"] == 2
     assert r1["predictions_right"] == 1 and r1["first_predictions_right"] == 0
+    text = batch.summary_text(list(rows.values())).splitlines()
+    assert text[0] == ("ex1 (predict): 2 of 4 complete (50%); not attempted 1, predicted but "
+                       "not checked 1, error 0; predictions A 2; B 1, right 1 of 2 checked")
+    assert text[1] == ("ex3 (bughunt): 1 of 4 complete (25%); not attempted 0, failing 3 "
+                       "(timed out 0), error 0")  # every learner counted once
 
 
 @pytest.mark.parametrize("argv, message", [

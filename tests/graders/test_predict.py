@@ -240,6 +240,20 @@ def test_unknown_choice_and_exercise(roots: dict, capsys) -> None:
     assert grade_predict("ex9", **roots).exit_code == 2
 
 
+def test_predict_without_a_letter_shows_the_question_and_keeps_nothing(roots: dict,
+                                                                         capsys) -> None:
+    for ex in (EX1, EX2):
+        assert predict(ex, None, **roots) == 2
+        out = capsys.readouterr().out
+        assert " ".join(ex.meta["prompt"].split())[:60] in " ".join(out.split())
+        assert all(f"({c}) " in out for c in ex.choices)
+        assert out.rstrip().endswith(f"python -m graders predict {ex.id} A|B|C")
+        explanation = unseal(ex.meta["explanation_sealed"], ex.id, ex.meta["answer_salt"],
+                             intended(ex))
+        assert explanation[:40] not in out
+        assert not state_path(ex.id, roots["state_root"]).exists()
+
+
 def test_check_before_predicting_reveals_nothing(roots: dict) -> None:
     for ex in (EX1, EX2):
         result = grade_predict(ex, **roots)
