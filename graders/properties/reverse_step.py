@@ -62,6 +62,9 @@ NAME = "reverse_posterior_mean"
 MAX_STEPS = 1000
 
 
+SHOWN_ROWS = 3   # rows of a batch's schedule a message spells out
+
+
 @functools.cache
 def schedule(steps: int) -> tuple[list[float], list[float], list[float]]:
     """(beta, acp, acp_prev) of the reference cosine schedule, as Python floats (each one a
@@ -108,7 +111,10 @@ class Case:
 
     def schedule_text(self) -> str:
         if self.form == "rows":
-            rows = "; ".join(f"row {i}: {s.text()}" for i, s in enumerate(self.steps))
+            shown = SHOWN_ROWS if len(self.steps) > SHOWN_ROWS + 1 else len(self.steps)
+            rows = "; ".join(f"row {i}: {s.text()}" for i, s in enumerate(self.steps[:shown]))
+            if shown < len(self.steps):
+                rows += f"; … {len(self.steps) - shown} more rows"
             return (f"schedule values as tensors of shape {tuple(self.beta.shape)}, one step per"
                     f" row ({rows})")
         how = "Python floats" if self.form == "float" else \

@@ -121,6 +121,18 @@ def test_ex4_counterexamples_name_the_real_schedule_step():
     assert "weights x0 by" in agree.output and "(expected" not in agree.output
 
 
+@pytest.mark.parametrize("exercise", ["ex3", "ex4"])
+def test_a_failure_on_the_training_size_batch_still_names_one_element(kill_matrix, exercise):
+    # The 256-row case fails only a function that is right on small inputs: its message
+    # abbreviates the batch and still gets to the element that is wrong.
+    result = kill_matrix[f"{exercise}/wrong_small_inputs_only"].result
+    agree = next(t for t in result.tests if "agrees" in t.name)
+    assert "shape (256, 2)" in agree.output and "more characters not shown" not in agree.output
+    assert " gives " in agree.output and "off by" in agree.output
+    if exercise == "ex4":
+        assert "… 253 more rows)" in agree.output
+
+
 def _with_answer(tmp_path: Path, sentence: str) -> Path:
     source = (ROOT / "exercises/suggested/ex3_bughunt_forward_noise.py").read_text()
     text = source.replace('WHY_LOSS_FALLS = ""', f"WHY_LOSS_FALLS = {sentence!r}")
