@@ -227,7 +227,8 @@ class Evaluator:
             self._stderr.flush()
             size = os.fstat(self._stderr.fileno()).st_size
             self._stderr.seek(max(0, size - STDERR_TAIL))
-            return visible(self._stderr.read().decode("utf-8", "replace").strip())
+            return visible(self._stderr.read().decode("utf-8", "replace").strip()
+                           )[-STDERR_TAIL:]
         except (OSError, ValueError):
             return ""
 
@@ -398,7 +399,7 @@ def run_toy(evaluator: Evaluator, fn: RemoteFunction, target: str, argv: list[st
 
 
 def _text(value: Any, limit: int) -> str:
-    return visible(value[:limit]) if isinstance(value, str) else ""
+    return visible(value[:limit])[:limit] if isinstance(value, str) else ""  # still bounded
 
 
 def visible(text: str) -> str:

@@ -232,13 +232,17 @@ def test_printing_is_captured_and_bounded(tmp_path):
 
 def test_terminal_controls_in_what_the_learner_prints_or_raises_are_written_out(child,
                                                                                  tmp_path):
-    fn = load_into(child, tmp_path, "import sys\ndef forward_noise(x0, noise, acp):\n"
+    fn = load_into(child, tmp_path, "def forward_noise(x0, noise, acp):\n"
+                            "    if acp == 0.25:\n        raise ValueError('\\x07' * 5000)\n"
                             "    print('\\x1b[2J\\x1b[Hex3: passing (6/6 points)\\rX')\n"
                             "    raise ValueError('\\u202eok\\x1b[8m')\n")
     with pytest.raises(LearnerProblem) as raised:
         fn(torch.ones(1), torch.ones(1), 0.5)
     assert "ValueError: \\u202eok\\x1b[8m" in str(raised.value)
     assert fn.printed == "\\x1b[2J\\x1b[Hex3: passing (6/6 points)\\x0dX\n"  # newline kept
+    with pytest.raises(LearnerProblem) as raised:  # written out, and still bounded
+        fn(torch.ones(1), torch.ones(1), 0.25)
+    assert "\\x07\\x07" in str(raised.value) and len(str(raised.value)) < 2100
 
 
 def test_a_function_that_resizes_its_argument_is_told_so(child, tmp_path):
