@@ -404,6 +404,12 @@ def test_as_root_the_whole_sandbox_shares_one_cpu_and_memory_limit(tmp_path):
         pytest.skip(f"no sandbox here: {unavailable()}")
     if os.geteuid() != 0:
         pytest.skip("cgroups are made only when the grader runs as root")
+    from graders.evaluator.sandbox import Cgroups
+    probe = Cgroups(16, 1 << 30)
+    made = {p.parent.name for p in probe.paths}
+    probe.remove()
+    if made != {"pids", "memory", "cpu"}:
+        pytest.skip(f"cgroup v1 pids, memory and cpu cannot all be made here (made: {made})")
     ev, fn = load(tmp_path, """\
         import os, time
         def forward_noise(x0, noise, acp):
