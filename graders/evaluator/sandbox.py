@@ -4,9 +4,9 @@ Each child gets its own user, PID, mount, IPC, UTS, cgroup and network namespace
 uid/gid 65534 (nobody), and sees only a read-only view of the system libraries, the Python
 installation and venv, and the evaluator's own folder (`child.py`, `wire.py`), plus a private
 scratch folder holding the one copy of what it grades. It may write only to a /tmp and a
-/dev/shm of TMP_SIZE each. It does not see the harness tree, the
-class folder, other submissions or the grader's processes. When the grader dies the sandbox
-dies (`--die-with-parent`), and when the sandbox's first process dies every process in its PID
+/dev/shm of TMP_SIZE each. It does not see the harness tree, the class folder, other
+submissions or the grader's processes. When the grader dies the sandbox dies
+(`--die-with-parent`), and when the sandbox's first process dies every process in its PID
 namespace dies with it, so nothing a submission starts outlives its evaluator.
 
 That first process is the child itself (`--as-pid-1`, no reaper of bwrap's between them), so
