@@ -93,6 +93,7 @@ class Evaluator:
         self.inbox, self.outbox, self.torch = inbox, outbox, torch
         self.functions: dict[str, tuple[object, str]] = {}
         self.output = Captured()
+        self.pid = os.getpid()
 
     # ---- plain data in and out ---------------------------------------------------------
     def tensor_in(self, spec: dict, payload: bytes) -> object:
@@ -203,6 +204,10 @@ class Evaluator:
         try:
             return thunk()
         finally:
+            if os.getpid() != self.pid:
+                # a copy the learner's code forked, back from it: only the process the
+                # parent started answers requests, so the copy ends here, without a word
+                os._exit(0)
             sys.stdout, sys.stderr = old
             torch.set_default_dtype(dtype)
             torch.set_grad_enabled(grad)

@@ -11,6 +11,7 @@ import itertools
 import os
 import struct
 import textwrap
+import time
 from pathlib import Path
 
 import pytest
@@ -264,6 +265,30 @@ def test_global_torch_state_is_restored_after_each_call(child, tmp_path):
     # the next call starts from float32 again: a fresh zeros(1) is float32
     out = fn(torch.ones(1, dtype=torch.float16), torch.ones(1), 0.5)
     assert out.dtype == torch.float64
+
+
+def test_a_copy_the_learners_code_forks_never_answers_for_the_child(tmp_path):
+    """Both copies return from os.fork() into the child; only the child the grader started
+    may reply. (Before: the copy answered too, and the next call read its stale reply, a
+    protocol error that cost a correct file its grade.)"""
+    ev, fn = load(tmp_path, """
+        import os
+        import time
+
+        if os.fork() == 0:
+            time.sleep(0.5)  # the copy leaves the load after the child has replied
+
+        def forward_noise(x0, noise, acp):
+            if os.fork() == 0:
+                time.sleep(0.5)
+            return acp ** 0.5 * x0 + (1 - acp) ** 0.5 * noise
+    """)
+    with ev:
+        for k in range(4):  # each call comes after the last copy is back from its sleep
+            out = fn(torch.full((2,), float(k)), torch.zeros(2), 1.0)
+            assert out.tolist() == [float(k)] * 2
+            time.sleep(0.6)
+        assert not ev.dead
 
 
 @pytest.mark.parametrize("garbage, kind", [
