@@ -16,6 +16,7 @@ Stdlib only (the CLI, the pytest entry and batch grading all use it).
 from __future__ import annotations
 
 import dataclasses
+import math
 from typing import Any
 
 STATES = ("not_attempted", "failing", "passing", "predicted", "checked", "error")
@@ -29,6 +30,7 @@ SCORING_RULE = ("Scoring: each check is worth an equal share of the exercise's p
                 "hold.")
 TEST_OUTPUT_LIMIT = 3000   # characters per test output: a learner's print loop floods nothing
 MESSAGE_LIMIT = 6000
+SAFE_DEPTH, SAFE_ITEMS, SAFE_TEXT = 32, 1000, 10_000   # json_safe's bounds
 
 
 def bounded(text: str, limit: int) -> str:
@@ -154,6 +156,35 @@ class ExerciseResult:
         return cls(**kept)
 
 
+def json_safe(value: Any, depth: int = 0) -> Any:
+    """`value` as strict JSON can hold it, whatever a submission put into it: every text valid
+    UTF-8 (a lone surrogate, which a file name that is not UTF-8 decodes to, is written out as
+    the six characters \\udcff), every number finite (NaN and the infinities as the strings
+    "nan", "inf", "-inf"), and a record's forged nesting, lists and texts cut at SAFE_DEPTH
+    levels, SAFE_ITEMS items and SAFE_TEXT characters. A grader's own results are far inside
+    those bounds and come out unchanged."""
+    if isinstance(value, str):
+        return bounded(value.encode("utf-8", "backslashreplace").decode("utf-8"), SAFE_TEXT)
+    if value is None or isinstance(value, (bool, int)):
+        return value
+    if isinstance(value, float):
+        return value if math.isfinite(value) else str(value)
+    if depth >= SAFE_DEPTH:
+        return "[nested too deeply: not shown]"
+    if isinstance(value, dict):
+        items = list(value.items())
+        kept = {json_safe(k if isinstance(k, str) else str(k)): json_safe(v, depth + 1)
+                for k, v in items[:SAFE_ITEMS]}
+        if len(items) > SAFE_ITEMS:
+            kept["…"] = f"{len(items) - SAFE_ITEMS:,} more entries not shown"
+        return kept
+    if isinstance(value, (list, tuple)):
+        kept = [json_safe(v, depth + 1) for v in value[:SAFE_ITEMS]]
+        return kept + ([f"… {len(value) - SAFE_ITEMS:,} more items not shown"]
+                       if len(value) > SAFE_ITEMS else [])
+    return json_safe(str(value))
+
+
 def _num(value: float) -> str:
     return f"{value:g}"
 
@@ -193,7 +224,7 @@ def gradescope_results(results: list[ExerciseResult]) -> dict:
     done = sum(r.passed for r in results)
     output = "\n".join([f"{done} of {len(results)} exercises complete."]
                        + [r.summary() for r in results])
-    return {
+    return json_safe({
         "score": round(sum(r.score for r in results), 6),
         "max_score": round(sum(r.max_score for r in results), 6),
         "output": output,
@@ -202,7 +233,7 @@ def gradescope_results(results: list[ExerciseResult]) -> dict:
         "tests": tests,
         "extra_data": {r.exercise: {"state": r.state, "kind": r.kind, **r.extra_data}
                        for r in results},
-    }
+    })
 
 
 

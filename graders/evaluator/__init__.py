@@ -110,10 +110,11 @@ def copy_regular(src: Path, dest: Path, limit: int = FILE_LIMIT) -> str:
     except OSError as err:
         return "is a symbolic link; submit the file itself" if err.errno == 40 \
             else f"cannot be read ({err.strerror})"
+    info = os.fstat(fd)
+    if not stat.S_ISREG(info.st_mode):  # a folder or a device opens too, and fdopen then fails
+        os.close(fd)
+        return "is not a regular file"
     with os.fdopen(fd, "rb") as f:
-        info = os.fstat(f.fileno())
-        if not stat.S_ISREG(info.st_mode):
-            return "is not a regular file"
         if info.st_size > limit:
             return f"is {info.st_size:,} bytes (more than {limit:,}); that is not an exercise file"
         data = f.read(limit + 1)

@@ -39,6 +39,7 @@ import traceback
 from collections.abc import Callable
 from pathlib import Path
 
+from graders.evaluator import visible
 from graders.instructor.autograder import (
     DEFAULT_ROOT,
     LEARNER_USER,
@@ -50,7 +51,7 @@ from graders.instructor.autograder import (
     UID_ENV,
 )
 from graders.metadata import ROOT, Exercise, find_exercises
-from graders.results import ExerciseResult
+from graders.results import ExerciseResult, json_safe
 from reference.atomic import write_json_atomic
 
 Say = Callable[[str], None]
@@ -235,9 +236,9 @@ def effective_submission(submission: Path) -> Path:
     from graders.instructor.batch import is_submission
     if not submission.is_dir() or is_submission(submission):
         return submission
-    visible = [p for p in submission.iterdir()
+    entries = [p for p in submission.iterdir()
                if not p.name.startswith(".") and p.name != "__MACOSX"]
-    folders = [p for p in visible if p.is_dir() and not p.is_symlink()]
+    folders = [p for p in entries if p.is_dir() and not p.is_symlink()]
     if len(folders) == 1 and is_submission(folders[0]):
         return folders[0]
     return submission
@@ -285,7 +286,7 @@ def grade_submission(submission: Path, isolation: Isolation, *, root: Path = ROO
     from graders.results import no_score
     exercises = find_exercises(root)
     folder = effective_submission(submission)
-    shown = folder.relative_to(submission).as_posix() if folder != submission else ""
+    shown = visible(folder.relative_to(submission).as_posix()) if folder != submission else ""
     if not submission.is_dir():
         message = ("No submission folder was found, so there was nothing to grade; submit "
                    "your exercise files again.")
@@ -422,7 +423,7 @@ def gradescope_autograder_results(exercises: list[Exercise], found: dict[str, Ex
     stdout_visibility = _strictest([t["visibility"] for t in tests])
     extra = {e.id: {"state": found[e.id].state, "kind": e.kind, **found[e.id].extra_data,
                     "max_score": found[e.id].max_score} for e in exercises}
-    return {
+    return json_safe({  # names and records are the submission's: strict JSON whatever they hold
         "score": score,
         "execution_time": max(1, math.ceil(seconds)),
         "output": "\n".join(head + lines).strip() + "\n",
@@ -434,7 +435,7 @@ def gradescope_autograder_results(exercises: list[Exercise], found: dict[str, Ex
         "stdout_visibility": stdout_visibility,
         "extra_data": {"max_score": total, "sandbox": isolation.label, "exercises": extra},
         "tests": tests,
-    }
+    })
 
 
 def _error_everywhere(exercises: list[Exercise], message: str) -> dict[str, ExerciseResult]:

@@ -47,6 +47,7 @@ from graders.results import (
     COMPLETE_STATES,
     ExerciseResult,
     gradescope_results,
+    json_safe,
     no_score,
 )
 from reference.atomic import write_json_atomic, write_text_atomic
@@ -86,10 +87,20 @@ def submissions(directory: Path) -> list[Path]:
     if not directory.is_dir():
         raise BatchError(f"{directory}: not a folder (grade-dir takes a folder holding one "
                          "sub-folder per submission, or one submission's folder)")
-    if is_submission(directory):
-        return [directory]
     found = sorted((p for p in directory.iterdir() if not p.name.startswith(".")
                     and p.is_dir() and not p.is_symlink()), key=lambda p: _natural(p.name))
+    if is_submission(directory):
+        # a class folder in which someone put an exercises/ folder or an exercise file would
+        # otherwise be graded as one learner, with every learner's files found inside it
+        learners = [p.name for p in found if p.name != "exercises" and is_submission(p)]
+        if learners:
+            shown = ", ".join(visible(n) for n in learners[:3]) + (", ..." if len(learners) > 3
+                                                                   else "")
+            raise BatchError(f"{directory} holds both one learner's files (an exercise file, "
+                             f"exercises/ or .z2r/) and submission folders ({shown}); move "
+                             "the loose files into a submission folder of their own, or grade "
+                             "the one submission's folder alone")
+        return [directory]
     if not found:
         raise BatchError(f"{directory} has no submission folders (one sub-folder per learner), "
                          "and no exercise file, exercises/ or .z2r/ of one learner either: "
@@ -198,9 +209,11 @@ def grade_record(sub_dir: Path, exercise: Exercise) -> ExerciseResult:
 
 
 def _relabel(result: ExerciseResult, scratch: str, submission: str) -> ExerciseResult:
-    """Scratch paths in the texts become the submission's name (what an instructor knows)."""
+    """Scratch paths in the texts become the submission's name (what an instructor knows),
+    and what the record itself put in them (its times, its choices) is shown as text."""
     def fix(text: str) -> str:
-        text = text.replace(scratch + os.sep, f"{submission}/").replace(scratch, submission)
+        text = visible(text.replace(scratch + os.sep, f"{submission}/")
+                       .replace(scratch, submission))
         # A broken record's backup copy was made in the scratch folder, not the submission.
         return "\n".join(line for line in text.split("\n")
                          if not line.startswith("It was left as it is, and a copy was saved"))
@@ -267,7 +280,8 @@ class ClassResults:
     seconds: float
 
     def gradescope(self) -> dict:
-        return {name: gradescope_results([found[e.id] for e in self.exercises])
+        # a folder name that is not UTF-8 is a key with a lone surrogate: written out
+        return {json_safe(name): gradescope_results([found[e.id] for e in self.exercises])
                 for name, found in self.by_submission.items()}
 
 
@@ -295,18 +309,15 @@ def grade_class(directory: Path, *, root: Path = ROOT, workers: int | None = Non
     for folder in folders:
         found = results.setdefault(folder.name, {})
         for exercise in exercises:
-            if exercise.kind == "predict":
-                found[exercise.id] = grade_record(folder, exercise)
-                continue
-            path, problem = locate_file(folder, exercise)
-            if problem:
-                found[exercise.id] = no_score(exercise, problem, state="failing")
-            elif path is None:
-                found[exercise.id] = not_submitted(exercise)
+            try:
+                job = _intake(folder, exercise)
+            except Exception as err:  # a submission shaped in a way nobody foresaw: its verdict
+                job = no_score(exercise, f"reading this submission broke ({type(err).__name__}:"
+                                   f" {visible(str(err))}); graded 0, review it by hand")
+            if isinstance(job, ExerciseResult):
+                found[exercise.id] = job
             else:
-                code.setdefault(folder.name, []).append(
-                    (exercise.id, str(path), hint_level(folder, exercise.id),
-                     path.relative_to(folder).as_posix()))
+                code.setdefault(folder.name, []).append(job)
     done = [0]
 
     def finished(name: str) -> None:
@@ -323,6 +334,20 @@ def grade_class(directory: Path, *, root: Path = ROOT, workers: int | None = Non
         for result in results[folder.name].values():
             result.extra_data["sandbox"] = label
     return ClassResults(exercises, results, time.monotonic() - start)
+
+
+def _intake(folder: Path, exercise: Exercise) -> ExerciseResult | tuple[str, str, int, str]:
+    """A predict exercise's verdict from its record, a code exercise's verdict when its file
+    is missing or refused, else the code job (exercise id, path, hint step, path as shown)."""
+    if exercise.kind == "predict":
+        return grade_record(folder, exercise)
+    path, problem = locate_file(folder, exercise)
+    if problem:
+        return no_score(exercise, problem, state="failing")
+    if path is None:
+        return not_submitted(exercise)
+    return (exercise.id, str(path), hint_level(folder, exercise.id),
+            path.relative_to(folder).as_posix())
 
 
 def _arguments(directory: Path, workers: int | None, timeout: float | None, *,

@@ -118,7 +118,7 @@ def read_run(name: str, spec: dict, directory: Path, code_sha256: str,
                                     f"  {command}") from None
     try:
         metrics = json.loads(raw.decode())
-    except (UnicodeDecodeError, json.JSONDecodeError) as err:
+    except (ValueError, RecursionError) as err:  # not UTF-8, not JSON, too deep, a huge int
         raise RunProblem("corrupt", f"{shown_path(path)} is not valid JSON ({err}); make it "
                                     f"again with:\n  {command}") from None
     bad = [k for k in REQUIRED_METRICS if not _is_number(
@@ -155,7 +155,7 @@ def _read_record(directory: Path) -> dict | None:
     """Our own run.json, if present and well-formed (anything else is ignored, not trusted)."""
     try:
         record = json.loads((directory / "run.json").read_text())
-    except (OSError, UnicodeDecodeError, json.JSONDecodeError):
+    except (OSError, ValueError, RecursionError):
         return None
     if isinstance(record, dict) and isinstance(record.get("started_ns"), int) \
             and isinstance(record.get("metrics_sha256"), str):

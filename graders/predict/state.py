@@ -138,7 +138,7 @@ def load_state(exercise_id: str, directory: Path) -> PredictionState | None:
         raise PredictStateError(f"cannot read {path}: {err}") from err
     try:
         data = json.loads(raw.decode())
-    except (UnicodeDecodeError, json.JSONDecodeError) as err:
+    except (ValueError, RecursionError) as err:  # not UTF-8, not JSON, too deep, a huge int
         raise _broken(path, raw, f"it is not JSON ({err})") from err
     if not isinstance(data, dict) or data.get("schema") != SCHEMA:
         raise _broken(path, raw, f"it is not a schema-{SCHEMA} record")

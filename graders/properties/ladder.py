@@ -34,7 +34,7 @@ def level(exercise_id: str, root: str | os.PathLike | None = None) -> int:
     try:
         data = json.loads(_path(exercise_id, root).read_text(encoding="utf-8"))
         value = data.get("level", 0) if isinstance(data, dict) else 0
-    except (OSError, ValueError):
+    except (OSError, ValueError, RecursionError):  # ValueError: also a 5,000-digit number
         return 0
     return value if isinstance(value, int) and 0 <= value <= TOP else 0
 

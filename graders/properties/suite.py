@@ -36,15 +36,17 @@ from graders.evaluator import (
     NotAttempted,
     RemoteFunction,
     Returned,
+    visible,
 )
 from graders.metadata import Exercise, read_literal
 from graders.profiles import grading_settings, profile_name, stable_seed
 from graders.properties.ladder import next_help
-from graders.results import ExerciseResult, TestResult
+from graders.results import ExerciseResult, TestResult, bounded
 
 _STOP_FLAGS = {"timeout": "timed_out", "crashed": "crashed", "protocol": "protocol_error"}
 CALL_LIMIT_S = 2.0        # one call of a learner function (a correct one takes microseconds)
 BUDGET_S = 10.0           # all calls of one exercise together
+ANSWER_LIMIT = 2000       # characters of the written answer kept for the instructor
 
 
 class PropertyFailure(Exception):
@@ -407,7 +409,8 @@ def _reflection(exercise: Exercise, path: Path, extra: dict) -> str:
         answer = read_literal(path, spec["variable"], "")
     except Exception:  # an unreadable answer is reported as empty, never as a crash
         answer = ""
-    answer = answer.strip() if isinstance(answer, str) else ""
+    # the instructor reads it in a terminal or a spreadsheet: shown as text, and bounded
+    answer = bounded(visible(answer.strip()), ANSWER_LIMIT) if isinstance(answer, str) else ""
     extra["reflection"] = {"variable": spec["variable"], "question": spec["question"],
                            "answer": answer}
     if answer:

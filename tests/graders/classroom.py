@@ -73,9 +73,11 @@ def code(exercise: str, kind: str) -> str:
     return variant(exercise, kind)
 
 
-def record(sub: Path, exercise: str, kind: str, choice: str = "B", outcome: str = "B") -> None:
+def record(sub: Path, exercise: str, kind: str, choice: str = "B", outcome: str = "B",
+           numbers: dict | None = None) -> None:
     """A learner's prediction record: checked (settled by runs after it), predicted (never
-    checked), corrupt (not JSON) or edited (a letter changed by hand)."""
+    checked), corrupt (not JSON) or edited (a letter changed by hand). `numbers`: what the
+    check says it measured (none by default)."""
     from graders.predict.state import new_state, save_state, state_path
     directory = sub / ".z2r"
     if kind == "corrupt":
@@ -90,7 +92,7 @@ def record(sub: Path, exercise: str, kind: str, choice: str = "B", outcome: str 
         state.add_check({
             "prediction_hash": event["hash"], "prediction": choice, "outcome": outcome,
             "holding": [outcome], "matched": outcome == choice, "outcome_is_intended": True,
-            "numbers": {},
+            "numbers": numbers or {},
             "runs": {name: {"dir": f"outputs/exercises/{exercise}/{name}",
                             "metrics_sha256": "0" * 64, "started_ns": t,
                             "finished_ns": t + 4 * 10**9, "source": "graders",

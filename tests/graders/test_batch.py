@@ -24,7 +24,7 @@ from graders.instructor.batch import (
     summary_rows,
 )
 from graders.metadata import get_exercise
-from graders.results import ExerciseResult, TestResult
+from graders.results import ExerciseResult, TestResult, json_safe
 from tests import ROOT
 from tests.graders.classroom import FILES, code, record, submission
 
@@ -72,6 +72,21 @@ def _class(base: Path) -> Path:
     (fake / "graders").mkdir()
     (fake / "graders" / "__init__.py").write_text("raise SystemExit('never imported')\n")
     (fake / "conftest.py").write_text("raise SystemExit('never imported')\n")
+    # One that tries to break the class's output rather than earn points: a folder name that
+    # is not UTF-8, a written answer with a lone surrogate and a terminal control, a hint
+    # record nested 100,000 deep, measured numbers that are NaN and infinite, and folders where
+    # a record and a metrics file belong.
+    breaker = klass / os.fsdecode(b"mallory\xfe")
+    submission(breaker, "solution", None)
+    answer = breaker / FILES["ex3"]
+    answer.write_text(answer.read_text(encoding="utf-8")
+                      + '\nWHY_LOSS_FALLS = "because \\ud800 \\x1b[2J"\n', encoding="utf-8")
+    (breaker / ".z2r" / "hints").mkdir(parents=True)
+    (breaker / ".z2r" / "hints" / "ex3.json").write_text("[" * 100_000)
+    record(breaker, "ex1", "checked", numbers={"toy.ring_hit": float("nan"),
+                                               "toy.radius": float("inf")})
+    (breaker / ".z2r" / "predictions" / "ex2.json").mkdir(parents=True)
+    (breaker / "outputs" / "exercises" / "ex1" / "toy" / "metrics.json").mkdir(parents=True)
     linked = klass / "symlink"
     linked.mkdir()
     (linked / FILES["ex3"]).symlink_to(ROOT / "exercises/solutions/ex3/solution.py")
@@ -90,7 +105,8 @@ def graded(tmp_path_factory: pytest.TempPathFactory) -> dict:
                           cwd=ROOT, env=env, capture_output=True, text=True, timeout=300)
     rows = list(csv.DictReader(table.open(encoding="utf-8"))) if table.exists() else []
     book = base / "results-gradebook.csv"   # the default: beside --json NAME.json
-    return {"done": done, "results": json.loads(out.read_text()) if out.exists() else {},
+    text = out.read_text(encoding="utf-8") if out.exists() else "{}"
+    return {"done": done, "results": json.loads(text), "json_text": text,
             "rows": {r["exercise"]: r for r in rows}, "class": klass,
             "gradebook": book.read_text(encoding="utf-8") if book.exists() else ""}
 
@@ -107,7 +123,7 @@ def test_every_submission_gets_a_gradescope_result(graded: dict) -> None:
     done = graded["done"]
     assert done.returncode == 1, done.stdout + done.stderr  # not everyone is complete
     assert "Traceback" not in done.stderr
-    names = {p.name for p in graded["class"].iterdir() if p.is_dir()}
+    names = {json_safe(p.name) for p in graded["class"].iterdir() if p.is_dir()}
     assert set(graded["results"]) == names  # notes.txt is not a submission
     for name, result in graded["results"].items():
         assert result["max_score"] == 15.0, name  # 1 + 1 + 6 + 7, whatever was submitted
@@ -199,6 +215,27 @@ def test_no_network_and_the_harness_cannot_be_replaced(graded: dict) -> None:
     assert "symbolic link" in link[0]["output"]
 
 
+def test_a_submission_cannot_break_the_class_output(graded: dict) -> None:
+    """The breaker's names, answer, hint record and numbers reach results.json as strict JSON
+    (before: one lone surrogate or one deep hint record ended grade-dir in a traceback, with no
+    results for anyone; NaN went out as bare NaN; a folder named like a record aborted it)."""
+    def strict(constant: str) -> None:
+        raise AssertionError(f"{constant} is not JSON")
+    json.loads(graded["json_text"], parse_constant=strict)
+    graded["json_text"].encode("utf-8")  # no lone surrogate is left
+    name = "mallory\\udcfe"  # the folder's undecodable byte, written out
+    assert name in graded["results"] and name in graded["gradebook"]
+    ex3 = extra(graded, name, "ex3")
+    assert ex3["state"] == "passing" and ex3["hint_level"] == 0  # its hint record is unreadable
+    assert ex3["reflection"]["answer"] == "because \\ud800 \\x1b[2J"
+    ex1 = extra(graded, name, "ex1")
+    assert ex1["state"] == "checked" and ex1["numbers"] == {"toy.ring_hit": "nan",
+                                                            "toy.radius": "inf"}
+    ex2 = graded_tests(graded, name, "ex2")[0]
+    assert extra(graded, name, "ex2")["state"] == "error"
+    assert "ex2.json is not a regular file" in ex2["output"]
+
+
 def test_prediction_records_are_untrusted_input(graded: dict) -> None:
     corrupt = graded_tests(graded, "syntax", "ex1")[0]
     assert extra(graded, "syntax", "ex1")["state"] == "error"
@@ -219,15 +256,16 @@ def test_the_summary_csv(graded: dict) -> None:
     total = len(graded["results"])
     ex3 = rows["ex3"]
     assert int(ex3["submissions"]) == total
-    # ex3 passes in: good, hard_hang, nested, fake_harness
-    assert int(ex3["passing"]) == 4 and ex3["complete_rate"] == f"{100 * 4 / total:.0f}%"
+    # ex3 passes in: good, hard_hang, nested, fake_harness, the breaker
+    assert int(ex3["passing"]) == 5 and ex3["complete_rate"] == f"{100 * 5 / total:.0f}%"
     assert extra(graded, "wrong", "ex3")["misconceptions"][0] in ex3["top_misconceptions"]
     assert "agrees with the reference" in ex3["check_pass_rates"]
     assert "ex3:" not in ex3["check_pass_rates"]  # crashes are not counted as checks
     assert int(rows["ex4"]["timed_out"]) == 1
     ex1 = rows["ex1"]
-    assert ex1["predictions"] == "A 1; B 1" and ex1["predictions_checked"] == "2"
-    assert ex1["predictions_right"] == "1" and int(ex1["error"]) == 1
+    # checked: good (B), wrong (A), the breaker (B)
+    assert ex1["predictions"] == "A 1; B 2" and ex1["predictions_checked"] == "3"
+    assert ex1["predictions_right"] == "2" and int(ex1["error"]) == 1
     ex2 = rows["ex2"]
     assert ex2["predictions"] == "B 2" and ex2["predictions_right"] == "1"
 
@@ -301,6 +339,24 @@ def test_a_folder_name_cannot_forge_a_gradebook_row(tmp_path: Path) -> None:
 
 
 # ---- the pieces -------------------------------------------------------------------------------
+def test_a_class_folder_holding_loose_learner_files_is_refused(tmp_path: Path) -> None:
+    """An exercises/ folder (or an exercise file) dropped into a class folder would make the
+    whole class one submission, graded on whichever files it finds: refused, and why."""
+    klass = tmp_path / "class"
+    submission(klass / "alice", "solution", None)
+    submission(klass / "bob", None, None, "predicted")
+    (klass / "exercises").mkdir()
+    with pytest.raises(batch.BatchError, match=r"holds both one learner's files .* "
+                       r"and submission folders \(alice, bob\)"):
+        batch.submissions(klass)
+    # one learner's checkout (exercises/ beside the harness's own folders) is one submission
+    checkout = tmp_path / "checkout"
+    for folder in ("exercises/suggested", "reference/pusht", "graders/properties", "chapter"):
+        (checkout / folder).mkdir(parents=True)
+    (checkout / "exercises" / "suggested" / FILES["ex3"]).write_text(code("ex3", "solution"))
+    assert batch.submissions(checkout) == [checkout]
+
+
 def test_locating_a_submission_file(tmp_path: Path) -> None:
     ex3 = get_exercise("ex3")
     sub = tmp_path / "sub"

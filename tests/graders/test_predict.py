@@ -192,17 +192,19 @@ def test_hand_edited_state_is_refused_and_kept(tmp_path: Path, change) -> None:
     assert len(backups) == 1 and backups[0].read_bytes() == edited
 
 
-def test_corrupt_state_file_exits_2_and_is_kept(roots: dict, capsys) -> None:
+@pytest.mark.parametrize("content", ["{ not json", "[" * 100_000, '{"schema": ' + "9" * 5000 + "}"],
+                         ids=["truncated", "nested-100k-deep", "5000-digit-number"])
+def test_corrupt_state_file_exits_2_and_is_kept(roots: dict, capsys, content: str) -> None:
     path = state_path("ex1", roots["state_root"])
     path.parent.mkdir(parents=True)
-    path.write_text("{ not json")
+    path.write_text(content)
     assert predict("ex1", "A", **roots) == 2
     assert "not a valid prediction record" in capsys.readouterr().err
-    assert path.read_text() == "{ not json"
+    assert path.read_text() == content
     result = grade_predict("ex1", run=False, **roots)
     assert result.exit_code == 2 and "not JSON" in result.message
     assert predict_status("ex1", state_root=roots["state_root"])[0] == "error"
-    assert path.read_text() == "{ not json"
+    assert path.read_text() == content
     assert len(list(path.parent.glob("ex1.json.broken-*"))) == 1
 
 
@@ -290,6 +292,8 @@ def test_missing_metrics_name_the_command(roots: dict) -> None:
 
 @pytest.mark.parametrize("content, message", [
     ("{ truncated", "not valid JSON"),
+    ("[" * 100_000, "not valid JSON"),                       # too deep for the decoder
+    ('{"toy_final_loss": ' + "1" * 5000 + "}", "not valid JSON"),  # past int's digit limit
     (json.dumps({"config": {}, "toy_final_loss": 0.3}), "lacks toy_diffusion_mean_radius"),
     (json.dumps({**toy(diff_hit="high"), "provenance": {}}), "lacks toy_diffusion_ring_hit"),
 ])

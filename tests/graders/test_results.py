@@ -12,6 +12,7 @@ from graders.results import (
     ExerciseResult,
     TestResult,
     gradescope_results,
+    json_safe,
 )
 
 
@@ -62,6 +63,36 @@ def test_gradescope_json_has_the_schema_and_honest_totals():
     assert data["extra_data"]["ex4"]["state"] == "error"
     assert "1 of 2 exercises complete" in data["output"]
     json.dumps(data)
+
+
+def test_whatever_a_result_holds_goes_out_as_strict_json():
+    forged = result("checked", [1.0])
+    forged.extra_data.update(
+        answer="because \ud800",                              # a lone surrogate
+        numbers={"ring": float("nan"), "up": float("inf"), "down": -float("inf"), "ok": 0.5},
+        deep=json.loads("[" * 900 + "]" * 900),                # what a record may nest
+        many=list(range(5000)), long="x" * 50_000)
+    forged.message = "folder mallory\udcfe"                   # an undecodable file name
+    data = gradescope_results([forged])
+
+    def refuse(constant: str) -> None:
+        raise AssertionError(f"{constant} is not JSON")
+    text = json.dumps(data, ensure_ascii=False)
+    assert json.loads(text.encode("utf-8"), parse_constant=refuse) == data
+    extra = data["extra_data"]["ex3"]
+    assert extra["answer"] == "because \\ud800"               # written out, six characters
+    assert extra["numbers"] == {"ring": "nan", "up": "inf", "down": "-inf", "ok": 0.5}
+    assert len(extra["many"]) == 1001 and extra["many"][-1] == "… 4,000 more items not shown"
+    assert len(extra["long"]) < 10_100 and "more characters not shown" in extra["long"]
+    level = extra["deep"]
+    for _ in range(100):
+        if not isinstance(level, list):
+            break
+        level = level[0]
+    assert level == "[nested too deeply: not shown]"
+    # a real result is far inside the bounds: unchanged
+    plain = gradescope_results([result("failing", [1.0, 0.0])])
+    assert json_safe(plain) == plain
 
 
 def test_round_trip():
