@@ -116,7 +116,7 @@ def copy_regular(src: Path, dest: Path, limit: int = FILE_LIMIT) -> str:
         return "is not a regular file"
     with os.fdopen(fd, "rb") as f:
         if info.st_size > limit:
-            return f"is {info.st_size:,} bytes (more than {limit:,}); that is not an exercise file"
+            return f"is {info.st_size:,} bytes (more than the {limit:,} allowed)"
         data = f.read(limit + 1)
     dest.write_bytes(data)
     os.chmod(dest, 0o644)

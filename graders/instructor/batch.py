@@ -140,11 +140,11 @@ def _walk(base: Path, depth: int) -> list[Path]:
 def locate_file(sub: Path, exercise: Exercise) -> tuple[Path | None, str]:
     """(the submitted file of a code exercise or None, the problem when there is one)."""
     name = exercise.path.name
-    for candidate in (sub / name, sub / "exercises" / "promoted" / name,
-                      sub / "exercises" / "suggested" / name):
-        if os.path.lexists(candidate):
-            return _submitted_file(sub, candidate)
-    found = [p for p in _walk(sub, SEARCH_DEPTH) if p.name == name]
+    places = [p for p in (sub / name, sub / "exercises" / "promoted" / name,
+                          sub / "exercises" / "suggested" / name) if os.path.lexists(p)]
+    if len(places) == 1:
+        return _submitted_file(sub, places[0])
+    found = places or [p for p in _walk(sub, SEARCH_DEPTH) if p.name == name]
     if len(found) > 1:
         listed = ", ".join(str(p.relative_to(sub)) for p in found[:5])
         return None, f"{name} is there {len(found)} times ({listed}); submit one"

@@ -368,6 +368,15 @@ def test_locating_a_submission_file(tmp_path: Path) -> None:
     preferred = sub / "exercises" / "promoted" / FILES["ex3"]
     preferred.write_text(code("ex3", "solution"))
     assert locate_file(sub, ex3) == (preferred, "")  # the expected places come first
+    # ...but two of them hold it: which is the learner's work? (locally, pytest -k refuses it
+    # too; before, the promoted stub was graded, silently, beside a solution in suggested/)
+    (sub / "exercises" / "suggested").mkdir()
+    (sub / "exercises" / "suggested" / FILES["ex3"]).write_text(code("ex3", "stub"))
+    path, problem = locate_file(sub, ex3)
+    assert path is None and problem == (
+        f"{FILES['ex3']} is there 2 times (exercises/promoted/{FILES['ex3']}, "
+        f"exercises/suggested/{FILES['ex3']}); submit one")
+    (sub / "exercises" / "suggested" / FILES["ex3"]).unlink()
     preferred.unlink()
     (sub / "other").mkdir()
     (sub / "other" / FILES["ex3"]).write_text("")
