@@ -299,8 +299,9 @@ def grade_submission(submission: Path, isolation: Isolation, *, root: Path = ROO
                 found[exercise.id] = grade_record(folder, exercise)
                 continue
             path, problem = locate_file(folder, exercise)
-            found[exercise.id] = (not_submitted(exercise) if path is None and not problem else
-                                  no_score(exercise, isolation.learner_text()))
+            found[exercise.id] = (
+                not_submitted(exercise, folder) if path is None and not problem
+                else no_score(exercise, isolation.learner_text()))
         _flat_records(folder, exercises, found)
         return exercises, found, shown
     graded = grade_class(folder, root=root, workers=1, timeout=timeout,

@@ -54,6 +54,8 @@ from reference.atomic import write_json_atomic, write_text_atomic
 
 DEFAULT_TIMEOUT_S = 30.0
 SEARCH_DEPTH = 4              # folders below a submission searched for a misplaced file
+# folders whose files are never the learner's own copy of an exercise
+TOOLS = {".git", ".z2r", "__MACOSX", ".ipynb_checkpoints", "__pycache__"}
 METRICS_LIMIT = 5_000_000     # bytes: one metrics.json kept for the hash comparison
 CSV_COLUMNS = ("exercise", "kind", "title", "submissions", "complete", "complete_rate",
                "not_attempted", "failing", "passing", "predicted", "checked", "error",
@@ -224,10 +226,32 @@ def _relabel(result: ExerciseResult, scratch: str, submission: str) -> ExerciseR
     return result
 
 
-def not_submitted(exercise: Exercise) -> ExerciseResult:
-    names = f"{exercise.path.name} (or exercises/*/{exercise.path.name})"
-    return no_score(exercise, f"Not attempted: the submission holds no {names}.",
-                        state="not_attempted", submitted=False)
+def not_submitted(exercise: Exercise, sub: Path | None = None) -> ExerciseResult:
+    """Nothing to grade; with `sub`, the files it holds that look like a misnamed or
+    misplaced copy (a .py.txt, a "(1)" download, one in a hidden or deep folder) are named."""
+    name = exercise.path.name
+    near = _look_alikes(sub, name) if sub is not None else []
+    which = "it" if len(near) == 1 else "the one you mean"
+    found = f" It holds {', '.join(near)}: rename or move {which} to {name}." if near else ""
+    return no_score(exercise, f"Not attempted: the submission holds no {name} (or "
+                              f"exercises/*/{name}).{found}", state="not_attempted",
+                    submitted=False)
+
+
+def _look_alikes(sub: Path, name: str, limit: int = 3) -> list[str]:
+    """Files below `sub` (a few folders deep, hidden ones included) whose names start with
+    the exercise file's stem, as visible relative paths; at most `limit`."""
+    stem, found, seen = Path(name).stem.lower(), [], 0
+    for top, dirs, files in os.walk(sub, followlinks=False):
+        level = len(Path(top).relative_to(sub).parts)
+        dirs[:] = [] if level >= 2 * SEARCH_DEPTH else sorted(d for d in dirs if d not in TOOLS)
+        for f in sorted(files):
+            seen += 1
+            if f.lower().startswith(stem):
+                found.append(visible((Path(top) / f).relative_to(sub).as_posix()))
+        if len(found) >= limit or seen > 10_000:
+            break
+    return found[:limit]
 
 
 # ---- code: each submission in its own sandboxed evaluator, driven by a trusted worker --------
@@ -345,7 +369,7 @@ def _intake(folder: Path, exercise: Exercise) -> ExerciseResult | tuple[str, str
     if problem:
         return no_score(exercise, problem, state="failing")
     if path is None:
-        return not_submitted(exercise)
+        return not_submitted(exercise, folder)
     return (exercise.id, str(path), hint_level(folder, exercise.id),
             path.relative_to(folder).as_posix())
 

@@ -391,6 +391,25 @@ def test_locating_a_submission_file(tmp_path: Path) -> None:
     assert locate_file(empty, ex3) == (None, "")
 
 
+def test_a_misnamed_or_misplaced_copy_is_named_in_the_verdict(tmp_path: Path) -> None:
+    ex3 = get_exercise("ex3")
+    sub = tmp_path / "sub"
+    (sub / ".hidden" / "a" / "b" / "c" / "d").mkdir(parents=True)
+    (sub / f"{FILES['ex3']}.txt").write_text("")
+    (sub / ".hidden" / "a" / "b" / "c" / "d" / "ex3_bughunt_forward_noise (1).py").write_text("")
+    (sub / ".git").mkdir()
+    (sub / ".git" / FILES["ex3"]).write_text("")  # a tool's copy is never suggested
+    assert locate_file(sub, ex3) == (None, "")
+    message = batch.not_submitted(ex3, sub).message
+    assert message == (
+        f"Not attempted: the submission holds no {FILES['ex3']} (or exercises/*/{FILES['ex3']})."
+        f" It holds {FILES['ex3']}.txt, .hidden/a/b/c/d/ex3_bughunt_forward_noise (1).py: "
+        f"rename or move the one you mean to {FILES['ex3']}.")
+    (sub / f"{FILES['ex3']}.txt").unlink()
+    assert batch.not_submitted(ex3, sub).message.endswith(
+        "(1).py: rename or move it to ex3_bughunt_forward_noise.py.")
+
+
 def _result(exercise: str, state: str, passed: list[bool], **extra) -> ExerciseResult:
     tests = [TestResult(f"check {i}", 1.0 if ok else 0.0, 1.0,
                         "passed" if ok else "failed") for i, ok in enumerate(passed)]
