@@ -233,7 +233,7 @@ def harden(source: Path, submission: Path, results: Path) -> None:
 def effective_submission(submission: Path) -> Path:
     """The folder to grade: the submission, or the one folder it holds when it is a zip or a
     repository of a checkout wrapped in a folder."""
-    from graders.instructor.batch import is_submission
+    from graders.instructor.intake import is_submission
     if not submission.is_dir() or is_submission(submission):
         return submission
     entries = [p for p in submission.iterdir()
@@ -249,7 +249,7 @@ def _flat_records(folder: Path, exercises: list[Exercise],
     """A prediction record uploaded flat (`ex1.json` beside the code files, as a drag and
     drop upload leaves it) is graded as if it were `.z2r/predictions/ex1.json`."""
     from graders.evaluator import copy_regular
-    from graders.instructor.batch import grade_record
+    from graders.instructor.intake import grade_record
     for exercise in exercises:
         flat = folder / f"{exercise.id}.json"
         if exercise.kind != "predict" or results[exercise.id].state != "not_attempted" \
@@ -276,13 +276,8 @@ def grade_submission(submission: Path, isolation: Isolation, *, root: Path = ROO
                      timeout: float | None = None, say: Say = print
                      ) -> tuple[list[Exercise], dict[str, ExerciseResult], str]:
     """Grade one submission folder: (exercises, {id: result}, the folder's path as shown)."""
-    from graders.instructor.batch import (
-        grade_class,
-        grade_record,
-        locate_file,
-        not_submitted,
-        submission_line,
-    )
+    from graders.instructor.batch import grade_class, submission_line
+    from graders.instructor.intake import grade_record, locate_file, not_submitted
     from graders.results import no_score
     exercises = find_exercises(root)
     folder = effective_submission(submission)

@@ -15,14 +15,14 @@ from pathlib import Path
 import pytest
 
 from graders import cli
-from graders.instructor import batch
+from graders.instructor import batch, intake
 from graders.instructor.batch import (
     ClassResults,
     gradebook_columns,
     gradebook_rows,
-    locate_file,
     summary_rows,
 )
+from graders.instructor.intake import locate_file
 from graders.metadata import get_exercise
 from graders.results import ExerciseResult, TestResult, json_safe
 from tests import ROOT
@@ -400,13 +400,13 @@ def test_a_misnamed_or_misplaced_copy_is_named_in_the_verdict(tmp_path: Path) ->
     (sub / ".git").mkdir()
     (sub / ".git" / FILES["ex3"]).write_text("")  # a tool's copy is never suggested
     assert locate_file(sub, ex3) == (None, "")
-    message = batch.not_submitted(ex3, sub).message
+    message = intake.not_submitted(ex3, sub).message
     assert message == (
         f"Not attempted: the submission holds no {FILES['ex3']} (or exercises/*/{FILES['ex3']})."
         f" It holds {FILES['ex3']}.txt, .hidden/a/b/c/d/ex3_bughunt_forward_noise (1).py: "
         f"rename or move the one you mean to {FILES['ex3']}.")
     (sub / f"{FILES['ex3']}.txt").unlink()
-    assert batch.not_submitted(ex3, sub).message.endswith(
+    assert intake.not_submitted(ex3, sub).message.endswith(
         "(1).py: rename or move it to ex3_bughunt_forward_noise.py.")
 
 

@@ -1,0 +1,206 @@
+"""What one submission folder holds, read without running any of it: used by `grade-dir`
+(batch.py) and by the Gradescope runner (autograder_run.py) alike.
+
+A submission may hold the code exercise files (`ex3_bughunt_forward_noise.py`, ...: at its top,
+under `exercises/{promoted,suggested}/`, or once anywhere a few folders down), the learner state
+`.z2r/predictions/EX.json` of the predict-then-run exercises (with `outputs/exercises/` when the
+learner kept the runs, to check the recorded metrics hashes) and `.z2r/hints/EX.json`, the
+feedback-ladder step reached. Nothing is followed through a symbolic link (a linked folder would
+grade a classmate's file as this learner's), every file is copied before it is read, and a file
+that is not what it should be (a folder, a FIFO, too large, not JSON) is a verdict naming it.
+"""
+
+from __future__ import annotations
+
+import os
+import stat
+import tempfile
+from pathlib import Path
+
+from graders.evaluator import FILE_LIMIT, copy_regular, visible
+from graders.metadata import FILE_PATTERN, Exercise
+from graders.results import ExerciseResult, no_score
+
+SEARCH_DEPTH = 4              # folders below a submission searched for a misplaced file
+# folders whose files are never the learner's own copy of an exercise
+TOOLS = {".git", ".z2r", "__MACOSX", ".ipynb_checkpoints", "__pycache__"}
+METRICS_LIMIT = 5_000_000     # bytes: one metrics.json kept for the hash comparison
+
+
+def is_submission(folder: Path) -> bool:
+    """True when `folder` is itself one learner's submission: it holds an exercise file
+    (exN_*.py), an `exercises/` folder or a `.z2r/` record folder directly."""
+    try:
+        entries = list(folder.iterdir())
+    except OSError:
+        return False
+    return any((p.name in ("exercises", ".z2r") and p.is_dir() and not p.is_symlink())
+               or (FILE_PATTERN.match(p.name) is not None) for p in entries)
+
+
+def intake(folder: Path, exercise: Exercise) -> ExerciseResult | tuple[str, str, int, str]:
+    """A predict exercise's verdict from its record, a code exercise's verdict when its file
+    is missing or refused, else the code job (exercise id, path, hint step, path as shown)."""
+    if exercise.kind == "predict":
+        return grade_record(folder, exercise)
+    path, problem = locate_file(folder, exercise)
+    if problem:
+        return no_score(exercise, problem, state="failing")
+    if path is None:
+        return not_submitted(exercise, folder)
+    return (exercise.id, str(path), hint_level(folder, exercise.id),
+            path.relative_to(folder).as_posix())
+
+
+def locate_file(sub: Path, exercise: Exercise) -> tuple[Path | None, str]:
+    """(the submitted file of a code exercise or None, the problem when there is one)."""
+    name = exercise.path.name
+    places = [p for p in (sub / name, sub / "exercises" / "promoted" / name,
+                          sub / "exercises" / "suggested" / name) if os.path.lexists(p)]
+    if len(places) == 1:
+        return _submitted_file(sub, places[0])
+    found = places or [p for p in _walk(sub, SEARCH_DEPTH) if p.name == name]
+    if len(found) > 1:
+        listed = ", ".join(str(p.relative_to(sub)) for p in found[:5])
+        return None, f"{name} is there {len(found)} times ({listed}); submit one"
+    return _submitted_file(sub, found[0]) if found else (None, "")
+
+
+def _submitted_file(sub: Path, path: Path) -> tuple[Path | None, str]:
+    """(path, '') when it is a regular file of the submission's own, reached through no
+    symbolic link (a linked `exercises/` folder would grade a classmate's file as this
+    learner's); else (None, the problem)."""
+    rel = path.relative_to(sub)
+    linked = _symlink_on_the_way(sub, rel.parts)
+    if linked:
+        return None, f"{linked} is a symbolic link; submit the files themselves"
+    problem = _regular(path, FILE_LIMIT)
+    return (None, f"{rel} {problem}") if problem else (path, "")
+
+
+def _symlink_on_the_way(base: Path, parts: tuple[str, ...]) -> str:
+    """The first of base/parts[0], base/parts[0]/parts[1], ... that is a symlink, or ''."""
+    path = base
+    for part in parts:
+        path = path / part
+        if path.is_symlink():
+            return str(path.relative_to(base))
+    return ""
+
+
+def _regular(path: Path, limit: int) -> str:
+    """'' when `path` is a regular file of at most `limit` bytes, else why not."""
+    try:
+        info = os.lstat(path)
+    except OSError as err:
+        return f"cannot be read ({err.strerror})"
+    if stat.S_ISLNK(info.st_mode):
+        return "is a symbolic link; submit the file itself"
+    if not stat.S_ISREG(info.st_mode):
+        return "is not a regular file"
+    if info.st_size > limit:
+        return f"is {info.st_size:,} bytes (more than {limit:,}); that is not an exercise file"
+    return ""
+
+
+def _walk(base: Path, depth: int) -> list[Path]:
+    """Every path below `base`, `depth` folders deep at most, never following symlinks."""
+    out = []
+    for top, dirs, files in os.walk(base, followlinks=False):
+        level = len(Path(top).relative_to(base).parts)
+        dirs[:] = [] if level >= depth else [d for d in dirs if not d.startswith(".")]
+        out += [Path(top) / f for f in files]
+    return out
+
+
+def not_submitted(exercise: Exercise, sub: Path | None = None) -> ExerciseResult:
+    """Nothing to grade; with `sub`, the files it holds that look like a misnamed or
+    misplaced copy (a .py.txt, a "(1)" download, one in a hidden or deep folder) are named."""
+    name = exercise.path.name
+    near = _look_alikes(sub, name) if sub is not None else []
+    which = "it" if len(near) == 1 else "the one you mean"
+    found = f" It holds {', '.join(near)}: rename or move {which} to {name}." if near else ""
+    return no_score(exercise, f"Not attempted: the submission holds no {name} (or "
+                              f"exercises/*/{name}).{found}", state="not_attempted",
+                    submitted=False)
+
+
+def _look_alikes(sub: Path, name: str, limit: int = 3) -> list[str]:
+    """Files below `sub` (a few folders deep, hidden ones included) whose names start with
+    the exercise file's stem, as visible relative paths; at most `limit`."""
+    stem, found, seen = Path(name).stem.lower(), [], 0
+    for top, dirs, files in os.walk(sub, followlinks=False):
+        level = len(Path(top).relative_to(sub).parts)
+        dirs[:] = [] if level >= 2 * SEARCH_DEPTH else sorted(d for d in dirs if d not in TOOLS)
+        for f in sorted(files):
+            seen += 1
+            if f.lower().startswith(stem):
+                found.append(visible((Path(top) / f).relative_to(sub).as_posix()))
+        if len(found) >= limit or seen > 10_000:
+            break
+    return found[:limit]
+
+
+def hint_level(sub_dir: Path, exercise_id: str) -> int:
+    """The feedback-ladder step a submission's `.z2r/hints/EX.json` records (self-reported;
+    0 when absent, linked or unreadable)."""
+    from graders.properties.ladder import level
+    rel = (".z2r", "hints", f"{exercise_id}.json")
+    if _symlink_on_the_way(sub_dir, rel) or not sub_dir.joinpath(*rel).is_file():
+        return 0
+    with tempfile.TemporaryDirectory(prefix="z2r-hints-") as tmp:
+        (Path(tmp) / "hints").mkdir()
+        if copy_regular(sub_dir.joinpath(*rel), Path(tmp) / "hints" / f"{exercise_id}.json"):
+            return 0
+        return level(exercise_id, tmp)
+
+
+# ---- prediction records: plain data, read here ----------------------------------------------
+def grade_record(sub_dir: Path, exercise: Exercise) -> ExerciseResult:
+    """A predict-then-run exercise from the submission's `.z2r/` record, copied first (never
+    through a symlink: a record linked to a classmate's is refused)."""
+    ex_id = exercise.id
+    rel = (".z2r", "predictions", f"{ex_id}.json")
+    with tempfile.TemporaryDirectory(prefix="z2r-record-") as tmp:
+        state_root = Path(tmp) / ".z2r"
+        (state_root / "predictions").mkdir(parents=True)
+        linked = _symlink_on_the_way(sub_dir, rel)
+        if linked:
+            return no_score(exercise, f"{linked} is a symbolic link; a prediction record "
+                                "must be the learner's own file, not a link", state="error")
+        record = sub_dir.joinpath(*rel)
+        if os.path.lexists(record):
+            problem = copy_regular(record, state_root / "predictions" / f"{ex_id}.json")
+            if problem:
+                return no_score(exercise, f"{'/'.join(rel)} {problem}", state="error")
+        outputs = None
+        runs = sub_dir / "outputs" / "exercises" / ex_id
+        if not _symlink_on_the_way(sub_dir, ("outputs", "exercises", ex_id)) and runs.is_dir():
+            outputs = Path(tmp) / "outputs"
+            for run in sorted(p for p in runs.iterdir() if p.is_dir() and not p.is_symlink()):
+                dest = outputs / ex_id / run.name
+                dest.mkdir(parents=True)
+                copy_regular(run / "metrics.json", dest / "metrics.json", METRICS_LIMIT)
+        from graders.predict import recorded_result
+        try:
+            result = recorded_result(exercise, state_root=state_root, outputs_root=outputs)
+        except Exception as err:  # a record shaped in a way nobody foresaw: a verdict
+            return no_score(exercise, f"the prediction record could not be read "
+                                f"({type(err).__name__}: {err})", state="error")
+    return _relabel(result, tmp, sub_dir.name)
+
+
+def _relabel(result: ExerciseResult, scratch: str, submission: str) -> ExerciseResult:
+    """Scratch paths in the texts become the submission's name (what an instructor knows),
+    and what the record itself put in them (its times, its choices) is shown as text."""
+    def fix(text: str) -> str:
+        text = visible(text.replace(scratch + os.sep, f"{submission}/")
+                       .replace(scratch, submission))
+        # A broken record's backup copy was made in the scratch folder, not the submission.
+        return "\n".join(line for line in text.split("\n")
+                         if not line.startswith("It was left as it is, and a copy was saved"))
+    result.message = fix(result.message)
+    result.next_step = fix(result.next_step)
+    for test in result.tests:
+        test.output = fix(test.output)
+    return result
