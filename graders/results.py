@@ -30,7 +30,9 @@ SCORING_RULE = ("Scoring: each check is worth an equal share of the exercise's p
                 "hold.")
 TEST_OUTPUT_LIMIT = 3000   # characters per test output: a learner's print loop floods nothing
 MESSAGE_LIMIT = 6000
-SAFE_DEPTH, SAFE_ITEMS, SAFE_TEXT = 32, 1000, 10_000   # json_safe's bounds
+# json_safe's bounds: far above a grader's own results (the autograder's whole report is one
+# text of at most ~30,000 characters), far below what a forged record can hold
+SAFE_DEPTH, SAFE_ITEMS, SAFE_TEXT = 32, 1000, 50_000
 
 
 def bounded(text: str, limit: int) -> str:

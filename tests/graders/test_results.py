@@ -71,7 +71,7 @@ def test_whatever_a_result_holds_goes_out_as_strict_json():
         answer="because \ud800",                              # a lone surrogate
         numbers={"ring": float("nan"), "up": float("inf"), "down": -float("inf"), "ok": 0.5},
         deep=json.loads("[" * 900 + "]" * 900),                # what a record may nest
-        many=list(range(5000)), long="x" * 50_000)
+        many=list(range(5000)), long="x" * 200_000)
     forged.message = "folder mallory\udcfe"                   # an undecodable file name
     data = gradescope_results([forged])
 
@@ -83,7 +83,7 @@ def test_whatever_a_result_holds_goes_out_as_strict_json():
     assert extra["answer"] == "because \\ud800"               # written out, six characters
     assert extra["numbers"] == {"ring": "nan", "up": "inf", "down": "-inf", "ok": 0.5}
     assert len(extra["many"]) == 1001 and extra["many"][-1] == "… 4,000 more items not shown"
-    assert len(extra["long"]) < 10_100 and "more characters not shown" in extra["long"]
+    assert len(extra["long"]) < 50_100 and "150,000 more characters not shown" in extra["long"]
     level = extra["deep"]
     for _ in range(100):
         if not isinstance(level, list):
