@@ -15,6 +15,7 @@ from __future__ import annotations
 import os
 import stat
 import tempfile
+from collections.abc import Iterator
 from pathlib import Path
 
 from graders.evaluator import FILE_LIMIT, copy_regular, visible
@@ -103,14 +104,14 @@ def _regular(path: Path, limit: int) -> str:
     return ""
 
 
-def _walk(base: Path, depth: int) -> list[Path]:
-    """Every path below `base`, `depth` folders deep at most, never following symlinks."""
-    out = []
+def _walk(base: Path, depth: int, *, hidden: bool = False) -> Iterator[Path]:
+    """Every file below `base`, `depth` folders deep at most, in name order, never following
+    symlinks nor entering a tool's folder (TOOLS); hidden folders only when `hidden`."""
     for top, dirs, files in os.walk(base, followlinks=False):
         level = len(Path(top).relative_to(base).parts)
-        dirs[:] = [] if level >= depth else [d for d in dirs if not d.startswith(".")]
-        out += [Path(top) / f for f in files]
-    return out
+        dirs[:] = [] if level >= depth else sorted(
+            d for d in dirs if d not in TOOLS and (hidden or not d.startswith(".")))
+        yield from (Path(top) / f for f in sorted(files))
 
 
 def not_submitted(exercise: Exercise, sub: Path | None = None) -> ExerciseResult:
@@ -128,17 +129,13 @@ def not_submitted(exercise: Exercise, sub: Path | None = None) -> ExerciseResult
 def _look_alikes(sub: Path, name: str, limit: int = 3) -> list[str]:
     """Files below `sub` (a few folders deep, hidden ones included) whose names start with
     the exercise file's stem, as visible relative paths; at most `limit`."""
-    stem, found, seen = Path(name).stem.lower(), [], 0
-    for top, dirs, files in os.walk(sub, followlinks=False):
-        level = len(Path(top).relative_to(sub).parts)
-        dirs[:] = [] if level >= 2 * SEARCH_DEPTH else sorted(d for d in dirs if d not in TOOLS)
-        for f in sorted(files):
-            seen += 1
-            if f.lower().startswith(stem):
-                found.append(visible((Path(top) / f).relative_to(sub).as_posix()))
-        if len(found) >= limit or seen > 10_000:
+    stem, found = Path(name).stem.lower(), []
+    for seen, path in enumerate(_walk(sub, 2 * SEARCH_DEPTH, hidden=True)):
+        if path.name.lower().startswith(stem):
+            found.append(visible(path.relative_to(sub).as_posix()))
+        if len(found) >= limit or seen >= 10_000:
             break
-    return found[:limit]
+    return found
 
 
 def hint_level(sub_dir: Path, exercise_id: str) -> int:
