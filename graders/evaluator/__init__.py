@@ -36,6 +36,7 @@ from pathlib import Path
 from typing import Any
 
 from graders.evaluator import sandbox as _sandbox
+from graders.evaluator import seccomp as _seccomp
 from graders.evaluator import wire
 
 HERE = Path(__file__).resolve().parent
@@ -123,8 +124,11 @@ def copy_regular(src: Path, dest: Path, limit: int = FILE_LIMIT) -> str:
     return ""
 
 
-def _limit_child(limits: Limits, sandboxed: bool,
-                 cap: _sandbox.Cgroups | None = None) -> Callable[[], None]:
+def _limit_child(limits: Limits, sandboxed: bool, cap: _sandbox.Cgroups | None,
+                 filter_bytes: bytes | None) -> Callable[[], None]:
+    """What the forked child does before it executes the sandbox (or, unsandboxed, the
+    interpreter): join the cgroups while it may, take its rlimits, and, in the fallback
+    without namespaces, drop to its uid and load the system-call filter itself."""
     def apply() -> None:  # runs in the forked child, before exec
         if cap is not None:
             cap.enter()
@@ -132,17 +136,20 @@ def _limit_child(limits: Limits, sandboxed: bool,
         resource.setrlimit(resource.RLIMIT_FSIZE, (limits.file_size, limits.file_size))
         with contextlib.suppress(ValueError, OSError):
             resource.setrlimit(resource.RLIMIT_AS, (limits.memory, limits.memory))
-        if sandboxed:  # counted per user namespace: only the sandbox's own processes
+        if cap is None or "pids" not in cap.limited:
+            # counted over all processes of the uid: a pids cgroup, where there is one,
+            # bounds each sandbox on its own instead
             with contextlib.suppress(ValueError, OSError):
                 resource.setrlimit(resource.RLIMIT_NPROC, (limits.processes, limits.processes))
-        elif limits.run_as is not None:
-            # A uid of its own: the rlimit counts only its processes; groups, then gid, then
-            # uid, so that nothing of root's is kept (a failure here stops the exec).
+        if not sandboxed and limits.run_as is not None:
+            # A uid of its own: groups, then gid, then uid, so that nothing of root's is kept
+            # (a failure here stops the exec); then the filter, which needs no_new_privs.
             uid, gid = limits.run_as
-            resource.setrlimit(resource.RLIMIT_NPROC, (limits.processes, limits.processes))
             os.setgroups([])
             os.setresgid(gid, gid, gid)
             os.setresuid(uid, uid, uid)
+            if filter_bytes is not None:
+                _seccomp.install(filter_bytes)
     return apply
 
 
@@ -172,6 +179,7 @@ class Evaluator:
         self.proc: subprocess.Popen | None = None
         self._cap: _sandbox.Cgroups | None = None
         self.ready = False
+        self.isolation = ""
         self.dead: LearnerStopped | None = None
         self.closed = False
         self.deadline: float | None = None   # time.monotonic() past which nothing is waited for
@@ -188,9 +196,12 @@ class Evaluator:
 
     # ---- the process --------------------------------------------------------------------
     def start(self) -> None:
+        filter_bytes = _seccomp.program()
+        filter_fd = _seccomp.pipe_with(filter_bytes) if self.sandboxed and filter_bytes \
+            else None
         if self.sandboxed:
             argv = _sandbox.command([sys.executable, "-I", f"{_sandbox.EVALUATOR}/child.py",
-                                     _sandbox.LIBRARY], self.scratch, HERE, LIBRARY)
+                                     _sandbox.LIBRARY], self.scratch, HERE, LIBRARY, filter_fd)
             cwd = "/"
             self.where = _sandbox.SCRATCH
         else:
@@ -201,16 +212,27 @@ class Evaluator:
             argv = [sys.executable, "-I", str(HERE / "child.py"), str(library)]
             cwd = str(self.scratch)
             self.where = str(self.scratch)
+        # root-owned and not the child's: it may write to it, never chmod or chown it
         self._stderr = open(self._tmp / "stderr.txt", "w+b")  # noqa: SIM115
         env = {"PATH": "/usr/bin:/bin", "LANG": "C.UTF-8", "OMP_NUM_THREADS": "1",
                "HOME": str(self.scratch), "PYTHONDONTWRITEBYTECODE": "1"}
+        confined = self.sandboxed or self.limits.run_as is not None
         self._cap = _sandbox.Cgroups(self.limits.processes, self.limits.memory,
-                                     self.limits.cpus) if self.sandboxed else None
-        self.proc = subprocess.Popen(argv, stdin=subprocess.PIPE, stdout=subprocess.PIPE,
-                                     stderr=self._stderr, cwd=cwd, env=env,
-                                     start_new_session=True,
-                                     preexec_fn=_limit_child(self.limits, self.sandboxed,
-                                                             self._cap))
+                                     self.limits.cpus) if confined else None
+        filtered = filter_bytes is not None and confined
+        self.isolation = _sandbox.held(
+            sandboxed=self.sandboxed, filtered=filtered, cap=self._cap,
+            uid=self.limits.run_as[0] if self.limits.run_as else None)
+        try:
+            self.proc = subprocess.Popen(
+                argv, stdin=subprocess.PIPE, stdout=subprocess.PIPE, stderr=self._stderr,
+                cwd=cwd, env=env, start_new_session=True,
+                pass_fds=() if filter_fd is None else (filter_fd,),
+                preexec_fn=_limit_child(self.limits, self.sandboxed, self._cap,
+                                        filter_bytes if filtered else None))
+        finally:
+            if filter_fd is not None:
+                os.close(filter_fd)
         self._in = self.proc.stdout.fileno()
         self._out = self.proc.stdin.fileno()
         os.set_blocking(self._out, False)  # a child that stops reading cannot stall us
@@ -276,8 +298,8 @@ class Evaluator:
                 self._stop(f"the process running your code {self._exit_text()} during "
                            f"{what}: it may call os._exit or crash the interpreter"
                            + (f"\nLast output:\n{tail}" if tail else ""), "crashed")
-            self._stop(f"the process running your code sent {err} during {what}; graded "
-                       "as an error, review it by hand", "protocol")
+            self._stop(f"the process running your code sent {err} during {what}: it broke "
+                       "the grading channel, so none of its answers count", "protocol")
         raise AssertionError("unreachable")
 
     def _send(self, header: dict, payload: bytes = b"") -> None:
@@ -467,7 +489,8 @@ class RemoteFunction:
             return self._decode(header, payload, args)
         except _Malformed as err:
             self.evaluator._stop(f"the process running your code sent a malformed reply "
-                                 f"({err}) for {what}; graded as an error, review it by hand",
+                                 f"({err}) for {what}: it broke the grading channel, so none "
+                                 "of its answers count",
                                  "protocol")
 
     def _decode(self, header: dict, payload: bytes, args: tuple) -> Any:

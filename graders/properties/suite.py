@@ -247,8 +247,9 @@ class _Report:
         return self.result(state, tests, message)
 
     def stopped(self, err: LearnerStopped, message: str) -> ExerciseResult:
-        return self.all_failed("error" if err.kind == "protocol" else "failing",
-                               f"not run: {err.message}", f"{message}: {err.message}",
+        # A broken channel is the learner's process's doing (only it writes the frames), so
+        # it fails like a hang or a crash; an error is for faults of the trusted side.
+        return self.all_failed("failing", f"not run: {err.message}", f"{message}: {err.message}",
                                **{_STOP_FLAGS[err.kind]: True})
 
 
@@ -270,6 +271,7 @@ def run_suite(suite: Suite, exercise: Exercise, path: Path, evaluator: Evaluator
         exercise.meta.get("time_limit_s", CALL_LIMIT_S))
     extra: dict[str, Any] = {"kind": exercise.kind, "file": shown, "profile": profile_name(),
                              "sandbox": "bubblewrap" if evaluator.sandboxed else "none",
+                             "isolation": evaluator.isolation,
                              "hint_level": ladder}
     report = _Report(suite, exercise, evaluator, shown, next_step, ladder, extra)
     report.reflection = _reflection(exercise, path, extra)
@@ -347,8 +349,11 @@ def _failing(report: _Report, checked: _Checked) -> ExerciseResult:
             misconceptions = []  # a diagnosis is a bonus; its own trouble is not reported
     extra["misconceptions"] = misconceptions
     if checked.stopped is not None and checked.stopped.kind == "protocol":
-        return report.result("error", checked.tests,
-                             f"Graded as an error: {checked.stopped.message}")
+        # whatever it answered before the channel broke came from the same process: no check
+        # keeps its points
+        return report.all_failed("failing", f"not counted: {checked.stopped.message}",
+                                 f"Your code broke the grading channel: "
+                                 f"{checked.stopped.message}")
     shown = misconceptions if report.ladder >= 2 else []   # the ladder's step 2
     lines = [f"{len(checked.failed)} of {len(checked.tests)} checks fail."]
     lines += [f"Likely misconception: {m}" for m in shown]
