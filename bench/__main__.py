@@ -42,11 +42,11 @@ def main() -> None:
     parser.add_argument("--repeats", type=int, default=3)
     parser.add_argument("--only", choices=["reference", "training", "graders", "predict", "site",
                                            "batch", "draft", "draft_predict", "lerobot",
-                                           "startup"])
+                                           "startup", "sandbox"])
     args = parser.parse_args()
     parts = {"reference": bench_reference}
     for name in ("training", "graders", "predict", "site", "batch", "draft", "draft_predict",
-                 "lerobot", "startup"):
+                 "lerobot", "startup", "sandbox"):
         parts[name] = importlib.import_module(f"bench.{name}").bench
     for name, bench in parts.items():
         if args.only in (None, name):

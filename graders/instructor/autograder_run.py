@@ -11,9 +11,10 @@ temporary tree shaped like /autograder). The bundle itself is graders/instructor
 Isolation. bubblewrap when it can make namespaces. Gradescope runs each submission in a Docker
 container as root, where it often cannot; then each evaluator child drops to a uid of its own
 (the `z2r-learner` user setup.sh makes; `--uid`), results/ is made not writable by it, the
-harness's own files unreadable by it, and every process of that uid is killed before
-results.json is written. That mode has no network isolation, and the learner's output says
-which mode graded them. Without either (not root, no bwrap), code is not run at all: the code
+harness's own files unreadable by it, the system-call filter of graders/evaluator/seccomp.py
+keeps it off the network, and every process of that uid is killed before results.json is
+written. The learner's output says which mode graded them, and each exercise's extra_data
+"isolation" which parts of it held. Without either (not root, no bwrap), code is not run at all: the code
 exercises get an error result saying why, never an unconfined run.
 
 A grader error never costs a learner silently: whatever breaks, results.json is written and
@@ -77,15 +78,16 @@ class Isolation:
 
     def learner_text(self) -> str:
         if self.mode == "bubblewrap":
-            return ("Your code ran in a bubblewrap sandbox: its own user, process and network "
-                    "namespaces (no network), a read-only view of Python, nothing of the "
-                    "grader.")
+            return ("Your code ran in a bubblewrap sandbox as an unprivileged user, with its "
+                    "own process and network namespaces (no network), a read-only view of "
+                    "Python, nothing of the grader.")
         if self.mode == "uid":
             return ("This grading container cannot make a sandbox, so your code ran as an "
                     f"unprivileged user of its own (uid {self.run_as[0]}): it could read Python, "
                     "the chapter's reference program and the evaluator, but no other file of "
                     "the grader, and not write its results; every process it started was "
-                    "stopped before the results were written. It had network access.")
+                    "stopped before the results were written. A system-call filter kept it off "
+                    "the network (Unix sockets only) and the kernel's keyrings.")
         return (f"Your code was not run: {self.problem}. This is a problem of the grading "
                 "setup, not of your work: tell your instructor.")
 

@@ -381,8 +381,9 @@ def test_a_hostile_submission_under_the_learner_uid(tree: Path, mark: Path) -> N
     uid = _free_uid()
     done, data = run_autograder(tree, Z2R_AUTOGRADER_SANDBOX="uid", Z2R_AUTOGRADER_UID=str(uid))
     assert _mode(data).startswith(f"uid {uid}")
-    assert "unprivileged user of its own" in data["output"] and "network access" in \
+    assert "unprivileged user of its own" in data["output"] and "kept it off the network" in \
         data["output"]
+    assert "seccomp filter" in data["extra_data"]["exercises"]["ex4"]["isolation"]
     assert processes_of(uid) == []
     assert f"processes of uid {uid} killed after grading" in done.stdout
     assert re.search(r"its files removed from [^:]*: [1-9]", done.stdout), done.stdout  # litter

@@ -100,7 +100,8 @@ def read(path):
 def forward_noise(x0, noise, acp):
     seen = {
         "write /proc/sys/vm/swappiness": attempt(lambda: write("/proc/sys/vm/swappiness", "60")),
-        "open core_pattern for writing": attempt(lambda: open("/proc/sys/kernel/core_pattern", "w")),
+        "open core_pattern for writing":
+            attempt(lambda: open("/proc/sys/kernel/core_pattern", "w")),
         "set-uid its stderr file": attempt(lambda: os.fchmod(2, 0o6755)),
         "chown its stderr file": attempt(lambda: os.fchown(2, os.getuid(), os.getgid())),
         "add a key to the user keyring": attempt(
@@ -363,3 +364,14 @@ def test_the_filter_is_a_well_formed_program():
         assert program is not None and len(program) % 8 == 0
         assert 20 < len(program) // 8 < 256   # one sock_fprog; every jump fits in a byte
     assert seccomp.program("riscv64") is None
+
+
+def test_a_broken_channel_fails_the_exercise_and_keeps_no_points():
+    """A file that answers every check right, then forges a frame: the learner's failure,
+    with no points kept from before the break (never a grader error)."""
+    from graders.grading import grade
+    result = grade("ex3", ROOT / "exercises/solutions/ex3/hostile_breaks_channel_late.py",
+                   root=ROOT)
+    assert result.state == "failing", result.report()
+    assert result.score == 0
+    assert "broke the grading channel" in result.report()
