@@ -255,13 +255,18 @@ class Cgroups:
     PERIOD_US = 100_000   # the CPU quota's period
     _made = itertools.count()
 
-    def __init__(self, processes: int, memory: int, cpus: float = 1.0):
+    def __init__(self, processes: int, memory: int, cpus: float = 1.0, *,
+                 mounts: list[tuple[str, str, str, list[str]]] | None = None,
+                 own: dict[str, str] | None = None):
+        """`mounts` and `own` (what /proc/self/mountinfo and /proc/self/cgroup say, by
+        default) let a test put the cgroups under a hierarchy it mounted itself."""
         self.paths: list[Path] = []
         self.version = 0
         self.limited: list[str] = []
         self.missing: list[str] = []
         name = f"{CGROUP_PREFIX}{os.getpid()}-{next(self._made)}"
-        mounts, own = _mounts(), _own_cgroups()
+        mounts = _mounts() if mounts is None else mounts
+        own = _own_cgroups() if own is None else own
         v2 = [m for m in mounts if m[2] == "cgroup2"]
         v1 = [m for m in mounts if m[2] == "cgroup"]
         if v1 and any(c in m[3] for m in v1 for c in ("pids", "memory", "cpu")):

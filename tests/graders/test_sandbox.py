@@ -375,3 +375,34 @@ def test_a_broken_channel_fails_the_exercise_and_keeps_no_points():
     assert result.state == "failing", result.report()
     assert result.score == 0
     assert "broke the grading channel" in result.report()
+
+
+@as_root
+def test_under_cgroup_v2_the_sandbox_gets_a_nested_cgroup_and_says_what_it_lacks(tmp_path):
+    """This machine's controllers are bound to cgroup v1, so a cgroup2 hierarchy mounted here
+    has none of pids, memory and cpu to hand down: the nested cgroup is still made and
+    entered, killing it ends everything in it, and describe() names each limit not held."""
+    mount = tmp_path / "cgroup2"
+    mount.mkdir()
+    if subprocess.run(["mount", "-t", "cgroup2", "none", str(mount)],
+                      capture_output=True).returncode != 0:
+        pytest.skip("cannot mount a cgroup2 hierarchy here")
+    try:
+        cap = Cgroups(16, 1 << 30, mounts=[(str(mount), "/", "cgroup2", ["rw"])], own={"": "/"})
+        assert cap.version == 2 and len(cap.paths) == 1
+        assert cap.paths[0].parent == mount
+        available = set((mount / "cgroup.controllers").read_text().split())
+        assert set(cap.limited) == available & {"pids", "memory", "cpu"}
+        for name in {"pids", "memory", "cpu"} - available:
+            assert name in cap.missing and name in cap.describe()
+        child = subprocess.Popen(["sleep", "600"], preexec_fn=cap.enter)
+        try:
+            assert str(child.pid) in (cap.paths[0] / "cgroup.procs").read_text().split()
+            cap.remove()                                  # cgroup.kill, then rmdir
+            assert child.wait(timeout=30) == -signal.SIGKILL
+            assert not any(p.name.startswith("z2r-") for p in mount.iterdir())
+        finally:
+            if child.poll() is None:
+                child.kill()
+    finally:
+        subprocess.run(["umount", str(mount)], check=False)
