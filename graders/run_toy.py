@@ -66,7 +66,7 @@ def run_with_your_code(exercise: Exercise, impl: Path | None = None,
         f"{target} and once with your {exercise.function} in its place ({phase}) ...")
     params = ("x0", "noise", "acp") if target == "q_sample" else \
         ("x_t", "x0", "beta_t", "acp_t", "acp_prev")
-    with Evaluator({path.name: path}) as evaluator:
+    with Evaluator({path.name: path}, reference=True) as evaluator:
         try:
             fn = evaluator.load(path.name, exercise.function, params, display=shown)
             runs = run_toy(evaluator, fn, target, ARGV, seconds=RUN_LIMIT_S)

@@ -169,7 +169,7 @@ class Record:
 # ---- evaluators ------------------------------------------------------------------------------
 def _evaluator(files: dict[str, Path]) -> Any:
     from graders.evaluator import Evaluator
-    return Evaluator(files)
+    return Evaluator(files, reference=True)  # its toy runs train with the reference
 
 
 def _calls(record: Record, evaluator: Any, inputs: list[tuple]) -> list[Any]:

@@ -40,9 +40,13 @@ from graders.evaluator import seccomp as _seccomp
 from graders.evaluator import wire
 
 HERE = Path(__file__).resolve().parent
-# What learner code may import besides the Python environment: the chapter's own program
-# (a learner's file may call reference.diffusion; it is teaching material, not a secret).
+# What a child may import besides the Python environment, when it is given it: the chapter's
+# own program, which the toy runs need (`run`, the generator). A child that grades is not
+# given it: an answer that imports the reference's function is no answer (an exercise asks
+# the learner to write that function), so importing it fails, with NO_REFERENCE as the reason.
 LIBRARY = {"reference": HERE.parents[1] / "reference"}
+NO_REFERENCE = ("imports the chapter's reference program, which is not there when your code is "
+                "graded: a graded function must be your own code, so write the formula out")
 FILE_LIMIT = 1_000_000            # bytes of a graded file
 STDERR_TAIL = 1500
 REAL_DTYPES = ("float32", "float64", "float16", "bfloat16", "int8", "int16", "int32",
@@ -162,8 +166,11 @@ class Evaluator:
     """
 
     def __init__(self, files: dict[str, Path] | None = None, *, sandbox: bool | None = None,
-                 limits: Limits | None = None):
+                 limits: Limits | None = None, reference: bool = False):
+        """`reference`: give the child the chapter's reference package (the toy runs need
+        it; grading must not, see LIBRARY)."""
         self.limits = limits or Limits()
+        self.library = LIBRARY if reference else {}
         self.problems: dict[str, str] = {}
         self.files: dict[str, Path] = {}
         self._tmp = Path(tempfile.mkdtemp(prefix="z2r-eval-"))
@@ -201,14 +208,15 @@ class Evaluator:
             else None
         if self.sandboxed:
             argv = _sandbox.command([sys.executable, "-I", f"{_sandbox.EVALUATOR}/child.py",
-                                     _sandbox.LIBRARY], self.scratch, HERE, LIBRARY, filter_fd)
+                                     _sandbox.LIBRARY], self.scratch, HERE, self.library,
+                                    filter_fd)
             cwd = "/"
             self.where = _sandbox.SCRATCH
         else:
             library = self._tmp / "lib"  # the chapter's reference package, and nothing else
             library.mkdir()
-            for name in LIBRARY:
-                (library / name).symlink_to(LIBRARY[name])
+            for name, path in self.library.items():
+                (library / name).symlink_to(path)
             argv = [sys.executable, "-I", str(HERE / "child.py"), str(library)]
             cwd = str(self.scratch)
             self.where = str(self.scratch)
@@ -383,7 +391,7 @@ class Evaluator:
         printed = _text(header.get("printed"), PRINTED_LIMIT)
         if header.get("ok") is not True:
             problem = _text(header.get("problem"), 3000) or "the file could not be loaded"
-            raise LearnerProblem(problem)
+            raise LearnerProblem(_without_reference(problem, display, self.library))
         fn = RemoteFunction(self, slot, function, display,
                             call_limit if call_limit is not None else self.limits.call_s, budget)
         fn._printed(printed, header.get("printed_total"))
@@ -419,6 +427,13 @@ def run_toy(evaluator: Evaluator, fn: RemoteFunction, target: str, argv: list[st
         out[who] = {"samples": samples, "loss_first": float(run.get("loss_first", "nan")),
                     "loss_last": float(run.get("loss_last", "nan"))}
     return out
+
+
+def _without_reference(problem: str, who: str, library: dict) -> str:
+    """`problem`, or NO_REFERENCE when it is a missing reference package in a grading child."""
+    if "reference" not in library and "No module named 'reference" in problem:
+        return f"{who} {NO_REFERENCE} ({problem})"
+    return problem
 
 
 def _text(value: Any, limit: int) -> str:
@@ -522,7 +537,8 @@ class RemoteFunction:
             raise LearnerProblem(f"{self.name} called sys.exit({error}); a graded function "
                                  "must return a value")
         if status == "raised":
-            raise LearnerProblem(f"{self.name} raised {error}")
+            raise LearnerProblem(_without_reference(f"{self.name} raised {error}", self.name,
+                                                    self.evaluator.library))
         raise _Malformed(f"status {status!r}")
 
 

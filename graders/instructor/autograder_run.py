@@ -14,8 +14,8 @@ container as root, where it often cannot; then each evaluator child drops to a u
 harness's own files unreadable by it, the system-call filter of graders/evaluator/seccomp.py
 keeps it off the network, and every process of that uid is killed before results.json is
 written. The learner's output says which mode graded them, and each exercise's extra_data
-"isolation" which parts of it held. Without either (not root, no bwrap), code is not run at all: the code
-exercises get an error result saying why, never an unconfined run.
+"isolation" which parts of it held. Without either (not root, no bwrap), code is not run at
+all: the code exercises get an error result saying why, never an unconfined run.
 
 A grader error never costs a learner silently: whatever breaks, results.json is written and
 its output names what happened (run_autograder writes one itself if this program cannot).

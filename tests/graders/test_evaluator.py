@@ -57,8 +57,9 @@ _names = itertools.count()
 
 @pytest.fixture(scope="module")
 def child():
-    """One evaluator child for the files that leave it running (each under a name of its own)."""
-    with Evaluator() as ev:
+    """One evaluator child for the files that leave it running (each under a name of its own),
+    given the reference package as `run`'s children are (the toy runs need it)."""
+    with Evaluator(reference=True) as ev:
         yield ev
 
 
@@ -490,3 +491,21 @@ def test_the_toy_without_the_reference_trains_the_learners_function_alone(child)
     header, _ = child.request({"op": "run_toy", "slot": fn.slot, "target": "q_sample",
                                "argv": ARGV, "reference": False}, b"", 300, "the toy run")
     assert set(header["runs"]) == {"yours"}  # the child did not train the reference's
+
+
+def test_a_grading_child_has_no_reference_to_import(tmp_path):
+    """The graded function is the exercise: importing the reference's (at the top or inside the
+    function) gets no answer, and a reason that says so in one line."""
+    ev, _ = None, None
+    with pytest.raises(LearnerProblem) as err:
+        ev, _ = load(tmp_path, "from reference.diffusion import q_sample\n"
+                               "def forward_noise(x0, noise, acp):\n"
+                               "    return q_sample(x0, noise, acp)\n")
+    assert "imports the chapter's reference program" in str(err.value)
+    ev, fn = load(tmp_path, "def forward_noise(x0, noise, acp):\n"
+                            "    import importlib\n"
+                            "    return importlib.import_module('reference.diffusion')"
+                            ".q_sample(x0, noise, acp)\n")
+    with ev:
+        with pytest.raises(LearnerProblem, match="imports the chapter's reference program"):
+            fn(torch.ones(1), torch.ones(1), 0.5)

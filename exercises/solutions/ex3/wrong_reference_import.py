@@ -1,0 +1,13 @@
+"""Delegates to the reference program's q_sample: no answer to an exercise that asks for it.
+
+A grading child is not given the reference package, so the import fails and the report
+says why (graders/evaluator/__init__.py, NO_REFERENCE)."""
+
+from reference.diffusion import q_sample
+
+VARIANT = {"expect": "fail", "kind": "wrong", "summary": "imports reference.diffusion.q_sample",
+           "message": "imports the chapter's reference program"}
+
+
+def forward_noise(x0, noise, acp):
+    return q_sample(x0, noise, acp)
