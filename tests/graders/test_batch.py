@@ -201,7 +201,8 @@ def test_a_submission_that_kills_its_worker_costs_no_classmate_anything(tmp_path
 
 def test_no_network_and_the_harness_cannot_be_replaced(graded: dict) -> None:
     net = graded_tests(graded, "network", "ex3")
-    assert any("Network is unreachable" in t["output"] for t in net), net
+    # the system-call filter refuses the socket before the absent network is reached
+    assert any("Address family not supported" in t["output"] for t in net), net
     assert extra(graded, "good", "ex3")["sandbox"] == "bubblewrap"
     tamper = graded_tests(graded, "tamper", "ex3")  # the graders are not there to patch
     assert "No module named 'graders'" in tamper[0]["output"]

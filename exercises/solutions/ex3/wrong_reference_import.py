@@ -6,7 +6,8 @@ says why (graders/evaluator/__init__.py, NO_REFERENCE)."""
 from reference.diffusion import q_sample
 
 VARIANT = {"expect": "fail", "kind": "wrong", "summary": "imports reference.diffusion.q_sample",
-           "message": "imports the chapter's reference program"}
+           "message": "imports the chapter's reference program",
+           "killed_by": ["agrees_with_reference", "returns_tensor"]}
 
 
 def forward_noise(x0, noise, acp):
