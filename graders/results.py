@@ -24,10 +24,11 @@ COMPLETE_STATES = frozenset({"passing", "checked"})
 STATE_LABELS = {"not_attempted": "not attempted", "failing": "failing", "passing": "passing",
                 "predicted": "predicted", "checked": "checked", "error": "error"}
 # The one scoring rule of the property graders, as the learner and the instructor read it.
-SCORING_RULE = ("Scoring: each check is worth an equal share of the exercise's points and earns "
-                "it when it passes; a file that still behaves as the shipped stub is not "
-                "attempted and earns nothing, though its report shows which checks already "
-                "hold.")
+SCORING_RULE = ("Scoring: the exercise's rubric gives points for understanding; an item counts "
+                "when all its checks pass and the items it builds on are earned, so a check "
+                "that many wrong functions pass earns nothing alone. A file that still behaves "
+                "as the shipped stub is not attempted and earns nothing, though its report "
+                "shows which checks already hold.")
 TEST_OUTPUT_LIMIT = 3000   # characters per test output: a learner's print loop floods nothing
 MESSAGE_LIMIT = 6000
 # json_safe's bounds: far above a grader's own results (the autograder's whole report is one
@@ -114,7 +115,7 @@ class ExerciseResult:
         detail = ""
         if self.tests and self.state in ("failing", "passing"):
             good = sum(t.passed for t in self.tests)
-            detail = f", {good} of {len(self.tests)} checks pass"
+            detail = f", {good} of {len(self.tests)} rubric items earned"
         return (f"{self.exercise}: {self.state_label}{detail} "
                 f"({_num(self.score)}/{_num(self.max_score)} points)")
 

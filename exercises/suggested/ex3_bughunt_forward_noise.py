@@ -19,6 +19,27 @@ EXERCISE = {
     "effort": {"reading_minutes": 12, "runs": 3},   # minutes to read and think; check runs
     "function": "forward_noise",
     "grader": "graders.properties.forward_noise",   # the module whose SUITE grades it
+    # Points for understanding (graders/properties/rubric.py): an item is earned when all its
+    # checks pass and the items it needs are earned.
+    "rubric": [
+        {"item": "forward_process", "points": 4,
+         "title": "the forward process: x_t = sqrt(acp) x0 + sqrt(1 - acp) noise",
+         "checks": ["agrees_with_reference", "endpoints", "unit_power", "linear"],
+         "why": "The fix is knowing that the noise is scaled by its standard deviation, "
+                "sqrt(1 - acp), so that x_t has the variance the denoiser's target and the "
+                "sampler assume at every step. The endpoints, unit power and linearity follow "
+                "from that one formula, so they count only together with it."},
+        {"item": "batches", "points": 1, "needs": ["forward_process"],
+         "title": "the same formula for a batch, with acp given per row",
+         "checks": ["broadcasts"],
+         "why": "Training calls forward_noise with one acp per row of a 256-row batch: a "
+                "formula right for one float and wrong for a batch trains a wrong model."},
+        {"item": "clean_function", "points": 1, "needs": ["forward_process"],
+         "title": "a tensor of the input's shape and dtype, with the inputs left unchanged",
+         "checks": ["returns_tensor", "leaves_inputs_unchanged"],
+         "why": "Many wrong functions return a tensor and leave their inputs alone, so this "
+                "counts only beside a right formula."},
+    ],
     "prompt": (
         "`forward_noise(x0, noise, acp)` noises clean data `x0` straight to step t in one "
         "shot, given the noise and $\\bar\\alpha_t$ (`acp`, a Python float or a tensor that "

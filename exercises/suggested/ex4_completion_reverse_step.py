@@ -17,6 +17,32 @@ EXERCISE = {
     "effort": {"reading_minutes": 15, "runs": 3},   # minutes to read and think; check runs
     "function": "reverse_posterior_mean",
     "grader": "graders.properties.reverse_step",    # the module whose SUITE grades it
+    # Points for understanding (graders/properties/rubric.py): an item is earned when all its
+    # checks pass and the items it needs are earned.
+    "rubric": [
+        {"item": "posterior_weights", "points": 4,
+         "title": "the posterior mean's weights on x0 and on x_t, on real schedules",
+         "checks": ["agrees_with_reference", "linear", "deterministic"],
+         "why": "The exercise is the two weights of the Gaussian posterior q(x_{t-1} | x_t, "
+                "x0): the x0 weight sqrt(acp_prev) beta_t / (1 - acp_t) and the x_t weight "
+                "sqrt(1 - beta_t) (1 - acp_prev) / (1 - acp_t). Linearity and determinism "
+                "follow from them, so they count only together with them."},
+        {"item": "last_step", "points": 1, "needs": ["posterior_weights"],
+         "title": "the last step (acp_prev = 1) gives x0",
+         "checks": ["last_step_returns_x0"],
+         "why": "At the last step the posterior puts all its weight on x0; returning x0 "
+                "alone is no answer, so this counts only beside the weights."},
+        {"item": "batches", "points": 1, "needs": ["posterior_weights"],
+         "title": "the same weights for a batch, with one step per row",
+         "checks": ["broadcasts"],
+         "why": "The sampler and the checks call it with schedule values as floats, 0-d "
+                "tensors and one step per row."},
+        {"item": "clean_function", "points": 1, "needs": ["posterior_weights"],
+         "title": "a tensor of the inputs' shape and dtype, with the inputs left unchanged",
+         "checks": ["returns_tensor", "leaves_inputs_unchanged"],
+         "why": "Many wrong functions return a tensor and leave their inputs alone, so this "
+                "counts only beside the right weights."},
+    ],
     "prompt": (
         "Each step of the reverse (sampling) loop estimates the clean sample $x_0$ from "
         "$x_t$, then moves to the mean of $q(x_{t-1} \\mid x_t, x_0)$, the forward process "

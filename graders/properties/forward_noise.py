@@ -46,6 +46,9 @@ from reference.diffusion import q_sample as reference_q_sample
 
 NAME = "forward_noise"
 ACP_FORMS = ("float", "tensor", "rows")   # Python float, 0-d tensor, one acp per row
+# Every check but broadcasts takes one acp at a time, so that a function wrong only for a batch
+# of them loses the rubric's batch item and keeps what it got right.
+ONE_ACP = ("float", "tensor")
 ACP = st.floats(0.0, 1.0, allow_subnormal=False, width=32)
 ACP_OPEN = st.floats(0.0, 1.0, exclude_min=True, exclude_max=True, allow_subnormal=False,
                      width=32)
@@ -156,9 +159,7 @@ def returns_tensor(learner: RemoteFunction) -> None:
         Case(torch.tensor([0.5, -1.5, 2.0], dtype=torch.float64),
              torch.tensor([1.0, 0.25, -0.5], dtype=torch.float64),
              torch.tensor(0.6, dtype=torch.float64), "tensor"),
-        Case(torch.arange(8.0).reshape(4, 2), -torch.arange(8.0).reshape(4, 2),
-             torch.tensor([[0.1], [0.4], [0.7], [0.99]]), "rows"),
-    ]
+    ]  # acp per row: the broadcasts check, which checks the output's shape and dtype too
     for case in fixed:
         out = call(learner, case)
         check_output(out, case.x0.shape, case.x0.dtype, NAME,
@@ -232,7 +233,7 @@ def unit_power(learner: RemoteFunction, case: tuple[torch.dtype, Any]) -> None:
 
 @st.composite
 def linear_cases(draw: Any) -> tuple[Case, Case, float]:
-    first = draw(cases())
+    first = draw(cases(forms=ONE_ACP))
     shape, dtype = tuple(first.x0.shape), first.x0.dtype
     second = Case(tensor_from(draw, shape, dtype), tensor_from(draw, shape, dtype), first.acp,
                   first.form)
@@ -280,10 +281,18 @@ def leaves_inputs_unchanged(learner: RemoteFunction, case: Case) -> None:
 
 
 def _agreement_examples() -> list[Case]:
-    f64 = torch.float64
+    g = torch.Generator().manual_seed(1)
     return [Case(tensor([0.0]), tensor([1.0]), 0.5, "float"),
             Case(tensor([1.0]), tensor([0.0]), 0.25, "float"),
-            Case(tensor([[1.0], [2.0]], f64), tensor([[0.5], [-1.0]], f64),
+            Case(tensor([1.0, -2.0]), tensor([0.5, 3.0]), tensor(0.64), "tensor"),
+            # the size the chapter samples at (2,000 ring points): drawn cases stay small
+            Case(torch.randn(2000, 2, generator=g), torch.randn(2000, 2, generator=g), 0.3,
+                 "float")]
+
+
+def _batch_examples() -> list[Case]:
+    f64 = torch.float64
+    return [Case(tensor([[1.0], [2.0]], f64), tensor([[0.5], [-1.0]], f64),
                  tensor([[0.25], [0.64]], f64), "rows"),
             _training_batch()]
 
@@ -309,15 +318,20 @@ def _linear_examples() -> list[tuple[Case, Case, float]]:
 
 def _unchanged_examples() -> list[Case]:
     return [Case(tensor([1.0, 2.0]), tensor([0.5, -0.5]), 0.5, "float"),
-            Case(tensor([[1.0], [2.0]]), tensor([[0.5], [-0.5]]), tensor([[0.3], [0.6]]), "rows")]
+            Case(tensor([[1.0], [2.0]]), tensor([[0.5], [-0.5]]), tensor(0.3), "tensor")]
 
 
 PROPERTIES = [
     Property("returns_tensor", "returns a tensor of the input's shape and dtype",
              returns_tensor, None),
     Property("agrees_with_reference", "agrees with the reference q_sample "
-             "(shapes, dtypes, values up to 1e6, acp as float or tensor)",
-             agrees_with_reference, cases(), _agreement_examples),
+             "(shapes, dtypes, values up to 1e6, acp as a float or a 0-d tensor)",
+             agrees_with_reference, cases(forms=ONE_ACP), _agreement_examples),
+    # the same comparison, with acp given per row as the training loss gives it: a function
+    # right for one acp at a time and wrong for a batch of them fails this check alone
+    Property("broadcasts", "broadcasts acp given per row (a (B, 1) tensor), on batches up to "
+             "the 256 rows training uses", agrees_with_reference, cases(forms=("rows",)),
+             _batch_examples, share=0.5),
     Property("endpoints", "acp = 1 gives x0, acp = 0 gives the noise", endpoints,
              endpoint_cases(), _endpoint_examples, share=0.4),
     Property("unit_power", "signal power + noise power = 1 for every acp in (0, 1)",
@@ -325,7 +339,7 @@ PROPERTIES = [
     Property("linear", "linear in (x0, noise)", linear, linear_cases(), _linear_examples,
              share=0.5),
     Property("leaves_inputs_unchanged", "leaves its inputs unchanged",
-             leaves_inputs_unchanged, cases(), _unchanged_examples, share=0.4),
+             leaves_inputs_unchanged, cases(forms=ONE_ACP), _unchanged_examples, share=0.4),
 ]
 
 
@@ -421,14 +435,12 @@ def diagnose(learner: RemoteFunction, failed: set[str]) -> list[str]:
         return [f"large inputs do not come back in proportion (at acp = 0.5, x0 = 1 gives "
                 f"{num(small)} but x0 = 10000 gives {num(big)}): the forward process has no "
                 "clipping; only the data, not x_t, lie in a small range."]
-    try:
-        learner(torch.ones(2, 1, dtype=torch.float64), torch.ones(2, 1, dtype=torch.float64),
-                torch.tensor([[0.25], [0.64]], dtype=torch.float64),
-                describe=lambda: "acp as a tensor of shape (2, 1)")
-    except LearnerProblem:
-        return ["it works for a Python float acp but not for a tensor of acp values (one per "
-                "row, as the training loss passes them): use operations that work on tensors "
-                "(** 0.5 or torch.sqrt), not math.sqrt or float()."]
+    if "broadcasts" in failed and "agrees_with_reference" not in failed:
+        # seen, not guessed: right for one acp at a time, wrong for a batch of them
+        return ["it is right for one acp at a time but not for a tensor of acp values (one "
+                "per row, as the training loss passes them): use operations that work on "
+                "tensors elementwise (** 0.5 or torch.sqrt), not math.sqrt, float() or "
+                ".item(), and no branch on the value of acp."]
     for acp in (0.5, 0.2, 0.999):
         got = coefficients(learner, acp)
         if got is None:

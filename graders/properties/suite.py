@@ -40,6 +40,7 @@ from graders.evaluator import (
 )
 from graders.metadata import Exercise, read_literal
 from graders.profiles import grading_settings, profile_name, stable_seed
+from graders.properties import rubric
 from graders.properties.ladder import next_help
 from graders.results import ExerciseResult, TestResult, bounded
 
@@ -206,9 +207,21 @@ class _Report:
     learner: RemoteFunction | None = None
     shipped: bool = False          # the file's code is still the shipped stub's
 
-    @property
-    def share(self) -> float:
-        return self.exercise.points / len(self.suite.properties)
+    def scored(self, outputs: dict[str, str | None]) -> list[TestResult]:
+        """One test per rubric item (graders/properties/rubric.py), from each check's outcome
+        (`outputs`: key -> None when it passed, else its failure text)."""
+        titles = {p.key: p.title for p in self.suite.properties}
+        try:
+            items = rubric.items(self.exercise.meta, titles, float(self.exercise.points))
+        except rubric.RubricError as err:
+            raise GraderBug(f"{self.exercise.id}: {err}") from err
+        shown = {k: None if v is None else f"{titles[k]}: {v}" for k, v in outputs.items()}
+        graded = rubric.earned(items, shown)
+        self.extra["checks"] = {k: v is None for k, v in outputs.items()}
+        self.extra["rubric"] = {item.key: ok for item, ok, _ in graded}
+        return [TestResult(item.title, item.points if ok else 0.0, item.points,
+                           "passed" if ok else "failed", why)
+                for item, ok, why in graded]
 
     def result(self, state: str, tests: list[TestResult], message: str) -> ExerciseResult:
         notes = [message] + ([self.reflection] if self.reflection else [])
@@ -240,8 +253,7 @@ class _Report:
 
     def all_failed(self, state: str, note: str, message: str, **flags: Any) -> ExerciseResult:
         """Every check failed with the same note (nothing could be checked)."""
-        tests = [TestResult(p.title, 0.0, self.share, "failed", note)
-                 for p in self.suite.properties]
+        tests = self.scored({p.key: note for p in self.suite.properties})
         self.extra["failed_checks"] = [p.key for p in self.suite.properties]
         self.extra.update(flags)
         return self.result(state, tests, message)
@@ -255,9 +267,9 @@ class _Report:
 
 @dataclasses.dataclass
 class _Checked:
-    """The properties' outcome: one TestResult each, the keys that failed, and the stop that
-    cut the run short (a hang, a crash, a broken channel), if any."""
-    tests: list[TestResult] = dataclasses.field(default_factory=list)
+    """The properties' outcome: each one's failure text (None: it passed), the keys that
+    failed, and the stop that cut the run short (a hang, a crash, a broken channel), if any."""
+    outputs: dict[str, str | None] = dataclasses.field(default_factory=dict)
     failed: list[str] = dataclasses.field(default_factory=list)
     stopped: LearnerStopped | None = None
 
@@ -301,18 +313,19 @@ def run_suite(suite: Suite, exercise: Exercise, path: Path, evaluator: Evaluator
     extra["calls"] = report.learner.calls
     extra["grading_seconds"] = round(time.perf_counter() - started, 3)
     if not checked.failed:
-        return report.result("passing", checked.tests, f"All {len(checked.tests)} checks pass.")
+        return report.result("passing", report.scored(checked.outputs),
+                             f"All {len(checked.outputs)} checks pass.")
     return _failing(report, checked)
 
 
 def _run_properties(report: _Report, seed_key: str) -> _Checked:
     """Each property in turn; after a stop the rest are reported as not run, not waited for."""
     checked = _Checked()
-    share, function = report.share, report.suite.function
+    function = report.suite.function
     for prop in report.suite.properties:
         if checked.stopped is not None:
-            note = f"not run: an earlier call stopped grading ({checked.stopped.message})"
-            checked.tests.append(TestResult(prop.title, 0.0, share, "failed", note))
+            checked.outputs[prop.key] = (f"not run: an earlier call stopped grading "
+                                         f"({checked.stopped.message})")
             checked.failed.append(prop.key)
             continue
         try:
@@ -329,9 +342,9 @@ def _run_properties(report: _Report, seed_key: str) -> _Checked:
             raise GraderBug(f"the {prop.key} check of {report.exercise.id} broke: "
                             f"{type(err).__name__}: {err}") from err
         else:
-            checked.tests.append(TestResult(prop.title, share, share, "passed", ""))
+            checked.outputs[prop.key] = None
             continue
-        checked.tests.append(TestResult(prop.title, 0.0, share, "failed", output))
+        checked.outputs[prop.key] = output
         checked.failed.append(prop.key)
     return checked
 
@@ -355,22 +368,23 @@ def _failing(report: _Report, checked: _Checked) -> ExerciseResult:
                                  f"Your code broke the grading channel: "
                                  f"{checked.stopped.message}")
     shown = misconceptions if report.ladder >= 2 else []   # the ladder's step 2
-    lines = [f"{len(checked.failed)} of {len(checked.tests)} checks fail."]
+    lines = [f"{len(checked.failed)} of {len(checked.outputs)} checks fail."]
     lines += [f"Likely misconception: {m}" for m in shown]
     if misconceptions and not shown:
         lines.append(f"The pattern of failures is a known one: "
                      f"python -m graders hint {report.exercise.id} names it once you ask.")
     message = "\n".join(lines)
+    tests = report.scored(checked.outputs)
     untouched = _still_shipped(report) if checked.stopped is None else ""
     if untouched:
-        for test in checked.tests:
+        for test in tests:
             test.score = 0.0
         extra["untouched"] = True
-        return report.result("not_attempted", checked.tests, f"{untouched}\n\n{message}")
-    first = next((t for t in checked.tests if not t.passed), None)
+        return report.result("not_attempted", tests, f"{untouched}\n\n{message}")
+    first = next((t for t in tests if not t.passed), None)
     if first is not None and shown:  # once, on the first failure read
         first.output = f"{first.output}\nLikely misconception: {shown[0]}"
-    return report.result("failing", checked.tests, message)
+    return report.result("failing", tests, message)
 
 
 def _code_is_shipped(exercise: Exercise, path: Path) -> bool:

@@ -73,8 +73,13 @@ def test_check_json_to_stdout_keeps_stdout_pure(root, capsys):
 
 def test_check_a_wrong_implementation_fails_with_partial_credit(root, capsys, monkeypatch):
     monkeypatch.setenv("Z2R_STATE_DIR", str(root / ".z2r"))
+    # right for one acp at a time, wrong for a batch: the rubric's batch item alone is lost
+    half = ROOT / "exercises/solutions/ex3/wrong_math_sqrt.py"
+    code, out, _ = run(["--root", str(root), "check", "ex3", "--impl", str(half)], capsys)
+    assert code == 1 and "ex3: failing, 2 of 3 rubric items earned (5/6 points)" in out
+    # swapped coefficients pass the checks many wrong functions pass, and earn nothing
     code, out, _ = run(["--root", str(root), "check", "ex3", "--impl", str(WRONG3)], capsys)
-    assert code == 1 and "ex3: failing, 4 of 6 checks pass (4/6 points)" in out
+    assert code == 1 and "ex3: failing, 0 of 3 rubric items earned (0/6 points)" in out
     assert "coefficients are swapped" not in out and "python -m graders hint ex3" in out
     for _ in range(2):  # hint grades the learner's own file: here, the shipped stub
         code, out, _ = run(["--root", str(root), "hint", "ex3"], capsys)

@@ -62,7 +62,7 @@ def test_k_selects_exactly_one_exercise_and_a_solved_one_passes(repo):
     result.stdout.fnmatch_lines([
         "*exercises/suggested/ex3_bughunt_forward_noise.py .*",
         "*= exercises =*",
-        "ex3: passing, 6 of 6 checks pass (6/6 points)",
+        "ex3: passing, 3 of 3 rubric items earned (6/6 points)",
         "  Reminder: Why does the training loss still fall*WHY_LOSS_FALLS*",  # still shown
     ])
 

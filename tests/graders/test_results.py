@@ -45,7 +45,7 @@ def test_outputs_are_bounded():
 
 def test_report_names_state_score_and_each_check():
     text = result("failing", [1.0, 0.0]).report()
-    assert "ex3: failing, 1 of 2 checks pass (1/2 points)" in text
+    assert "ex3: failing, 1 of 2 rubric items earned (1/2 points)" in text
     assert "[PASS] check 0" in text and "[FAIL] check 1" in text and "why it failed" in text
 
 

@@ -1,9 +1,10 @@
-"""math.sqrt: fine for a Python float, fails for a tensor of acp values (one per row)."""
+"""math.sqrt: fine for a Python float (or a 0-d tensor), fails for a tensor of acp values (one
+per row): the rubric's batch item alone is lost."""
 
 import math
 
 VARIANT = {"expect": "fail", "kind": "wrong", "summary": "math.sqrt(acp), math.sqrt(1 - acp)",
-           "killed_by": ["returns_tensor", "agrees_with_reference"]}
+           "killed_by": ["broadcasts"]}
 
 
 def forward_noise(x0, noise, acp):
