@@ -311,18 +311,28 @@ def grade_submission(submission: Path, isolation: Isolation, *, root: Path = ROO
 
 
 # ---- results.json ----------------------------------------------------------------------------
-def check_keys(exercise: Exercise, result: ExerciseResult) -> list[str | None]:
-    """The property key behind each of `result.tests` (None where a test is not a property:
-    an exercise that could not be graded has one test standing for all its checks)."""
+def check_keys(exercise: Exercise, result: ExerciseResult) -> list[list[str] | None]:
+    """The property keys behind each of `result.tests`: a rubric item's checks
+    (graders/properties/rubric.py), or None where a test stands for no check (a predict
+    exercise, or one that could not be graded has one test standing for all its checks)."""
     if exercise.kind == "predict":
         return [None] * len(result.tests)
     try:
         from graders.grading import suite_for
+        from graders.properties import rubric
         properties = suite_for(exercise).properties
+        titles = {p.key: p.title for p in properties}
+        items = rubric.items(exercise.meta, titles, float(exercise.points))
     except Exception:  # an unloadable suite already shows as an error result
         return [None] * len(result.tests)
-    by_title = {p.title: p.key for p in properties}
+    by_title = {i.title: list(i.checks) for i in items}
     return [by_title.get(t.name) for t in result.tests]
+
+
+def _visibility(exercise: Exercise, checks: list[str] | None) -> str:
+    """A test's visibility: the strictest of its checks' (the exercise's default without)."""
+    return _strictest([exercise.visibility(k) for k in checks]) if checks \
+        else exercise.visibility(None)
 
 
 def _strictest(values: list[str]) -> str:
@@ -346,7 +356,7 @@ def gradescope_autograder_results(exercises: list[Exercise], found: dict[str, Ex
     for exercise in exercises:
         result = found[exercise.id]
         keys = check_keys(exercise, result)
-        seen = [exercise.visibility(k) for k in keys]
+        seen = [_visibility(exercise, k) for k in keys]
         all_visible = all(v == "visible" for v in seen)
         deferred |= not all_visible
         for index, (test, key, visibility) in enumerate(zip(result.tests, keys, seen,
@@ -356,7 +366,7 @@ def gradescope_autograder_results(exercises: list[Exercise], found: dict[str, Ex
             # Gradescope's status follows the points (a check that held in a not-attempted
             # exercise earned nothing, so it is not "passed").
             status = "passed" if test.passed and test.score >= test.max_score else "failed"
-            tags = [exercise.id, exercise.kind, key or "grading"]
+            tags = [exercise.id, exercise.kind, *(key or ["grading"])]
             if result.state == "error":
                 tags.append("grader-error")
             if result.extra_data.get("timed_out"):

@@ -267,8 +267,10 @@ def test_a_correct_checkout(tree: Path) -> None:
     assert "4 of 4 exercises complete: 15 of 15 points." in data["output"]
     assert _mode(data) == "bubblewrap" and "bubblewrap sandbox" in data["output"]
     tests = by_number(data)
-    assert [n for n in tests if n.startswith("3.")] == [f"3.{i}" for i in range(1, 7)]
-    assert tests["3.2"]["tags"] == ["ex3", "bughunt", "agrees_with_reference"]
+    # one test per rubric item, tagged with the checks that decide it
+    assert [n for n in tests if n.startswith("3.")] == [f"3.{i}" for i in range(1, 4)]
+    assert tests["3.1"]["tags"] == ["ex3", "bughunt", "agrees_with_reference", "endpoints",
+                                    "unit_power", "linear"]
     assert tests["1.1"]["tags"][:2] == ["ex1", "predict"]
     assert "Graded the folder chapter-repo/ of your upload." in data["output"]
     assert "Graded file: chapter-repo/exercises/suggested/ex3_bughunt_forward_noise.py" in \
@@ -284,26 +286,27 @@ def test_a_wrong_flat_upload_with_a_check_shown_after_the_due_date(tree: Path) -
     meta = read_exercise(source_file, "suggested").meta
     set_literal(source_file, "EXERCISE", {**meta, "visibility": {
         "checks": {"agrees_with_reference": "after_due_date"}}})
-    submission(tree / "submission" / "x", "wrong_swapped", "wrong_sign")
+    submission(tree / "submission" / "x", "wrong_swapped", "wrong_in_place")
     for name in FILES.values():
         (tree / "submission" / "x" / name).rename(tree / "submission" / name)
     (tree / "submission" / "x").rmdir()
     _, data = run_autograder(tree)
     assert_gradescope_spec(data)
     tests = by_number(data)
-    hidden = tests["3.2"]
+    hidden = tests["3.1"]   # the rubric item that check decides takes its visibility
     assert hidden["visibility"] == "after_due_date" and hidden["status"] == "failed"
     assert "agrees_with_reference" in hidden["tags"]
-    assert all(t["visibility"] == "visible" for n, t in tests.items() if n not in ("3.2", "3.0"))
+    assert all(t["visibility"] == "visible" for n, t in tests.items() if n not in ("3.1", "3.0"))
     report = tests["3.0"]
     assert report["visibility"] == "after_due_date" and "score" not in report
     assert "checks fail" in report["output"]
     assert data["stdout_visibility"] == "after_due_date"
     output = data["output"]
     assert hidden["output"].splitlines()[0] not in output   # its counterexample waits
-    assert "5 of its 6 checks are shown now" in output and "shown after the due date" in output
-    assert 0 < data["score"] < 15 and tests["4.2"]["status"] == "failed"
-    assert tests["4.2"]["output"] and "ex4: failing" in output     # ex4 fully shown
+    assert "2 of its 3 checks are shown now" in output and "shown after the due date" in output
+    # ex4 modifies its inputs: every rubric item but the clean function's is earned
+    assert data["score"] == 6 and tests["4.4"]["status"] == "failed"
+    assert tests["4.4"]["output"] and "ex4: failing" in output     # ex4 fully shown
     assert "Graded file: submission/ex4_completion_reverse_step.py" in output
 
 
