@@ -6,9 +6,11 @@
     thorough  many more examples, random on every run, for an author validating a grader.
 
 Grading with `learner` or `ci` is reproducible: each property is seeded from the exercise's
-id, its metadata `version` and the property's key (`stable_seed`), so the same file gets the
-same examples, hence the same verdict, on every run and machine; a new exercise version draws
-new ones. Nothing is written to .hypothesis/ (database=None).
+id, its metadata `version`, the property's key, the grading key and the graded file's own
+bytes (`stable_seed`), so the same file gets the same examples, hence the same verdict, on
+every run and machine, while a file cannot be fitted to the draws (a change to it draws new
+ones, and graded runs use a key the learner does not hold). Nothing is written to
+.hypothesis/ (database=None).
 
 `activate_from_env()` (called by the root conftest) makes the chosen profile the default for
 every Hypothesis test in the session. The graders themselves never rely on the global
@@ -18,9 +20,12 @@ of examples per profile below and quiet output (the graders write their own feed
 
 from __future__ import annotations
 
+import contextlib
 import hashlib
 import math
 import os
+import secrets
+from pathlib import Path
 
 from hypothesis import HealthCheck, Phase, Verbosity, settings
 
@@ -38,7 +43,41 @@ settings.register_profile("thorough", max_examples=2000, derandomize=False, dead
 
 # Examples per property when grading. The learner budget keeps `pytest -k ex3` at a few
 # hundred milliseconds of grading on top of ~2 s of imports; ci is larger and reproducible.
-GRADING_EXAMPLES = {"learner": 20, "ci": 60, "thorough": 1000}
+# One count decides everywhere a grade is given (`pytest -k EX`, check, grade-dir, the
+# autograder): learner and ci draw the same examples, so a file cannot pass under one and
+# fail under the other; thorough is an author's search, never a grade.
+GRADING_EXAMPLES = {"learner": 40, "ci": 40, "thorough": 1000}
+KEY_ENV = "Z2R_GRADING_KEY"     # the course's grading key; unset: the public one
+PUBLIC_KEY = "public"
+
+
+KEY_FILE = ".z2r-grading-key"   # the course's key, in the instructor's checkout (git-ignored)
+
+
+def use_course_key(root: Path) -> str:
+    """Grade with the course's key from now on (this process and the ones it starts): the key
+    file in the course checkout `root`, made (random, 0600, atomically) the first time. It is
+    git-ignored, so a learner's clone never holds it; the autograder bundle carries it.
+    Returns the file's path as text, for the command to say."""
+    path = Path(root) / KEY_FILE
+    if not path.is_file():
+        from reference.atomic import create_atomic
+        with contextlib.suppress(FileExistsError):   # another grader made it first
+            create_atomic(path, secrets.token_hex(32).encode("ascii") + b"\n")
+        os.chmod(path, 0o600)
+    key = path.read_text(encoding="ascii", errors="replace").strip()
+    if len(key) < 32:
+        raise ProfileError(f"{path}: the grading key is too short; delete it to make a new one")
+    os.environ[KEY_ENV] = key
+    return str(path)
+
+
+def grading_key() -> str:
+    """The key the graded examples are drawn from, with the file's own content: the course's
+    (grade-dir and the autograder set it from the instructor's key file, which a learner's
+    checkout does not hold) or, for a learner's own runs, the public one. A file fitted to the
+    public key's draws meets other draws when it is graded."""
+    return os.environ.get(KEY_ENV, "").strip() or PUBLIC_KEY
 
 
 def _draw_only_from_the_strategies() -> None:

@@ -468,6 +468,10 @@ class RemoteFunction:
         self.calls, self.seconds = 0, 0.0
         self.printed = ""
         self.printed_total = 0
+        # (arguments as sent, what came back) of the first calls, when a caller asks for it:
+        # the suite asks them again later to see that answers do not depend on call order
+        self.log: list[tuple[tuple, Any]] | None = None
+        self.log_limit = 0
 
     def _printed(self, text: str, total: Any) -> None:
         if len(self.printed) < PRINTED_LIMIT:
@@ -500,8 +504,14 @@ class RemoteFunction:
         finally:
             self.calls += 1
             self.seconds += time.perf_counter() - start
+        keep = self.log is not None and len(self.log) < self.log_limit
+        sent = tuple(a.clone() if isinstance(a, torch.Tensor) else a for a in args) if keep \
+            else ()
         try:
-            return self._decode(header, payload, args)
+            out = self._decode(header, payload, args)
+            if keep:
+                self.log.append((sent, out))
+            return out
         except _Malformed as err:
             self.evaluator._stop(f"the process running your code sent a malformed reply "
                                  f"({err}) for {what}: it broke the grading channel, so none "

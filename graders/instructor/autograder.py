@@ -33,6 +33,7 @@ from graders.metadata import (
     MetadataError,
     find_exercises,
 )
+from graders.profiles import KEY_FILE, use_course_key
 
 DEFAULT_ROOT = "/autograder"
 ROOT_ENV = "Z2R_AUTOGRADER_ROOT"
@@ -228,6 +229,9 @@ def write_bundle(out: Path, root: Path = ROOT, say: Say = print) -> Path:
         raise AutograderError(f"no exercises under {root / 'exercises'}: nothing to grade")
     check_visibility(exercises)
     files = [f for f in tracked_files(root) if f not in EXECUTABLE]
+    # the course's grading key, untracked by design: the autograder draws its examples from it
+    use_course_key(root)
+    files.append(KEY_FILE)
     modified = _modified(root)
     points = sum(e.points for e in exercises)
     texts = {
@@ -247,7 +251,7 @@ def write_bundle(out: Path, root: Path = ROOT, say: Say = print) -> Path:
             dest = stage / rel
             dest.parent.mkdir(parents=True, exist_ok=True)
             shutil.copyfile(root / rel, dest)
-            os.chmod(dest, 0o644)
+            os.chmod(dest, 0o600 if rel == KEY_FILE else 0o644)
         for name, text in texts.items():
             (stage / name).write_text(text, encoding="utf-8")
             os.chmod(stage / name, 0o755 if name in EXECUTABLE else 0o644)

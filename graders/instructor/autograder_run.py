@@ -52,6 +52,7 @@ from graders.instructor.autograder import (
     UID_ENV,
 )
 from graders.metadata import ROOT, Exercise, find_exercises
+from graders.profiles import use_course_key
 from graders.results import ExerciseResult, json_safe
 from reference.atomic import write_json_atomic
 
@@ -466,6 +467,7 @@ def run(root: Path, *, mode: str = "auto", uid_spec: str = LEARNER_USER,
     isolation = Isolation("none", "the grader stopped before it chose a sandbox")
     try:
         exercises = find_exercises(source)
+        use_course_key(source)   # the bundle carries the course's key (autograder.py)
         isolation = choose_isolation(mode, uid_spec)
         say(f"[autograder] {datetime.datetime.now(datetime.UTC):%Y-%m-%d %H:%M:%S} UTC; "
             f"source {source}; submission {root / 'submission'}; isolation: {isolation.label}"

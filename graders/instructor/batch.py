@@ -40,6 +40,7 @@ from graders.evaluator import Limits, visible
 from graders.evaluator.sandbox import unavailable as sandbox_unavailable
 from graders.instructor.intake import intake, is_submission
 from graders.metadata import ROOT, Exercise, MetadataError, find_exercises
+from graders.profiles import use_course_key
 from graders.results import (
     COMPLETE_STATES,
     ExerciseResult,
@@ -429,6 +430,8 @@ def grade_dir_command(directory: Path, *, root: Path = ROOT, json_path: str | No
                          "or pass --no-sandbox to grade without one (said in every result)")
     if no_sandbox:
         say("WARNING: --no-sandbox: submissions run unconfined, as this user")
+    # examples drawn from the course's key, which learners' checkouts do not hold
+    use_course_key(root)
     partial: dict[str, dict[str, ExerciseResult]] = {}
     results: ClassResults | None = None
     try:

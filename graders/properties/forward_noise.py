@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
+import struct
 from typing import Any
 
 import torch
@@ -49,9 +50,19 @@ ACP_FORMS = ("float", "tensor", "rows")   # Python float, 0-d tensor, one acp pe
 # Every check but broadcasts takes one acp at a time, so that a function wrong only for a batch
 # of them loses the rubric's batch item and keeps what it got right.
 ONE_ACP = ("float", "tensor")
-ACP = st.floats(0.0, 1.0, allow_subnormal=False, width=32)
+# acp uniform on [0, 1], and on a log scale near 0 (the early-noise range where the signal's
+# share is tiny but not nothing: a long schedule's last steps) and near 1 (its first steps).
+# Every value is a float32 one, so a float32 function is graded on what it was given.
+_DECADES = st.floats(-8.0, -1.0)
+ACP = st.one_of(st.floats(0.0, 1.0, allow_subnormal=False, width=32),
+                _DECADES.map(lambda e: _float32(10.0 ** e)),
+                _DECADES.map(lambda e: _float32(1.0 - 10.0 ** e)))
 ACP_OPEN = st.floats(0.0, 1.0, exclude_min=True, exclude_max=True, allow_subnormal=False,
                      width=32)
+
+
+def _float32(value: float) -> float:
+    return struct.unpack("f", struct.pack("f", value))[0]
 
 
 @dataclasses.dataclass
@@ -284,7 +295,12 @@ def _agreement_examples() -> list[Case]:
     g = torch.Generator().manual_seed(1)
     return [Case(tensor([0.0]), tensor([1.0]), 0.5, "float"),
             Case(tensor([1.0]), tensor([0.0]), 0.25, "float"),
+            Case(tensor([1.0]), tensor([0.5]), 0.5, "float"),     # the probe's, asked again
             Case(tensor([1.0, -2.0]), tensor([0.5, 3.0]), tensor(0.64), "tensor"),
+            Case(tensor([1.0, -2.0], torch.float64), tensor([0.5, 3.0], torch.float64), 1e-6,
+                 "float"),
+            Case(tensor([1.0, -2.0], torch.float64), tensor([0.5, 3.0], torch.float64),
+                 1.0 - 1e-6, "float"),
             # the size the chapter samples at (2,000 ring points): drawn cases stay small
             Case(torch.randn(2000, 2, generator=g), torch.randn(2000, 2, generator=g), 0.3,
                  "float")]

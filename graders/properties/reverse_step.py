@@ -89,8 +89,13 @@ class Step:
 
 @st.composite
 def real_steps(draw: Any, steps: int | None = None) -> Step:
+    """A step of a real schedule: any step of any length, or (a third of the draws) one of the
+    first or last few steps of a long one, where 1 - acp_t is smallest and largest."""
     steps = steps or draw(st.integers(1, MAX_STEPS))
-    t = draw(st.integers(0, steps - 1))
+    if steps > 8 and draw(st.integers(0, 2)) == 0:
+        t = draw(st.sampled_from([0, 1, 2, 3, steps - 3, steps - 2, steps - 1]))
+    else:
+        t = draw(st.integers(0, steps - 1))
     beta, acp, prev = schedule(steps)
     return Step(steps, t, beta[t], acp[t], prev[t])
 
@@ -403,8 +408,17 @@ def _case(x_t: list, x0: list, step: Step, form: str = "float",
 
 def _agreement_examples() -> list[Case]:
     mid = _step(100, 50)
+    g = torch.Generator().manual_seed(1)
+    early = _step(1000, 1)   # T = 1000's second-to-last reverse step: 1 - acp_t is tiny
+    ring = [torch.randn(2000, 2, generator=g) for _ in range(2)]   # the sampler's size
     return [_case([0.0], [1.0], mid), _case([1.0], [0.0], mid),
-            _case([1.0], [0.0], _step(1000, 500), "tensor", torch.float64), _sampler_batch()]
+            _case([0.5], [0.25], _step(10, 5)),                   # the probe's, asked again
+            _case([1.0], [0.0], _step(1000, 500), "tensor", torch.float64),
+            _case([1.0, -2.0], [0.5, 3.0], early), _case([1.0, -2.0], [0.5, 3.0], _step(1000, 2)),
+            _case([1.0, -2.0], [0.5, 3.0], _step(1000, 999), "tensor"),
+            Case(ring[0], ring[1], *_schedule_values(early, "float", torch.float32), "float",
+                 [early]),
+            _sampler_batch()]
 
 
 def _sampler_batch() -> Case:

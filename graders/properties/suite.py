@@ -17,7 +17,9 @@ breaks is an *error*, never a pass.
 
 from __future__ import annotations
 
+import contextlib
 import dataclasses
+import hashlib
 import math
 import time
 from collections.abc import Callable, Sequence
@@ -39,7 +41,7 @@ from graders.evaluator import (
     visible,
 )
 from graders.metadata import Exercise, read_literal
-from graders.profiles import grading_settings, profile_name, stable_seed
+from graders.profiles import grading_key, grading_settings, profile_name, stable_seed
 from graders.properties import rubric
 from graders.properties.ladder import next_help
 from graders.results import ExerciseResult, TestResult, bounded
@@ -48,6 +50,10 @@ _STOP_FLAGS = {"timeout": "timed_out", "crashed": "crashed", "protocol": "protoc
 CALL_LIMIT_S = 2.0        # one call of a learner function (a correct one takes microseconds)
 BUDGET_S = 10.0           # all calls of one exercise together
 ANSWER_LIMIT = 2000       # characters of the written answer kept for the instructor
+REPLAYED = 48             # first calls kept and asked again (graders: _replay)
+REPLAY_TOTAL = 1200       # at least this many calls in all before a verdict (the toy's
+                          # training makes 2,000: a function right for its first thousand
+                          # calls only is caught)
 
 
 class PropertyFailure(Exception):
@@ -298,6 +304,7 @@ def run_suite(suite: Suite, exercise: Exercise, path: Path, evaluator: Evaluator
     except LearnerProblem as err:
         return report.all_failed("failing", f"not run: {err}",
                                  f"Your file cannot be graded yet: {err}")
+    report.learner.log, report.learner.log_limit = [], REPLAYED   # the probe's call included
     try:
         suite.probe(report.learner)
     except NotAttempted as err:
@@ -308,7 +315,10 @@ def run_suite(suite: Suite, exercise: Exercise, path: Path, evaluator: Evaluator
     except (LearnerProblem, PropertyFailure, Exception):
         pass  # the properties below report it, each in its own terms
 
-    checked = _run_properties(report, f"{exercise.id}:v{exercise.meta.get('version', 1)}")
+    seed_key = _seed_key(exercise, evaluator, name)
+    checked = _run_properties(report, seed_key)
+    if checked.stopped is None:
+        _replay(report, checked, seed_key)
     extra["failed_checks"] = checked.failed
     extra["calls"] = report.learner.calls
     extra["grading_seconds"] = round(time.perf_counter() - started, 3)
@@ -316,6 +326,63 @@ def run_suite(suite: Suite, exercise: Exercise, path: Path, evaluator: Evaluator
         return report.result("passing", report.scored(checked.outputs),
                              f"All {len(checked.outputs)} checks pass.")
     return _failing(report, checked)
+
+
+def _seed_key(exercise: Exercise, evaluator: Evaluator, name: str) -> str:
+    """What every property's examples are drawn from: the exercise's version, the grading key
+    (graders/profiles.py) and the graded file's bytes, as the child was given them."""
+    digest = hashlib.sha256()
+    with contextlib.suppress(OSError):
+        with open(evaluator.scratch / name, "rb") as copy:   # the trusted side's own copy
+            digest.update(copy.read(FILE_LIMIT + 1))
+    key = hashlib.sha256(grading_key().encode("utf-8")).hexdigest()[:16]
+    return f"{exercise.id}:v{exercise.meta.get('version', 1)}:{key}:{digest.hexdigest()[:16]}"
+
+
+def _replay(report: _Report, checked: _Checked, seed_key: str) -> None:
+    """Ask the first REPLAYED calls again, last first, then round and round in a drawn order,
+    until the function has been called REPLAY_TOTAL times or more (a drawn number): a graded
+    function's answers depend on its inputs only, so a file that answers differently by call
+    count or call order (right while it is being graded, wrong once training has called it a
+    thousand times) has none of its answers count."""
+    import random
+
+    import torch
+    learner = report.learner
+    log, learner.log = list(learner.log or []), None
+    if not log:
+        return
+    draw = random.Random(seed_key)
+    total = REPLAY_TOTAL + draw.randrange(REPLAY_TOTAL // 4)
+    order = list(reversed(range(len(log))))
+    while learner.calls + len(order) < total:
+        order += draw.sample(range(len(log)), len(log))
+    for index in order[:max(len(log), total - learner.calls)]:
+        args, first = log[index]
+        try:
+            again = learner(*(a.clone() if isinstance(a, torch.Tensor) else a for a in args))
+        except LearnerStopped as err:
+            checked.stopped = err
+            report.extra[_STOP_FLAGS[err.kind]] = True
+            message = err.message
+        except LearnerProblem as err:
+            message = f"{report.suite.function} raised when asked again: {err}"
+        else:
+            same = (isinstance(first, torch.Tensor) and isinstance(again, torch.Tensor)
+                    and first.dtype == again.dtype and first.shape == again.shape
+                    and bool(((first == again) | (first.isnan() & again.isnan())).all())) \
+                or (not isinstance(first, torch.Tensor) and not isinstance(again, torch.Tensor))
+            if same:
+                continue
+            message = (f"{report.suite.function} gave another answer to inputs it had answered "
+                       f"before (call {index + 1}), when asked them again as call "
+                       f"{learner.calls}: a graded function must depend on its inputs only, "
+                       "not on how often or in what order it is called")
+        report.extra["replay_differs"] = True
+        for key in checked.outputs:
+            checked.outputs[key] = f"not counted: {message}"
+        checked.failed = list(checked.outputs)
+        return
 
 
 def _run_properties(report: _Report, seed_key: str) -> _Checked:
@@ -375,7 +442,9 @@ def _failing(report: _Report, checked: _Checked) -> ExerciseResult:
                      f"python -m graders hint {report.exercise.id} names it once you ask.")
     message = "\n".join(lines)
     tests = report.scored(checked.outputs)
-    untouched = _still_shipped(report) if checked.stopped is None else ""
+    # an answer that changed with the call count says nothing of the stub, however it ends
+    untouched = _still_shipped(report) \
+        if checked.stopped is None and not extra.get("replay_differs") else ""
     if untouched:
         for test in tests:
             test.score = 0.0
