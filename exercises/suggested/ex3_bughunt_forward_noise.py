@@ -56,8 +56,10 @@ EXERCISE = {
     ),
     "hint": (
         "Take x0 and the noise independent, each with unit variance. What is the variance "
-        "of the output, as a function of `acp`? What should it be for every `acp`, if the "
-        "sampler is to start from pure N(0, I) noise?"
+        "of the output, as a function of `acp`? The denoiser's target, the x0 estimate and "
+        "the reverse step all assume x_t = sqrt(acp) x0 + sqrt(1 - acp) noise at every step, "
+        "which has variance 1 for every `acp`. At acp = 0 and acp = 1 the bug agrees with "
+        "that; try acp = 0.5."
     ),
     "reflection": {
         "variable": "WHY_LOSS_FALLS",

@@ -56,9 +56,13 @@ EXERCISE = {
         "schedule values are Python floats or tensors that broadcast against them (one value "
         "per row of a batch, for instance), so use tensor-friendly operations. Return a new "
         "tensor of the inputs' shape and dtype, and leave the inputs unchanged.\n\n"
-        "The graders try real cosine schedules of many lengths and every step, including "
-        "$t = 0$, the sampling loop's last step, where $\\bar\\alpha_{t-1} = 1$ and the mean "
-        "is $x_0$ itself (up to float32 rounding)."
+        "The graders draw real cosine schedules of many lengths and steps at random, more "
+        "often a long schedule's first and last steps, and always try $t = 0$, the sampling "
+        "loop's last step, where $\\bar\\alpha_{t-1} = 1$. There the weight on $x_0$ is "
+        "$\\beta_0 / (1 - \\bar\\alpha_0)$: exactly 1 in exact arithmetic, since "
+        "$\\bar\\alpha_0 = 1 - \\beta_0$, but 0.99947 on the float32 schedule with "
+        "$T = 1000$, where $1 - \\bar\\alpha_0$ is not $\\beta_0$ to the last bit; the mean "
+        "there is $x_0$ up to that rounding."
     ),
     "hint": (
         "Compute $\\alpha_t = 1 - \\beta_t$ first, then the two weights, each with the same "

@@ -14,8 +14,11 @@ schedule's own residual, plus one float32 rounding of the recomputed product). S
 float32 rounding allowance of `graders.properties.numerics`, the tolerance adds the
 first-order effect of that slack on each place a schedule number enters the formula,
 doubled. Where 1 - acp_t is small (the first steps; beta_0 ~ 4e-5 for T = 1000) that
-allowance reaches ~1e-3 relative, as the cancellation in 1 - acp_t genuinely allows;
-elsewhere it is ~1e-7, so a wrong coefficient is still caught on the steps in between.
+allowance is large, as the cancellation in 1 - acp_t genuinely allows: `tolerance()` gives
+5.9e-3 of |x_t| + |x0| at T = 1000, t = 0 and 2.3e-3 at t = 1. Elsewhere it is a few 1e-6
+(2.2e-6 at T = 100, t = 50; 6.0e-5 at T = 1000's last reverse step, beta = 0.999, where
+1 / sqrt(alpha_t) amplifies the rounding), so a wrong coefficient is still caught on the steps
+in between (figures: this module's `tolerance` on x_t = x0 = [1]).
 """
 
 from __future__ import annotations

@@ -206,6 +206,11 @@ def test_the_bundle_holds_what_gradescope_needs(bundle: Path) -> None:
     assert set(tracked) <= set(names) | {"setup.sh", "run_autograder"}
     assert not [n for n in names if n.startswith((".venv/", "outputs/", ".z2r/"))]
     assert "graders/instructor/autograder.py" in names and "requirements.lock" in names
+    # the course's grading key travels with the bundle (and only there: it is git-ignored)
+    from graders.profiles import KEY_FILE
+    assert KEY_FILE in names and KEY_FILE not in tracked
+    assert os.stat(bundle / KEY_FILE).st_mode & 0o077 == 0
+    assert (bundle / KEY_FILE).read_text() == (ROOT / KEY_FILE).read_text()
     # setup.sh's one build step of ours: the bundled Makefile has it (a dry run)
     dry = subprocess.run(["make", "-n", "-C", str(bundle), "setup", "PYTHON=python3.11"],
                          capture_output=True, text=True, timeout=60)

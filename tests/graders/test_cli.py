@@ -83,7 +83,7 @@ def test_check_a_wrong_implementation_fails_with_partial_credit(root, capsys, mo
     assert "coefficients are swapped" not in out and "python -m graders hint ex3" in out
     for _ in range(2):  # hint grades the learner's own file: here, the shipped stub
         code, out, _ = run(["--root", str(root), "hint", "ex3"], capsys)
-    assert code == 0 and "Likely misconception: signal and noise powers sum to 0.75" in out
+    assert code == 0 and "Likely misconception: the noise is scaled by its variance" in out
     code, out, _ = run(["--root", str(root), "hint", "ex3"], capsys)
     assert "Worked check" in out and "(expected" in out
 

@@ -31,10 +31,9 @@ def test_the_first_report_names_the_law_and_never_the_expected_value():
     result = grade("ex3")
     text = result.report()
     assert "not attempted" in text.splitlines()[1]
-    power = next(t for t in result.tests if "power" in t.name)
-    assert "sum to 0.75, not 1" in power.output and "0.707107" in power.output
-    agree = next(t for t in result.tests if "agrees" in t.name)
-    assert "Smallest failing case found" in agree.output
+    forward = next(t for t in result.tests if "forward process" in t.name)  # a rubric item
+    assert "sum to 0.75, not 1" in forward.output and "0.707107" in forward.output
+    assert "Smallest failing case found" in forward.output
     assert "expected" not in text and "reference q_sample gives" not in text
     assert "Likely misconception" not in text and "python -m graders hint ex3" in text
     assert result.extra_data["hint_level"] == 0
@@ -48,8 +47,8 @@ def test_the_ladder_adds_hint_then_misconception_then_a_worked_check():
     assert f"Hint: {get_exercise('ex3').hint}" in text and "Likely misconception" not in text
     climb("ex3", 1)
     text = grade("ex3").report()
-    assert "signal and noise powers sum to 0.75 at acp = 0.5" in text
-    assert "keep x_t at unit variance" in text and "Worked check" not in text
+    assert "the noise is scaled by its variance, 1 - acp, where its standard deviation" in text
+    assert "x_t's variance is 0.75" in text and "Worked check" not in text
     climb("ex3", 1)
     result = grade("ex3")
     assert re.search(r"noise × 0\.\d+ \(expected 0\.\d+\)", result.report())
@@ -115,7 +114,7 @@ def test_ex4_misconceptions(kill_matrix, variant, phrase):
 
 def test_ex4_counterexamples_name_the_real_schedule_step():
     result = grade("ex4", V4 / "wrong_ddim.py")
-    agree = next(t for t in result.tests if "agrees" in t.name)
+    agree = result.tests[0]   # the rubric's posterior-weights item, which the agreement decides
     assert re.search(r"T = \d+, t = \d+: beta_t = [\d.e-]+, acp_t = [\d.e-]+, acp_prev = ",
                      agree.output)
     assert "weights x0 by" in agree.output and "(expected" not in agree.output
@@ -123,14 +122,12 @@ def test_ex4_counterexamples_name_the_real_schedule_step():
 
 @pytest.mark.parametrize("exercise", ["ex3", "ex4"])
 def test_a_failure_on_the_training_size_batch_still_names_one_element(kill_matrix, exercise):
-    # The 256-row case fails only a function that is right on small inputs: its message
-    # abbreviates the batch and still gets to the element that is wrong.
+    # The sampler's 2,000-point case fails only a function that is right on small inputs: its
+    # message abbreviates the batch and still gets to the element that is wrong.
     result = kill_matrix[f"{exercise}/wrong_small_inputs_only"].result
-    agree = next(t for t in result.tests if "agrees" in t.name)
-    assert "shape (256, 2)" in agree.output and "more characters not shown" not in agree.output
+    agree = result.tests[0]   # the rubric item the agreement check decides
+    assert "shape (2000, 2)" in agree.output and "more characters not shown" not in agree.output
     assert " gives " in agree.output and "off by" in agree.output
-    if exercise == "ex4":
-        assert "… 253 more rows)" in agree.output
 
 
 def _with_answer(tmp_path: Path, sentence: str) -> Path:
