@@ -30,6 +30,7 @@ from pathlib import Path
 from bench import ROOT
 
 GOAL_S = 2.5
+RATIO_GOAL = 1.25   # the stub's run against a bare torch import, measured in the same run
 SOLUTIONS = {ex: f"exercises/solutions/{ex}/solution.py" for ex in ("ex3", "ex4")}
 
 
@@ -68,10 +69,26 @@ def time_runs(cwd: Path, exercise: str, repeats: int) -> tuple[list[float], int]
     return times, code
 
 
+def torch_import(repeats: int) -> list[float]:
+    """Wall times of a bare `python -c "import torch"`: the floor every learner run pays."""
+    times = []
+    for i in range(repeats + 1):
+        start = time.perf_counter()
+        subprocess.run([sys.executable, "-c", "import torch"], cwd=ROOT, env=_env(), check=True)
+        if i:
+            times.append(time.perf_counter() - start)
+    return times
+
+
 def bench(repeats: int = 5) -> list[tuple[str, float]]:
-    """Print one row per situation; return (label, median seconds)."""
+    """Print one row per situation; return (label, median seconds). Beside each stub row, its
+    ratio to a bare torch import measured in the same run (goal: <= RATIO_GOAL), which a
+    busy or slow machine changes far less than the seconds."""
     repeats = max(repeats, 5)
     rows = []
+    floor = statistics.median(torch_import(repeats))
+    label = 'python -c "import torch"'
+    print(f"{label:<34} median {floor:7.2f} s", flush=True)
     with tempfile.TemporaryDirectory(prefix="z2r-bench-graders-") as tmp:
         solved = _scratch_root(Path(tmp))
         for exercise in ("ex3", "ex4"):
@@ -81,6 +98,10 @@ def bench(repeats: int = 5) -> list[tuple[str, float]]:
                 verdict = "ok" if med <= GOAL_S else "OVER"
                 note = "" if code == want else f"  (exit {code}, expected {want}!)"
                 name = f"pytest -k {exercise} ({label})"
+                ratio = med / floor
+                if label == "stub":
+                    note += (f"  {ratio:.2f}x torch import (goal <= {RATIO_GOAL:g}x: "
+                             f"{'ok' if ratio <= RATIO_GOAL else 'OVER'})")
                 print(f"{name:<34} median {med:7.2f} s  (n={len(times)}, min {min(times):.2f}, "
                       f"max {max(times):.2f})  <= {GOAL_S:g} s  {verdict}{note}", flush=True)
                 rows.append((name, med))
