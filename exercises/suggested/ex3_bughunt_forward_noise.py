@@ -23,12 +23,12 @@ EXERCISE = {
     # checks pass and the items it needs are earned.
     "rubric": [
         {"item": "forward_process", "points": 4,
-         "title": "the forward process: x_t = sqrt(acp) x0 + sqrt(1 - acp) noise",
+         "title": "the forward process: both coefficients right, for one acp at a time",
          "checks": ["agrees_with_reference", "endpoints", "unit_power", "linear"],
-         "why": "The fix is knowing that the noise is scaled by its standard deviation, "
-                "sqrt(1 - acp), so that x_t has the variance the denoiser's target and the "
-                "sampler assume at every step. The endpoints, unit power and linearity follow "
-                "from that one formula, so they count only together with it."},
+         "why": "The fix is knowing what the noise must be scaled by so that x_t has the "
+                "variance the denoiser's target and the sampler assume at every step. The "
+                "endpoints, unit power and linearity follow from the right formula, so they "
+                "count only together with it."},
         {"item": "batches", "points": 1, "needs": ["forward_process"],
          "title": "the same formula for a batch, with acp given per row",
          "checks": ["broadcasts"],
@@ -57,9 +57,8 @@ EXERCISE = {
     "hint": (
         "Take x0 and the noise independent, each with unit variance. What is the variance "
         "of the output, as a function of `acp`? The denoiser's target, the x0 estimate and "
-        "the reverse step all assume x_t = sqrt(acp) x0 + sqrt(1 - acp) noise at every step, "
-        "which has variance 1 for every `acp`. At acp = 0 and acp = 1 the bug agrees with "
-        "that; try acp = 0.5."
+        "the reverse step all assume it is 1 at every step, for every `acp`. At acp = 0 and "
+        "acp = 1 the bug gives 1 as well, so look in between: acp = 0.5."
     ),
     "reflection": {
         "variable": "WHY_LOSS_FALLS",

@@ -413,10 +413,9 @@ MISCONCEPTIONS = (
     Misconception(lambda s: nearly(s.a, s.want_a) and nearly(s.b, s.want_b ** 2)
                   and not nearly(s.b, s.want_b),
                   lambda s: f"the noise is scaled by its variance, 1 - acp, where its standard "
-                            f"deviation, sqrt(1 - acp), belongs (at acp = {num(s.acp)}: "
-                            f"{num(s.b)} against {num(s.want_b)}); so x_t's variance is "
-                            f"{s.power:.3g}, not the 1 the denoiser's target and the sampler "
-                            "assume."),
+                            f"deviation belongs (a coefficient scales a standard deviation); "
+                            f"so at acp = {num(s.acp)} x_t's variance is {s.power:.3g}, not "
+                            "the 1 the denoiser's target and the sampler assume."),
     Misconception(lambda s: not nearly(s.power, 1.0), _power_message),
     Misconception(lambda s: not nearly(s.a, s.want_a),
                   lambda s: f"the powers sum to 1 but the split is wrong: at acp = "

@@ -57,7 +57,7 @@ def test_check_passes_a_solution_and_writes_gradescope_json(root, capsys, tmp_pa
     assert code == 0 and "ex3: passing" in out and f"wrote {target}" in out
     data = json.loads(target.read_text())
     assert data["score"] == data["max_score"] == 6
-    assert len(data["tests"]) == 6 and all(t["status"] == "passed" for t in data["tests"])
+    assert len(data["tests"]) == 3 and all(t["status"] == "passed" for t in data["tests"])
     assert data["extra_data"]["ex3"]["state"] == "passing"
     assert [p.name for p in target.parent.iterdir()] == ["results.json"]
 

@@ -48,7 +48,7 @@ def test_the_ladder_adds_hint_then_misconception_then_a_worked_check():
     climb("ex3", 1)
     text = grade("ex3").report()
     assert "the noise is scaled by its variance, 1 - acp, where its standard deviation" in text
-    assert "x_t's variance is 0.75" in text and "Worked check" not in text
+    assert "variance is 0.75" in text and "Worked check" not in text
     climb("ex3", 1)
     result = grade("ex3")
     assert re.search(r"noise × 0\.\d+ \(expected 0\.\d+\)", result.report())
@@ -165,7 +165,8 @@ def test_a_hang_reports_the_limit_and_the_call(tmp_path):
     text = result.report()
     assert "did not return within 0.2 s" in text and "forward_noise(x0 = [" in text
     assert result.state == "failing"
-    assert sum(t.output.startswith("not run: ") for t in result.tests) >= 4  # not waited
+    assert result.score == 0 and not any(t.passed for t in result.tests)
+    assert "not run: an earlier call stopped grading" in text              # not waited
     assert result.extra_data["timed_out"] is True                         # out again
 
 

@@ -60,6 +60,6 @@ def test_the_ex3_stub_shows_its_clues_and_is_kept_apart_from_a_wrong_fix():
     assert "unit_power" in failed and "agrees_with_reference" in failed
     assert "endpoints" not in failed  # the seeded bug is right at both ends: a clue
     assert stub.extra_data.get("untouched") is True
-    wrong = check_variant(next(v for v in find_variants("ex3") if v.name == "wrong_swapped"))
+    wrong = check_variant(next(v for v in find_variants("ex3") if v.name == "wrong_math_sqrt"))
     # (graded on its own here, in its own evaluator, as `check --impl` grades it)
-    assert wrong.result.state == "failing" and wrong.result.score > 0  # partial credit
+    assert wrong.result.state == "failing" and wrong.result.score == 5  # partial credit
