@@ -202,7 +202,8 @@ def cmd_grade_dir(args: argparse.Namespace) -> int:
         return grade_dir_command(Path(args.dir), root=args.root, json_path=args.json,
                                  csv_path=args.csv, workers=args.workers, timeout=args.timeout,
                                  time_limit=args.time_limit, no_sandbox=args.no_sandbox,
-                                 gradebook_path=args.gradebook)
+                                 gradebook_path=args.gradebook, journal_path=args.journal,
+                                 resume=args.resume)
     except BatchError as err:
         raise CliError(str(err)) from None
     except (OSError, MetadataError) as err:
@@ -296,6 +297,11 @@ def _grade_dir_args(p: argparse.ArgumentParser) -> None:
                    "submission, a column per exercise and the total (default: "
                    "NAME-gradebook.csv beside --json NAME.json, else grade-dir-gradebook.csv "
                    "in the current folder)")
+    p.add_argument("--journal", metavar="PATH", help="where each submission's results are "
+                   "appended the moment it is graded (default: NAME-journal.jsonl beside "
+                   "--json NAME.json, else grade-dir-journal.jsonl in the current folder)")
+    p.add_argument("--resume", action="store_true", help="take the results the journal "
+                   "holds (of a run that was stopped or killed) and grade only the rest")
     p.add_argument("--workers", type=int, default=None, metavar="N",
                    help="submissions graded at once (default: the number of cores)")
     p.add_argument("--timeout", type=float, default=None, metavar="S",

@@ -187,6 +187,18 @@ def json_safe(value: Any, depth: int = 0) -> Any:
     return json_safe(str(value))
 
 
+def result_key(name: str) -> str:
+    """A submission folder's name as its results key: the name itself when it is valid UTF-8
+    without a backslash, else written out, each backslash as \\\\ and each undecodable byte
+    (a lone surrogate) as \\udcNN. Every backslash of a written-out key starts an escape and a
+    name kept as it is has none, so two folders never share a key: "mallory\\udcfe" (a name
+    typed so) and the byte 0xfe after "mallory" stay two learners."""
+    if "\\" not in name and not any("\ud800" <= ch <= "\udfff" for ch in name):
+        return name
+    return "".join("\\\\" if ch == "\\" else f"\\u{ord(ch):04x}" if "\ud800" <= ch <= "\udfff"
+                   else ch for ch in name)
+
+
 def _num(value: float) -> str:
     return f"{value:g}"
 

@@ -24,28 +24,33 @@ from __future__ import annotations
 
 import collections
 import concurrent.futures
+import contextlib
 import csv
 import dataclasses
 import io
 import multiprocessing
 import os
 import re
+import select
+import signal
 import tempfile
+import threading
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
 from pathlib import Path
 from typing import Any
 
 from graders.evaluator import Limits, visible
 from graders.evaluator.sandbox import unavailable as sandbox_unavailable
+from graders.instructor import journal
 from graders.instructor.intake import intake, is_submission
 from graders.metadata import ROOT, Exercise, MetadataError, find_exercises
 from graders.results import (
     COMPLETE_STATES,
     ExerciseResult,
     gradescope_results,
-    json_safe,
     no_score,
+    result_key,
 )
 from reference.atomic import write_json_atomic, write_text_atomic
 
@@ -111,17 +116,63 @@ def grade_code(submission: str, files: list[tuple[str, str, int, str]], root: st
             for ex_id, path, ladder, shown in files]
     limits = Limits(call_s=time_limit or Limits.call_s, exercise_s=timeout,
                     run_as=None if sandbox else run_as)
-    return [r.to_dict() for r in grade_files(jobs, sandbox=sandbox, limits=limits,
-                                             time_limit=time_limit)]
+    try:
+        return [r.to_dict() for r in grade_files(jobs, sandbox=sandbox, limits=limits,
+                                                 time_limit=time_limit)]
+    except SystemExit:
+        # told to stop (_worker_stop): the evaluator child was stopped on the way out; end
+        # this worker now, or the pool's loop would wait for a next task that never comes
+        os._exit(WORKER_STOPPED)
 
 
-def _worker_start() -> None:
+WORKER_STOPPED = 143   # a worker's exit status when it was stopped (128 + SIGTERM)
+WORKER_GRACE_S = 10.0  # how long a stopped worker may take to stop its evaluator child
+
+
+def _worker_start(parent: int) -> None:
     # The learner's own profile: seeded per exercise version, so a submission gets exactly the
     # examples and the verdict its author saw with `pytest -k EX` (no "passes locally, fails
     # in the grader").
     os.environ.setdefault("HYPOTHESIS_PROFILE", "learner")
+    # grade-dir alone decides when to stop: a Ctrl-C reaches the whole terminal group, and a
+    # worker that died of it would look like a broken worker; grade-dir then stops the
+    # workers with SIGTERM, which unwinds each one's evaluator (its child and cgroups).
+    signal.signal(signal.SIGINT, lambda signum, frame: None)
+    signal.signal(signal.SIGTERM, _worker_stop)
+    threading.Thread(target=_stop_when_gone, args=(parent,), daemon=True).start()
     import torch
     torch.set_num_threads(1)
+
+
+def _worker_stop(signum: int, frame: Any) -> None:
+    signal.signal(signal.SIGTERM, signal.SIG_IGN)  # once: the unwinding is not cut short
+    raise SystemExit(WORKER_STOPPED)
+
+
+def _stop_when_gone(parent: int) -> None:
+    """In a worker: when grade-dir's process ends, however it ended (SIGKILL, the OOM
+    killer), stop this worker as grade-dir would have; it ends anyway after the grace.
+    Without this, a worker of a killed grade-dir kept grading and then waited forever, and
+    kept the forkserver (which lives while a worker holds its pipe) alive with it."""
+    try:
+        watched = os.pidfd_open(parent)
+        select.select([watched], [], [])
+    except OSError:  # no pidfd (an old kernel): look once a second
+        while _alive(parent):
+            time.sleep(1.0)
+    os.kill(os.getpid(), signal.SIGTERM)
+    time.sleep(WORKER_GRACE_S)
+    os._exit(WORKER_STOPPED)
+
+
+def _alive(pid: int) -> bool:
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    except PermissionError:
+        return True
+    return True
 
 
 # ---- the whole class -------------------------------------------------------------------------
@@ -132,9 +183,12 @@ class ClassResults:
     seconds: float
 
     def gradescope(self) -> dict:
-        # a folder name that is not UTF-8 is a key with a lone surrogate: written out
-        return {json_safe(name): gradescope_results([found[e.id] for e in self.exercises])
+        # distinct folders, distinct keys: a name that is not UTF-8 is written out
+        return {result_key(name): gradescope_results([found[e.id] for e in self.exercises])
                 for name, found in self.by_submission.items()}
+
+
+Graded = Callable[[str, dict[str, ExerciseResult]], None]
 
 
 def grade_class(directory: Path, *, root: Path = ROOT, workers: int | None = None,
@@ -142,23 +196,27 @@ def grade_class(directory: Path, *, root: Path = ROOT, workers: int | None = Non
                 sandbox: bool = True, say: Say = print,
                 results: dict[str, dict[str, ExerciseResult]] | None = None,
                 run_as: tuple[int, int] | None = None,
-                sandbox_label: str | None = None, single: bool = False) -> ClassResults:
+                sandbox_label: str | None = None, single: bool = False,
+                previous: dict[str, dict[str, ExerciseResult]] | None = None,
+                on_graded: Graded | None = None) -> ClassResults:
     """Grade every submission folder of `directory` (see the module docstring). `results`,
-    when given, is filled in as grading goes (the caller writes it out whatever happens).
-    `run_as` (without the sandbox): the uid and gid each evaluator child drops to;
-    `sandbox_label`: how the verdicts were reached, for extra_data["sandbox"]; `single`:
-    `directory` is one submission, whatever it holds (the Gradescope autograder's case)."""
+    when given, is filled in as grading goes. `run_as` (without the sandbox): the uid and gid
+    each evaluator child drops to; `sandbox_label`: how the verdicts were reached, for
+    extra_data["sandbox"]; `single`: `directory` is one submission, whatever it holds (the
+    Gradescope autograder's case). `previous`: results by result_key of submissions graded
+    before (a resumed run's journal), taken as they are; `on_graded(name, results)` is called
+    the moment a submission's final verdicts are known (grade-dir's journal)."""
     start = time.monotonic()
     folders, workers, timeout = _arguments(directory, workers, timeout, single=single)
-    try:
-        exercises = find_exercises(root)
-    except MetadataError as err:
-        raise BatchError(str(err)) from None
-    if not exercises:
-        raise BatchError(f"no exercises found under {root / 'exercises'}")
+    exercises = class_exercises(root)
     results = {} if results is None else results
+    previous = previous or {}
+    label = sandbox_label or ("bubblewrap" if sandbox else "none (--no-sandbox)")
     code: dict[str, list[tuple[str, str, int, str]]] = {}
     for folder in folders:
+        if result_key(folder.name) in previous:
+            results[folder.name] = previous[result_key(folder.name)]
+            continue
         found = results.setdefault(folder.name, {})
         for exercise in exercises:
             try:
@@ -170,22 +228,36 @@ def grade_class(directory: Path, *, root: Path = ROOT, workers: int | None = Non
                 found[exercise.id] = job
             else:
                 code.setdefault(folder.name, []).append(job)
-    done = [0]
+    done = [sum(result_key(f.name) in previous for f in folders)]
+    if done[0]:
+        say(f"{done[0]} of {len(folders)} submission(s) were graded before (the journal); "
+            f"grading the other {len(folders) - done[0]}")
 
     def finished(name: str) -> None:
+        for result in results[name].values():  # extra_data says how each verdict was reached
+            result.extra_data["sandbox"] = label
+        if on_graded is not None:
+            on_graded(name, results[name])
         done[0] += 1
         say(f"[{done[0]}/{len(folders)}] {submission_line(name, exercises, results[name])}")
 
     for folder in folders:
-        if folder.name not in code:
+        if folder.name not in code and result_key(folder.name) not in previous:
             finished(folder.name)
     _run_pool(code, exercises, results, root=root, workers=workers, timeout=timeout,
               time_limit=time_limit, sandbox=sandbox, finished=finished, run_as=run_as)
-    label = sandbox_label or ("bubblewrap" if sandbox else "none (--no-sandbox)")
-    for folder in folders:  # extra_data says how each verdict was reached
-        for result in results[folder.name].values():
-            result.extra_data["sandbox"] = label
     return ClassResults(exercises, results, time.monotonic() - start)
+
+
+def class_exercises(root: Path) -> list[Exercise]:
+    """The harness's exercises, or the BatchError saying why there are none to grade with."""
+    try:
+        exercises = find_exercises(root)
+    except MetadataError as err:
+        raise BatchError(str(err)) from None
+    if not exercises:
+        raise BatchError(f"no exercises found under {root / 'exercises'}")
+    return exercises
 
 
 def _arguments(directory: Path, workers: int | None, timeout: float | None, *,
@@ -226,40 +298,69 @@ def _run_pool(code: dict[str, list[tuple[str, str, int, str]]], exercises: list[
 
     def run(names: list[str], size: int, alone: bool) -> list[str]:
         """Grade `names` in a pool of `size`; the names to grade again alone."""
+        pool = concurrent.futures.ProcessPoolExecutor(size, mp_context=context,
+                                                      initializer=_worker_start,
+                                                      initargs=(os.getpid(),))
+        try:
+            again = graded_in(pool, names, size, alone)
+        except BaseException:  # an interrupt: no worker (nor its evaluator) outlives it
+            _stop_workers(pool)
+            raise
+        pool.shutdown()
+        return again
+
+    def graded_in(pool: concurrent.futures.ProcessPoolExecutor, names: list[str], size: int,
+                  alone: bool) -> list[str]:
         again = []
-        with concurrent.futures.ProcessPoolExecutor(size, mp_context=context,
-                                                    initializer=_worker_start) as pool:
-            futures = {pool.submit(grade_code, name, code[name], str(root), sandbox, timeout,
-                                   time_limit, run_as): name for name in names}
-            for future in concurrent.futures.as_completed(futures):
-                name = futures[future]
-                try:
-                    graded = [ExerciseResult.from_dict(d) for d in future.result()]
-                except concurrent.futures.process.BrokenProcessPool:
-                    if not alone:
-                        again.append(name)
-                        continue
-                    graded = [no_score(by_id[ex_id], "the grading worker for this "
-                                           "submission died, also when it was graded alone; "
-                                           "graded 0, review it by hand")
-                              for ex_id, *_ in code[name]]
-                except Exception as err:  # the grader itself broke: an error verdict
-                    graded = [no_score(by_id[ex_id], f"grading broke ({type(err).__name__}:"
-                                           f" {err}); graded 0, review it by hand")
-                              for ex_id, *_ in code[name]]
-                for (ex_id, *_), result in zip(code[name], graded, strict=True):
-                    results[name][ex_id] = result
-                    if alone:
-                        result.extra_data["graded_alone"] = True
-                if not alone and size > 1 and len(names) > 1 and \
-                        any(r.extra_data.get("timed_out") for r in graded):
+        futures = {pool.submit(grade_code, name, code[name], str(root), sandbox, timeout,
+                               time_limit, run_as): name for name in names}
+        for future in concurrent.futures.as_completed(futures):
+            name = futures[future]
+            try:
+                graded = [ExerciseResult.from_dict(d) for d in future.result()]
+            except concurrent.futures.process.BrokenProcessPool:
+                if not alone:
                     again.append(name)
                     continue
-                finished(name)
+                graded = [no_score(by_id[ex_id], "the grading worker for this "
+                                       "submission died, also when it was graded alone; "
+                                       "graded 0, review it by hand")
+                          for ex_id, *_ in code[name]]
+            except Exception as err:  # the grader itself broke: an error verdict
+                graded = [no_score(by_id[ex_id], f"grading broke ({type(err).__name__}:"
+                                       f" {err}); graded 0, review it by hand")
+                          for ex_id, *_ in code[name]]
+            for (ex_id, *_), result in zip(code[name], graded, strict=True):
+                results[name][ex_id] = result
+                if alone:
+                    result.extra_data["graded_alone"] = True
+            if not alone and size > 1 and len(names) > 1 and \
+                    any(r.extra_data.get("timed_out") for r in graded):
+                again.append(name)
+                continue
+            finished(name)
         return again
 
     for name in run(list(code), workers, alone=False):
         run([name], 1, alone=True)
+
+
+def _stop_workers(pool: concurrent.futures.ProcessPoolExecutor) -> None:
+    """Stop a pool now: nothing more is started, each worker gets SIGTERM (it stops its
+    evaluator child and ends, _worker_stop), and one still there after the grace is killed.
+    concurrent.futures has no public way to reach its processes before Python 3.14."""
+    processes = list(getattr(pool, "_processes", {}).values())
+    pool.shutdown(wait=False, cancel_futures=True)
+    for process in processes:
+        with contextlib.suppress(OSError, ValueError):
+            process.terminate()
+    deadline = time.monotonic() + WORKER_GRACE_S
+    for process in processes:
+        with contextlib.suppress(OSError, ValueError):
+            process.join(max(0.0, deadline - time.monotonic()))
+            if process.is_alive():
+                process.kill()
+                process.join(5.0)
 
 
 def submission_line(name: str, exercises: list[Exercise],
@@ -272,7 +373,7 @@ def submission_line(name: str, exercises: list[Exercise],
         note = " (timed out)" if r.extra_data.get("timed_out") else \
             " (crashed)" if r.extra_data.get("crashed") else ""
         parts.append(f"{e.id} {r.state_label}{note}")
-    return f"{visible(name)}: {score:g}/{total:g} — " + ", ".join(parts)
+    return f"{visible(result_key(name))}: {score:g}/{total:g} — " + ", ".join(parts)
 
 
 # ---- the summary -----------------------------------------------------------------------------
@@ -346,7 +447,7 @@ def gradebook_rows(results: ClassResults) -> list[dict]:
     exercise, and the total; what a spreadsheet or an LMS grade import reads."""
     rows = []
     for name, found in results.by_submission.items():
-        row: dict[str, Any] = {GRADEBOOK_FIRST: _cell(name)}
+        row: dict[str, Any] = {GRADEBOOK_FIRST: _cell(result_key(name))}
         for exercise in results.exercises:
             row[exercise.id] = f"{found[exercise.id].score:g}"
         row["total"] = f"{round(sum(found[e.id].score for e in results.exercises), 6):g}"
@@ -396,49 +497,67 @@ def _writable(target: Path) -> str:
     return ""
 
 
-def _beside_json(json_path: str | None, suffix: str) -> Path:
-    """NAME-<suffix>.csv beside --json NAME.json, else grade-dir-<suffix>.csv here."""
+def _beside_json(json_path: str | None, suffix: str, ext: str = ".csv") -> Path:
+    """NAME-<suffix><ext> beside --json NAME.json, else grade-dir-<suffix><ext> here."""
     if json_path:
-        return Path(json_path).with_name(f"{Path(json_path).stem}-{suffix}.csv")
-    return Path(f"grade-dir-{suffix}.csv")
+        return Path(json_path).with_name(f"{Path(json_path).stem}-{suffix}{ext}")
+    return Path(f"grade-dir-{suffix}{ext}")
 
 
 def grade_dir_command(directory: Path, *, root: Path = ROOT, json_path: str | None = None,
                       csv_path: str | None = None, workers: int | None = None,
                       timeout: float | None = None, time_limit: float | None = None,
                       no_sandbox: bool = False, say: Say = print,
-                      gradebook_path: str | None = None) -> int:
-    """The CLI command: grade, write the JSON and the CSVs, print the summary. Exit 0 when
-    every item of every submission is complete, 1 otherwise (BatchError: exit 2). The JSON
-    and the CSVs are written at the end of every run that started grading, whatever a
-    submission did."""
+                      gradebook_path: str | None = None, journal_path: str | None = None,
+                      resume: bool = False) -> int:
+    """The CLI command: grade, journal each submission as it is graded, then write the JSON
+    and the CSVs from the journal and print the summary. Exit 0 when every item of every
+    submission is complete, 1 otherwise; 2 on bad usage (BatchError) and when stopped by
+    Ctrl-C, SIGTERM or SIGHUP (what was graded is written all the same). `resume`: take the
+    journal's results and grade only the submissions it lacks."""
     csv_target = Path(csv_path) if csv_path else _beside_json(json_path, "summary")
     book_target = Path(gradebook_path) if gradebook_path else _beside_json(json_path,
                                                                             "gradebook")
-    targets = ([Path(json_path)] if json_path else []) + [csv_target, book_target]
+    journal_target = Path(journal_path) if journal_path else _beside_json(json_path, "journal",
+                                                                          ".jsonl")
+    targets = ([Path(json_path)] if json_path else []) + [csv_target, book_target,
+                                                           journal_target]
     if len({t.resolve() for t in targets}) < len(targets):
-        raise BatchError("--json, --csv and --gradebook must be three different files")
+        raise BatchError("--json, --csv, --gradebook and --journal must be different files")
     for target in targets:
         problem = _writable(target)
         if problem:
             raise BatchError(problem)
-    _arguments(directory, workers, timeout)  # a wrong argument is said before a missing sandbox
+    # a wrong argument is said before a missing sandbox
+    folders, _, timeout = _arguments(directory, workers, timeout)
     missing = sandbox_unavailable()
     if missing and not no_sandbox:
         raise BatchError(f"grade-dir runs every submission in a sandbox, and {missing}; "
                          "or pass --no-sandbox to grade without one (said in every result)")
+    exercises = class_exercises(root)
+    header = journal.course(root, exercises, Path(directory).resolve(), {
+        "profile": os.environ.get("HYPOTHESIS_PROFILE", "learner"), "sandbox": not no_sandbox,
+        "timeout": timeout, "time_limit": time_limit})
+    book, previous = _open_journal(journal_target, header, exercises, resume, say)
     if no_sandbox:
         say("WARNING: --no-sandbox: submissions run unconfined, as this user")
-    partial: dict[str, dict[str, ExerciseResult]] = {}
-    results: ClassResults | None = None
-    try:
-        results = grade_class(directory, root=root, workers=workers, timeout=timeout,
-                              time_limit=time_limit, sandbox=not no_sandbox, say=say,
-                              results=partial)
-    finally:
-        if results is None and partial:  # interrupted: what was graded, the rest an error
-            results = _interrupted(partial, root)
-        if results is not None:
+    start = time.monotonic()
+    stopped = ""
+    with _stop_signals() as signals:
+        try:
+            grade_class(directory, root=root, workers=workers, timeout=timeout,
+                        time_limit=time_limit, sandbox=not no_sandbox, say=say,
+                        previous=previous,
+                        on_graded=lambda name, found: book.append(
+                            result_key(name), [found[e.id].to_dict() for e in exercises]))
+            book.finish()
+        except KeyboardInterrupt:
+            stopped = signals.received or "Ctrl-C"
+        finally:
+            book.close()
+            # the files are built from the journal alone, whatever happened above
+            results = from_journal(journal_target, folders, exercises, stopped,
+                                   time.monotonic() - start)
             rows = summary_rows(results)
             try:
                 if json_path:
@@ -452,19 +571,88 @@ def grade_dir_command(directory: Path, *, root: Path = ROOT, json_path: str | No
     say(summary_text(rows))
     if no_sandbox:
         say("Graded WITHOUT a sandbox (--no-sandbox).")
-    count = len(results.by_submission)
-    say(f"\nGraded {count} submission(s) in {results.seconds:.1f} s; summary: {csv_target}; "
-        f"gradebook: {book_target}"
-        + (f"; Gradescope results: {json_path}" if json_path else ""))
+    graded = sum(result_key(f.name) in journal.read(journal_target).records for f in folders)
+    say(f"\nGraded {graded} of {len(folders)} submission(s) in {results.seconds:.1f} s; "
+        f"summary: {csv_target}; gradebook: {book_target}"
+        + (f"; Gradescope results: {json_path}" if json_path else "")
+        + f"; journal: {journal_target}")
+    if stopped:
+        say(f"Stopped by {stopped}: the {len(folders) - graded} submission(s) not graded are "
+            "marked so in the results; the same command with --resume grades only those.")
+        return 2
     complete = all(r.passed for found in results.by_submission.values() for r in found.values())
     return 0 if complete else 1
 
 
-def _interrupted(partial: dict[str, dict[str, ExerciseResult]], root: Path) -> ClassResults:
-    exercises = find_exercises(root)
-    for found in partial.values():
-        for exercise in exercises:
-            if exercise.id not in found:
-                found[exercise.id] = no_score(exercise, "grading was interrupted before "
-                                                  "this exercise was graded")
-    return ClassResults(exercises, partial, 0.0)
+def _open_journal(path: Path, header: dict, exercises: list[Exercise], resume: bool,
+                  say: Say) -> tuple[journal.Journal, dict[str, dict[str, ExerciseResult]]]:
+    """The run's journal, and (resuming) the results it already holds, by result key."""
+    try:
+        if not resume or not path.exists():
+            if resume:
+                say(f"--resume: there is no journal at {path} yet; grading every submission")
+            return journal.Journal.start(path, header), {}
+        book, state = journal.Journal.resume(path, header)
+    except journal.JournalError as err:
+        raise BatchError(str(err)) from None
+    if state.torn:
+        say(f"{path}: its last line was cut short (a run was killed while writing it); "
+            "that submission is graded again")
+    try:
+        previous = {key: _record(records, exercises) for key, records in state.records.items()}
+    except (TypeError, ValueError, KeyError) as err:
+        book.close()
+        raise BatchError(f"{path}: a record cannot be read ({type(err).__name__}: {err}); "
+                         "delete the journal to grade everything again") from None
+    return book, previous
+
+
+def _record(records: list[dict], exercises: list[Exercise]) -> dict[str, ExerciseResult]:
+    found = {r.exercise: r for r in map(ExerciseResult.from_dict, records)}
+    for exercise in exercises:
+        if exercise.id not in found:
+            raise KeyError(f"no result for {exercise.id}")
+    return {e.id: found[e.id] for e in exercises}
+
+
+def from_journal(path: Path, folders: list[Path], exercises: list[Exercise], stopped: str = "",
+                 seconds: float = 0.0) -> ClassResults:
+    """The class's results as the journal at `path` holds them, one per folder in folder
+    order (so a resumed run's files equal an uninterrupted run's); a folder it lacks gets an
+    error verdict saying it was not graded."""
+    records = journal.read(path).records
+    by_submission = {}
+    for folder in folders:
+        key = result_key(folder.name)
+        if key in records:
+            by_submission[folder.name] = _record(records[key], exercises)
+            continue
+        why = f"grading was stopped by {stopped}" if stopped else "grading was stopped"
+        by_submission[folder.name] = {e.id: no_score(e, f"Not graded: {why} before this "
+                                                       "submission was; grade-dir --resume "
+                                                       "grades it") for e in exercises}
+    return ClassResults(exercises, by_submission, seconds)
+
+
+class _Signals:
+    received = ""
+
+
+@contextlib.contextmanager
+def _stop_signals() -> Iterator[_Signals]:
+    """SIGTERM and SIGHUP handled as Ctrl-C is (a KeyboardInterrupt in the grading, so the
+    workers are stopped and what was graded is written); the first one only: later ones,
+    while the results are written, are noted and ignored."""
+    signals = _Signals()
+
+    def stop(signum: int, frame: Any) -> None:
+        if not signals.received:
+            signals.received = signal.Signals(signum).name
+            raise KeyboardInterrupt(signals.received)
+
+    old = {s: signal.signal(s, stop) for s in journal.STOP_SIGNALS}
+    try:
+        yield signals
+    finally:
+        for s, handler in old.items():
+            signal.signal(s, handler)
