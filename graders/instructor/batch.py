@@ -33,6 +33,7 @@ import os
 import re
 import select
 import signal
+import sys
 import tempfile
 import threading
 import time
@@ -139,6 +140,7 @@ def _worker_start(parent: int) -> None:
     # workers with SIGTERM, which unwinds each one's evaluator (its child and cgroups).
     signal.signal(signal.SIGINT, lambda signum, frame: None)
     signal.signal(signal.SIGTERM, _worker_stop)
+    sys.unraisablehook = _stop_not_lost
     threading.Thread(target=_stop_when_gone, args=(parent,), daemon=True).start()
     import torch
     torch.set_num_threads(1)
@@ -147,6 +149,18 @@ def _worker_start(parent: int) -> None:
 def _worker_stop(signum: int, frame: Any) -> None:
     signal.signal(signal.SIGTERM, signal.SIG_IGN)  # once: the unwinding is not cut short
     raise SystemExit(WORKER_STOPPED)
+
+
+def _stop_not_lost(unraisable: Any, default: Callable[[Any], None] = sys.unraisablehook) -> None:
+    """A stop raised where Python ignores exceptions (an at-fork hook of logging runs at
+    every fork of an evaluator child, a finalizer) would be printed and lost: it is raised
+    again a moment later instead."""
+    if isinstance(unraisable.exc_value, SystemExit) and \
+            unraisable.exc_value.code == WORKER_STOPPED:
+        signal.signal(signal.SIGTERM, _worker_stop)
+        threading.Timer(0.05, os.kill, (os.getpid(), signal.SIGTERM)).start()
+        return
+    default(unraisable)
 
 
 def _stop_when_gone(parent: int) -> None:

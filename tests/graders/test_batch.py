@@ -454,7 +454,7 @@ def test_the_summary_counts(tmp_path: Path) -> None:
     (["grade-dir", "CLASS", "--timeout", "0"], "--timeout must be a positive number"),
     (["grade-dir", "CLASS", "--json", "/no/such/folder/out.json"], "its folder does not exist"),
     (["grade-dir", "CLASS", "--csv", "CLASS/a.csv", "--gradebook", "CLASS/a.csv"],
-     "three different files"),
+     "must be different files"),
 ])
 @pytest.mark.parametrize("bwrap", ["installed", "missing"])
 def test_bad_usage_exits_2(tmp_path: Path, capsys, monkeypatch, argv: list[str], message: str,
