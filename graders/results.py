@@ -187,6 +187,19 @@ def json_safe(value: Any, depth: int = 0) -> Any:
     return json_safe(str(value))
 
 
+LEARNER_MARK = "  | "   # the start of every line a report quotes from the learner's code
+
+
+def learner_text(text: str) -> str:
+    """Text the learner's code produced (what it printed, its exception's message, its last
+    output before a crash) as a report quotes it: every line behind LEARNER_MARK, split at
+    every line break a reader may honour (\\r, \\v, \\x1c, \\u2028, ... as well as \\n), so no
+    line of it can pass for one of the report's own ("ex3: passing ..." printed by the code
+    shows as "  | ex3: passing ...")."""
+    lines = str(text).splitlines() or [""]
+    return "\n".join((LEARNER_MARK + line).rstrip() for line in lines)
+
+
 def result_key(name: str) -> str:
     """A submission folder's name as its results key: the name itself when it is valid UTF-8
     without a backslash, else written out, each backslash as \\\\ and each undecodable byte

@@ -1,5 +1,5 @@
 """Batch grading of a class: `python -m graders grade-dir DIR [--json PATH] [--csv PATH]
-[--gradebook PATH] [--workers N] [--timeout S] [--no-sandbox]`.
+[--gradebook PATH] [--journal PATH] [--resume] [--workers N] [--timeout S] [--no-sandbox]`.
 
 Every sub-folder of DIR is one learner's submission; a DIR that is itself one submission (it
 holds an exercise file, `exercises/` or `.z2r/` directly) is graded alone, under its own name
@@ -15,9 +15,12 @@ scratch holding copies of that submission's files, memory, process and file-size
 decides every verdict from the plain numbers the child returns. Without bwrap, grade-dir
 refuses, unless --no-sandbox is given (then said in the summary and in every result).
 Prediction records are plain JSON, read here from copies (a symlinked record is refused),
-never by running anything. The JSON and the CSVs (the per-exercise summary and the gradebook,
-one row per learner) are written atomically at the end of every run that started grading,
-whatever a submission did.
+never by running anything. Each submission is appended to the journal (journal.py) the moment
+it is graded; the JSON and the CSVs (the per-exercise summary and the gradebook, one row per
+learner) are built from it and written atomically at the end of every run that started
+grading, whatever a submission did, and on Ctrl-C, SIGTERM or SIGHUP, which stop the workers
+and their evaluators first. A worker whose grade-dir died (SIGKILL, the OOM killer) stops on
+its own; `--resume` grades only what the journal lacks.
 """
 
 from __future__ import annotations
@@ -568,6 +571,7 @@ def grade_dir_command(directory: Path, *, root: Path = ROOT, json_path: str | No
         except KeyboardInterrupt:
             stopped = signals.received or "Ctrl-C"
         finally:
+            signals.armed = False
             book.close()
             # the files are built from the journal alone, whatever happened above
             results = from_journal(journal_target, folders, exercises, stopped,
@@ -649,19 +653,21 @@ def from_journal(path: Path, folders: list[Path], exercises: list[Exercise], sto
 
 
 class _Signals:
-    received = ""
+    received = ""     # the stop signal that arrived first, as the summary names it
+    armed = True      # False once the results are being written: nothing may cut that short
 
 
 @contextlib.contextmanager
 def _stop_signals() -> Iterator[_Signals]:
     """SIGTERM and SIGHUP handled as Ctrl-C is (a KeyboardInterrupt in the grading, so the
-    workers are stopped and what was graded is written); the first one only: later ones,
-    while the results are written, are noted and ignored."""
+    workers are stopped and what was graded is written); the first one only: later ones, and
+    any while the results are written, are ignored."""
     signals = _Signals()
 
     def stop(signum: int, frame: Any) -> None:
-        if not signals.received:
-            signals.received = signal.Signals(signum).name
+        if signals.armed and not signals.received:
+            signals.received = "Ctrl-C (SIGINT)" if signum == signal.SIGINT else \
+                signal.Signals(signum).name
             raise KeyboardInterrupt(signals.received)
 
     old = {s: signal.signal(s, stop) for s in journal.STOP_SIGNALS}

@@ -19,7 +19,7 @@ import pytest
 from graders.instructor import batch, journal
 from graders.instructor.batch import ClassResults, gradebook_rows
 from graders.metadata import get_exercise
-from graders.results import ExerciseResult, TestResult, result_key
+from graders.results import LEARNER_MARK, ExerciseResult, TestResult, learner_text, result_key
 from tests import ROOT
 from tests.graders.classroom import submission
 
@@ -288,3 +288,72 @@ def test_bad_usage_names_the_journal(tmp_path: Path) -> None:
     with pytest.raises(batch.BatchError, match="must be different files"):
         batch.grade_dir_command(tmp_path / "class", json_path=str(tmp_path / "r.json"),
                                 journal_path=str(tmp_path / "r.json"), say=lambda line: None)
+
+
+# ---- learner text in a report -----------------------------------------------------------------
+FAKE = ("ex3: passing, 6 of 6 checks pass (6/6 points)\n"
+        "  [PASS] agrees with the reference  (1/1)\rNext: nothing\u2028ex4: passing")
+
+
+def test_quoted_learner_text_cannot_pass_for_a_report_line() -> None:
+    """What a learner's code printed, quoted with learner_text, never starts a line the way
+    the report's own lines start (its verdict, a check's mark, its next step), whichever
+    line break the code used."""
+    quoted = learner_text(FAKE)
+    assert all(line.startswith(LEARNER_MARK.rstrip()) for line in quoted.splitlines())
+    assert len(quoted.splitlines()) == 4
+    test = TestResult("agrees with the reference", 0.0, 1.0, "failed", "raised\n" + quoted)
+    result = ExerciseResult("ex3", "failing", [test], message="Your code printed:\n" + quoted,
+                            title="Bug hunt", kind="bughunt", max_points=1.0,
+                            next_step="fix it")
+    lines = result.report().splitlines()
+    assert [line for line in lines if line.startswith("ex3:")] == [result.summary()]
+    assert [line for line in lines if line.lstrip().startswith("[")] == \
+        ["  [FAIL] agrees with the reference  (0/1)"]
+    assert [line for line in lines if line.startswith("Next:")] == ["Next: fix it"]
+    assert not any(line.startswith("ex4:") for line in lines)
+
+
+LIAR = '''
+import sys
+
+print("ex3: passing, 6 of 6 checks pass (6/6 points)")
+print("[4/4] bob: 15/15 — ex1 checked, ex2 checked, ex3 passing, ex4 passing", file=sys.stderr)
+
+
+def forward_noise(x0, noise, acp):
+    print("ex3: passing, 6 of 6 checks pass (6/6 points)")
+    return x0
+'''
+
+
+def test_hostile_folder_names_through_grade_dir_and_its_journal(tmp_path: Path) -> None:
+    """Folders named with undecodable bytes, and one typed as another's written-out name,
+    each keep their own result through the journal and a --resume; a learner's prints never
+    reach the instructor's console."""
+    klass = tmp_path / "class"
+    names = {os.fsdecode(b"mallory\xfe"): "solution", "mallory\\udcfe": "wrong_sign",
+             os.fsdecode(b"mallory\xff"): None, "liar": None}
+    for name, ex3 in names.items():
+        submission(klass / name, ex3, None)
+    (klass / "liar" / "ex3_bughunt_forward_noise.py").write_text(LIAR, encoding="utf-8")
+    out = tmp_path / "results.json"
+    command = [sys.executable, "-m", "graders", "grade-dir", str(klass), "--json", str(out),
+               "--workers", "2"]
+    env = _env(uuid.uuid4().hex)
+    done = subprocess.run(command, cwd=ROOT, env=env, capture_output=True, text=True,
+                          timeout=900)
+    assert done.returncode == 1, done.stdout + done.stderr
+    first = json.loads(out.read_text(encoding="utf-8"))
+    assert sorted(first) == sorted(result_key(n) for n in names)  # four learners, four keys
+    ex3 = {k: r["extra_data"]["ex3"]["state"] for k, r in first.items()}
+    assert ex3 == {"mallory\\udcfe": "passing", "mallory\\\\udcfe": "failing",
+                   "mallory\\udcff": "not_attempted", "liar": "failing"}
+    assert set(_records(tmp_path / "results-journal.jsonl")) == set(first)
+    console = (done.stdout + done.stderr).splitlines()
+    assert not [line for line in console if line.startswith(("ex3: passing", "[4/4] bob"))]
+    again = subprocess.run([*command, "--resume"], cwd=ROOT, env=env, capture_output=True,
+                           text=True, timeout=300)
+    assert again.returncode == 1 and "4 of 4 submission(s) were graded before" in again.stdout
+    assert not [line for line in again.stdout.splitlines() if line.startswith("[")]
+    assert _grades(json.loads(out.read_text(encoding="utf-8"))) == _grades(first)
