@@ -358,8 +358,27 @@ def _run_pool(code: dict[str, list[tuple[str, str, int, str]]], exercises: list[
             finished(name)
         return again
 
-    for name in run(list(code), workers, alone=False):
-        run([name], 1, alone=True)
+    try:
+        for name in run(list(code), workers, alone=False):
+            run([name], 1, alone=True)
+    finally:
+        _stop_forkserver()
+
+
+def _stop_forkserver() -> None:
+    """End the forkserver once its workers are gone. Left to itself it ends only after this
+    process has, and takes seconds to (it unloads torch): a grade-dir that was gone would
+    seem to have left it behind. It holds nothing but its imports, so it is killed; a later
+    pool of this process starts a new one."""
+    import multiprocessing.forkserver
+    server = getattr(multiprocessing.forkserver, "_forkserver", None)
+    pid = getattr(server, "_forkserver_pid", None)
+    if pid is None:
+        return
+    with contextlib.suppress(OSError):
+        os.kill(pid, signal.SIGKILL)
+    with contextlib.suppress(Exception):  # its own bookkeeping: reaps it, closes its pipe
+        server._stop()
 
 
 def _stop_workers(pool: concurrent.futures.ProcessPoolExecutor) -> None:

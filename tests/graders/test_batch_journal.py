@@ -24,7 +24,7 @@ from tests import ROOT
 from tests.graders.classroom import submission
 
 SLOW = "s2_slow"   # hangs in every call: it takes TIME_LIMIT seconds, a window to stop the run in
-TIME_LIMIT = "8"
+TIME_LIMIT = "5"
 
 
 def _class(base: Path) -> Path:
