@@ -190,7 +190,7 @@ def json_safe(value: Any, depth: int = 0) -> Any:
 LEARNER_MARK = "  | "   # the start of every line a report quotes from the learner's code
 
 
-def learner_text(text: str) -> str:
+def quote_learner_output(text: str) -> str:
     """Text the learner's code produced (what it printed, its exception's message, its last
     output before a crash) as a report quotes it: every line behind LEARNER_MARK, split at
     every line break a reader may honour (\\r, \\v, \\x1c, \\u2028, ... as well as \\n), so no

@@ -19,7 +19,13 @@ import pytest
 from graders.instructor import batch, journal
 from graders.instructor.batch import ClassResults, gradebook_rows
 from graders.metadata import get_exercise
-from graders.results import LEARNER_MARK, ExerciseResult, TestResult, learner_text, result_key
+from graders.results import (
+    LEARNER_MARK,
+    ExerciseResult,
+    TestResult,
+    quote_learner_output,
+    result_key,
+)
 from tests import ROOT
 from tests.graders.classroom import submission
 
@@ -296,10 +302,10 @@ FAKE = ("ex3: passing, 6 of 6 checks pass (6/6 points)\n"
 
 
 def test_quoted_learner_text_cannot_pass_for_a_report_line() -> None:
-    """What a learner's code printed, quoted with learner_text, never starts a line the way
+    """What a learner's code printed, quoted with quote_learner_output, never starts a line the way
     the report's own lines start (its verdict, a check's mark, its next step), whichever
     line break the code used."""
-    quoted = learner_text(FAKE)
+    quoted = quote_learner_output(FAKE)
     assert all(line.startswith(LEARNER_MARK.rstrip()) for line in quoted.splitlines())
     assert len(quoted.splitlines()) == 4
     test = TestResult("agrees with the reference", 0.0, 1.0, "failed", "raised\n" + quoted)
