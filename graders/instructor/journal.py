@@ -93,10 +93,12 @@ class Journal:
         handle = open(path, "r+b")  # noqa: SIM115 (kept open for the run, closed by close())
         try:
             fcntl.flock(handle.fileno(), fcntl.LOCK_EX | fcntl.LOCK_NB)
-        except OSError:
+        except BlockingIOError:
             handle.close()
             raise JournalError(f"{path} is being written by another grade-dir run; wait for "
                                "it to end, or give this one another --journal") from None
+        except OSError:  # a file system without locks (some network mounts): go on without
+            pass
         return cls(path, handle)
 
     @classmethod

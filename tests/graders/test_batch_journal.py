@@ -29,7 +29,7 @@ from graders.results import (
 from tests import ROOT
 from tests.graders.classroom import submission
 
-SLOW = "s2_slow"   # hangs in every call: it takes TIME_LIMIT seconds, a window to stop the run in
+SLOW = "s2_slow"   # hangs in every call: 2 x TIME_LIMIT seconds, a window to stop the run in
 TIME_LIMIT = "5"
 
 
@@ -37,7 +37,7 @@ def _class(base: Path) -> Path:
     klass = base / "class"
     submission(klass / "s0", "solution", "solution", "checked")
     submission(klass / "s1", "wrong_sign", "solution", "predicted")
-    submission(klass / SLOW, "py_hang", None)
+    submission(klass / SLOW, "py_hang", "py_hang")
     submission(klass / "s3", "solution", "wrong_sign")
     submission(klass / "s4", "wrong_swapped", None, "checked")
     return klass
