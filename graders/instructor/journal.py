@@ -18,6 +18,7 @@ line without its newline, which is ignored (and cut off before anything is appen
 from __future__ import annotations
 
 import contextlib
+import dataclasses
 import fcntl
 import hashlib
 import json
@@ -114,6 +115,11 @@ class Journal:
                     "another --journal) to grade everything again")
             cls._open(path).close()  # refused while another run still writes it
         write_bytes_atomic(path, _line({"z2r_journal": VERSION, "course": header}))
+        folder = os.open(path.parent, os.O_RDONLY)
+        try:  # the new file's name on disk too, not only its bytes
+            os.fsync(folder)
+        finally:
+            os.close(folder)
         return cls._open(path)
 
     @classmethod
@@ -161,14 +167,15 @@ class Journal:
         self._file.close()
 
 
+@dataclasses.dataclass
 class JournalState:
     """What a journal file holds: its header, the last record of each submission key, whether
     the run finished, its size up to the last whole line, and whether a torn line followed."""
-
-    def __init__(self, header: dict, records: dict[str, list[dict]], complete: bool,
-                 size: int, torn: bool):
-        self.header, self.records, self.complete = header, records, complete
-        self.size, self.torn = size, torn
+    header: dict
+    records: dict[str, list[dict]]
+    complete: bool
+    size: int
+    torn: bool
 
 
 def read(path: Path) -> JournalState:
