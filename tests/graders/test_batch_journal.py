@@ -99,22 +99,25 @@ def _stopped_part_way(klass: Path, out: Path, how: signal.Signals) -> dict:
     `how`, and say what was left: its exit, output and journal, and its processes."""
     mark = uuid.uuid4().hex
     book = out.with_name(f"{out.stem}-journal.jsonl")
-    proc = subprocess.Popen(_command(klass, out), cwd=ROOT, env=_env(mark),
-                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    # files, not pipes: a process left behind would hold a pipe open, and hide what it is
+    logs = out.with_name("stdout.txt"), out.with_name("stderr.txt")
+    with logs[0].open("w") as stdout, logs[1].open("w") as stderr:
+        proc = subprocess.Popen(_command(klass, out), cwd=ROOT, env=_env(mark), stdout=stdout,
+                                stderr=stderr)
     try:
         deadline = time.monotonic() + 600
         while len(_records(book)) < 2 and proc.poll() is None and time.monotonic() < deadline:
             time.sleep(0.2)
-        assert proc.poll() is None, proc.communicate()
+        assert proc.poll() is None, logs[0].read_text() + logs[1].read_text()
         assert len(_records(book)) >= 2, "the journal never got two records"
         proc.send_signal(how)
-        stdout, stderr = proc.communicate(timeout=300)
+        proc.wait(timeout=300)
     finally:
         if proc.poll() is None:
             proc.kill()
-            proc.communicate()
-    return {"code": proc.returncode, "stdout": stdout, "stderr": stderr, "journal": book,
-            "left": _left_behind(mark)}
+            proc.wait()
+    return {"code": proc.returncode, "stdout": logs[0].read_text(),
+            "stderr": logs[1].read_text(), "journal": book, "left": _left_behind(mark)}
 
 
 @pytest.fixture(scope="module")
