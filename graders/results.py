@@ -188,6 +188,31 @@ def json_safe(value: Any, depth: int = 0) -> Any:
     return json_safe(str(value))
 
 
+LEARNER_MARK = "  | "   # the start of every line a report quotes from the learner's code
+
+
+def quote_learner_output(text: str) -> str:
+    """Text the learner's code produced (what it printed, its exception's message, its last
+    output before a crash) as a report quotes it: every line behind LEARNER_MARK, split at
+    every line break a reader may honour (\\r, \\v, \\x1c, \\u2028, ... as well as \\n), so no
+    line of it can pass for one of the report's own ("ex3: passing ..." printed by the code
+    shows as "  | ex3: passing ...")."""
+    lines = str(text).splitlines() or [""]
+    return "\n".join((LEARNER_MARK + line).rstrip() for line in lines)
+
+
+def result_key(name: str) -> str:
+    """A submission folder's name as its results key: the name itself when it is valid UTF-8
+    without a backslash, else written out, each backslash as \\\\ and each undecodable byte
+    (a lone surrogate) as \\udcNN. Every backslash of a written-out key starts an escape and a
+    name kept as it is has none, so two folders never share a key: "mallory\\udcfe" (a name
+    typed so) and the byte 0xfe after "mallory" stay two learners."""
+    if "\\" not in name and not any("\ud800" <= ch <= "\udfff" for ch in name):
+        return name
+    return "".join("\\\\" if ch == "\\" else f"\\u{ord(ch):04x}" if "\ud800" <= ch <= "\udfff"
+                   else ch for ch in name)
+
+
 def _num(value: float) -> str:
     return f"{value:g}"
 

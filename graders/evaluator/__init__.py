@@ -38,6 +38,7 @@ from typing import Any
 from graders.evaluator import sandbox as _sandbox
 from graders.evaluator import seccomp as _seccomp
 from graders.evaluator import wire
+from graders.results import quote_learner_output
 
 HERE = Path(__file__).resolve().parent
 # What a child may import besides the Python environment, when it is given it: the chapter's
@@ -305,7 +306,7 @@ class Evaluator:
                 tail = self.stderr_tail()
                 self._stop(f"the process running your code {self._exit_text()} during "
                            f"{what}: it may call os._exit or crash the interpreter"
-                           + (f"\nLast output:\n{tail}" if tail else ""), "crashed")
+                           + _last_output(tail), "crashed")
             self._stop(f"the process running your code sent {err} during {what}: it broke "
                        "the grading channel, so none of its answers count", "protocol")
         raise AssertionError("unreachable")
@@ -322,7 +323,7 @@ class Evaluator:
             tail = self.stderr_tail()
             self._stop(f"the process running your code {self._exit_text()}: it may call "
                        "os._exit or crash the interpreter"
-                       + (f"\nLast output:\n{tail}" if tail else ""), "crashed")
+                       + _last_output(tail), "crashed")
 
     def request(self, header: dict, payload: bytes, seconds: float, what: str
                 ) -> tuple[dict, bytes]:
@@ -390,7 +391,8 @@ class Evaluator:
                                  f"loading {display}")
         printed = _text(header.get("printed"), PRINTED_LIMIT)
         if header.get("ok") is not True:
-            problem = _text(header.get("problem"), 3000) or "the file could not be loaded"
+            problem = _quoted_after_first(_text(header.get("problem"), 3000)) \
+                or "the file could not be loaded"
             raise LearnerProblem(_without_reference(problem, display, self.library))
         fn = RemoteFunction(self, slot, function, display,
                             call_limit if call_limit is not None else self.limits.call_s, budget)
@@ -434,6 +436,18 @@ def _without_reference(problem: str, who: str, library: dict) -> str:
     if "reference" not in library and "No module named 'reference" in problem:
         return f"{who} {NO_REFERENCE} ({problem})"
     return problem
+
+
+def _last_output(tail: str) -> str:
+    return f"\nLast output:\n{quote_learner_output(tail)}" if tail else ""
+
+
+def _quoted_after_first(text: str) -> str:
+    """A message that holds the learner's words (an exception's text): its first line goes on
+    the report's own line after what it describes; any further line is quoted as learner
+    output, so none of them can pass for a line of the report."""
+    first, _, rest = text.partition("\n")
+    return f"{first}\n{quote_learner_output(rest)}" if rest else first
 
 
 def _text(value: Any, limit: int) -> str:
@@ -537,7 +551,7 @@ class RemoteFunction:
                         f"{self.name} changed the shape of its argument {k + 1} in place, "
                         f"from {tuple(arg.shape)} to {tuple(value.shape)}; a graded function "
                         "must leave its inputs as they are")
-        error = _text(header.get("error"), 2000)
+        error = _quoted_after_first(_text(header.get("error"), 2000))
         if status == "ok":
             return _rebuild(header.get("out"), payload)
         if status == "not_implemented":

@@ -44,7 +44,7 @@ from graders.metadata import Exercise, read_literal
 from graders.profiles import grading_key, grading_settings, profile_name, stable_seed
 from graders.properties import rubric
 from graders.properties.ladder import next_help
-from graders.results import ExerciseResult, TestResult, bounded
+from graders.results import ExerciseResult, TestResult, bounded, quote_learner_output
 
 _STOP_FLAGS = {"timeout": "timed_out", "crashed": "crashed", "protocol": "protocol_error"}
 CALL_LIMIT_S = 2.0        # one call of a learner function (a correct one takes microseconds)
@@ -190,7 +190,8 @@ def printed_summary(learner: RemoteFunction | None, label: str) -> str:
     """What the learner's code printed, bounded ("" when it printed nothing)."""
     if learner is None or not learner.printed_total:
         return ""
-    shown, kept, total = learner.printed.rstrip(), len(learner.printed), learner.printed_total
+    shown = quote_learner_output(learner.printed.rstrip())   # set apart from the report's lines
+    kept, total = len(learner.printed), learner.printed_total
     if total <= kept:
         return f"{label} printed:\n{shown}"
     return (f"{label} printed {total:,} characters; the first {kept:,}:\n{shown}"
