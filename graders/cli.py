@@ -16,12 +16,15 @@ from pathlib import Path
 from typing import Any
 
 from graders.metadata import (
+    CODE_ROOT,
     ROOT,
+    ROOT_ENV,
     Exercise,
     ExerciseNotFound,
     MetadataError,
     find_exercises,
     get_exercise,
+    harness_root,
     root_problem,
 )
 from graders.results import ExerciseResult, gradescope_results
@@ -198,6 +201,10 @@ def cmd_promote(args: argparse.Namespace) -> int:
 
 def cmd_grade_dir(args: argparse.Namespace) -> int:
     from graders.instructor.batch import BatchError, grade_dir_command
+    from graders.instructor.harness import class_folder_problem
+    problem = class_folder_problem(Path(args.dir), args.root)
+    if problem:
+        raise CliError(problem)
     try:
         return grade_dir_command(Path(args.dir), root=args.root, json_path=args.json,
                                  csv_path=args.csv, workers=args.workers, timeout=args.timeout,
@@ -333,7 +340,7 @@ def _autograder_args(p: argparse.ArgumentParser) -> None:
 
 def build_parser() -> argparse.ArgumentParser:
     parser = _Parser(prog="python -m graders", description="Grade the chapter's exercises.")
-    parser.add_argument("--root", type=Path, default=ROOT, help=argparse.SUPPRESS)
+    parser.add_argument("--root", type=Path, default=None, help=argparse.SUPPRESS)
     parser.add_argument("--time-limit", type=float, default=None, metavar="S",
                         help="seconds allowed for one call of a learner function (default 2)")
     sub = parser.add_subparsers(dest="command", metavar="COMMAND", parser_class=_Parser)
@@ -350,8 +357,23 @@ def main(argv: list[str] | None = None) -> int:
             parser.print_help(sys.stderr)
             return EXIT_USAGE
         from graders import environment_problem
-        # the course checkout found for this directory (an explicit --root is taken as given)
-        problem = environment_problem() or (args.root == ROOT and root_problem(ROOT))
+        problem = environment_problem()
+        if problem:
+            raise CliError(problem)
+        if args.root is None and args.command == "grade-dir":
+            # another's work is graded with the harness's own checkout, never with what the
+            # current directory holds (a submitted checkout has exercises of its own)
+            args.root = harness_root()
+            if args.root is None:
+                raise CliError(f"grade-dir grades with the course checkout these graders "
+                               f"belong to, and {CODE_ROOT} is none: set {ROOT_ENV}=DIR to "
+                               "the course's checkout")
+            problem = root_problem(args.root)
+        elif args.root is None:
+            # the course checkout found for this directory (an explicit --root is taken as
+            # given): a learner's own work, in their own checkout
+            args.root = ROOT
+            problem = root_problem(ROOT)
         if problem:
             raise CliError(problem)
         if args.time_limit is not None and not args.time_limit > 0:

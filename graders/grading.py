@@ -17,6 +17,13 @@ from graders.metadata import ROOT, Exercise, get_exercise
 from graders.results import ExerciseResult, no_score
 
 
+# The harness's own property graders: the only modules EXERCISE["grader"] may name. The name is
+# imported here, in the trusted process, so any other module (an exercise file naming itself,
+# a submission's module) would run as whoever grades; it is refused before any import. A new
+# grader module is added here when it is added to graders/properties/.
+GRADER_MODULES = ("graders.properties.forward_noise", "graders.properties.reverse_step")
+
+
 class UsageError(Exception):
     """Bad usage (exit 2): an option that does not apply, a file that does not exist."""
 
@@ -47,6 +54,10 @@ def suite_for(exercise: Exercise) -> Any:
                                    str(grader.get("region", "core")))
         except NoRealInputs as err:
             raise GraderUnavailable(f"{exercise.id}: no agreement grader: {err}") from err
+    if grader and grader not in GRADER_MODULES:
+        raise GraderUnavailable(f"{exercise.id}: EXERCISE['grader'] is {grader!r}, which is not "
+                                f"one of the harness's graders ({', '.join(GRADER_MODULES)}, "
+                                "or {'kind': 'agreement', ...}); it was not imported")
     try:
         suite = getattr(importlib.import_module(grader), "SUITE", None) if grader else None
     except Exception as err:  # a broken grader module is the harness's problem

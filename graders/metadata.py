@@ -26,11 +26,13 @@ from __future__ import annotations
 
 import ast
 import dataclasses
+import errno
 import hashlib
 import io
 import os
 import pprint
 import re
+import stat
 import tokenize
 from collections.abc import Iterable
 from pathlib import Path
@@ -63,6 +65,17 @@ def find_root(cwd: Path | None = None) -> Path | None:
     for folder in ([here, *here.parents] if here else []):
         if is_course_root(folder):
             return folder
+    return CODE_ROOT if is_course_root(CODE_ROOT) else None
+
+
+def harness_root() -> Path | None:
+    """The course checkout the harness takes exercise metadata, graders and solutions from
+    when it grades someone else's work (grade-dir, the Gradescope runner): $Z2R_ROOT when set
+    (the instructor's choice), else the checkout this code belongs to, else None. Never the
+    current directory: `grade-dir .` typed inside a submitted checkout must not grade with
+    that checkout's metadata."""
+    if os.environ.get(ROOT_ENV):
+        return Path(os.environ[ROOT_ENV]).resolve()
     return CODE_ROOT if is_course_root(CODE_ROOT) else None
 
 
@@ -223,29 +236,114 @@ def code_fingerprint(source: str, answers: Iterable[str] = ()) -> str | None:
     return hashlib.sha256(text.encode("utf-8")).hexdigest()
 
 
+SOURCE_LIMIT = 1_000_000    # bytes: the most of one file the harness reads (an exercise is ~20 kB)
+
+
+class RefusedFile(OSError):
+    """A file the harness does not read: a symbolic link (on the way or at the end), not a
+    regular file (a FIFO, a device, a folder), larger than the limit, or unreadable. Its text
+    says why, without the path (the caller names the file as its reader knows it)."""
+
+
+def read_regular(path: str | os.PathLike, limit: int = SOURCE_LIMIT, *,
+                 base: str | os.PathLike | None = None) -> bytes:
+    """The bytes of a regular file, read once, at most `limit` of them, never blocking and
+    never through a symbolic link: the one way the trusted side reads a file a submission
+    (or any author) controls. With `base`, `path` is relative to it and every folder on the
+    way is opened without following a link too, so swapping one for a link between a check
+    and this read changes nothing. Raises RefusedFile."""
+    flags = os.O_RDONLY | os.O_NOFOLLOW | os.O_NONBLOCK | os.O_CLOEXEC
+    parts = Path(path).parts if base is not None else ()
+    if base is not None and (not parts or Path(path).is_absolute() or ".." in parts):
+        raise RefusedFile(f"{path} is not a path inside its folder")
+    folder = None
+    try:
+        if base is not None:
+            folder = os.open(base, os.O_RDONLY | os.O_DIRECTORY | os.O_CLOEXEC)
+            for i, part in enumerate(parts[:-1]):
+                try:
+                    inner = os.open(part, os.O_RDONLY | os.O_DIRECTORY | os.O_NOFOLLOW
+                                    | os.O_CLOEXEC, dir_fd=folder)
+                except OSError as err:
+                    shown = "/".join(parts[:i + 1])
+                    if err.errno in (errno.ELOOP, errno.ENOTDIR) and os.path.islink(
+                            os.path.join(base, *parts[:i + 1])):
+                        raise RefusedFile(f"{shown} is a symbolic link; submit the files "
+                                          "themselves") from None
+                    raise RefusedFile(f"{shown} cannot be opened ({err.strerror})") from None
+                os.close(folder)
+                folder = inner
+        try:
+            fd = os.open(parts[-1] if base is not None else path, flags, dir_fd=folder)
+        except OSError as err:
+            if err.errno == errno.ELOOP:
+                raise RefusedFile("is a symbolic link; submit the file itself") from None
+            raise RefusedFile(f"cannot be read ({err.strerror})") from None
+    finally:
+        if folder is not None:
+            os.close(folder)
+    try:
+        info = os.fstat(fd)  # the opened file itself, whatever the name points at by now
+        if not stat.S_ISREG(info.st_mode):
+            raise RefusedFile("is not a regular file")
+        if info.st_size > limit:
+            raise RefusedFile(f"is {info.st_size:,} bytes (more than the {limit:,} allowed)")
+        chunks, total = [], 0
+        while True:  # a file that grows while it is read stops at limit + 1 bytes
+            chunk = os.read(fd, min(1 << 20, limit + 1 - total))
+            if not chunk:
+                break
+            chunks.append(chunk)
+            total += len(chunk)
+            if total > limit:
+                raise RefusedFile(f"grew past the {limit:,} bytes allowed while it was read")
+        return b"".join(chunks)
+    except OSError as err:
+        if isinstance(err, RefusedFile):
+            raise
+        raise RefusedFile(f"cannot be read ({err.strerror})") from None
+    finally:
+        os.close(fd)
+
+
+def decode_source(data: bytes, where: str = "<source>") -> str:
+    """A file's bytes as Python decodes a source file (a BOM or a coding line is honoured);
+    MetadataError when they are not text."""
+    try:
+        encoding, _ = tokenize.detect_encoding(io.BytesIO(data).readline)
+        return data.decode(encoding)
+    except (UnicodeDecodeError, SyntaxError, LookupError) as err:
+        raise MetadataError(f"{where}: cannot be read ({err})") from err
+
+
 def read_literals(path: Path, names: Iterable[str]) -> dict[str, tuple[Any, int]]:
     """{name: (value, line)} for each top-level `name = <literal>` found in the file.
 
     Never runs the file. A name assigned a non-literal raises MetadataError; a name that is
-    absent is simply not in the result."""
-    path = Path(path)
-    wanted = list(names)
-    try:  # decoded as Python decodes a source file: a BOM or a coding line is honoured
-        data = path.read_bytes()
-        encoding, _ = tokenize.detect_encoding(io.BytesIO(data).readline)
-        source = data.decode(encoding)
-    except (OSError, UnicodeDecodeError, SyntaxError, LookupError) as err:
-        raise MetadataError(f"{path}: cannot be read ({err})") from err
+    absent is simply not in the result. The file is read once, through `read_regular`."""
     try:
-        tree = ast.parse(data, filename=str(path))
-    except (SyntaxError, ValueError):
+        data = read_regular(path)
+    except RefusedFile as err:
+        raise MetadataError(f"{path}: {err}") from err
+    return literals_in(data, names, str(path))
+
+
+def literals_in(data: bytes, names: Iterable[str], where: str = "<source>"
+                ) -> dict[str, tuple[Any, int]]:
+    """`read_literals` on a file's bytes already read: one parse of the whole file and, when
+    it does not parse, work linear in its size to find each assignment on its own."""
+    wanted = list(names)
+    source = decode_source(data, where)
+    try:
+        tree = ast.parse(data, filename=where)
+    except (SyntaxError, ValueError, MemoryError, RecursionError):
         return {name: found for name in wanted
-                if (found := _literal_from_fragment(path, source, name)) is not None}
+                if (found := _literal_from_fragment(where, source, name)) is not None}
     found: dict[str, tuple[Any, int]] = {}
     for node in tree.body:
         target, value = _assignment(node)
         if target in wanted:
-            found[target] = (_evaluate(path, target, value), node.lineno)
+            found[target] = (_evaluate(where, target, value), node.lineno)
     return found
 
 
@@ -258,7 +356,7 @@ def _assignment(node: ast.stmt) -> tuple[str | None, ast.expr | None]:
     return None, None
 
 
-def _evaluate(path: Path, name: str, value: ast.expr) -> Any:
+def _evaluate(path: str | Path, name: str, value: ast.expr) -> Any:
     try:
         return ast.literal_eval(value)
     except (ValueError, TypeError, SyntaxError, MemoryError, RecursionError) as err:
@@ -267,23 +365,43 @@ def _evaluate(path: Path, name: str, value: ast.expr) -> Any:
                             ) from err
 
 
-def _literal_from_fragment(path: Path, source: str, name: str) -> tuple[Any, int] | None:
-    """The file has a syntax error somewhere: parse `name = ...` on its own, growing the
-    fragment line by line from its first line until it is one complete statement."""
-    lines = source.splitlines()
+def _literal_from_fragment(where: str, source: str, name: str) -> tuple[Any, int] | None:
+    """The file has a syntax error somewhere: parse `name = ...` on its own. From each line
+    that starts such an assignment, the tokenizer finds where the statement ends (it tracks
+    brackets and strings), and that fragment alone is parsed, once. A start line inside an
+    earlier candidate's statement belongs to it and is not tried again, so however the file
+    is broken (an unclosed `(` runs to its end) the work stays linear in its size: growing a
+    fragment line by line and re-parsing it each time took hours on a 180 kB file."""
+    lines = io.StringIO(source, newline=None).readlines()
     start = re.compile(rf"^{re.escape(name)}\s*(:[^=]*)?=")
+    covered = 0          # lines [0, covered) belong to a candidate already tried
     for i, line in enumerate(lines):
-        if not start.match(line):
+        if i < covered or not start.match(line):
             continue
-        for end in range(i + 1, len(lines) + 1):
-            try:
-                tree = ast.parse("\n".join(lines[i:end]))
-            except SyntaxError:
-                continue
-            target, value = _assignment(tree.body[0]) if len(tree.body) == 1 else (None, None)
-            if target == name:
-                return _evaluate(path, name, value), i + 1
-            break
+        end = _statement_end(lines, i)
+        covered = end if end is not None else len(lines)
+        if end is None:  # unclosed to the end of the file: nothing after it can be read
+            return None
+        try:
+            tree = ast.parse("".join(lines[i:end]))
+        except (SyntaxError, ValueError, MemoryError, RecursionError):
+            continue
+        target, value = _assignment(tree.body[0]) if len(tree.body) == 1 else (None, None)
+        if target == name:
+            return _evaluate(where, name, value), i + 1
+    return None
+
+
+def _statement_end(lines: list[str], first: int) -> int | None:
+    """The index after the last line of the statement that starts at `lines[first]`, or None
+    when it never ends (a bracket or a string left open to the end of the file)."""
+    rest = iter(lines[first:])
+    try:
+        for token in tokenize.generate_tokens(lambda: next(rest, "")):
+            if token.type in (tokenize.NEWLINE, tokenize.ENDMARKER):
+                return first + token.end[0]
+    except (tokenize.TokenError, SyntaxError):
+        return None
     return None
 
 

@@ -50,7 +50,7 @@ from graders.instructor.autograder import (
     STRICTNESS,
     UID_ENV,
 )
-from graders.metadata import ROOT, Exercise, find_exercises
+from graders.metadata import ROOT, Exercise, find_exercises, harness_root
 from graders.results import ExerciseResult, json_safe
 from reference.atomic import write_json_atomic
 
@@ -248,8 +248,7 @@ def _flat_records(folder: Path, exercises: list[Exercise],
                   results: dict[str, ExerciseResult]) -> None:
     """A prediction record uploaded flat (`ex1.json` beside the code files, as a drag and
     drop upload leaves it) is graded as if it were `.z2r/predictions/ex1.json`."""
-    from graders.evaluator import copy_regular
-    from graders.instructor.intake import grade_record
+    from graders.instructor.intake import copy_in, grade_record
     for exercise in exercises:
         flat = folder / f"{exercise.id}.json"
         if exercise.kind != "predict" or results[exercise.id].state != "not_attempted" \
@@ -258,7 +257,7 @@ def _flat_records(folder: Path, exercises: list[Exercise],
         with tempfile.TemporaryDirectory(prefix="z2r-flat-") as tmp:
             staged = Path(tmp) / "submission"
             (staged / ".z2r" / "predictions").mkdir(parents=True)
-            problem = copy_regular(flat, staged / ".z2r" / "predictions" / flat.name)
+            problem = copy_in(folder, (flat.name,), staged / ".z2r" / "predictions" / flat.name)
             if problem:
                 from graders.results import no_score
                 results[exercise.id] = no_score(exercise, f"{flat.name} {problem}",
@@ -448,12 +447,21 @@ def run(root: Path, *, mode: str = "auto", uid_spec: str = LEARNER_USER,
     results_dir = root / "results"
     results_dir.mkdir(parents=True, exist_ok=True)
     target = results_dir / "results.json"
-    source = ROOT
+    # The exercises, graders and solutions are the bundle's own (the checkout these graders
+    # belong to), whatever the submission holds: a submitted checkout has exercises too.
+    source = harness_root()
     exercises: list[Exercise] = []
     notes: list[str] = []
     isolation = Isolation("none", "the grader stopped before it chose a sandbox")
     try:
+        if source is None:
+            raise RuntimeError(f"the graders at {ROOT} do not sit in a course checkout, so "
+                               "there are no exercises to grade with")
         exercises = find_exercises(source)
+        from graders.instructor.harness import class_folder_problem
+        problem = class_folder_problem(root / "submission", source)
+        if problem:
+            raise RuntimeError(problem)
         isolation = choose_isolation(mode, uid_spec)
         say(f"[autograder] {datetime.datetime.now(datetime.UTC):%Y-%m-%d %H:%M:%S} UTC; "
             f"source {source}; submission {root / 'submission'}; isolation: {isolation.label}"

@@ -158,11 +158,14 @@ def grade_class(directory: Path, *, root: Path = ROOT, workers: int | None = Non
         raise BatchError(f"no exercises found under {root / 'exercises'}")
     results = {} if results is None else results
     code: dict[str, list[tuple[str, str, int, str]]] = {}
+    # What the workers grade: each code file's bytes as intake read them (removed at the end,
+    # or by the object's finalizer when grading stops early)
+    snapshots = tempfile.TemporaryDirectory(prefix="z2r-intake-")
     for folder in folders:
         found = results.setdefault(folder.name, {})
         for exercise in exercises:
             try:
-                job = intake(folder, exercise)
+                job = intake(folder, exercise, Path(snapshots.name))
             except Exception as err:  # a submission shaped in a way nobody foresaw: its verdict
                 job = no_score(exercise, f"reading this submission broke ({type(err).__name__}:"
                                    f" {visible(str(err))}); graded 0, review it by hand")
@@ -181,6 +184,7 @@ def grade_class(directory: Path, *, root: Path = ROOT, workers: int | None = Non
             finished(folder.name)
     _run_pool(code, exercises, results, root=root, workers=workers, timeout=timeout,
               time_limit=time_limit, sandbox=sandbox, finished=finished, run_as=run_as)
+    snapshots.cleanup()
     label = sandbox_label or ("bubblewrap" if sandbox else "none (--no-sandbox)")
     for folder in folders:  # extra_data says how each verdict was reached
         for result in results[folder.name].values():

@@ -6,8 +6,15 @@ under `exercises/{promoted,suggested}/`, or once anywhere a few folders down), t
 `.z2r/predictions/EX.json` of the predict-then-run exercises (with `outputs/exercises/` when the
 learner kept the runs, to check the recorded metrics hashes) and `.z2r/hints/EX.json`, the
 feedback-ladder step reached. Nothing is followed through a symbolic link (a linked folder would
-grade a classmate's file as this learner's), every file is copied before it is read, and a file
-that is not what it should be (a folder, a FIFO, too large, not JSON) is a verdict naming it.
+grade a classmate's file as this learner's), and a file that is not what it should be (a folder,
+a FIFO, too large, not JSON) is a verdict naming it.
+
+Every file of a submission is read once, here, through `graders.metadata.read_regular` (no
+link followed on the way, never blocking on a FIFO, its size capped), and everything else is
+derived from those bytes: a code file is graded from a private snapshot of them (its written
+answer, its fingerprint and the evaluator's copy all come from that snapshot), a record or a
+hint step is read from a private copy. So a file swapped after intake, for a FIFO, a link to a
+classmate's file or a bigger file, changes nothing of what is graded.
 """
 
 from __future__ import annotations
@@ -18,8 +25,8 @@ import tempfile
 from collections.abc import Iterator
 from pathlib import Path
 
-from graders.evaluator import FILE_LIMIT, copy_regular, visible
-from graders.metadata import FILE_PATTERN, Exercise
+from graders.evaluator import FILE_LIMIT, visible
+from graders.metadata import FILE_PATTERN, Exercise, RefusedFile, read_regular
 from graders.results import ExerciseResult, no_score
 
 SEARCH_DEPTH = 4              # folders below a submission searched for a misplaced file
@@ -39,9 +46,13 @@ def is_submission(folder: Path) -> bool:
                or (FILE_PATTERN.match(p.name) is not None) for p in entries)
 
 
-def intake(folder: Path, exercise: Exercise) -> ExerciseResult | tuple[str, str, int, str]:
+def intake(folder: Path, exercise: Exercise, snapshots: Path
+           ) -> ExerciseResult | tuple[str, str, int, str]:
     """A predict exercise's verdict from its record, a code exercise's verdict when its file
-    is missing or refused, else the code job (exercise id, path, hint step, path as shown)."""
+    is missing or refused, else the code job (exercise id, the path of its snapshot, hint
+    step, path as shown). The snapshot, the file's bytes as read now, is written into a new
+    private folder under `snapshots` (which the caller removes when grading is over); it is
+    what is graded."""
     if exercise.kind == "predict":
         return grade_record(folder, exercise)
     path, problem = locate_file(folder, exercise)
@@ -49,8 +60,26 @@ def intake(folder: Path, exercise: Exercise) -> ExerciseResult | tuple[str, str,
         return no_score(exercise, problem, state="failing")
     if path is None:
         return not_submitted(exercise, folder)
-    return (exercise.id, str(path), hint_level(folder, exercise.id),
-            path.relative_to(folder).as_posix())
+    rel = path.relative_to(folder)
+    try:
+        data = read_regular(rel, FILE_LIMIT, base=folder)
+    except RefusedFile as err:  # it changed since it was located: the submission's doing
+        return no_score(exercise, f"{rel.as_posix()} {err} (it changed while it was being "
+                                  "read; submit it again)", state="failing")
+    snapshot = Path(tempfile.mkdtemp(prefix=f"{exercise.id}-", dir=snapshots)) / path.name
+    snapshot.write_bytes(data)
+    return (exercise.id, str(snapshot), hint_level(folder, exercise.id), rel.as_posix())
+
+
+def copy_in(sub: Path, rel: tuple[str, ...], dest: Path, limit: int = FILE_LIMIT) -> str:
+    """Copy the submission's file `sub/rel...` to `dest` through `read_regular` (no link on
+    the way, no FIFO, at most `limit` bytes): '' or why not."""
+    try:
+        data = read_regular(Path(*rel), limit, base=sub)
+    except RefusedFile as err:
+        return str(err)
+    dest.write_bytes(data)
+    return ""
 
 
 def locate_file(sub: Path, exercise: Exercise) -> tuple[Path | None, str]:
@@ -147,7 +176,7 @@ def hint_level(sub_dir: Path, exercise_id: str) -> int:
         return 0
     with tempfile.TemporaryDirectory(prefix="z2r-hints-") as tmp:
         (Path(tmp) / "hints").mkdir()
-        if copy_regular(sub_dir.joinpath(*rel), Path(tmp) / "hints" / f"{exercise_id}.json"):
+        if copy_in(sub_dir, rel, Path(tmp) / "hints" / f"{exercise_id}.json"):
             return 0
         return level(exercise_id, tmp)
 
@@ -167,7 +196,7 @@ def grade_record(sub_dir: Path, exercise: Exercise) -> ExerciseResult:
                                 "must be the learner's own file, not a link", state="error")
         record = sub_dir.joinpath(*rel)
         if os.path.lexists(record):
-            problem = copy_regular(record, state_root / "predictions" / f"{ex_id}.json")
+            problem = copy_in(sub_dir, rel, state_root / "predictions" / f"{ex_id}.json")
             if problem:
                 return no_score(exercise, f"{'/'.join(rel)} {problem}", state="error")
         outputs = None
@@ -177,7 +206,8 @@ def grade_record(sub_dir: Path, exercise: Exercise) -> ExerciseResult:
             for run in sorted(p for p in runs.iterdir() if p.is_dir() and not p.is_symlink()):
                 dest = outputs / ex_id / run.name
                 dest.mkdir(parents=True)
-                copy_regular(run / "metrics.json", dest / "metrics.json", METRICS_LIMIT)
+                copy_in(sub_dir, ("outputs", "exercises", ex_id, run.name, "metrics.json"),
+                        dest / "metrics.json", METRICS_LIMIT)
         from graders.predict import recorded_result
         try:
             result = recorded_result(exercise, state_root=state_root, outputs_root=outputs)
