@@ -16,7 +16,6 @@ from graders.evaluator import Evaluator, Limits
 from graders.metadata import ROOT, Exercise, get_exercise
 from graders.results import ExerciseResult, no_score
 
-
 # The harness's own property graders: the only modules EXERCISE["grader"] may name. The name is
 # imported here, in the trusted process, so any other module (an exercise file naming itself,
 # a submission's module) would run as whoever grades; it is refused before any import. A new

@@ -9,20 +9,26 @@
   recorded for the instructor (`extra_data`), it is not a grade.
 - `predict_status(exercise)` is the status row: state and next command, without running.
 
-The exercise files are written by the harness, so this module imports them for their
-predicates. The intended answer never appears in plain text: see `graders.predict.keys`.
+An exercise file is never imported here: its plain data is read from its syntax tree and its
+predicates run in an evaluator child (`graders.predict.definition`), since a suggested file,
+or a submitted checkout's, may hold any code. The intended answer never appears in plain
+text: see `graders.predict.keys`.
 """
 
 from __future__ import annotations
 
 import dataclasses
 import hashlib
-import importlib.util
 import os
 import sys
 from pathlib import Path
 
 from graders.metadata import ExerciseNotFound, MetadataError, find_exercises, get_exercise
+from graders.predict.definition import (
+    Definition,
+    ExerciseDefinitionError,
+    read_definition,
+)
 from graders.predict.keys import is_intended, unseal
 from graders.predict.runs import (
     RunEvidence,
@@ -44,11 +50,6 @@ from graders.predict.state import (
     utc_text,
 )
 from graders.results import ExerciseResult, TestResult, no_score
-
-
-class ExerciseDefinitionError(Exception):
-    """An exercise file that cannot be graded as predict-then-run (an authoring problem)."""
-
 
 WHY_RUN = {"missing": "no earlier run", "stale": "the earlier run predates your prediction",
            "corrupt": "the earlier metrics were unreadable",
@@ -78,6 +79,27 @@ class PredictExercise:
         return f"python -m graders check {self.id}"
 
 
+class Rule:
+    """One predicate or claim of an exercise file, as the trusted side holds it: the name and
+    docstring read from the file, its verdict on a measurement computed in the evaluator
+    child (`Definition.verdict`); raises PredicateError when the rule raised there."""
+
+    def __init__(self, definition: Definition, choice: str, function: str,
+                 claim: int | None = None):
+        self.definition, self.choice, self.claim = definition, choice, claim
+        self.__name__ = function
+        self.__doc__ = definition.docs.get(function, "")
+
+    def __call__(self, metrics: dict) -> bool:
+        answer = self.definition.verdict(metrics)
+        if self.claim is None:
+            return answer["holds"][self.choice]
+        return answer["claims"][self.choice][self.claim]
+
+    def __repr__(self) -> str:
+        return f"<rule {self.__name__} of {self.definition.path.name}>"
+
+
 def _exercise_file(exercise) -> Path:
     """Accept an Exercise of graders.metadata (or anything with a .path), an id, or a path."""
     if isinstance(exercise, os.PathLike) or (isinstance(exercise, str)
@@ -98,23 +120,17 @@ def _predict_ids() -> str:
 
 
 def load_exercise(exercise) -> PredictExercise:
-    """Import the exercise file (harness-authored) and check its shape."""
+    """The exercise file's definitions, read without running it (its predicates run in an
+    evaluator child when they are asked), and its shape checked."""
     if isinstance(exercise, PredictExercise):
         return exercise
     path = _exercise_file(exercise)
-    spec = importlib.util.spec_from_file_location(f"z2r_predict_{path.stem}", path)
-    if spec is None or spec.loader is None:
-        raise ExerciseDefinitionError(f"{path}: not a Python file")
-    module = importlib.util.module_from_spec(spec)
-    try:
-        spec.loader.exec_module(module)
-    except Exception as err:  # an authoring bug must not surface as a bare traceback
-        raise ExerciseDefinitionError(f"{path}: cannot be imported ({err!r})") from err
-    meta = getattr(module, "EXERCISE", None)
-    runs = getattr(module, "RUNS", None)
-    predicates = getattr(module, "PREDICATES", None)
-    numbers = getattr(module, "NUMBERS", None)
-    claims = getattr(module, "CLAIMS", {})
+    definition = read_definition(path)
+    values = definition.values
+    meta = values.get("EXERCISE")
+    runs = values.get("RUNS")
+    numbers = values.get("NUMBERS")
+    rules = definition.rules
     if isinstance(meta, dict) and meta.get("kind") not in (None, "predict"):
         raise ExerciseDefinitionError(
             f"{meta.get('id', path.stem)} is a {meta['kind']} exercise, not predict-then-run "
@@ -127,23 +143,25 @@ def load_exercise(exercise) -> PredictExercise:
                     "explanation_sealed"):
             if key not in meta:
                 problems.append(f"EXERCISE lacks {key!r}")
-        if isinstance(predicates, dict) and isinstance(meta.get("choices"), dict) \
-                and set(predicates) != set(meta["choices"]):
+        if isinstance(rules, dict) and isinstance(meta.get("choices"), dict) \
+                and set(rules) != set(meta["choices"]):
             problems.append("PREDICATES and EXERCISE['choices'] name different letters")
     if not isinstance(runs, dict) or not runs or not all(
             isinstance(r, dict) and "argv" in r and "config" in r for r in runs.values()):
         problems.append("RUNS must map run names to {'argv': [...], 'config': {...}}")
-    if not isinstance(predicates, dict) or not all(callable(f) for f in predicates.values()):
+    if not isinstance(rules, dict) or not all(definition.defined(f) for f in rules.values()):
         problems.append("PREDICATES must map each choice to a function")
     if not isinstance(numbers, list):
         problems.append("NUMBERS must list (label, run, key)")
-    if not (isinstance(claims, dict) and all(
-            isinstance(fns, list) and all(callable(f) and f.__doc__ for f in fns)
-            for fns in claims.values())):
+    if not all(definition.defined(f) and definition.docs[f].strip()
+               for fns in definition.claims.values() for f in fns):
         problems.append("CLAIMS must map a choice to functions with a docstring each (the "
                         "numbers its text states)")
     if problems:
         raise ExerciseDefinitionError(f"{path}: " + "; ".join(problems))
+    predicates = {c: Rule(definition, c, f) for c, f in rules.items()}
+    claims = {c: [Rule(definition, c, f, i) for i, f in enumerate(fns)]
+              for c, fns in definition.claims.items()}
     return PredictExercise(meta["id"], path, meta, runs, numbers, predicates, claims)
 
 
@@ -374,7 +392,8 @@ def _report(ex: PredictExercise, state: PredictionState, latest: dict,
     metrics = {name: ev.metrics for name, ev in evidence.items()}
     try:
         outcome, holding = measured_outcome(ex, metrics)
-    except (KeyError, TypeError, ValueError) as err:  # read_run checked the keys we know of
+    except (KeyError, TypeError, ValueError, ExerciseDefinitionError) as err:
+        # read_run checked the keys we know of; a rule that raised in the child says so
         return _result(ex, "error", f"a predicate could not read the metrics ({err!r})",
                        {"error": "predicate failed"})
     numbers = measured_numbers(ex, metrics)
