@@ -204,6 +204,8 @@ def predict_evidence(exercise: Exercise, seeds: list[int], work: Path) -> list[I
     from graders.predict.authoring import intended_choices
     try:
         ex = load_exercise(exercise)
+        if ex.definition is not None:  # read, not run, so far: does it load in its child?
+            ex.definition.probe()
     except (ExerciseDefinitionError, MetadataError, OSError) as err:
         return unusable(PREDICT_CHECKS, exercise, str(err), "fix the exercise file first")
     intended = intended_choices(ex)

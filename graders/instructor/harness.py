@@ -41,9 +41,10 @@ def class_folder_problem(directory: Path, root: Path) -> str:
     for entry in sys.path:
         try:
             place = Path(entry or ".").resolve()
+            exists = place.exists()   # not a path hook's name (an editable install's)
         except OSError:
             continue
-        if _inside(place, folder):
+        if exists and _inside(place, folder):
             return (f"{directory} holds {place}, a folder Python imports modules from, so a "
                     "submission's files could be imported in place of the harness's own; "
                     "run grade-dir from outside the class folder (cd elsewhere)")

@@ -67,6 +67,7 @@ class PredictExercise:
     numbers: list
     predicates: dict
     claims: dict = dataclasses.field(default_factory=dict)  # choice -> [f(metrics) -> bool]
+    definition: Definition | None = None    # what was read of the file; its rules' child
 
     @property
     def choices(self) -> dict:
@@ -162,7 +163,8 @@ def load_exercise(exercise) -> PredictExercise:
     predicates = {c: Rule(definition, c, f) for c, f in rules.items()}
     claims = {c: [Rule(definition, c, f, i) for i, f in enumerate(fns)]
               for c, fns in definition.claims.items()}
-    return PredictExercise(meta["id"], path, meta, runs, numbers, predicates, claims)
+    return PredictExercise(meta["id"], path, meta, runs, numbers, predicates, claims,
+                           definition)
 
 
 # --- outcome ----------------------------------------------------------------------------------

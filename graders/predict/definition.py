@@ -160,21 +160,36 @@ class Definition:
             raise PredicateError(answer["error"])
         return answer
 
+    def probe(self) -> None:
+        """Load the file in its evaluator child now (ExerciseDefinitionError when it does not
+        load there): what the promotion gate asks before it measures anything."""
+        from graders.evaluator import LearnerProblem, LearnerStopped
+        try:
+            self._loaded()
+        except (LearnerProblem, LearnerStopped) as err:
+            self.close()
+            raise ExerciseDefinitionError(f"{self.path}: cannot be loaded ({err})") from None
+
+    def _loaded(self) -> Any:
+        """The child's judge function, the child started and the file loaded on first use."""
+        from graders.evaluator import Evaluator, Limits
+        if self._function is None:
+            self._evaluator = Evaluator(limits=Limits(call_s=CALL_S))
+            _OPEN.append(self._evaluator)
+            with tempfile.TemporaryDirectory(prefix="z2r-rules-") as tmp:
+                rules = Path(tmp) / "rules.py"
+                rules.write_bytes(self.data.rstrip(b"\n") + b"\n\n" + JUDGE.encode())
+                self._evaluator.add("rules.py", rules)  # a private copy, made now
+            self._function = self._evaluator.load("rules.py", "_z2r_judge", ("data",),
+                                                  display=self.path.name)
+        return self._function
+
     def _ask(self, raw: bytes) -> dict:
         import torch
 
-        from graders.evaluator import Evaluator, LearnerProblem, LearnerStopped, Limits
+        from graders.evaluator import LearnerProblem, LearnerStopped
         try:
-            if self._function is None:
-                self._evaluator = Evaluator(limits=Limits(call_s=CALL_S))
-                _OPEN.append(self._evaluator)
-                with tempfile.TemporaryDirectory(prefix="z2r-rules-") as tmp:
-                    rules = Path(tmp) / "rules.py"
-                    rules.write_bytes(self.data.rstrip(b"\n") + b"\n\n" + JUDGE.encode())
-                    self._evaluator.add("rules.py", rules)  # a private copy, made now
-                self._function = self._evaluator.load("rules.py", "_z2r_judge", ("data",),
-                                                      display=self.path.name)
-            out = self._function(torch.tensor(list(raw), dtype=torch.uint8))
+            out = self._loaded()(torch.tensor(list(raw), dtype=torch.uint8))
         except (LearnerProblem, LearnerStopped) as err:
             self.close()
             raise ExerciseDefinitionError(f"{self.path}: its predicates could not be "
