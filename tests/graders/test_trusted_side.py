@@ -34,26 +34,37 @@ def _bwrap() -> bool:
 # ---- 3. bounded: an unclosed bracket in a big file ------------------------------------------
 class _Counted:
     """Counts the work of the literal reader: whole parses, and lines the tokenizer reads.
-    Past `cap` parses it stops the reader (the old reader made one parse per line)."""
+    Past `cap` parses it stops the reader (the old reader made one parse per line). Only
+    graders.metadata's own view of `ast` and `tokenize` is replaced."""
 
     def __init__(self, monkeypatch: pytest.MonkeyPatch, cap: int = 50):
         self.parses, self.lines, self.cap = 0, 0, cap
-        parse, tokens = ast.parse, tokenize.generate_tokens
+        counter = self
 
-        def counted_parse(*args, **kwargs):
-            self.parses += 1
-            if self.parses > self.cap:
-                raise AssertionError(f"more than {self.cap} parses of one file")
-            return parse(*args, **kwargs)
+        class CountedAst:
+            def __getattr__(self, name: str):
+                return getattr(ast, name)
 
-        def counted_tokens(readline):
-            def line():
-                self.lines += 1
-                return readline()
-            return tokens(line)
+            @staticmethod
+            def parse(*args, **kwargs):
+                counter.parses += 1
+                if counter.parses > counter.cap:
+                    raise AssertionError(f"more than {counter.cap} parses of one file")
+                return ast.parse(*args, **kwargs)
 
-        monkeypatch.setattr(metadata.ast, "parse", counted_parse)
-        monkeypatch.setattr(metadata.tokenize, "generate_tokens", counted_tokens)
+        class CountedTokenize:
+            def __getattr__(self, name: str):
+                return getattr(tokenize, name)
+
+            @staticmethod
+            def generate_tokens(readline):
+                def line():
+                    counter.lines += 1
+                    return readline()
+                return tokenize.generate_tokens(line)
+
+        monkeypatch.setattr(metadata, "ast", CountedAst())
+        monkeypatch.setattr(metadata, "tokenize", CountedTokenize())
 
 
 def _unclosed(tmp_path: Path, padding_lines: int) -> Path:
