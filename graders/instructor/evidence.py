@@ -28,7 +28,7 @@ from collections.abc import Callable, Iterator
 from pathlib import Path
 from typing import Any
 
-from graders.metadata import Exercise
+from graders.metadata import Exercise, read_regular
 
 DEFAULT_SEEDS = {"bughunt": 3, "completion": 3, "predict": 5}
 MIN_SEEDS = 2
@@ -240,7 +240,7 @@ def gather_evidence(exercise: Exercise, root: Path, seeds: int | None = None) ->
     from graders.instructor.evidence_predict import predict_evidence, predict_seeds
     count = seeds if seeds is not None else DEFAULT_SEEDS[exercise.kind]
     check_seeds(count)
-    source = exercise.path.read_bytes()
+    source = read_regular(exercise.path)  # RefusedFile (an OSError): not a regular file
     ident = identity(root, exercise.id)
     with tempfile.TemporaryDirectory(prefix="z2r-promote-") as tmp:
         if exercise.kind == "predict":

@@ -26,7 +26,7 @@ from graders.instructor.evidence import (
     unusable,
 )
 from graders.instructor.transaction import run_interruptibly
-from graders.metadata import Exercise, MetadataError
+from graders.metadata import Exercise, MetadataError, decode_source, read_regular
 
 MIN_VARIANTS = {"wrong": 3, "correct": 1}      # an empty kill matrix would prove nothing
 
@@ -133,9 +133,9 @@ def _stub_defines(exercise: Exercise, params: tuple[str, ...]) -> list[str]:
     and a fingerprint in EXERCISE["stub"] must be this file's (else the stub, edited since,
     would earn credit for the checks its bug passes)."""
     try:
-        source = exercise.path.read_text(encoding="utf-8")
+        source = decode_source(read_regular(exercise.path), str(exercise.path))
         tree = ast.parse(source)
-    except (SyntaxError, OSError, UnicodeDecodeError) as err:
+    except (SyntaxError, ValueError, RecursionError, OSError, MetadataError) as err:
         return [f"the stub does not parse ({err})"]
     if exercise.stub:
         now = exercise.fingerprint(source)

@@ -24,6 +24,7 @@ from graders.metadata import RefusedFile, read_regular
 
 ANSWER_LIMIT = 100_000     # bytes of one verdict the child may send (a few dozen are needed)
 CALL_S = 10.0              # seconds one evaluation of the predicates may take
+MAX_CHILDREN = 2           # evaluator children kept open at once (each has torch imported)
 
 
 class ExerciseDefinitionError(Exception):
@@ -174,8 +175,10 @@ class Definition:
         """The child's judge function, the child started and the file loaded on first use."""
         from graders.evaluator import Evaluator, Limits
         if self._function is None:
+            while len(_OPEN) >= MAX_CHILDREN:  # the least recently started one goes
+                _OPEN[0].close()
             self._evaluator = Evaluator(limits=Limits(call_s=CALL_S))
-            _OPEN.append(self._evaluator)
+            _OPEN.append(self)
             with tempfile.TemporaryDirectory(prefix="z2r-rules-") as tmp:
                 rules = Path(tmp) / "rules.py"
                 rules.write_bytes(self.data.rstrip(b"\n") + b"\n\n" + JUDGE.encode())
@@ -224,10 +227,11 @@ class Definition:
         return answer
 
     def close(self) -> None:
+        """Stop the child (a later verdict starts another)."""
+        if self in _OPEN:
+            _OPEN.remove(self)
         if self._evaluator is not None:
             self._evaluator.close()
-            if self._evaluator in _OPEN:
-                _OPEN.remove(self._evaluator)
         self._evaluator = self._function = None
 
 
@@ -249,15 +253,14 @@ def _z2r_judge(data):
     return _torch.tensor(list(raw), dtype=_torch.float64)
 '''
 
-_OPEN: list = []              # evaluators started here, closed at exit
+_OPEN: list[Definition] = []     # those whose child is running, oldest first
 _READ: dict[str, Definition] = {}
 
 
 @atexit.register
 def _close_all() -> None:
-    for evaluator in list(_OPEN):
-        evaluator.close()
-    _OPEN.clear()
+    for definition in list(_OPEN):
+        definition.close()
 
 
 def read_definition(path: Path) -> Definition:
