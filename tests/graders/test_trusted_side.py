@@ -353,4 +353,7 @@ def test_check_and_promote_run_no_code_of_a_suggested_exercise(tmp_path: Path) -
         pytest.skip("the predicates of ex6 run in an evaluator child, sandboxed only with bwrap")
     done = cli("promote", "ex6", "--dry-run")
     assert done.returncode == 1, done.stderr[-2000:]
+    # its predicates did run, over a search of measurements, in the sandboxed child: the file
+    # loaded there (its top-level code saw none of this machine's folders)
+    assert "[ok]   2. choices exclusive" in done.stdout, done.stdout[-3000:]
     assert not marker.exists()
