@@ -36,12 +36,17 @@ from pathlib import Path
 from typing import Any
 
 from graders.evaluator import sandbox as _sandbox
+from graders.evaluator import seccomp as _seccomp
 from graders.evaluator import wire
 
 HERE = Path(__file__).resolve().parent
-# What learner code may import besides the Python environment: the chapter's own program
-# (a learner's file may call reference.diffusion; it is teaching material, not a secret).
+# What a child may import besides the Python environment, when it is given it: the chapter's
+# own program, which the toy runs need (`run`, the generator). A child that grades is not
+# given it: an answer that imports the reference's function is no answer (an exercise asks
+# the learner to write that function), so importing it fails, with NO_REFERENCE as the reason.
 LIBRARY = {"reference": HERE.parents[1] / "reference"}
+NO_REFERENCE = ("imports the chapter's reference program, which is not there when your code is "
+                "graded: a graded function must be your own code, so write the formula out")
 FILE_LIMIT = 1_000_000            # bytes of a graded file
 STDERR_TAIL = 1500
 REAL_DTYPES = ("float32", "float64", "float16", "bfloat16", "int8", "int16", "int32",
@@ -123,8 +128,11 @@ def copy_regular(src: Path, dest: Path, limit: int = FILE_LIMIT) -> str:
     return ""
 
 
-def _limit_child(limits: Limits, sandboxed: bool,
-                 cap: _sandbox.Cgroups | None = None) -> Callable[[], None]:
+def _limit_child(limits: Limits, sandboxed: bool, cap: _sandbox.Cgroups | None,
+                 filter_bytes: bytes | None) -> Callable[[], None]:
+    """What the forked child does before it executes the sandbox (or, unsandboxed, the
+    interpreter): join the cgroups while it may, take its rlimits, and, in the fallback
+    without namespaces, drop to its uid and load the system-call filter itself."""
     def apply() -> None:  # runs in the forked child, before exec
         if cap is not None:
             cap.enter()
@@ -132,17 +140,20 @@ def _limit_child(limits: Limits, sandboxed: bool,
         resource.setrlimit(resource.RLIMIT_FSIZE, (limits.file_size, limits.file_size))
         with contextlib.suppress(ValueError, OSError):
             resource.setrlimit(resource.RLIMIT_AS, (limits.memory, limits.memory))
-        if sandboxed:  # counted per user namespace: only the sandbox's own processes
+        if cap is None or "pids" not in cap.limited:
+            # counted over all processes of the uid: a pids cgroup, where there is one,
+            # bounds each sandbox on its own instead
             with contextlib.suppress(ValueError, OSError):
                 resource.setrlimit(resource.RLIMIT_NPROC, (limits.processes, limits.processes))
-        elif limits.run_as is not None:
-            # A uid of its own: the rlimit counts only its processes; groups, then gid, then
-            # uid, so that nothing of root's is kept (a failure here stops the exec).
+        if not sandboxed and limits.run_as is not None:
+            # A uid of its own: groups, then gid, then uid, so that nothing of root's is kept
+            # (a failure here stops the exec); then the filter, which needs no_new_privs.
             uid, gid = limits.run_as
-            resource.setrlimit(resource.RLIMIT_NPROC, (limits.processes, limits.processes))
             os.setgroups([])
             os.setresgid(gid, gid, gid)
             os.setresuid(uid, uid, uid)
+            if filter_bytes is not None:
+                _seccomp.install(filter_bytes)
     return apply
 
 
@@ -155,8 +166,11 @@ class Evaluator:
     """
 
     def __init__(self, files: dict[str, Path] | None = None, *, sandbox: bool | None = None,
-                 limits: Limits | None = None):
+                 limits: Limits | None = None, reference: bool = False):
+        """`reference`: give the child the chapter's reference package (the toy runs need
+        it; grading must not, see LIBRARY)."""
         self.limits = limits or Limits()
+        self.library = LIBRARY if reference else {}
         self.problems: dict[str, str] = {}
         self.files: dict[str, Path] = {}
         self._tmp = Path(tempfile.mkdtemp(prefix="z2r-eval-"))
@@ -172,6 +186,7 @@ class Evaluator:
         self.proc: subprocess.Popen | None = None
         self._cap: _sandbox.Cgroups | None = None
         self.ready = False
+        self.isolation = ""
         self.dead: LearnerStopped | None = None
         self.closed = False
         self.deadline: float | None = None   # time.monotonic() past which nothing is waited for
@@ -188,29 +203,44 @@ class Evaluator:
 
     # ---- the process --------------------------------------------------------------------
     def start(self) -> None:
+        filter_bytes = _seccomp.program()
+        filter_fd = _seccomp.pipe_with(filter_bytes) if self.sandboxed and filter_bytes \
+            else None
         if self.sandboxed:
             argv = _sandbox.command([sys.executable, "-I", f"{_sandbox.EVALUATOR}/child.py",
-                                     _sandbox.LIBRARY], self.scratch, HERE, LIBRARY)
+                                     _sandbox.LIBRARY], self.scratch, HERE, self.library,
+                                    filter_fd)
             cwd = "/"
             self.where = _sandbox.SCRATCH
         else:
             library = self._tmp / "lib"  # the chapter's reference package, and nothing else
             library.mkdir()
-            for name in LIBRARY:
-                (library / name).symlink_to(LIBRARY[name])
+            for name, path in self.library.items():
+                (library / name).symlink_to(path)
             argv = [sys.executable, "-I", str(HERE / "child.py"), str(library)]
             cwd = str(self.scratch)
             self.where = str(self.scratch)
+        # root-owned and not the child's: it may write to it, never chmod or chown it
         self._stderr = open(self._tmp / "stderr.txt", "w+b")  # noqa: SIM115
         env = {"PATH": "/usr/bin:/bin", "LANG": "C.UTF-8", "OMP_NUM_THREADS": "1",
                "HOME": str(self.scratch), "PYTHONDONTWRITEBYTECODE": "1"}
+        confined = self.sandboxed or self.limits.run_as is not None
         self._cap = _sandbox.Cgroups(self.limits.processes, self.limits.memory,
-                                     self.limits.cpus) if self.sandboxed else None
-        self.proc = subprocess.Popen(argv, stdin=subprocess.PIPE, stdout=subprocess.PIPE,
-                                     stderr=self._stderr, cwd=cwd, env=env,
-                                     start_new_session=True,
-                                     preexec_fn=_limit_child(self.limits, self.sandboxed,
-                                                             self._cap))
+                                     self.limits.cpus) if confined else None
+        filtered = filter_bytes is not None and confined
+        self.isolation = _sandbox.held(
+            sandboxed=self.sandboxed, filtered=filtered, cap=self._cap,
+            uid=self.limits.run_as[0] if self.limits.run_as else None)
+        try:
+            self.proc = subprocess.Popen(
+                argv, stdin=subprocess.PIPE, stdout=subprocess.PIPE, stderr=self._stderr,
+                cwd=cwd, env=env, start_new_session=True,
+                pass_fds=() if filter_fd is None else (filter_fd,),
+                preexec_fn=_limit_child(self.limits, self.sandboxed, self._cap,
+                                        filter_bytes if filtered else None))
+        finally:
+            if filter_fd is not None:
+                os.close(filter_fd)
         self._in = self.proc.stdout.fileno()
         self._out = self.proc.stdin.fileno()
         os.set_blocking(self._out, False)  # a child that stops reading cannot stall us
@@ -276,8 +306,8 @@ class Evaluator:
                 self._stop(f"the process running your code {self._exit_text()} during "
                            f"{what}: it may call os._exit or crash the interpreter"
                            + (f"\nLast output:\n{tail}" if tail else ""), "crashed")
-            self._stop(f"the process running your code sent {err} during {what}; graded "
-                       "as an error, review it by hand", "protocol")
+            self._stop(f"the process running your code sent {err} during {what}: it broke "
+                       "the grading channel, so none of its answers count", "protocol")
         raise AssertionError("unreachable")
 
     def _send(self, header: dict, payload: bytes = b"") -> None:
@@ -361,7 +391,7 @@ class Evaluator:
         printed = _text(header.get("printed"), PRINTED_LIMIT)
         if header.get("ok") is not True:
             problem = _text(header.get("problem"), 3000) or "the file could not be loaded"
-            raise LearnerProblem(problem)
+            raise LearnerProblem(_without_reference(problem, display, self.library))
         fn = RemoteFunction(self, slot, function, display,
                             call_limit if call_limit is not None else self.limits.call_s, budget)
         fn._printed(printed, header.get("printed_total"))
@@ -397,6 +427,13 @@ def run_toy(evaluator: Evaluator, fn: RemoteFunction, target: str, argv: list[st
         out[who] = {"samples": samples, "loss_first": float(run.get("loss_first", "nan")),
                     "loss_last": float(run.get("loss_last", "nan"))}
     return out
+
+
+def _without_reference(problem: str, who: str, library: dict) -> str:
+    """`problem`, or NO_REFERENCE when it is a missing reference package in a grading child."""
+    if "reference" not in library and "No module named 'reference" in problem:
+        return f"{who} {NO_REFERENCE} ({problem})"
+    return problem
 
 
 def _text(value: Any, limit: int) -> str:
@@ -467,7 +504,8 @@ class RemoteFunction:
             return self._decode(header, payload, args)
         except _Malformed as err:
             self.evaluator._stop(f"the process running your code sent a malformed reply "
-                                 f"({err}) for {what}; graded as an error, review it by hand",
+                                 f"({err}) for {what}: it broke the grading channel, so none "
+                                 "of its answers count",
                                  "protocol")
 
     def _decode(self, header: dict, payload: bytes, args: tuple) -> Any:
@@ -499,7 +537,8 @@ class RemoteFunction:
             raise LearnerProblem(f"{self.name} called sys.exit({error}); a graded function "
                                  "must return a value")
         if status == "raised":
-            raise LearnerProblem(f"{self.name} raised {error}")
+            raise LearnerProblem(_without_reference(f"{self.name} raised {error}", self.name,
+                                                    self.evaluator.library))
         raise _Malformed(f"status {status!r}")
 
 

@@ -11,10 +11,11 @@ temporary tree shaped like /autograder). The bundle itself is graders/instructor
 Isolation. bubblewrap when it can make namespaces. Gradescope runs each submission in a Docker
 container as root, where it often cannot; then each evaluator child drops to a uid of its own
 (the `z2r-learner` user setup.sh makes; `--uid`), results/ is made not writable by it, the
-harness's own files unreadable by it, and every process of that uid is killed before
-results.json is written. That mode has no network isolation, and the learner's output says
-which mode graded them. Without either (not root, no bwrap), code is not run at all: the code
-exercises get an error result saying why, never an unconfined run.
+harness's own files unreadable by it, the system-call filter of graders/evaluator/seccomp.py
+keeps it off the network, and every process of that uid is killed before results.json is
+written. The learner's output says which mode graded them, and each exercise's extra_data
+"isolation" which parts of it held. Without either (not root, no bwrap), code is not run at
+all: the code exercises get an error result saying why, never an unconfined run.
 
 A grader error never costs a learner silently: whatever breaks, results.json is written and
 its output names what happened (run_autograder writes one itself if this program cannot).
@@ -77,15 +78,16 @@ class Isolation:
 
     def learner_text(self) -> str:
         if self.mode == "bubblewrap":
-            return ("Your code ran in a bubblewrap sandbox: its own user, process and network "
-                    "namespaces (no network), a read-only view of Python, nothing of the "
-                    "grader.")
+            return ("Your code ran in a bubblewrap sandbox as an unprivileged user, with its "
+                    "own process and network namespaces (no network), a read-only view of "
+                    "Python, nothing of the grader.")
         if self.mode == "uid":
             return ("This grading container cannot make a sandbox, so your code ran as an "
                     f"unprivileged user of its own (uid {self.run_as[0]}): it could read Python, "
                     "the chapter's reference program and the evaluator, but no other file of "
                     "the grader, and not write its results; every process it started was "
-                    "stopped before the results were written. It had network access.")
+                    "stopped before the results were written. A system-call filter kept it off "
+                    "the network (Unix sockets only) and the kernel's keyrings.")
         return (f"Your code was not run: {self.problem}. This is a problem of the grading "
                 "setup, not of your work: tell your instructor.")
 
@@ -308,18 +310,28 @@ def grade_submission(submission: Path, isolation: Isolation, *, root: Path = ROO
 
 
 # ---- results.json ----------------------------------------------------------------------------
-def check_keys(exercise: Exercise, result: ExerciseResult) -> list[str | None]:
-    """The property key behind each of `result.tests` (None where a test is not a property:
-    an exercise that could not be graded has one test standing for all its checks)."""
+def check_keys(exercise: Exercise, result: ExerciseResult) -> list[list[str] | None]:
+    """The property keys behind each of `result.tests`: a rubric item's checks
+    (graders/properties/rubric.py), or None where a test stands for no check (a predict
+    exercise, or one that could not be graded has one test standing for all its checks)."""
     if exercise.kind == "predict":
         return [None] * len(result.tests)
     try:
         from graders.grading import suite_for
+        from graders.properties import rubric
         properties = suite_for(exercise).properties
+        titles = {p.key: p.title for p in properties}
+        items = rubric.items(exercise.meta, titles, float(exercise.points))
     except Exception:  # an unloadable suite already shows as an error result
         return [None] * len(result.tests)
-    by_title = {p.title: p.key for p in properties}
+    by_title = {i.title: list(i.checks) for i in items}
     return [by_title.get(t.name) for t in result.tests]
+
+
+def _visibility(exercise: Exercise, checks: list[str] | None) -> str:
+    """A test's visibility: the strictest of its checks' (the exercise's default without)."""
+    return _strictest([exercise.visibility(k) for k in checks]) if checks \
+        else exercise.visibility(None)
 
 
 def _strictest(values: list[str]) -> str:
@@ -343,7 +355,7 @@ def gradescope_autograder_results(exercises: list[Exercise], found: dict[str, Ex
     for exercise in exercises:
         result = found[exercise.id]
         keys = check_keys(exercise, result)
-        seen = [exercise.visibility(k) for k in keys]
+        seen = [_visibility(exercise, k) for k in keys]
         all_visible = all(v == "visible" for v in seen)
         deferred |= not all_visible
         for index, (test, key, visibility) in enumerate(zip(result.tests, keys, seen,
@@ -353,7 +365,7 @@ def gradescope_autograder_results(exercises: list[Exercise], found: dict[str, Ex
             # Gradescope's status follows the points (a check that held in a not-attempted
             # exercise earned nothing, so it is not "passed").
             status = "passed" if test.passed and test.score >= test.max_score else "failed"
-            tags = [exercise.id, exercise.kind, key or "grading"]
+            tags = [exercise.id, exercise.kind, *(key or ["grading"])]
             if result.state == "error":
                 tags.append("grader-error")
             if result.extra_data.get("timed_out"):
