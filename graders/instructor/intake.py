@@ -19,6 +19,7 @@ classmate's file or a bigger file, changes nothing of what is graded.
 
 from __future__ import annotations
 
+import itertools
 import os
 import stat
 import tempfile
@@ -33,6 +34,7 @@ SEARCH_DEPTH = 4              # folders below a submission searched for a mispla
 # folders whose files are never the learner's own copy of an exercise
 TOOLS = {".git", ".z2r", "__MACOSX", ".ipynb_checkpoints", "__pycache__"}
 METRICS_LIMIT = 5_000_000     # bytes: one metrics.json kept for the hash comparison
+WALK_LIMIT = 100_000          # files looked at when searching a submission for a misplaced one
 
 
 def is_submission(folder: Path) -> bool:
@@ -89,7 +91,9 @@ def locate_file(sub: Path, exercise: Exercise) -> tuple[Path | None, str]:
                           sub / "exercises" / "suggested" / name) if os.path.lexists(p)]
     if len(places) == 1:
         return _submitted_file(sub, places[0])
-    found = places or [p for p in _walk(sub, SEARCH_DEPTH) if p.name == name]
+    # a bounded look: a submission of a million files costs no more than WALK_LIMIT of them
+    found = places or [p for p in itertools.islice(_walk(sub, SEARCH_DEPTH), WALK_LIMIT)
+                       if p.name == name]
     if len(found) > 1:
         listed = ", ".join(str(p.relative_to(sub)) for p in found[:5])
         return None, f"{name} is there {len(found)} times ({listed}); submit one"
@@ -203,10 +207,12 @@ def grade_record(sub_dir: Path, exercise: Exercise) -> ExerciseResult:
         runs = sub_dir / "outputs" / "exercises" / ex_id
         if not _symlink_on_the_way(sub_dir, ("outputs", "exercises", ex_id)) and runs.is_dir():
             outputs = Path(tmp) / "outputs"
-            for run in sorted(p for p in runs.iterdir() if p.is_dir() and not p.is_symlink()):
-                dest = outputs / ex_id / run.name
+            # only the exercise's own runs (its RUNS, read from the harness's file): however
+            # many folders a submission holds there, at most these few files are read
+            for name in _run_names(exercise):
+                dest = outputs / ex_id / name
                 dest.mkdir(parents=True)
-                copy_in(sub_dir, ("outputs", "exercises", ex_id, run.name, "metrics.json"),
+                copy_in(sub_dir, ("outputs", "exercises", ex_id, name, "metrics.json"),
                         dest / "metrics.json", METRICS_LIMIT)
         from graders.predict import recorded_result
         try:
@@ -215,6 +221,17 @@ def grade_record(sub_dir: Path, exercise: Exercise) -> ExerciseResult:
             return no_score(exercise, f"the prediction record could not be read "
                                 f"({type(err).__name__}: {err})", state="error")
     return _relabel(result, tmp, sub_dir.name)
+
+
+def _run_names(exercise: Exercise) -> list[str]:
+    """The run names of a predict exercise's RUNS (none when its file cannot be read)."""
+    from graders.predict.definition import ExerciseDefinitionError, read_definition
+    try:
+        runs = read_definition(exercise.path).values.get("RUNS")
+    except ExerciseDefinitionError:
+        return []
+    return [n for n in runs if isinstance(n, str) and n and "/" not in n
+            and n not in (".", "..")] if isinstance(runs, dict) else []
 
 
 def _relabel(result: ExerciseResult, scratch: str, submission: str) -> ExerciseResult:

@@ -222,6 +222,30 @@ def test_a_file_swapped_before_intake_reads_it_is_the_submissions_error(tmp_path
     assert not any(snaps.iterdir())
 
 
+def test_a_record_beside_thousands_of_run_folders_reads_only_the_exercises_runs(
+        tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    from graders.instructor import intake as module
+    from tests.graders.classroom import record
+    sub = tmp_path / "alice"
+    sub.mkdir()
+    record(sub, "ex2", "checked")
+    runs = sub / "outputs" / "exercises" / "ex2"
+    for i in range(3000):   # each could hold 5 MB; none is ex2's
+        (runs / f"run{i:04d}").mkdir(parents=True)
+        (runs / f"run{i:04d}" / "metrics.json").write_text("{}")
+    reads: list[Path] = []
+
+    def counted(path, *args, **kwargs):
+        reads.append(Path(path))
+        return read_regular(path, *args, **kwargs)
+
+    monkeypatch.setattr(module, "read_regular", counted)
+    result = intake(sub, get_exercise("ex2"), tmp_path)
+    assert result.state == "checked", result.message
+    # the record, then the metrics of ex2's two runs (absent here): nothing else
+    assert len(reads) <= 3, reads[:5]
+
+
 # ---- 4. the harness never comes from a submission -------------------------------------------
 def _checkout_copy(target: Path) -> Path:
     """The working tree's tracked files (the code under test) copied to `target`."""
