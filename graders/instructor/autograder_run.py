@@ -52,6 +52,7 @@ from graders.instructor.autograder import (
     UID_ENV,
 )
 from graders.metadata import ROOT, Exercise, find_exercises, harness_root
+from graders.profiles import use_course_key
 from graders.results import ExerciseResult, json_safe
 from reference.atomic import write_json_atomic
 
@@ -474,6 +475,7 @@ def run(root: Path, *, mode: str = "auto", uid_spec: str = LEARNER_USER,
         problem = class_folder_problem(root / "submission", source)
         if problem:
             raise RuntimeError(problem)
+        use_course_key(source)   # the bundle carries the course's key (autograder.py)
         isolation = choose_isolation(mode, uid_spec)
         say(f"[autograder] {datetime.datetime.now(datetime.UTC):%Y-%m-%d %H:%M:%S} UTC; "
             f"source {source}; submission {root / 'submission'}; isolation: {isolation.label}"
