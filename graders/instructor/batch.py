@@ -232,6 +232,9 @@ def grade_class(directory: Path, *, root: Path = ROOT, workers: int | None = Non
     previous = previous or {}
     label = sandbox_label or ("bubblewrap" if sandbox else "none (--no-sandbox)")
     code: dict[str, list[tuple[str, str, int, str]]] = {}
+    # What the workers grade: each code file's bytes as intake read them (removed at the end,
+    # or by the object's finalizer when grading stops early)
+    snapshots = tempfile.TemporaryDirectory(prefix="z2r-intake-")
     for folder in folders:
         if result_key(folder.name) in previous:
             results[folder.name] = previous[result_key(folder.name)]
@@ -239,7 +242,7 @@ def grade_class(directory: Path, *, root: Path = ROOT, workers: int | None = Non
         found = results.setdefault(folder.name, {})
         for exercise in exercises:
             try:
-                job = intake(folder, exercise)
+                job = intake(folder, exercise, Path(snapshots.name))
             except Exception as err:  # a submission shaped in a way nobody foresaw: its verdict
                 job = no_score(exercise, f"reading this submission broke ({type(err).__name__}:"
                                    f" {visible(str(err))}); graded 0, review it by hand")
@@ -265,6 +268,7 @@ def grade_class(directory: Path, *, root: Path = ROOT, workers: int | None = Non
             finished(folder.name)
     _run_pool(code, exercises, results, root=root, workers=workers, timeout=timeout,
               time_limit=time_limit, sandbox=sandbox, finished=finished, run_as=run_as)
+    snapshots.cleanup()
     return ClassResults(exercises, results, time.monotonic() - start)
 
 
