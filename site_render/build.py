@@ -8,7 +8,6 @@ import re
 from pathlib import Path
 
 import jinja2
-import latex2mathml.converter
 from markupsafe import Markup, escape
 from pygments import highlight
 from pygments.formatters import HtmlFormatter
@@ -20,6 +19,7 @@ from site_render import answers, mathfont, panels, prose
 from site_render.check import run_checks
 from site_render.claims import CLAIM
 from site_render.exercises import ExerciseView, load_exercises
+from site_render.mathml import to_mathml
 from site_render.project import (
     ROOT,
     ChapterError,
@@ -94,6 +94,18 @@ def code_panel(rel: str, region: Region, folds: list[answers.Fold] | None = None
         f'</span></figcaption><div class="code-body">{body}</div></figure>')
 
 
+def outcome_fold(exercises: str, title: str | None) -> str:
+    """The opening of a fold of exercises' outcomes: a closed <details> (no script needed)
+    whose summary says what it holds and to predict first; ENDFOLD closes it."""
+    ids = [e.strip() for e in exercises.split(",")]
+    links = " and ".join(f'<a href="#exercise-{escape(e)}">{escape(e)}</a>' for e in ids)
+    many = "s" if len(ids) > 1 else ""
+    return (f'<details class="outcome" data-exercises="{escape(" ".join(ids))}"><summary>'
+            f'<span class="outcome-title">{escape(title or "Measured")}</span> '
+            f'<span class="outcome-note">states the outcome of {links}: open it once you have '
+            f'committed your prediction{many}</span></summary><div class="outcome-body">\n')
+
+
 class _Renderer:
     """markdown-it render rules for the chapter's additions; errors carry file:line."""
 
@@ -115,8 +127,7 @@ class _Renderer:
             if token.type in ("math_inline", "math_block"):
                 display = "block" if token.type == "math_block" else "inline"
                 try:
-                    self.mathml[id(token)] = tidy_mathml(latex2mathml.converter.convert(
-                        token.content, display=display))
+                    self.mathml[id(token)] = to_mathml(token.content, display)
                 except Exception as err:  # latex2mathml raises many kinds; all mean bad LaTeX
                     raise BuildError(f"{self.rel}:{item.line}: LaTeX {token.content!r} does not "
                                      f"convert to MathML: {err}") from None
@@ -143,6 +154,10 @@ class _Renderer:
             return code_panel(file, region, self.folds.get((file, name))) + "\n"
         if (m := prose.PANEL.fullmatch(token.content)) and m.group(1) in self.panels:
             return self.panels[m.group(1)] + "\n"
+        if m := prose.FOLD.fullmatch(token.content):
+            return outcome_fold(m.group(1), m.group(2))
+        if prose.ENDFOLD.fullmatch(token.content):
+            return "</div></details>\n"
         self.fail(f"unknown directive {token.content!r}")
 
     def figure_ref(self, tokens, idx, options, env) -> str:
@@ -167,22 +182,6 @@ class _Renderer:
         return f'<{token.tag} id="{_slug(tokens[idx + 1].content)}">'
 
 
-_ACCENTS = {"&#x0005E;": "&#x002C6;", "&#x0007E;": "&#x002DC;"}  # ^ ~ as accents: ˆ ˜
-
-
-def tidy_mathml(mathml: str) -> str:
-    """latex2mathml's accents as a math font expects them: the spacing ASCII ^ and ~ become the
-    modifier letters, marked as accents, so the browser centres them with the font's
-    top-accent attachment instead of setting them as a raised character beside the base."""
-    def fix(match: re.Match) -> str:
-        opening, base, mo_attrs, char = match.groups()
-        if "accent=" not in opening:
-            opening = opening[:-1] + ' accent="true">'
-        return f'{opening}{base}<mo{mo_attrs}>{_ACCENTS.get(char, char)}</mo></mover>'
-    return re.sub(r'(<mover[^>]*>)(<mi>[^<]*</mi>|<mrow><mi>[^<]*</mi></mrow>)'
-                  r'<mo([^>]*)>(&#x0005E;|&#x0007E;|&#x000AF;)</mo></mover>', fix, mathml)
-
-
 def _render_markdown(md, text: str) -> Markup:
     """Exercise text (written elsewhere): math converted, any failure shown as plain text."""
     try:
@@ -196,19 +195,17 @@ def _plain_math(tokens, idx, options, env) -> str:
     token = tokens[idx]
     block = token.type == "math_block"
     try:
-        mathml = tidy_mathml(latex2mathml.converter.convert(
-            token.content, display="block" if block else "inline"))
+        mathml = to_mathml(token.content, "block" if block else "inline")
     except Exception:
         mathml = f"<code>{escape(token.content)}</code>"
     return _display(mathml) if block else mathml
 
 
 def _display(mathml: str) -> str:
-    """Display math in a box that knows the equation's estimated width (--ems), so the CSS can
-    shrink the equation on a narrow screen instead of letting it overflow or scroll."""
-    ems = mathfont.em_width(mathml) * 1.15  # the estimate runs a little short of the real width
-    style = f' style="--ems: {ems:.1f}"' if ems else ""
-    return f'<div class="math"{style}>{mathml}</div>\n'
+    """Display math in its own box. A phone-width column scrolls a wide equation sideways (the
+    box shows a shadow on the side with more to see) rather than shrinking it to an unreadable
+    size."""
+    return f'<div class="math">{mathml}</div>\n'
 
 
 def _exercise_html(views: list[ExerciseView], plain_md, times: dict | None = None) -> list[dict]:
@@ -260,9 +257,18 @@ def build(root: Path = ROOT, out_dir: Path | None = None) -> BuildResult:
     }
     env = jinja2.Environment(loader=jinja2.FileSystemLoader(TEMPLATES),
                              autoescape=True, undefined=jinja2.StrictUndefined)
-    panel_html["exercises"] = Markup(env.get_template("exercises.html.j2").render(
-        exercises=_exercise_html(views, plain_md, learner_minutes(chapter, views)),
-        note=exercise_error))
+    # With a predictions panel in the prose, the predict-then-run cards stand there (asked
+    # before anything on the page states their outcome) and the exercises panel points up at
+    # them; without one, every card is in the exercises panel.
+    cards = _exercise_html(views, plain_md, learner_minutes(chapter, views))
+    asked_first = re.search(r"^\{\{#panel\s+predictions\s*\}\}\s*$", text, re.M) is not None
+    predicts = [c for c in cards if c["view"].is_predict] if asked_first else []
+    template = env.get_template("exercises.html.j2")
+    panel_html["predictions"] = Markup(template.render(
+        exercises=predicts, pointers=[], note="", panel="predictions")) if predicts else Markup()
+    panel_html["exercises"] = Markup(template.render(
+        exercises=[c for c in cards if c not in predicts], pointers=[c["view"] for c in predicts],
+        note=exercise_error, panel="exercises"))
     md = prose.make_markdown(highlight=_highlight)
     folds, fold_problems = answers.folds(meta, regions,
                                          None if exercise_error else [v.id for v in views])

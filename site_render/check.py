@@ -6,8 +6,8 @@ from __future__ import annotations
 import re
 from pathlib import Path
 
-from site_render import answers, claims, prose
-from site_render.exercises import exercise_ids
+from site_render import answers, claims, outcomes, prose
+from site_render.exercises import load_exercises
 from site_render.project import (
     STATUSES,
     Chapter,
@@ -216,7 +216,11 @@ def check_constants(chapter: Chapter) -> list[Problem]:
 
 
 def check_prose(chapter: Chapter, regions: dict[str, list[Region]], broken: set[str],
-                figures: dict, figures_complete: bool = True) -> list[Problem]:
+                figures: dict, figures_complete: bool = True,
+                predict_ids: list[str] | None = None) -> list[Problem]:
+    """The prose's directives, numbers, claims and step words, and that it states no outcome
+    of a predict-then-run exercise (`predict_ids`: None when unknown) before its question or
+    outside a fold."""
     rel = chapter.rel("prose")
     try:
         text = chapter.path(rel).read_text(encoding="utf-8")
@@ -229,8 +233,9 @@ def check_prose(chapter: Chapter, regions: dict[str, list[Region]], broken: set[
     plain = set(chapter.meta.get("prose", {}).get("plain_numbers", []))
     meta = chapter.meta
     problems = prose.scan_prose(tokens, rel, figures, names, plain, declared_constants(meta))
+    toml_text = chapter.path("chapter/chapter.toml").read_text(encoding="utf-8")
+    problems += outcomes.check_outcomes(meta, tokens, rel, toml_text, predict_ids)
     if figures_complete:  # predicates over a missing figure file would only repeat that
-        toml_text = chapter.path("chapter/chapter.toml").read_text(encoding="utf-8")
         problems += claims.check_claims(meta, tokens, figures, rel, toml_text)
         steps = figures.get("ring", {}).get("config", {}).get("steps") or [None]
         problems += claims.check_step_words(tokens, figures, rel, max(steps) if steps[0] else
@@ -290,8 +295,11 @@ def run_checks(root: Path | None = None) -> list[Problem]:
             problems.append(_problem_from(err))
             broken.add(rel)
     figures, unreadable = load_figures(chapter)
+    views, unreadable_exercises = load_exercises(chapter.root)  # read once for every check
+    exercises = None if unreadable_exercises else [v.id for v in views]
+    predicts = None if unreadable_exercises else [v.id for v in views if v.is_predict]
     if broken:  # fingerprints of a malformed file mean nothing; report the layout first
-        return problems + check_prose(chapter, regions, broken, figures)
+        return problems + check_prose(chapter, regions, broken, figures, predict_ids=predicts)
     problems += check_ledger(chapter, regions)
     problems += unreadable + check_figures(chapter, regions, figures)
     problems += check_wallclock(chapter, regions)
@@ -300,9 +308,8 @@ def run_checks(root: Path | None = None) -> list[Problem]:
         read_checktimes(chapter)
     except ChapterError as err:
         problems.append(_problem_from(err))
-    exercises = exercise_ids(chapter.root)  # the metadata is read once for both checks
     problems += answers.folds(chapter.meta, regions, exercises)[1]
-    problems += check_prose(chapter, regions, broken, figures, not unreadable)
+    problems += check_prose(chapter, regions, broken, figures, not unreadable, predicts)
     problems += check_anchors(chapter, regions, exercises)
     return problems
 

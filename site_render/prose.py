@@ -5,6 +5,9 @@ markdown-it instance so that `check` and `build` see exactly the same structure.
 - `{{#panel ring}}` on a line of its own: one of the page's generated panels (PANELS).
 - `{{ ring.diffusion.steps_100.ring_hit | pct }}` inline: a value from the figure data.
 - `$...$` and `$$...$$`: LaTeX, converted to MathML at build time (no JavaScript).
+- `{{#fold ex1, ex2: TITLE}}` ... `{{#endfold}}`, each on a line of its own: the blocks between
+  sit in a closed <details> that says it states those exercises' outcomes (site_render.outcomes
+  checks that every outcome the page states is inside one, after the exercise's question).
 Raw HTML is not allowed (it is shown escaped).
 """
 
@@ -19,9 +22,11 @@ from markdown_it.rules_inline import StateInline
 from markdown_it.token import Token
 
 PANELS = ("objectives", "prerequisites", "ring", "ring_seeds", "pusht", "results",
-          "wallclock", "exercises", "reading")
+          "wallclock", "predictions", "exercises", "reading")
 INCLUDE = re.compile(r"\{\{#include\s+([^\s#{}]+)#([a-z0-9_]+)\s*\}\}")
 PANEL = re.compile(r"\{\{#panel\s+([a-z0-9_]+)\s*\}\}")
+FOLD = re.compile(r"\{\{#fold\s+(ex\d+(?:\s*,\s*ex\d+)*)\s*(?::\s*([^{}]*?))?\s*\}\}")
+ENDFOLD = re.compile(r"\{\{#endfold\s*\}\}")
 REF = re.compile(r"\{\{\s*([a-z][a-z0-9_]*)((?:\.[a-z0-9_]+)+)\s*(?:\|\s*([a-z0-9_]+)\s*)?\}\}")
 CLAIM_MARK = re.compile(r"\{\{\s*claim:\s*[a-z0-9_]+\s*\}\}")
 FORMATS = ("pct", "pct1", "f1", "f2", "f3", "int", "range_pct", "range_f2", "range_int",
@@ -227,10 +232,22 @@ def scan_prose(tokens: list[Token], rel: str, figures: dict[str, dict],
     math (where only the declared constants of the method may stand)."""
     constants = constants or set()
     problems = []
+    fold_open: int | None = None  # the line of the fold we are in
     for item in walk(tokens):
         token, line = item.token, item.line
         if token.type == "directive":
             problems += _check_directive(token.content, rel, line, region_names)
+            if FOLD.fullmatch(token.content):
+                if fold_open is not None:
+                    problems.append(Problem(rel, line, "a fold inside the fold opened at line "
+                                            f"{fold_open}: close that one first "
+                                            "({{#endfold})"))
+                fold_open = line
+            elif ENDFOLD.fullmatch(token.content):
+                if fold_open is None:
+                    problems.append(Problem(rel, line, "{{#endfold}} without a {{#fold ...}} "
+                                            "before it"))
+                fold_open = None
         elif token.type == "figure_ref":
             if CLAIM_MARK.fullmatch(token.content.strip()):
                 continue  # a claim marker: site_render.claims checks it
@@ -261,6 +278,9 @@ def scan_prose(tokens: list[Token], rel: str, figures: dict[str, dict],
                         f"{match.group(1)!r} looks like a measured number typed by hand: take it "
                         "from the figure data ({{ ring.… }} / {{ pusht.… }}); a constant of the "
                         "method goes in math ($0.999$) or code (`0.999`)"), blocking=False))
+    if fold_open is not None:
+        problems.append(Problem(rel, fold_open, "this fold is never closed: end it with "
+                                "{{#endfold}} on a line of its own"))
     return problems
 
 
@@ -274,6 +294,8 @@ def scan_plain_text(text: str, rel: str, where: str, plain_numbers: set[str]) ->
 def _check_directive(text: str, rel: str, line: int,
                      region_names: dict[str, list[str] | None]) -> list[Problem]:
     include, panel = INCLUDE.fullmatch(text), PANEL.fullmatch(text)
+    if FOLD.fullmatch(text) or ENDFOLD.fullmatch(text):
+        return []
     if include:
         file, region = include.groups()
         if file not in region_names:
@@ -291,4 +313,5 @@ def _check_directive(text: str, rel: str, line: int,
                             f"(panels: {', '.join(PANELS)})")]
         return []
     return [Problem(rel, line, f"malformed directive {text!r}: write "
-                    "{{#include FILE#REGION}} or {{#panel NAME}}")]
+                    "{{#include FILE#REGION}}, {{#panel NAME}}, {{#fold ex1, ex2: TITLE}} or "
+                    "{{#endfold}}")]

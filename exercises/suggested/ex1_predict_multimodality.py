@@ -38,14 +38,15 @@ EXERCISE = {
         "points it might be paired with?"
     ),
     "choices": {
-        "A": "Both cover (nearly) all 8 sectors of the ring: with the same width and the "
-             "same data, the training objective makes no real difference.",
-        "B": "Diffusion covers all 8 sectors at a radius close to 1; the regression covers "
-             "none, its samples in a knot near the empty centre: its input says nothing about "
-             "which ring point to give, and the squared-error optimum is then the ring's "
-             "mean.",
-        "C": "The regression covers more sectors than diffusion: the noise injected while "
-             "sampling smears the diffusion samples off the ring.",
+        "A": "Both cover (nearly) all 8 sectors near radius 1, because the two networks have the "
+             "same width and see the same points, so each can learn to put its samples on the "
+             "ring.",
+        "B": "Diffusion covers all 8 sectors near radius 1 and the regression none, because "
+             "fresh noise says nothing about which ring point to give, so squared error pulls "
+             "its samples to the centre.",
+        "C": "The regression covers more sectors than diffusion, because it maps each noise "
+             "draw straight to a point, while diffusion's sampling noise smears its samples "
+             "off the ring.",
     },
     "answer_salt": "a48fe3cea220bf99",
     "answer_sha256": "2515a63f4a2cdb83f45a7cea815cc5db3589c491aafc14c3d0b0b37cd1e9e5c2",

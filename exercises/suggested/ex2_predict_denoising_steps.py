@@ -37,33 +37,33 @@ EXERCISE = {
         "denoiser's best guess of a clean point look like when all it sees is noise?"
     ),
     "choices": {
-        "A": "About the same ring_hit: the network and the data are identical, and the "
-             "number of steps only changes how long sampling takes.",
-        "B": "Clearly worse: ring_hit drops sharply and the samples are pulled inside the "
-             "ring (mean radius under 0.9, against about 1 with 50 steps): one or two big "
-             "reverse steps land on the denoiser's averaged guess of a clean point, and an "
-             "average of ring points lies inside the ring.",
-        "C": "Better: fewer steps inject less noise along the way, so more samples land on "
-             "the ring.",
+        "A": "Clearly worse: ring_hit falls by 0.20 or more and the mean radius drops under 0.9, "
+             "because two big reverse steps stop near the denoiser's averaged guess of a clean "
+             "point.",
+        "B": "About the same: ring_hit moves by less than 0.05, because the network, the data "
+             "and the training budget are identical, and the step count only sets how long "
+             "sampling takes.",
+        "C": "Better: ring_hit rises by 0.05 or more, because two steps inject far less fresh "
+             "noise along the way than fifty, so fewer samples are knocked off the ring.",
     },
     "answer_salt": "72309742818b94e5",
-    "answer_sha256": "5c937735ae7a8d6ceb1e278025653e9dea3b67cb3bf910ba055b2e5bc3ed19b0",
+    "answer_sha256": "44df748b73946e772a4223ac36770b73b5c680c9993442056a4f46d1b396c961",
     "explanation_sealed": (
-        "nXBiDja0Le19FccHvSzsOkXKCCDJoyzBby19AQzU7EvULCevY/fBMUO7RUSB5/fiGJNd1XW0vEc5"
-        "EUhj0yq20BC+bDTPWqkO+elxEJoHcq3WwInGQsTQ6jdGgBd1d9iQ3L2ZGwCesQtjci0CYOcu28X8"
-        "8BGGh+3nWyIhVKz/Ee4/w0tN6GPNCD/HAv+CsbOuaM8y6P47X7fHwxwT7i58R+C27rRNcZE4NBIM"
-        "VvRz9thIEUNr7MGqDvJyEVtwKsRd1qbfP0u882ikWGRAucccHFUUo41k+7JuUK9jrg2jXoduRkje"
-        "TISJL3sT5lqTcqf4/VAGu1h5Bbs5zMUwxnxVGUiQGXqX6IazNHWep0rKoRuxPFhbvc/2KXRubPxd"
-        "AWYGJFmuZ00zMUmCQYURF+u0r3201tlwz+u15QIf+ZAG6W0HdDc703sTm9PgyIIgxMFBpUaJFu6x"
-        "SFk0aHjp1KIeBFiz8dj3Jx8eogVYW5U91sBwsO+Bi1ptNHmWACFXIOApo/JCLpavgtQDYgCykx9W"
-        "pvv+7Qbo1j6jICJ9Jrhbeh0yFtCDqa+CXPkh5jA3bCvXflGlWhP2gPLKu+tyjTcI0D4+zZWQBR9N"
-        "LkqGIJb4999wQ04uQ7CQyYYoyh/7XwCOpsqIDsWdL9r24PB8UYjDzJpSLUlyo7lfZ3nCXXH8shPb"
-        "Rt+/3Vn0EjNedFHiY/9+fWIJsrgOj2xSdr+mfvJCBTC9S7CeBuXOWLN4W8x+5PJf1ksmOIaT9dqk"
-        "dyF6QuavKNzNrEj3dpBXUyvOaeGxoM50CHlt8s0056l7VP/1XYH275PPjrCeGz3Y6W9GX8fV7TLK"
-        "CCinuj76NW1SMrxwtHnXGKqkrcyZeWecDL1mPH6VpB8P1XokDuyScOLj7P41/g5jSBaJgQUzlkgw"
-        "IgRz3DLOoZc5DVsiWRoYkDFA1EQf431y+QFCAfm9T/itijMwsVlprazoRxwiZSeGCr/tTcIXI+go"
-        "0TTlHSb+X9khLL3kmOsBq6F9JaGzjAZAy+Pk5lIwhhZwggYeLvG+Ldj4b4qi2o4tXojrTLFFbnO8"
-        "tmZTY7L8ft+1ZC+/A9SFuDrLZ2GRuTNmlMQOzA1ld2Il"
+        "YhxDVWSDej0OnZETklbftI3CsvhgXYeEQvaUWMSYHHetczHDrOZdY6BQnrahFQYUtLQskWOrEOxl"
+        "J1Dd357aDe8NHShX8X2MDnwGiBJ8LDbENpJjEHvRMGZksKAdevvPk/jgIp83w/XPrdCUbKtP4VLb"
+        "rAUfV2XTJ2V9VqhPMKRu5FuzH1+8FZo5pIKM3tHgyDTl4yfQt2GMPQWprOPJl4TH38gx2W86+217"
+        "5QNRIf8qIEb635iVZAZneMOdmkliyuxUZunWbvp5Jd139t16UBhN94RjQdULnYq9TCPTOknlab3I"
+        "wHWQCnMApMPyx0KZI2g86wt59VGc/jEIagYsUHUnKiVmlD7+ZH4wbUTAFWLTymzIC2PYjbKCotjm"
+        "AWsPBBu4YzYKmSDpvu/sbBDPzd9eQCMcDeTla0HOOq7cJMuNf0nHKai7b49Kc8Vav2EL6ZjaEpc8"
+        "SZmMLQwoXoyQzn8TKH5Ps0rKRnjQrsH7ATh/dzjRglNqCXHz8zVSx+8spa15WXCgSrYP/JIV/qaq"
+        "ASYWQ57EaXyck44r+kbYisdumnazXsP8IJnXHI4ya/EZPG6ZwYqy+y9+pw5B8ZYwpN1SlGb6FBBf"
+        "GRoUn8KUhlj5JQBol75tnkwHsT9iC1ZKFGZ11rHiO1I4434aJ0QvIupWxBcnMNbH66JcIqs4pFZt"
+        "GNnTIT+9nt2k7PCmzZq+Q04Edx7DuUqaEvOV+Z0tN1jCJJ8jPNaSqZiHg7mgaS1aFTcdjJjA/I8W"
+        "pZRL4UDELAvZmx8VMAFCS3Un56u6o2Fwe6kTjlInfhHvstjwqcKnDBB+5vMApNwBTgUWymrNukFg"
+        "RyLymOQ2eps3wLSsY6JceviapJVwNlhvXZ6ZGjopKeYHyakrJcjTlB+vaHYQPEcgYMV14xJSlEtj"
+        "t+O8ZHr8eOwA6EN1G8mWHA/T2XLiSVts4BZv+QletZLm8yoPoEk8yeF97EOyS75UgQV3rqTWzfPm"
+        "Qi1UCBUGyksBvbfEqnlczBbvPM3fgkDOSXVSWaQ6ZQ91CD6r1WI9/jw7EM36b62HpZe+cwAvcJ1F"
+        "6ldNC0NH2wGGvkcazpdthdVKIAsKA2IG0dDxEWMwKtVN"
     ),
 }
 
@@ -103,17 +103,17 @@ def ring_hit_change(m: dict) -> float:
 
 
 # One predicate per choice over the measured metrics ({run name: metrics.json}). They cut the
-# change in ring_hit into disjoint intervals: C at or above +0.05, A strictly inside +-0.05,
-# B at or below -0.20. A change between -0.20 and -0.05 matches no choice, and the check says
+# change in ring_hit into disjoint intervals: A at or below -0.20, B strictly inside +-0.05,
+# C at or above +0.05. A change between -0.20 and -0.05 matches no choice, and the check says
 # so rather than forcing a letter.
 def choice_a(m: dict) -> bool:
-    """ring_hit changes by less than 0.05 either way"""
-    return abs(ring_hit_change(m)) < 0.05
+    """ring_hit drops by at least 0.20"""
+    return ring_hit_change(m) <= -0.20
 
 
 def choice_b(m: dict) -> bool:
-    """ring_hit drops by at least 0.20"""
-    return ring_hit_change(m) <= -0.20
+    """ring_hit changes by less than 0.05 either way"""
+    return abs(ring_hit_change(m)) < 0.05
 
 
 def choice_c(m: dict) -> bool:
@@ -136,4 +136,4 @@ def full_on_ring(m: dict) -> bool:
     return abs(m["full"]["toy_diffusion_mean_radius"] - 1) < 0.05
 
 
-CLAIMS = {"B": [choice_b, pulled_inside, full_on_ring]}
+CLAIMS = {"A": [choice_a, pulled_inside, full_on_ring]}

@@ -93,7 +93,7 @@ def test_ex1_predicates(metrics: dict, expected: list[str]) -> None:
 
 
 @pytest.mark.parametrize("full_hit, few_hit, expected", [
-    (0.96, 0.40, ["B"]), (0.96, 0.75, ["B"]), (0.96, 0.95, ["A"]), (0.90, 0.94, ["A"]),
+    (0.96, 0.40, ["A"]), (0.96, 0.75, ["A"]), (0.96, 0.95, ["B"]), (0.90, 0.94, ["B"]),
     (0.80, 0.90, ["C"]), (0.80, 0.86, ["C"]), (0.96, 0.85, []),  # a modest drop: no choice
 ])
 def test_ex2_predicates(full_hit: float, few_hit: float, expected: list[str]) -> None:
@@ -491,13 +491,13 @@ def test_a_running_experiment_says_what_runs_and_for_how_long() -> None:
 
 
 def test_a_right_letter_with_a_wrong_reason_is_caught() -> None:
-    """CLAIMS: numbers that B's text states are checked too, not only its predicate."""
+    """CLAIMS: numbers that A's text states are checked too, not only its predicate."""
     metrics = {"full": {**toy(), "toy_diffusion_mean_radius": 0.99},
                "few_steps": {**toy(diff_hit=0.4), "toy_diffusion_mean_radius": 0.95}}
-    assert EX2.predicates["B"](metrics)  # the letter holds ...
-    assert false_claims(EX2, "B", metrics) == ["with 2 steps the mean radius is under 0.9"]
+    assert EX2.predicates["A"](metrics)  # the letter holds ...
+    assert false_claims(EX2, "A", metrics) == ["with 2 steps the mean radius is under 0.9"]
     metrics["few_steps"]["toy_diffusion_mean_radius"] = 0.8
-    assert false_claims(EX2, "B", metrics) == []
+    assert false_claims(EX2, "A", metrics) == []
 
 
 # ---- the instructor's store of reference runs --------------------------------------------------

@@ -225,3 +225,110 @@ def test_answer_folds_of_a_region_that_does_not_parse_or_that_overlap(project):
                     '"reference/diffusion.py#core"\nfunction = "q_sample"\n')
     assert [m for m in messages(project) if "[[answers]]" in m] == [
         "chapter/chapter.toml: [[answers]] entry 3: 'q_sample' overlaps another fold"]
+
+
+# ---------------------------------------------------------------- outcomes stay folded
+STEPS_2_HIT = "{{ ring.across.diffusion.steps_2.ring_hit | range_pct }}"
+
+
+def outside_fold(line: int, what: str, exercise: str) -> str:
+    return (f"chapter/chapter.md:{line}: {what} states the outcome of {exercise} outside a fold: "
+            f"put it inside {{{{#fold {exercise}: ...}}}} ... {{{{#endfold}}}}, closed until the "
+            "learner has predicted")
+
+
+def test_the_real_prose_states_every_outcome_after_its_question_and_folded(project):
+    text = (project / "chapter/chapter.md").read_text()
+    asked = text.index("{{#panel predictions}}")
+    for stated in ("{{#panel ring}}", "{{#panel ring_seeds}}", "{{#panel pusht}}",
+                   "ring.across.diffusion.steps_2.ring_hit", "ring.regression.mean_radius",
+                   "{{claim: regressor_collapses}}", "{{claim: few_steps_samples_worse}}"):
+        at = text.index(stated)
+        assert at > asked, stated
+        before = text[:at]
+        assert before.count("{{#fold ") == before.count("{{#endfold}}") + 1, stated
+    assert messages(project) == []
+
+
+def test_an_outcome_number_outside_a_fold_fails_naming_file_and_line(project):
+    line = append_prose(project, f"A recap: the two-step samples land at {STEPS_2_HIT}.")
+    assert messages(project) == [outside_fold(
+        line, "{{ ring.across.diffusion.steps_2.ring_hit }}", "ex2")]
+    assert cli_check(project) == 1
+
+
+def test_an_outcome_number_before_the_question_fails_even_when_folded(project):
+    path = project / "chapter/chapter.md"
+    edit(path, "*samples* an action by removing noise, step by step, from a random guess.",
+         f"*samples* an action by removing noise, step by step, from a random guess.\n\n"
+         f"{{{{#fold ex2: Early}}}}\n\nTwo steps put {STEPS_2_HIT} on the ring.\n\n"
+         "{{#endfold}}")
+    fold, number = prose_line(project, "{{#fold ex2: Early}}"), prose_line(project, "Two steps put")
+    asked = prose_line(project, "{{#panel predictions}}")
+    where = f"the predictions panel, line {asked}"
+    assert messages(project) == [
+        f"chapter/chapter.md:{fold}: this fold of ex2's outcome comes before its question "
+        f"({where}): ask first, then fold the answer",
+        f"chapter/chapter.md:{number}: {{{{ ring.across.diffusion.steps_2.ring_hit }}}} states "
+        f"the outcome of ex2 before its question ({where}): a learner reads it before "
+        "predicting. Move it after the question, inside {{#fold ex2: ...}} ... {{#endfold}}"]
+
+
+def test_a_fold_must_name_every_exercise_whose_outcome_it_holds(project):
+    line = append_prose(project, f"{{{{#fold ex1: Recap}}}}\n\nTwo steps: {STEPS_2_HIT}.\n\n"
+                        "{{#endfold}}")
+    assert messages(project) == [
+        f"chapter/chapter.md:{line + 2}: {{{{ ring.across.diffusion.steps_2.ring_hit }}}} states "
+        f"the outcome of ex2 inside the fold of line {line}, which names only ex1: add ex2 to it"]
+    edit(project / "chapter/chapter.md", "{{#fold ex1: Recap}}", "{{#fold ex1, ex2: Recap}}")
+    assert messages(project) == []
+
+
+def test_panels_and_claims_that_state_an_outcome_must_be_folded_too(project):
+    line = append_prose(project, "{{#panel ring_seeds}}")
+    assert messages(project) == [outside_fold(line, "the ring_seeds panel", "ex1"),
+                                 outside_fold(line, "the ring_seeds panel", "ex2")]
+    path = project / "chapter/chapter.md"
+    path.write_text(path.read_text().replace("\n{{#panel ring_seeds}}\n", "\n"))
+    # A claim's predicates read the outcome even when the sentence quotes no number.
+    edit(path, "{{#endfold}}\n\nThe second panel", "{{#endfold}}\n\nThe regressor gets nowhere."
+         "{{claim: regressor_collapses}}\n\nThe second panel")
+    line = prose_line(project, "The regressor gets nowhere.")
+    assert outside_fold(line, "the claim {{claim: regressor_collapses}}", "ex1") in \
+        messages(project)
+
+
+def test_a_fold_of_an_exercise_that_is_not_predict_then_run_is_refused(project):
+    line = append_prose(project, "{{#fold ex3: Nothing}}\n\nWords.\n\n{{#endfold}}")
+    assert messages(project) == [
+        f"chapter/chapter.md:{line}: this fold names ex3, which is not a predict-then-run "
+        "exercise of exercises/ (ex1, ex2)"]
+
+
+@pytest.mark.parametrize("text, message", [
+    ("{{#fold ex1: Open}}\n\nWords.", "this fold is never closed: end it with {{#endfold}}"),
+    ("Words.\n\n{{#endfold}}", "{{#endfold}} without a {{#fold ...}} before it"),
+    ("{{#fold ex1: A}}\n\n{{#fold ex2: B}}\n\n{{#endfold}}\n\n{{#endfold}}",
+     "a fold inside the fold opened at line"),
+])
+def test_a_malformed_fold_stops_the_build_and_fails_the_check(project, text, message):
+    from site_render.build import BuildError, build
+    append_prose(project, text)
+    assert any(message in m for m in messages(project)), messages(project)
+    with pytest.raises(BuildError, match=re.escape(message)):
+        build(project, project / "site")
+
+
+def test_predictions_declared_for_a_missing_exercise_or_panel_are_reported(project):
+    edit(project / "chapter/chapter.toml", 'exercise = "ex2"\n', 'exercise = "ex7"\n')
+    edit(project / "chapter/chapter.toml", 'panels = ["ring", "ring_seeds", "pusht"]',
+         'panels = ["ring", "ring_seeds", "pushy"]')
+    found = messages(project)
+    assert any(m.startswith("chapter/chapter.toml:") and "no panel pushy" in m for m in found)
+    assert "chapter/chapter.toml: [[predictions]] ex7: not a predict-then-run exercise of " \
+        "exercises/ (ex1, ex2)" in found
+
+
+def cli_check(root: Path) -> int:
+    from site_render import __main__ as cli
+    return cli.main(["--root", str(root), "check"])

@@ -216,8 +216,8 @@ def test_a_measured_number_typed_by_hand_fails(project, typed):
 
 
 def test_hand_typed_numbers_in_the_metadata_texts_fail_too(project):
-    edit(project / "chapter/chapter.toml", "the empty centre of a ring)",
-         "the empty centre of a ring, radius 0.06)")
+    edit(project / "chapter/chapter.toml", "what learning to denoise changes about it.",
+         "what learning to denoise changes about it, radius 0.06.")
     assert messages(project) == ["chapter/chapter.toml: objective 1: '0.06' looks like a "
                                  "measured number typed by hand; the page's measured numbers "
                                  "come from the figure data"]
@@ -225,7 +225,7 @@ def test_hand_typed_numbers_in_the_metadata_texts_fail_too(project):
 
 def test_numbers_in_math_code_and_references_are_not_hand_typed(project):
     append_prose(project, "A constant $0.999$, code `--lr 3e-3 0.5`, chapter 1.5, and "
-                 "{{ ring.diffusion.steps_100.ring_hit | pct }} from the data.")
+                 "{{ ring.across.blob.ring_hit | range_pct }} from the data.")
     assert messages(project) == []
 
 
@@ -717,14 +717,84 @@ def test_each_exercise_shows_an_estimate_from_reading_plus_measured_check_time(p
     assert any(m.startswith("chapter/checktime.csv:1: header must be") for m in messages(project))
 
 
-def test_a_predict_first_callout_precedes_the_first_panel(project):
+class _Unfolded(html.parser.HTMLParser):
+    """The page's text with every outcome fold left out (what a reader sees before opening
+    one), and the attributes of each fold."""
+
+    def __init__(self):
+        super().__init__()
+        self.text, self.folds, self.depth, self.in_summary = [], [], 0, False
+        self.sources: list[str] = []  # figure values shown outside every fold
+
+    def handle_starttag(self, tag, attrs):
+        attrs = dict(attrs)
+        if tag == "details" and (self.depth or "outcome" in (attrs.get("class") or "")):
+            if not self.depth:
+                self.folds.append(attrs)
+            self.depth += 1
+        elif tag == "summary" and self.depth == 1:
+            self.in_summary = True
+        elif not self.depth and attrs.get("data-source"):
+            self.sources.append(attrs["data-source"])
+
+    def handle_endtag(self, tag):
+        if tag == "details" and self.depth:
+            self.depth -= 1
+        elif tag == "summary":
+            self.in_summary = False
+
+    def handle_data(self, data):
+        if not self.depth or self.in_summary:
+            self.text.append(data)
+
+
+def test_predictions_are_asked_first_and_every_outcome_is_folded_closed(project):
     page, _ = built(project)
-    callout = page.index("<blockquote>")
-    ring, pusht = page.index('class="panel ring-panel"'), page.index('class="panel pusht-panel"')
-    assert callout < ring < pusht
-    block = page[callout:page.index("</blockquote>")]
-    assert "Predict first" in block
-    assert 'href="#exercise-ex1"' in block and 'href="#exercise-ex2"' in block
+    main = page.split('<footer id="colophon"', 1)[0]
+    # The questions: both predict-then-run cards, with their choices, before the first fold.
+    asked = main.index('<div class="exercises predictions">')
+    first_fold = main.index('<details class="outcome"')
+    assert asked < main.index('id="exercise-ex1"') < main.index('id="exercise-ex2"') < first_fold
+    assert main[asked:first_fold].count('<fieldset class="predict"') == 2
+    assert main.count('id="exercise-ex1"') == main.count('id="exercise-ex2"') == 1
+    pointers = main[main.index('<div class="exercises exercises">'):]
+    assert 'href="#exercise-ex1"' in pointers and 'href="#exercise-ex2"' in pointers
+    # Each panel that shows an outcome sits inside a closed fold; no fold starts open.
+    parser = _Unfolded()
+    parser.feed(main)
+    assert parser.folds and all("open" not in f for f in parser.folds)
+    assert {f["data-exercises"] for f in parser.folds} >= {"ex1", "ex2", "ex1 ex2"}
+    visible = " ".join(parser.text)
+    for hidden in ('class="panel ring-panel"', 'class="panel pusht-panel"',
+                   'class="seeds ring-seeds"'):
+        at = main.index(hidden)
+        assert main[:at].count('<details class="outcome"') == \
+            main[:at].count("</div></details>") + 1, hidden
+    # The numbers the testers read before predicting are not on screen any more.
+    ring = json.loads((project / "chapter/figures/ring.json").read_text())
+    from site_render.prose import format_value
+    steps_2 = format_value(ring["across"]["diffusion"]["steps_2"]["ring_hit"], "range_pct")
+    assert steps_2 in main and steps_2 not in visible
+    assert 'data-source="ring.regression.mean_radius"' in main
+    from site_render.outcomes import declared
+    from site_render.project import load_chapter
+    entries, problems = declared(load_chapter(project).meta)
+    assert len(entries) == 2 and not problems
+    shown = [src for src in parser.sources if any(e.matches(src) for e in entries)]
+    assert parser.sources and shown == []
+    assert "Two jumps from pure noise" in main and "Two jumps from pure noise" not in visible
+    assert "states the outcome of" in visible  # each summary says what it holds
+    callout = main[main.index("<blockquote>"):main.index("</blockquote>")]
+    assert "Predict first" in callout and "come back" not in callout
+
+
+def test_a_fold_renders_as_a_closed_details_naming_its_exercises():
+    from site_render.build import outcome_fold
+    opening = outcome_fold("ex1, ex2", "The <ring>")
+    assert opening.startswith('<details class="outcome" data-exercises="ex1 ex2"><summary>')
+    assert not re.match(r"<details[^>]* open", opening) and "The &lt;ring&gt;" in opening
+    assert '<a href="#exercise-ex1">ex1</a> and <a href="#exercise-ex2">ex2</a>' in opening
+    assert "your predictions" in opening and "your prediction:" not in opening
 
 
 def test_a_real_math_font_is_embedded_and_covers_the_page_math(project):
@@ -749,7 +819,7 @@ def test_a_real_math_font_is_embedded_and_covers_the_page_math(project):
 def test_accents_become_centred_math_accents():
     import latex2mathml.converter
 
-    from site_render.build import tidy_mathml
+    from site_render.mathml import tidy_mathml
     hat = tidy_mathml(latex2mathml.converter.convert(r"\hat x_0"))
     assert '<mover accent="true"><mi>x</mi><mo>&#x002C6;</mo></mover>' in hat
     bar = tidy_mathml(latex2mathml.converter.convert(r"\bar\alpha_t"))
@@ -758,7 +828,36 @@ def test_accents_become_centred_math_accents():
     assert "&#x002DC;" in tilde and "&#x0007E;" not in tilde
 
 
-def test_display_math_carries_its_estimated_width_for_narrow_screens(project):
+def test_norms_become_one_fenced_row_with_matching_bars():
+    from site_render.mathml import to_mathml
+    norm = to_mathml(r"\mathbb{E}\left[ \lVert y - c \rVert^2 \right]")
+    bar = '<mo stretchy="false" fence="true" form="{}">&#x02016;</mo>'
+    assert (f'<msup><mrow>{bar.format("prefix")}<mi>y</mi><mo>&#x02212;</mo><mi>c</mi>'
+            f'{bar.format("postfix")}</mrow><mn>2</mn></msup>') in norm
+    grown = to_mathml(r"\left\lVert \frac{a}{b} \right\rVert")  # asked to grow: it may
+    assert grown.count('stretchy="true" fence="true"') == 2
+    # Bars sized by the author, or whose partner sits in another group, stay as written.
+    from site_render.mathml import fence_norms
+    assert fence_norms(r"\bigl\lVert x \bigr\rVert") == r"\bigl\lVert x \bigr\rVert"
+    assert fence_norms(r"{\lVert y} \rVert") == r"{\lVert y} \rVert"
+    assert fence_norms(r"\lVert a \lVert b \rVert c \rVert").count(r"\left\lVert") == 2
+
+
+def test_sim_is_a_relation_and_the_page_has_no_loose_norm_bars(project):
+    from site_render.mathml import to_mathml
+    assert "<mi>&#x003F5;</mi><mo>&#x0223C;</mo><mi>&#x1D4A9;</mi>" in to_mathml(
+        r"\epsilon \sim \mathcal{N}")
     page, _ = built(project)
-    widths = [float(w) for w in re.findall(r'<div class="math" style="--ems: ([\d.]+)">', page)]
-    assert len(widths) >= 4 and all(8 < w < 40 for w in widths)
+    assert "<mi>&#x0007E;</mi>" not in page and page.count("&#x0223C;") >= 2
+    assert "<mo>&#x02016;</mo>" not in page
+    assert page.count('fence="true" form="prefix">&#x02016;') == \
+        page.count('fence="true" form="postfix">&#x02016;') >= 2
+
+
+def test_display_math_scrolls_in_its_box_rather_than_shrinking(project):
+    page, _ = built(project)
+    boxes = re.findall(r'<div class="math"([^>]*)>', page)
+    assert len(boxes) >= 4 and set(boxes) == {""}  # no per-equation width or style
+    css = (ROOT / "site_render/templates/page.css").read_text()
+    assert re.search(r"\.math \{[^}]*overflow-x: auto", css)
+    assert "cqi" not in css and "--ems" not in css and "--fit" not in css
