@@ -90,6 +90,14 @@ def assert_fingerprints(page) -> None:
         assert panel.is_visible()
 
 
+def open_folds(page) -> None:
+    """Open every fold of predict-then-run outcomes the way a reader does: click its summary."""
+    for fold in page.locator("details.outcome").all():
+        if fold.get_attribute("open") is None:
+            fold.locator("summary").first.click()
+        assert fold.get_attribute("open") is not None
+
+
 def replay_state(page) -> list[list[float]]:
     """Where SVG animation has put each visible table's block and pusher (screen matrix)."""
     return page.locator(".pusht-view").evaluate_all("""views => views
@@ -118,6 +126,10 @@ def test_the_steps_controls_switch_ring_and_pusht_views_without_script(browser, 
         assert page.evaluate("document.documentElement.className") == ("js" if js else "no-js")
         assert page.locator("#ring-target-pts circle").count() == 300
         assert page.locator("#ring-regression-pts circle").count() == 300
+        # The ring panel shows outcomes of the predict-then-run exercises: folded until opened.
+        assert not page.locator(".ring-panel").is_visible()
+        assert page.locator(".pusht-panel").is_visible()
+        open_folds(page)
         # The ring: one view at a time, the full budget first; the labels switch it.
         assert shown_steps(page, "ring") == ["100"]
         at = {"100": visible_diffusion_points(page)}
@@ -182,15 +194,18 @@ def test_answer_lines_are_folded_until_opened(browser, real_page):
 MATH_GEOMETRY = """() => [...document.querySelectorAll("math")].map(m => {
     let col = m.parentElement;
     while (getComputedStyle(col).display.startsWith("inline")) col = col.parentElement;
-    const r = m.getBoundingClientRect(), c = col.getBoundingClientRect();
     const box = m.closest(".math");
+    // A box that scrolls clips the equation to itself; one that does not lets it stick out.
+    const clips = box && getComputedStyle(box).overflowX !== "visible";
+    const outer = (clips ? box : m).getBoundingClientRect(), c = col.getBoundingClientRect();
     const style = getComputedStyle(m);
+    const tokens = [...m.querySelectorAll("mi, mn, mo")].filter(t => t.textContent.trim());
     return {text: m.textContent.slice(0, 40), display: m.getAttribute("display") || "inline",
-            left: r.left - c.left, right: r.right - c.right, col: c.width,
-            scroll: m.scrollWidth - m.clientWidth,
-            boxScroll: box ? box.scrollWidth - box.clientWidth : 0,
-            overflow: [style.overflowX, style.overflowY, box ? getComputedStyle(box).overflowX
-                       : "visible"],
+            left: outer.left - c.left, right: outer.right - c.right, col: c.width,
+            smallest: Math.min(...tokens.map(t => parseFloat(getComputedStyle(t).fontSize))),
+            // scripts of scripts (math-depth 2, a subscript's subscript) are small by design
+            shallow: Math.min(...tokens.filter(t => +getComputedStyle(t).mathDepth <= 1)
+                                    .map(t => parseFloat(getComputedStyle(t).fontSize))),
             font: parseFloat(style.fontSize),
             textFont: parseFloat(getComputedStyle(col).fontSize),
             family: style.fontFamily};
@@ -201,57 +216,174 @@ def math_problems(found: list[dict], width: int) -> list[str]:
     out = []
     for m in found:
         where = f"{width}px, {m['display']} math {m['text']!r}"
-        # No scrollbar can appear (nothing scrolls), and no content is cut off sideways.
-        if {"auto", "scroll"} & set(m["overflow"]):
-            out.append(f"{where}: overflow {m['overflow']}")
-        if m["scroll"] > 1 or m["boxScroll"] > 1:
-            out.append(f"{where}: content wider than its box")
+        # Nothing sticks out of the text column: a wide display equation scrolls in its box.
         if m["left"] < -1 or m["right"] > 1:
             out.append(f"{where}: outside its column ({m['left']:.0f}, {m['right']:.0f})")
         if not m["family"].startswith('"Chapter Math"'):
             out.append(f"{where}: font {m['family']}")
         if m["display"] == "inline" and not 1.0 <= m["font"] / m["textFont"] <= 1.25:
             out.append(f"{where}: {m['font']}px beside {m['textFont']}px text")
+        # Legible at any width: no glyph of a display equation below 12 px, scripts of scripts
+        # aside, and none at all in the posterior means (ex4's equation, in the chapter and in
+        # its card: the shrink-to-fit design drew it at 9 px on a phone).
+        posterior_mean = m["text"].startswith("\u03bc")
+        smallest = m["smallest"] if posterior_mean else m["shallow"]
+        if m["display"] == "block" and smallest < 12:
+            out.append(f"{where}: glyphs of {smallest:.1f}px")
     return out
 
 
-def test_the_math_geometry_check_catches_scrolling_and_overflowing_equations(browser,
-                                                                            real_page):
+SCROLLERS = """() => [...document.querySelectorAll("main pre, main table, main .math")]
+    .filter(e => e.offsetParent !== null && e.scrollWidth > e.clientWidth + 1).map(e => {
+    const s = getComputedStyle(e);
+    return {what: e.tagName.toLowerCase() + "." + e.className,
+            text: e.textContent.trim().slice(0, 30), overflow: s.overflowX,
+            gradients: (s.backgroundImage.match(/gradient\\(/g) || []).length,
+            attachment: s.backgroundAttachment};
+})"""
+
+
+def scroll_problems(found: list[dict], width: int) -> list[str]:
+    """What scrolls sideways must say so by its style: the two scrolling covers (attachment
+    local) over the two fixed shadows (attachment scroll)."""
+    out = []
+    for e in found:
+        where = f"{width}px, {e['what']} {e['text']!r}"
+        if e["overflow"] not in ("auto", "scroll"):
+            out.append(f"{where}: wider than its box and overflow-x {e['overflow']}")
+        if e["gradients"] < 4 or not {"local", "scroll"} <= set(e["attachment"].split(", ")):
+            out.append(f"{where}: no scroll shadows ({e['gradients']} gradients, attachment "
+                       f"{e['attachment']})")
+    return out
+
+
+def edge_shade(element) -> tuple[float, float]:
+    """Mean brightness (0-255) of the 4-pixel strips at the left and right edges of what is
+    on screen of an element, borders excluded."""
+    import io
+
+    from PIL import Image
+    image = Image.open(io.BytesIO(element.screenshot())).convert("L")
+    width, height = image.size
+    inset = 2  # past a 1 px border, at any device scale
+
+    def mean(x0: int) -> float:
+        pixels = image.crop((x0, inset, x0 + 4, height - inset)).tobytes()  # one byte each
+        return sum(pixels) / len(pixels)
+    return mean(inset), mean(width - inset - 4)
+
+
+FENCES = """() => [...document.querySelectorAll('mo[form="prefix"][fence="true"]')]
+    .filter(o => o.textContent === "\\u2016").map(o => {
+    const c = [...o.parentElement.children].find(k => k.getAttribute("form") === "postfix"
+                                                  && k.textContent === "\\u2016");
+    const a = o.getBoundingClientRect(), b = c.getBoundingClientRect();
+    return {open: [a.top, a.height], close: [b.top, b.height],
+            row: o.parentElement.getBoundingClientRect().height,
+            font: parseFloat(getComputedStyle(o).fontSize)};
+})"""
+
+SPACING = """() => {
+    const em = e => parseFloat(getComputedStyle(e).fontSize);
+    const roots = [...document.querySelectorAll("msqrt")].map(r => {
+        let next = r.nextElementSibling, space = 0;
+        if (next && next.tagName.toLowerCase() === "mspace") {
+            space = parseFloat(next.getAttribute("width")); next = next.nextElementSibling; }
+        if (!next) return null;
+        const overbar = r.firstElementChild.getBoundingClientRect().right;
+        return {gap: (next.getBoundingClientRect().left - overbar) / em(r), written: space,
+                text: r.textContent};
+    }).filter(x => x);
+    const sims = [...document.querySelectorAll("mo")].filter(o => o.textContent === "\\u223c")
+        .map(o => {
+        const a = o.previousElementSibling.getBoundingClientRect(),
+              b = o.getBoundingClientRect(), c = o.nextElementSibling.getBoundingClientRect();
+        return [(b.left - a.right) / em(o), (c.left - b.right) / em(o)]; });
+    return {roots, sims};
+}"""
+
+
+def test_the_math_checks_catch_shrunk_overflowing_and_unmarked_equations(browser, real_page):
     # JavaScript on: playwright's add_style_tag waits for a load event a script-less page
     # never fires.
     context, page, _ = open_page(browser, real_page, js=True, width=390)
     try:
-        page.add_style_tag(content=".math { overflow-x: auto; } .math math[display=block] "
-                           "{ font-size: 2.5em !important; } p math { font-family: serif; }")
+        open_folds(page)
+        page.add_style_tag(content=".math math[display=block] { font-size: 0.45em !important; }"
+                           " p math { font-family: serif; }")
         found = math_problems(page.evaluate(MATH_GEOMETRY), 390)
-        assert any("overflow ['auto'" in p or "overflow ['visible', 'visible', 'auto']" in p
-                   for p in found), found
-        assert any("content wider than its box" in p for p in found), found
+        assert any(": glyphs of " in p for p in found), found
         assert any(": font serif" in p for p in found), found
+        page.add_style_tag(content=".math { overflow: visible !important; } "
+                           ".math math[display=block] { font-size: 3em !important; } "
+                           "pre, table { background: none !important; }")
+        found = math_problems(page.evaluate(MATH_GEOMETRY), 390)
+        assert any("outside its column" in p for p in found), found
+        unmarked = scroll_problems(page.evaluate(SCROLLERS), 390)
+        assert any("pre." in p and "no scroll shadows" in p for p in unmarked), unmarked
     finally:
         context.close()
 
 
 @pytest.mark.parametrize("width", [1280, 390])
-def test_no_equation_scrolls_or_overflows_its_column(browser, real_page, width):
+def test_equations_stay_legible_and_scrolling_blocks_say_so(browser, real_page, width):
     context, page, _ = open_page(browser, real_page, js=False, width=width)
     try:
         page.evaluate("document.fonts.ready.then(() => true)")
         assert page.evaluate("document.fonts.check('16px \"Chapter Math\"')")
+        open_folds(page)
         found = page.evaluate(MATH_GEOMETRY)
         assert len(found) > 40 and sum(m["display"] == "block" for m in found) >= 4
         assert math_problems(found, width) == []
-        # The page itself never scrolls sideways.
+        means = [m for m in found if m["text"].startswith("\u03bc")]
+        assert len(means) == 2 and all(m["smallest"] >= 12 and m["display"] == "block"
+                                       for m in means), means
+        # The page itself never scrolls sideways; what is wider scrolls in its own box and
+        # shows it: shadows in its style, and a darker edge on the side with more to see.
         assert page.evaluate("document.scrollingElement.scrollWidth <= window.innerWidth")
+        scrollers = page.evaluate(SCROLLERS)
+        assert scroll_problems(scrollers, width) == []
+        if width < 600:  # a phone: code lines and the seeds table do not fit
+            kinds = {e["what"].split(".")[0] for e in scrollers}
+            assert {"pre", "table"} <= kinds, scrollers
+            for selector in ("#code-core pre", "table.ring-seeds"):
+                box = page.locator(selector).first
+                box.scroll_into_view_if_needed()
+                left, right = edge_shade(box)
+                assert right < left - 6, (selector, left, right)  # more to the right
+                box.evaluate("e => { e.scrollLeft = e.scrollWidth; }")
+                left, right = edge_shade(box)
+                assert left < right - 6, (selector, left, right)  # now more to the left
+                box.evaluate("e => { e.scrollLeft = 0; }")
+        # Norm bars: one pair per norm, of one size and height, no taller than the row.
+        fences = page.evaluate(FENCES)
+        assert len(fences) >= 2
+        for f in fences:
+            assert abs(f["open"][1] - f["close"][1]) < 0.5 and \
+                abs(f["open"][0] - f["close"][0]) < 0.5, f
+            assert f["open"][1] <= f["row"] + 0.5 and f["open"][1] < 1.6 * f["font"], f
+        # A root is followed by the space its LaTeX writes (a thin space), not a word space;
+        # `~` is a relation with room on both sides.
+        spacing = page.evaluate(SPACING)
+        assert len(spacing["roots"]) >= 3
+        for r in spacing["roots"]:
+            assert r["written"] - 0.06 <= r["gap"] <= r["written"] + 0.1, r
+        assert len(spacing["sims"]) >= 2
+        assert all(left >= 0.2 and right >= 0.2 for left, right in spacing["sims"]), spacing
         tag = "desktop" if width > 600 else "phone"
         shot(page, f"{tag}-top.png")
         core = page.locator("#code-core")
         core.scroll_into_view_if_needed()
         shot(core, f"{tag}-core.png")
         shot(page.locator(".pusht-panel"), f"{tag}-pusht.png")
-        display = page.locator("main > .math").nth(3)
-        display.scroll_into_view_if_needed()
-        shot(display, f"{tag}-posterior-mean.png")
+        shot(page.locator("table.ring-seeds"), f"{tag}-ring-seeds.png")
+        for i, name in ((0, "argmin"), (1, "forward"), (2, "loss"), (3, "posterior-mean")):
+            display = page.locator("main .math").nth(i)
+            display.scroll_into_view_if_needed()
+            shot(display, f"{tag}-{name}.png")
+        card = page.locator("#exercise-ex4")
+        card.scroll_into_view_if_needed()
+        shot(card, f"{tag}-ex4.png")
         colophon = page.locator("#colophon")
         # Region names in the colophon never break inside a word on a phone.
         for name in page.locator(".fingerprints td:first-child code").all():
@@ -259,6 +391,32 @@ def test_no_equation_scrolls_or_overflows_its_column(browser, real_page, width):
             assert box["height"] < 2 * float(name.evaluate(
                 "e => parseFloat(getComputedStyle(e).lineHeight) || 20")), name.inner_text()
         shot(colophon, f"{tag}-colophon.png")
+    finally:
+        context.close()
+
+
+@pytest.mark.parametrize("js", [False, True], ids=["js-off", "js-on"])
+def test_each_question_is_on_screen_before_any_outcome_and_folds_open_on_request(browser,
+                                                                                 real_page, js):
+    context, page, _ = open_page(browser, real_page, js=js, width=390)
+    try:
+        folds = page.locator("details.outcome")
+        assert folds.count() >= 5
+        first_fold = folds.first.bounding_box()["y"]
+        for ex in ("ex1", "ex2"):
+            card = page.locator(f"#exercise-{ex}")
+            assert card.is_visible() and card.bounding_box()["y"] < first_fold
+            assert card.locator("fieldset.predict input[type=radio]").count() == 3
+        for i in range(folds.count()):
+            fold = folds.nth(i)
+            assert fold.get_attribute("open") is None
+            body = fold.locator(".outcome-body")
+            assert not body.is_visible()
+            assert "states the outcome of" in fold.locator("summary").inner_text()
+        fold = page.locator("details.outcome", has=page.locator(".ring-panel"))
+        fold.locator("summary").first.click()
+        assert page.locator(".ring-panel").is_visible()
+        shot(page.locator("#exercise-ex1"), f"{'js' if js else 'nojs'}-phone-ex1.png")
     finally:
         context.close()
 

@@ -240,7 +240,7 @@ def outside_fold(line: int, what: str, exercise: str) -> str:
 def test_the_real_prose_states_every_outcome_after_its_question_and_folded(project):
     text = (project / "chapter/chapter.md").read_text()
     asked = text.index("{{#panel predictions}}")
-    for stated in ("{{#panel ring}}", "{{#panel ring_seeds}}", "{{#panel pusht}}",
+    for stated in ("{{#panel ring}}", "{{#panel ring_seeds}}",
                    "ring.across.diffusion.steps_2.ring_hit", "ring.regression.mean_radius",
                    "{{claim: regressor_collapses}}", "{{claim: few_steps_samples_worse}}"):
         at = text.index(stated)
@@ -321,8 +321,8 @@ def test_a_malformed_fold_stops_the_build_and_fails_the_check(project, text, mes
 
 def test_predictions_declared_for_a_missing_exercise_or_panel_are_reported(project):
     edit(project / "chapter/chapter.toml", 'exercise = "ex2"\n', 'exercise = "ex7"\n')
-    edit(project / "chapter/chapter.toml", 'panels = ["ring", "ring_seeds", "pusht"]',
-         'panels = ["ring", "ring_seeds", "pushy"]')
+    edit(project / "chapter/chapter.toml", 'panels = ["ring", "ring_seeds"]\n\n# Claims',
+         'panels = ["ring", "ring_seeds", "pushy"]\n\n# Claims')
     found = messages(project)
     assert any(m.startswith("chapter/chapter.toml:") and "no panel pushy" in m for m in found)
     assert "chapter/chapter.toml: [[predictions]] ex7: not a predict-then-run exercise of " \

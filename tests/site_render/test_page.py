@@ -765,8 +765,7 @@ def test_predictions_are_asked_first_and_every_outcome_is_folded_closed(project)
     assert parser.folds and all("open" not in f for f in parser.folds)
     assert {f["data-exercises"] for f in parser.folds} >= {"ex1", "ex2", "ex1 ex2"}
     visible = " ".join(parser.text)
-    for hidden in ('class="panel ring-panel"', 'class="panel pusht-panel"',
-                   'class="seeds ring-seeds"'):
+    for hidden in ('class="panel ring-panel"', 'class="seeds ring-seeds"'):
         at = main.index(hidden)
         assert main[:at].count('<details class="outcome"') == \
             main[:at].count("</div></details>") + 1, hidden
