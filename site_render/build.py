@@ -20,6 +20,7 @@ from site_render.check import run_checks
 from site_render.claims import CLAIM
 from site_render.exercises import ExerciseView, load_exercises
 from site_render.mathml import to_mathml
+from site_render.outcomes import question_line
 from site_render.project import (
     ROOT,
     ChapterError,
@@ -261,7 +262,9 @@ def build(root: Path = ROOT, out_dir: Path | None = None) -> BuildResult:
     # before anything on the page states their outcome) and the exercises panel points up at
     # them; without one, every card is in the exercises panel.
     cards = _exercise_html(views, plain_md, learner_minutes(chapter, views))
-    asked_first = re.search(r"^\{\{#panel\s+predictions\s*\}\}\s*$", text, re.M) is not None
+    md = prose.make_markdown(highlight=_highlight)
+    tokens = md.parse(text)
+    asked_first = question_line(tokens)[1] == "predictions"
     predicts = [c for c in cards if c["view"].is_predict] if asked_first else []
     template = env.get_template("exercises.html.j2")
     panel_html["predictions"] = Markup(template.render(
@@ -269,7 +272,6 @@ def build(root: Path = ROOT, out_dir: Path | None = None) -> BuildResult:
     panel_html["exercises"] = Markup(template.render(
         exercises=[c for c in cards if c not in predicts], pointers=[c["view"] for c in predicts],
         note=exercise_error, panel="exercises"))
-    md = prose.make_markdown(highlight=_highlight)
     folds, fold_problems = answers.folds(meta, regions,
                                          None if exercise_error else [v.id for v in views])
     if fold_problems:
@@ -278,7 +280,6 @@ def build(root: Path = ROOT, out_dir: Path | None = None) -> BuildResult:
                                               for f, found in regions.items()}, panel_html,
                          folds)
     renderer.install(md)
-    tokens = md.parse(text)
     renderer.prepare(tokens, {f: [r.name for r in found] for f, found in regions.items()},
                      set(meta.get("prose", {}).get("plain_numbers", [])))
     body = Markup(md.renderer.render(tokens, md.options, {}))

@@ -146,6 +146,11 @@ def check_outcomes(meta: dict, tokens: list[Token], rel: str, toml_text: str = "
         if token.type == "directive" and token.content.strip().startswith("{{#endfold"):
             fold = None
             continue
+        if token.type == "directive" and token.content.strip() == "{{#panel predictions}}" \
+                and line != asked:
+            problems.append(Problem(rel, line, (
+                f"a second predictions panel (the first is at line {asked}): each question is "
+                "asked once, its card's id is the exercise's link target")))
         stated = _stated(token, meta)
         if stated is None:
             continue

@@ -237,6 +237,13 @@ def scan_prose(tokens: list[Token], rel: str, figures: dict[str, dict],
         token, line = item.token, item.line
         if token.type == "directive":
             problems += _check_directive(token.content, rel, line, region_names)
+            is_fold = FOLD.fullmatch(token.content) or ENDFOLD.fullmatch(token.content)
+            if is_fold and token.level:
+                # Inside a quote or a list item the browser would end the <details> with that
+                # block, and what follows would show unfolded.
+                problems.append(Problem(rel, line, f"{token.content}: a fold opens and closes "
+                                        "at the top level of the prose, not inside a quote or "
+                                        "a list"))
             if FOLD.fullmatch(token.content):
                 if fold_open is not None:
                     problems.append(Problem(rel, line, "a fold inside the fold opened at line "

@@ -310,6 +310,9 @@ def test_a_fold_of_an_exercise_that_is_not_predict_then_run_is_refused(project):
     ("Words.\n\n{{#endfold}}", "{{#endfold}} without a {{#fold ...}} before it"),
     ("{{#fold ex1: A}}\n\n{{#fold ex2: B}}\n\n{{#endfold}}\n\n{{#endfold}}",
      "a fold inside the fold opened at line"),
+    # A fold opened in a quote would be closed by the quote's end, its content shown.
+    ("> {{#fold ex2: Quoted}}\n\nTwo steps.\n\n{{#endfold}}",
+     "a fold opens and closes at the top level of the prose"),
 ])
 def test_a_malformed_fold_stops_the_build_and_fails_the_check(project, text, message):
     from site_render.build import BuildError, build
@@ -317,6 +320,14 @@ def test_a_malformed_fold_stops_the_build_and_fails_the_check(project, text, mes
     assert any(message in m for m in messages(project)), messages(project)
     with pytest.raises(BuildError, match=re.escape(message)):
         build(project, project / "site")
+
+
+def test_the_questions_are_asked_once(project):
+    line = append_prose(project, "{{#panel predictions}}")
+    first = prose_line(project, "{{#panel predictions}}")
+    assert messages(project) == [f"chapter/chapter.md:{line}: a second predictions panel (the "
+                                 f"first is at line {first}): each question is asked once, its "
+                                 "card's id is the exercise's link target"]
 
 
 def test_predictions_declared_for_a_missing_exercise_or_panel_are_reported(project):
