@@ -43,7 +43,7 @@ EXERCISE = {
              "ring.",
         "B": "Diffusion covers all 8 sectors near radius 1 and the regression none, because "
              "fresh noise says nothing about which ring point to give, so squared error pulls "
-             "its samples to the centre.",
+             "it to the centre.",
         "C": "The regression covers more sectors than diffusion, because it maps each noise "
              "draw straight to a point, while diffusion's sampling noise smears its samples "
              "off the ring.",

@@ -787,6 +787,26 @@ def test_predictions_are_asked_first_and_every_outcome_is_folded_closed(project)
     assert "Predict first" in callout and "come back" not in callout
 
 
+def test_the_predict_choices_are_balanced_and_their_answers_differ():
+    """No choice gives itself away by its form: each states an outcome and a reason, of
+    similar length, and the two exercises' answers are different letters."""
+    from graders.metadata import find_exercises
+    from graders.predict.keys import is_intended
+    predicts = [e for e in find_exercises(ROOT) if e.kind == "predict"]
+    assert [e.id for e in predicts][:2] == ["ex1", "ex2"]
+    answers = []
+    for ex in predicts[:2]:
+        texts = ex.choices
+        assert all(", because " in t for t in texts.values()), texts
+        lengths = [len(t) for t in texts.values()]
+        assert max(lengths) <= 1.2 * min(lengths), (ex.id, lengths)
+        (answer,) = [c for c in texts if is_intended(ex.meta, c)]
+        others = [len(t) for c, t in texts.items() if c != answer]
+        assert len(texts[answer]) <= 1.1 * max(others), (ex.id, answer, lengths)
+        answers.append(answer)
+    assert answers[0] != answers[1], answers
+
+
 def test_a_fold_renders_as_a_closed_details_naming_its_exercises():
     from site_render.build import outcome_fold
     opening = outcome_fold("ex1, ex2", "The <ring>")
