@@ -349,12 +349,22 @@ def test_equations_stay_legible_and_scrolling_blocks_say_so(browser, real_page, 
             for selector in ("#code-core pre", "table.ring-seeds"):
                 box = page.locator(selector).first
                 box.scroll_into_view_if_needed()
-                left, right = edge_shade(box)
-                assert right < left - 6, (selector, left, right)  # more to the right
-                box.evaluate("e => { e.scrollLeft = e.scrollWidth; }")
-                left, right = edge_shade(box)
-                assert left < right - 6, (selector, left, right)  # now more to the left
-                box.evaluate("e => { e.scrollLeft = 0; }")
+                # Each edge with and without the shadows (the element's gradients switched
+                # off), so text cut off at an edge does not pass for a shadow: the edge with
+                # more to see gets darker, the other stays as it was.
+                shaded, plain = {}, {}
+                for shadows, into in ((True, shaded), (False, plain)):
+                    box.evaluate("(e, image) => { e.style.backgroundImage = image; }",
+                                 "" if shadows else "none")
+                    for end in ("start", "end"):
+                        box.evaluate("e => { e.scrollLeft = 0; }" if end == "start" else
+                                     "e => { e.scrollLeft = e.scrollWidth; }")
+                        into[end] = edge_shade(box)
+                box.evaluate("e => { e.style.backgroundImage = ''; e.scrollLeft = 0; }")
+                (l1, r1), (l0, r0) = shaded["start"], plain["start"]
+                assert r1 < r0 - 15 and abs(l1 - l0) < 3, (selector, shaded, plain)
+                (l1, r1), (l0, r0) = shaded["end"], plain["end"]
+                assert l1 < l0 - 15 and abs(r1 - r0) < 3, (selector, shaded, plain)
         # Norm bars: one pair per norm, of one size and height, no taller than the row.
         fences = page.evaluate(FENCES)
         assert len(fences) >= 2
