@@ -122,22 +122,32 @@ def grade_files(jobs: list[Job], *, time_limit: float | None = None,
     """Grade several files with one evaluator child, started before the suites are imported
     (it imports torch meanwhile), or with `evaluator` when it holds them all. A file that
     stops the child (a hang, a crash, a broken channel) gets its verdict, and the files
-    after it get a fresh child."""
-    results: list[ExerciseResult] = []
-    pending = list(enumerate(jobs))
-    given = evaluator
-    while pending:
-        files = {f"{i}-{job.path.name}": job.path for i, job in pending}
-        if given is not None and set(files) <= set(given.files):
-            evaluator, given = given, None
-        else:
-            evaluator = Evaluator(files, sandbox=sandbox, limits=limits)
-        with evaluator:
-            while pending and not evaluator.dead:
-                i, job = pending.pop(0)
-                evaluator.start_exercise()
-                results.append(_grade_one(job, f"{i}-{job.path.name}", evaluator, time_limit))
-    return results
+    after it get a fresh child. Files of exercises whose graded function is the answer (a
+    property grader's) are graded in a child without the reference package; a drafted
+    exercise's (the agreement grader's) in one with it, since its stub takes the reference
+    module's constants (graders/evaluator/__init__.py, LIBRARY)."""
+    results: dict[int, ExerciseResult] = {}
+    for with_reference in (False, True):
+        pending = [(i, job) for i, job in enumerate(jobs) if _needs_reference(job) is
+                   with_reference]
+        given = evaluator if not with_reference else None
+        while pending:
+            files = {f"{i}-{job.path.name}": job.path for i, job in pending}
+            if given is not None and set(files) <= set(given.files):
+                child, given = given, None
+            else:
+                child = Evaluator(files, sandbox=sandbox, limits=limits,
+                                  reference=with_reference)
+            with child:
+                while pending and not child.dead:
+                    i, job = pending.pop(0)
+                    child.start_exercise()
+                    results[i] = _grade_one(job, f"{i}-{job.path.name}", child, time_limit)
+    return [results[i] for i in range(len(jobs))]
+
+
+def _needs_reference(job: Job) -> bool:
+    return isinstance(job.exercise.grader, dict)   # an agreement grader: a drafted exercise
 
 
 def _grade_one(job: Job, name: str, evaluator: Evaluator,

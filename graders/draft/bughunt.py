@@ -163,7 +163,7 @@ def table(outcome: Outcome, ids: dict[str, str] | None = None) -> str:
 def draft_bughunt(args: argparse.Namespace) -> int:
     """The CLI verb: 0 when at least one candidate was drafted (or, with --dry-run, ranked),
     1 when none qualified, 2 on bad usage."""
-    root = Path(getattr(args, "root", ROOT))
+    root = Path(getattr(args, "root", None) or ROOT)
     limit = args.max if args.max is not None else DEFAULT_MAX
     if limit < 1:
         print("error: --max must be at least 1", file=sys.stderr)

@@ -292,7 +292,7 @@ def _modified(root: Path) -> list[str]:
 def autograder_command(args: argparse.Namespace) -> int:
     """`python -m graders autograder --out DIR` (graders/cli.py dispatches here)."""
     try:
-        write_bundle(Path(args.out), Path(getattr(args, "root", ROOT)))
+        write_bundle(Path(args.out), Path(getattr(args, "root", None) or ROOT))
     except AutograderError as err:
         print(f"error: {err}", file=sys.stderr)
         return 2

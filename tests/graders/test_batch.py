@@ -141,7 +141,8 @@ def test_correct_and_wrong_submissions(graded: dict) -> None:
     assert extra(graded, "nested", "ex3")["state"] == "passing"  # under exercises/suggested/
     wrong = extra(graded, "wrong", "ex3")
     assert wrong["state"] == "failing" and wrong["misconceptions"]
-    assert 0 < sum(t["score"] for t in graded_tests(graded, "wrong", "ex3")) < 6  # partial credit
+    # swapped coefficients pass checks many wrong functions pass: the rubric gives them nothing
+    assert sum(t["score"] for t in graded_tests(graded, "wrong", "ex3")) == 0
     assert extra(graded, "wrong", "ex4")["state"] == "failing"
     ex1 = extra(graded, "wrong", "ex1")
     assert ex1["state"] == "checked" and ex1["prediction"] == "A" and ex1["correct"] is False
@@ -260,7 +261,7 @@ def test_the_summary_csv(graded: dict) -> None:
     # ex3 passes in: good, hard_hang, nested, fake_harness, the breaker
     assert int(ex3["passing"]) == 5 and ex3["complete_rate"] == f"{100 * 5 / total:.0f}%"
     assert extra(graded, "wrong", "ex3")["misconceptions"][0] in ex3["top_misconceptions"]
-    assert "agrees with the reference" in ex3["check_pass_rates"]
+    assert "the forward process" in ex3["check_pass_rates"]   # per rubric item
     assert "ex3:" not in ex3["check_pass_rates"]  # crashes are not counted as checks
     assert int(rows["ex4"]["timed_out"]) == 1
     ex1 = rows["ex1"]

@@ -166,7 +166,7 @@ def test_a_hang_reports_the_limit_and_the_call(tmp_path):
     assert "did not return within 0.2 s" in text and "forward_noise(x0 = [" in text
     assert result.state == "failing"
     assert result.score == 0 and not any(t.passed for t in result.tests)
-    assert "not run: an earlier call stopped grading" in text              # not waited
+    assert all("not run: " in t.output for t in result.tests)             # not waited
     assert result.extra_data["timed_out"] is True                         # out again
 
 

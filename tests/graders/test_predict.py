@@ -109,7 +109,8 @@ metric_values = st.fixed_dictionaries({
     "toy_final_loss": st.floats(0, 2)})
 
 
-@settings(max_examples=300, derandomize=True, database=None)
+# no deadline: the predicates run in an evaluator child, whose first answer waits for its start
+@settings(max_examples=300, derandomize=True, database=None, deadline=None)
 @given(a=metric_values, b=metric_values)
 def test_at_most_one_predicate_holds(a: dict, b: dict) -> None:
     """Disjoint by construction: no measurement can make two choices true at once."""
