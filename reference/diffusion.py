@@ -104,7 +104,9 @@ def make_schedule(steps: int, kind: str = "cosine") -> Schedule:
     else:
         raise ValueError(f"unknown schedule {kind!r}")
     alpha = 1 - beta
-    acp = torch.cumprod(alpha, dim=0)  # not acp_full[1:]: that is the classic off-by-one
+    # acp[t] is acp_full[t + 1] up to the clamp: acp_full[0] = 1 is the clean data. Taking
+    # acp_full[:-1] instead would be the classic off-by-one (every step one step too clean).
+    acp = torch.cumprod(alpha, dim=0)
     acp_prev = torch.cat([torch.ones(1), acp[:-1]])
     # Posterior variance beta-tilde; it is exactly 0 at t = 0, clamp before the square root.
     var = beta * (1 - acp_prev) / (1 - acp)
@@ -165,9 +167,12 @@ def diffusion_loss(model: Denoiser, x0: torch.Tensor, sched: Schedule,
 @torch.inference_mode()
 def p_sample_loop(model: Denoiser, sched: Schedule, noise: torch.Tensor,
                   obs: torch.Tensor | None = None, trace: list | None = None) -> torch.Tensor:
-    """Ancestral DDPM sampling. `noise` (T+1, batch, x_dim) holds every random draw:
-    noise[0] is the starting x_T ~ N(0, I), noise[k] the z injected at the k-th step.
-    Sampling is a deterministic function of it, so a caller controls the randomness.
+    """Ancestral DDPM sampling. `noise` (T+1, batch, x_dim) holds every random draw. The
+    steps are t = T-1, ..., 0, so noise[0] ~ N(0, I) starts the loop as x_{T-1} (acp[T-1] is
+    close to 0, not exactly: N(0, I) stands in for it); noise[k] is the z added at the k-th
+    step. The last step (t = 0) adds none, so noise[T] is drawn and never used: the shape
+    stays T+1 so that a caller's draws line up the same way for every T.
+    Sampling is a deterministic function of `noise`, so a caller controls the randomness.
     `model(x, t, obs)` gets the step as one int for the whole batch."""
     # Plain Python floats for the per-step scalars: tensor ops on 0-d tensors cost
     # microseconds each, and this loop runs T times per sample.
