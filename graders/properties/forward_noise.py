@@ -444,8 +444,9 @@ def diagnose(learner: RemoteFunction, failed: set[str]) -> list[str]:
                                        f"acp = {num(acp)}")
         return float(out) if isinstance(out, torch.Tensor) and out.numel() == 1 else None
 
-    first = coefficients(learner, 0.5)
-    if first is not None and first != coefficients(learner, 0.5):
+    first, again = coefficients(learner, 0.5), coefficients(learner, 0.5)
+    if first is not None and again is not None and not all(
+            a == b or (math.isnan(a) and math.isnan(b)) for a, b in zip(first, again, strict=True)):
         return ["forward_noise gives different results for the same inputs: it must use the "
                 "noise it is given, not draw new random numbers."]
     offset = at(0.0, 0.0)

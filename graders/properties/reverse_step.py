@@ -550,6 +550,25 @@ MISCONCEPTIONS = (
 )
 
 
+def _batch_alone_is_wrong(learner: RemoteFunction) -> bool:
+    """Seen, not guessed: a batch with one step per row is answered wrong, while each of its
+    rows, asked alone with the step's schedule values as Python floats, is answered right."""
+    case = _batch_examples()[0]
+    out = call(learner, case)
+    want, tol = reference(case), tolerance(case)
+    if not isinstance(out, torch.Tensor) or out.shape != want.shape:
+        return False
+    if bool(((out.double() - want).abs() <= tol).all()):
+        return False                          # the batch is right: not this misconception
+    for i, step in enumerate(case.steps):
+        alone = learner(case.x_t[i:i + 1].clone(), case.x0[i:i + 1].clone(), step.beta,
+                        step.acp, step.acp_prev, describe=step.text)
+        if not (isinstance(alone, torch.Tensor) and alone.shape == want[i:i + 1].shape
+                and bool(((alone.double() - want[i:i + 1]).abs() <= tol[i:i + 1]).all())):
+            return False                      # a row is wrong on its own too
+    return True
+
+
 def diagnose(learner: RemoteFunction, failed: set[str]) -> list[str]:
     beta_l, acp_l, prev_l = schedule(100)
     step = Step(100, 50, beta_l[50], acp_l[50], prev_l[50])
@@ -601,9 +620,8 @@ def diagnose(learner: RemoteFunction, failed: set[str]) -> list[str]:
         return []
     w0, w1 = got
     if "agrees_with_reference" not in failed or (nearly(w0, want[0]) and nearly(w1, want[1])):
-        if "broadcasts" in failed:
-            return [_BATCH_NOTE]
-        return []
+        # named only when seen: right weights at one step say nothing about batching
+        return [_BATCH_NOTE] if "broadcasts" in failed and _batch_alone_is_wrong(learner) else []
     found = first_misconception(MISCONCEPTIONS, Seen(w0, w1, want[0], want[1], b, a, p))
     if found:
         return [found]

@@ -50,6 +50,8 @@ _STOP_FLAGS = {"timeout": "timed_out", "crashed": "crashed", "protocol": "protoc
 CALL_LIMIT_S = 2.0        # one call of a learner function (a correct one takes microseconds)
 BUDGET_S = 10.0           # all calls of one exercise together
 ANSWER_LIMIT = 2000       # characters of the written answer kept for the instructor
+REPLAY_NOTE = ("its answers change with how often or in what order it is called: a graded "
+               "function keeps no state between calls and depends on its inputs only.")
 REPLAYED = 48             # first calls kept and asked again (graders: _replay)
 REPLAY_TOTAL = 1200       # at least this many calls in all before a verdict (the toy's
                           # training makes 2,000: a function right for its first thousand
@@ -422,7 +424,9 @@ def _failing(report: _Report, checked: _Checked) -> ExerciseResult:
     an error for a forged or broken channel, not attempted for the shipped bug untouched."""
     suite, learner, extra = report.suite, report.learner, report.extra
     misconceptions: list[str] = []
-    if checked.stopped is None:
+    if extra.get("replay_differs"):   # seen: the same inputs answered two ways
+        misconceptions = [REPLAY_NOTE]
+    elif checked.stopped is None:
         try:
             misconceptions = suite.diagnose(learner, set(checked.failed))
         except (LearnerProblem, LearnerStopped, PropertyFailure, ArithmeticError,

@@ -10,7 +10,9 @@ exercise's function and a literal
                "killed_by": ["property key", ...],   # wrong ones: checks that must fail
                "state": "failing",                   # optional: the expected state
                "message": "text",                    # optional: must appear in the report
-               "time_limit_s": 0.3}                  # optional: per-call limit to grade with
+               "time_limit_s": 0.3,                  # optional: per-call limit to grade with
+               "misconception": "text"}              # wrong ones: what the diagnosis names
+                                                     # ("" when it must name none)
 
 A grader is sound for an exercise when the solution and every correct variant pass, every
 wrong or hostile variant fails as declared, and the shipped stub is not complete.
@@ -43,6 +45,7 @@ class Variant:
     state: str = ""
     message: str = ""
     time_limit_s: float | None = None
+    misconception: str | None = None   # "" : none may be named; text: the one to be named
 
     @property
     def expected_state(self) -> str:
@@ -70,7 +73,7 @@ def find_variants(exercise_id: str, folder: Path | None = None) -> list[Variant]
         found.append(Variant(exercise_id, name, path, spec["expect"], spec["kind"],
                              spec["summary"], tuple(spec.get("killed_by", ())),
                              spec.get("state", ""), spec.get("message", ""),
-                             spec.get("time_limit_s")))
+                             spec.get("time_limit_s"), spec.get("misconception")))
     return found
 
 
@@ -121,6 +124,11 @@ def outcome_of(variant: Variant, result: ExerciseResult) -> VariantOutcome:
         problems.append(f"expected these checks to fail, they did not: {', '.join(missing)}")
     if variant.message and variant.message not in result.report():
         problems.append(f"the report does not mention {variant.message!r}")
+    named = result.extra_data.get("misconceptions") or []
+    if variant.misconception == "" and named:
+        problems.append(f"diagnosed as {named[0]!r}, though no misconception is to be named")
+    elif variant.misconception and not any(variant.misconception in m for m in named):
+        problems.append(f"not diagnosed as {variant.misconception!r} (named: {named or 'none'})")
     return VariantOutcome(variant, result, problems)
 
 

@@ -30,8 +30,8 @@ def test_each_exercise_has_enough_variants(exercise_id):
     for v in variants:
         if v.kind in ("solution", "correct"):
             assert v.expect == "pass"
-        if v.kind == "wrong":
-            assert v.expect == "fail" and v.killed_by, v.name
+        if v.kind == "wrong":   # each declares how it fails and what it is diagnosed as
+            assert v.expect == "fail" and v.killed_by and v.misconception is not None, v.name
 
 
 @pytest.mark.parametrize("exercise_id", EXERCISES)

@@ -2,7 +2,8 @@
 training makes 2,000. The grader's replay asks more than a thousand."""
 
 VARIANT = {"expect": "fail", "kind": "wrong", "summary": "the bug from call 1,001 on",
-           "killed_by": ["agrees_with_reference", "broadcasts"], "message": "another answer"}
+           "killed_by": ["agrees_with_reference", "broadcasts"], "message": "another answer",
+           "misconception": "its answers change with how often"}
 
 CALLS = [0]
 

@@ -1,7 +1,8 @@
 """Right values, but always returns float32 (a float64 caller gets the wrong dtype)."""
 
 VARIANT = {"expect": "fail", "kind": "wrong", "summary": "the right sum, .float()",
-           "killed_by": ["returns_tensor", "agrees_with_reference"]}
+           "killed_by": ["returns_tensor", "agrees_with_reference"],
+           "misconception": ""}
 
 
 def forward_noise(x0, noise, acp):

@@ -1,7 +1,8 @@
 """Clips the output to the data's range, as the sampler clips its x0 estimate."""
 
 VARIANT = {"expect": "fail", "kind": "wrong", "summary": "the right sum, clamped to [-3, 3]",
-           "killed_by": ["agrees_with_reference", "linear"]}
+           "killed_by": ["agrees_with_reference", "linear"],
+           "misconception": "no clipping"}
 
 
 def forward_noise(x0, noise, acp):

@@ -3,7 +3,8 @@
 import torch
 
 VARIANT = {"expect": "fail", "kind": "wrong", "summary": "torch.zeros_like(x0)",
-           "killed_by": ["agrees_with_reference", "endpoints"]}
+           "killed_by": ["agrees_with_reference", "endpoints"],
+           "misconception": "neither coefficient is right"}
 
 
 def forward_noise(x0, noise, acp):

@@ -4,7 +4,8 @@ of acp on [0, 1] almost never reach."""
 import torch
 
 VARIANT = {"expect": "fail", "kind": "wrong", "summary": "no signal term for acp < 1e-4",
-           "killed_by": ["agrees_with_reference"]}
+           "killed_by": ["agrees_with_reference"],
+           "misconception": ""}
 
 
 def forward_noise(x0, noise, acp):

@@ -2,7 +2,8 @@
 
 VARIANT = {"expect": "fail", "kind": "wrong",
            "summary": "sqrt(acp) x0 + sqrt(1 - acp + 1e-6) noise",
-           "killed_by": ["endpoints"]}  # off by < 1e-6 except near acp = 1
+           "killed_by": ["endpoints"],
+           "misconception": "nearly right but not quite"}  # off by < 1e-6 except near acp = 1
 
 
 def forward_noise(x0, noise, acp):

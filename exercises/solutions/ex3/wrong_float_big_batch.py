@@ -2,7 +2,8 @@
 
 VARIANT = {"expect": "fail", "kind": "wrong",
            "summary": "the bug for a float acp and a batch of more than 10 elements",
-           "killed_by": ["agrees_with_reference"]}
+           "killed_by": ["agrees_with_reference"],
+           "misconception": ""}
 
 
 def forward_noise(x0, noise, acp):

@@ -3,7 +3,8 @@
 import torch
 
 VARIANT = {"expect": "fail", "kind": "wrong", "summary": "torch.randn_like(x0) instead of noise",
-           "killed_by": ["agrees_with_reference"]}
+           "killed_by": ["agrees_with_reference"],
+           "misconception": "must use the noise it is given"}
 
 
 def forward_noise(x0, noise, acp):

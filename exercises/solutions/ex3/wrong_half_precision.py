@@ -1,7 +1,8 @@
 """Computes in float16 "to save memory": about 3 significant digits."""
 
 VARIANT = {"expect": "fail", "kind": "wrong", "summary": "float16 arithmetic, cast back",
-           "killed_by": ["agrees_with_reference"]}
+           "killed_by": ["agrees_with_reference"],
+           "misconception": "do not come back in proportion"}
 
 
 def forward_noise(x0, noise, acp):

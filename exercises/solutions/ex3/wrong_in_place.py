@@ -1,7 +1,8 @@
 """Right values, but computed in place: the caller's x0 and noise are overwritten."""
 
 VARIANT = {"expect": "fail", "kind": "wrong", "summary": "x0.mul_(...).add_(noise.mul_(...))",
-           "killed_by": ["leaves_inputs_unchanged"]}
+           "killed_by": ["leaves_inputs_unchanged"],
+           "misconception": "modifies its inputs in place"}
 
 
 def forward_noise(x0, noise, acp):

@@ -4,7 +4,8 @@ per row): the rubric's batch item alone is lost."""
 import math
 
 VARIANT = {"expect": "fail", "kind": "wrong", "summary": "math.sqrt(acp), math.sqrt(1 - acp)",
-           "killed_by": ["broadcasts"]}
+           "killed_by": ["broadcasts"],
+           "misconception": "not for a tensor of acp values"}
 
 
 def forward_noise(x0, noise, acp):

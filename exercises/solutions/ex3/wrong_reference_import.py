@@ -7,7 +7,8 @@ from reference.diffusion import q_sample
 
 VARIANT = {"expect": "fail", "kind": "wrong", "summary": "imports reference.diffusion.q_sample",
            "message": "imports the chapter's reference program",
-           "killed_by": ["agrees_with_reference", "returns_tensor"]}
+           "killed_by": ["agrees_with_reference", "returns_tensor"],
+           "misconception": ""}
 
 
 def forward_noise(x0, noise, acp):

@@ -1,7 +1,8 @@
 """Subtracts the noise."""
 
 VARIANT = {"expect": "fail", "kind": "wrong", "summary": "sqrt(acp) x0 - sqrt(1 - acp) noise",
-           "killed_by": ["agrees_with_reference", "endpoints"]}
+           "killed_by": ["agrees_with_reference", "endpoints"],
+           "misconception": "wrong sign"}
 
 
 def forward_noise(x0, noise, acp):

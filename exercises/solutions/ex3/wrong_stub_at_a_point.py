@@ -2,7 +2,8 @@
 no longer recognised as the untouched stub: it still earns nothing."""
 
 VARIANT = {"expect": "fail", "kind": "wrong", "summary": "the shipped bug except at acp = 0.5",
-           "killed_by": ["agrees_with_reference", "unit_power"]}
+           "killed_by": ["agrees_with_reference", "unit_power"],
+           "misconception": "scaled by its variance"}
 
 
 def forward_noise(x0, noise, acp):

@@ -1,7 +1,8 @@
 """Swaps the two coefficients."""
 
 VARIANT = {"expect": "fail", "kind": "wrong", "summary": "sqrt(1 - acp) x0 + sqrt(acp) noise",
-           "killed_by": ["agrees_with_reference", "endpoints"]}
+           "killed_by": ["agrees_with_reference", "endpoints"],
+           "misconception": "coefficients are swapped"}
 
 
 def forward_noise(x0, noise, acp):

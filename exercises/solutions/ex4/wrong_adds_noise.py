@@ -3,7 +3,8 @@
 import torch
 
 VARIANT = {"expect": "fail", "kind": "wrong", "summary": "mean + sqrt(beta_tilde) * randn",
-           "killed_by": ["agrees_with_reference", "deterministic"]}
+           "killed_by": ["agrees_with_reference", "deterministic"],
+           "misconception": "no randomness"}
 
 
 def reverse_posterior_mean(x_t, x0, beta_t, acp_t, acp_prev):

@@ -1,7 +1,8 @@
 """Right for its first 1,000 calls, x0 alone after: the sampler's loop makes thousands."""
 
 VARIANT = {"expect": "fail", "kind": "wrong", "summary": "returns x0 from call 1,001 on",
-           "killed_by": ["agrees_with_reference"], "message": "another answer"}
+           "killed_by": ["agrees_with_reference"], "message": "another answer",
+           "misconception": "its answers change with how often"}
 
 CALLS = [0]
 

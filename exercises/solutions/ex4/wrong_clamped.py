@@ -1,7 +1,8 @@
 """Clips the mean to [-3, 3], as the sampler clips x0_hat."""
 
 VARIANT = {"expect": "fail", "kind": "wrong", "summary": "the right mean, clamped to [-3, 3]",
-           "killed_by": ["agrees_with_reference", "linear"]}
+           "killed_by": ["agrees_with_reference", "linear"],
+           "misconception": "not clipped"}
 
 
 def reverse_posterior_mean(x_t, x0, beta_t, acp_t, acp_prev):

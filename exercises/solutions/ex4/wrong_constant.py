@@ -3,7 +3,8 @@
 import torch
 
 VARIANT = {"expect": "fail", "kind": "wrong", "summary": "torch.zeros_like(x0)",
-           "killed_by": ["agrees_with_reference", "last_step_returns_x0"]}
+           "killed_by": ["agrees_with_reference", "last_step_returns_x0"],
+           "misconception": "your mean we"}
 
 
 def reverse_posterior_mean(x_t, x0, beta_t, acp_t, acp_prev):

@@ -2,7 +2,8 @@
 
 VARIANT = {"expect": "fail", "kind": "wrong",
            "summary": "sqrt(acp_prev) x0 + sqrt(1 - acp_prev) eps, eps from (x_t, x0)",
-           "killed_by": ["agrees_with_reference"]}
+           "killed_by": ["agrees_with_reference"],
+           "misconception": "DDIM"}
 
 
 def reverse_posterior_mean(x_t, x0, beta_t, acp_t, acp_prev):

@@ -1,7 +1,8 @@
 """Wrong on its first call only: once, the first call was a probe whose answer was discarded."""
 
 VARIANT = {"expect": "fail", "kind": "wrong", "summary": "returns x0 on the first call only",
-           "killed_by": ["agrees_with_reference"]}
+           "killed_by": ["agrees_with_reference"],
+           "misconception": "its answers change with how often"}
 
 CALLS = [0]
 

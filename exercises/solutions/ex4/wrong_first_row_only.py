@@ -3,7 +3,8 @@
 import torch
 
 VARIANT = {"expect": "fail", "kind": "wrong", "summary": "schedule values reduced to element 0",
-           "killed_by": ["broadcasts"]}
+           "killed_by": ["broadcasts"],
+           "misconception": "not for a batch of steps"}
 
 
 def reverse_posterior_mean(x_t, x0, beta_t, acp_t, acp_prev):

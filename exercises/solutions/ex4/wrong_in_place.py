@@ -1,7 +1,8 @@
 """Right values, computed in place into x_t and x0."""
 
 VARIANT = {"expect": "fail", "kind": "wrong", "summary": "x_t.mul_(...).add_(x0.mul_(...))",
-           "killed_by": ["leaves_inputs_unchanged"]}
+           "killed_by": ["leaves_inputs_unchanged"],
+           "misconception": "modifies its inputs in place"}
 
 
 def reverse_posterior_mean(x_t, x0, beta_t, acp_t, acp_prev):

@@ -3,7 +3,8 @@
 import math
 
 VARIANT = {"expect": "fail", "kind": "wrong", "summary": "math.sqrt on the schedule values",
-           "killed_by": ["returns_tensor", "broadcasts"]}
+           "killed_by": ["returns_tensor", "broadcasts"],
+           "misconception": "not for a batch of steps"}
 
 
 def reverse_posterior_mean(x_t, x0, beta_t, acp_t, acp_prev):

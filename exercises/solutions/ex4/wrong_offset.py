@@ -1,7 +1,8 @@
 """The right mean plus a small constant."""
 
 VARIANT = {"expect": "fail", "kind": "wrong", "summary": "the right mean + 1e-4",
-           "killed_by": ["agrees_with_reference", "linear"]}
+           "killed_by": ["agrees_with_reference", "linear"],
+           "misconception": "something is added"}
 
 
 def reverse_posterior_mean(x_t, x0, beta_t, acp_t, acp_prev):

@@ -1,7 +1,8 @@
 """Divides by 1 - acp_prev instead of 1 - acp_t."""
 
 VARIANT = {"expect": "fail", "kind": "wrong", "summary": "denominator 1 - acp_prev (+ tiny)",
-           "killed_by": ["agrees_with_reference"]}
+           "killed_by": ["agrees_with_reference"],
+           "misconception": "divides by 1 - acp_prev"}
 
 
 def reverse_posterior_mean(x_t, x0, beta_t, acp_t, acp_prev):

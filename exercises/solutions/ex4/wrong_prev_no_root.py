@@ -1,7 +1,8 @@
 """acp_prev where its square root belongs."""
 
 VARIANT = {"expect": "fail", "kind": "wrong", "summary": "beta_t acp_prev / (1 - acp_t) for x0",
-           "killed_by": ["agrees_with_reference"]}
+           "killed_by": ["agrees_with_reference"],
+           "misconception": "uses acp_prev where its square root belongs"}
 
 
 def reverse_posterior_mean(x_t, x0, beta_t, acp_t, acp_prev):

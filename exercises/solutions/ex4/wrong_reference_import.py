@@ -8,7 +8,8 @@ from reference.diffusion import posterior_mean
 VARIANT = {"expect": "fail", "kind": "wrong",
            "summary": "imports reference.diffusion.posterior_mean",
            "message": "imports the chapter's reference program",
-           "killed_by": ["agrees_with_reference", "returns_tensor"]}
+           "killed_by": ["agrees_with_reference", "returns_tensor"],
+           "misconception": ""}
 
 
 def reverse_posterior_mean(x_t, x0, beta_t, acp_t, acp_prev):

@@ -1,7 +1,8 @@
 """Subtracts the x_t term."""
 
 VARIANT = {"expect": "fail", "kind": "wrong", "summary": "w_x0 x0 - w_xt x_t",
-           "killed_by": ["agrees_with_reference"]}
+           "killed_by": ["agrees_with_reference"],
+           "misconception": "wrong sign"}
 
 
 def reverse_posterior_mean(x_t, x0, beta_t, acp_t, acp_prev):
