@@ -47,6 +47,7 @@ def pytest_collect_file(file_path: Path, parent: pytest.Collector) -> pytest.Col
 
 _FOUND = pytest.StashKey[tuple]()
 _GRADED = pytest.StashKey[list]()
+_UNMATCHED = pytest.StashKey[str]()
 _STARTED = pytest.StashKey[dict]()
 _SPARE = pytest.StashKey[object]()
 
@@ -58,6 +59,7 @@ def pytest_collection_modifyitems(session: pytest.Session, config: pytest.Config
     torch import then overlaps this process's own (the learner's wait is the longer of the
     two, not their sum)."""
     _exactly_the_named_exercise(config, items)
+    _say_when_nothing_matched(config, items)
     spare = config.stash.get(_SPARE, None)
     config.stash[_SPARE] = None
     started = config.stash.setdefault(_STARTED, {})
@@ -86,6 +88,33 @@ def _exactly_the_named_exercise(config: pytest.Config, items: list[pytest.Item])
     if others:
         config.hook.pytest_deselected(items=others)
         items[:] = [item for item in items if item not in others]
+
+
+def _say_when_nothing_matched(config: pytest.Config, items: list[pytest.Item]) -> None:
+    """`pytest -k ex03` selects nothing: pytest's own "0 selected" (exit 5) does not say why,
+    so the summary names the ids there are (and a missing file's way back)."""
+    keyword = (config.option.keyword or "").strip()
+    if not keyword or _FOUND not in config.stash or any(
+            getattr(item, "exercise", None) is not None for item in items):
+        return
+    exercises, _ = config.stash[_FOUND]
+    ids = [e.id for e in exercises]
+    lines = [f"No exercise matches -k {keyword!r}: the exercise ids are "
+             f"{', '.join(ids) or 'none (exercises/ is empty)'}"
+             + (f" (e.g. pytest -k {ids[0]})." if ids else ".")]
+    named = re.fullmatch(r"\s*ex0*([0-9]+)\s*", keyword, re.I)
+    if named:
+        wanted = f"ex{int(named[1])}"
+        from graders.learner import find_entry, missing_text
+        try:
+            entry = find_entry(Path(config.rootpath), wanted)
+        except MetadataError:
+            entry = None
+        if entry is not None and entry.missing:
+            lines.append(missing_text(Path(config.rootpath), entry))
+        elif wanted in ids and wanted != keyword:
+            lines.append(f"Did you mean:  pytest -k {wanted}")
+    config.stash[_UNMATCHED] = "\n".join(lines)
 
 
 def pytest_unconfigure(config: pytest.Config) -> None:
@@ -148,8 +177,11 @@ class ExerciseItem(pytest.Item):
     def runtest(self) -> None:
         if self.exercise is None:
             raise ExerciseCannotRun(self.problem)
+        from graders import learner
         from graders.grading import GraderUnavailable, UsageError, grade
         from graders.metadata import ExerciseNotFound
+        code = self.exercise.kind != "predict"
+        digest = learner.file_digest(self.exercise.path) if code else None
         try:
             result = grade(self.exercise, evaluator=self.config.stash.get(_STARTED, {}).pop(
                 self.nodeid, None))
@@ -158,6 +190,8 @@ class ExerciseItem(pytest.Item):
         except Exception as err:  # profile errors and the like: the environment, not the learner
             raise ExerciseCannotRun(f"{self.name} could not be graded: "
                                     f"{type(err).__name__}: {err}") from None
+        if code:  # `python -m graders status` then knows this verdict without regrading
+            learner.remember(self.exercise, result, None, None, digest)
         self.config.stash.setdefault(_GRADED, []).append(result)
         self.user_properties.append(("state", result.state))
         self.user_properties.append(("score", f"{result.score:g}/{result.max_score:g}"))
@@ -167,8 +201,9 @@ class ExerciseItem(pytest.Item):
     def repr_failure(self, excinfo: pytest.ExceptionInfo[BaseException],
                      style: Any = None) -> Any:
         if isinstance(excinfo.value, ExerciseNotComplete):
+            from graders.terminal import report_text
             result = excinfo.value.result
-            return _report_repr(result.report(), result.summary())
+            return _report_repr(report_text(result), result.summary())
         if isinstance(excinfo.value, ExerciseCannotRun):
             return _report_repr(f"{excinfo.value}\n", str(excinfo.value).splitlines()[0])
         return super().repr_failure(excinfo)
@@ -210,6 +245,11 @@ def pytest_terminal_summary(terminalreporter: Any, exitstatus: int,
     """One line per graded exercise, and what a passing run would otherwise hide (the
     reminder to write the one-sentence answer)."""
     results = config.stash.get(_GRADED, [])
+    unmatched = config.stash.get(_UNMATCHED, "")
+    if unmatched:
+        terminalreporter.section("exercises")
+        for line in unmatched.splitlines():
+            terminalreporter.write_line(line)
     if not results:
         return
     terminalreporter.section("exercises")
@@ -219,6 +259,25 @@ def pytest_terminal_summary(terminalreporter: Any, exitstatus: int,
                          if part.startswith("Reminder:")), "")
         if result.passed and reminder:
             terminalreporter.write_line(f"  {reminder}")
+    passed = [r for r in results if r.passed]
+    if passed:  # the loop closes: the model answer, then the next exercise (or the total)
+        for line in _closing(config, results, passed).splitlines():
+            terminalreporter.write_line(line)
+
+
+def _closing(config: pytest.Config, results: list, passed: list) -> str:
+    from graders import learner
+    from graders.grading import grade
+    from graders.terminal import plain_math
+    root = Path(config.rootpath)
+    try:
+        rows = learner.rows_for(root, grade, None, {r.exercise: r for r in results})
+    except Exception as err:  # the next step is a courtesy; its trouble never fails a run
+        return f"(the next step could not be worked out: {type(err).__name__}: {err})"
+    if len(results) == 1:
+        exercise = next(e for e in _discovered(config)[0] if e.id == passed[0].exercise)
+        return plain_math("\n" + learner.closing_text(root, exercise, rows))
+    return plain_math("\n" + learner.after_pass(root, rows))
 
 
 def pytest_configure(config: pytest.Config) -> None:

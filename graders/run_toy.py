@@ -50,9 +50,12 @@ def write_svg(path: Path, runs: dict, titles: dict[str, str]) -> None:
 
 
 def run_with_your_code(exercise: Exercise, impl: Path | None = None,
-                       out_dir: Path | None = None, say: Any = print) -> int:
+                       out_dir: Path | None = None, say: Any = print,
+                       checks: dict | None = None) -> int:
     """Run, print the two rows, write the SVG; 0 when the run happened (whatever its
-    numbers), 1 when the learner's code broke it, 2 when the exercise has no toy run."""
+    numbers), 1 when the learner's code broke it, 2 when the exercise has no toy run.
+    `checks`: the checks' verdict of the same file ({"state", "summary"}, graders.learner),
+    set beside what the toy shows."""
     from graders.evaluator import Evaluator, LearnerProblem, LearnerStopped, run_toy
     from reference.diffusion import ring_stats
     if exercise.function not in TARGETS:
@@ -73,7 +76,7 @@ def run_with_your_code(exercise: Exercise, impl: Path | None = None,
         except (LearnerProblem, LearnerStopped) as err:
             say(f"Your code could not run the toy: {getattr(err, 'message', err)}")
             return 1
-    rows, titles = [], {}
+    rows, titles, stats_of = [], {}, {}
     labels = {"reference": f"reference {target}", "yours": f"your {exercise.function}"}
     for who, label in labels.items():
         run = runs[who]
@@ -81,7 +84,7 @@ def run_with_your_code(exercise: Exercise, impl: Path | None = None,
             rows.append(f"  {label:<28} the run stopped: {run['error']}")
             titles[who] = f"{label}: the run stopped"
             continue
-        stats = ring_stats(run["samples"])
+        stats = stats_of[who] = ring_stats(run["samples"])
         rows.append(f"  {label:<28} ring_hit {stats['ring_hit']:.2f}   sectors "
                     f"{stats['modes_covered']}/8   mean radius {stats['mean_radius']:.2f}   "
                     f"loss {run['loss_first']:.3f} -> {run['loss_last']:.3f}")
@@ -91,4 +94,32 @@ def run_with_your_code(exercise: Exercise, impl: Path | None = None,
     say("\n".join(rows))
     say(f"The samples: {picture} (open it in a browser). Not a grade: pytest -k {exercise.id} "
         "grades the function.")
+    blind = toy_is_blind(checks, stats_of, exercise.id)
+    if blind:
+        say(blind)
     return 1 if "error" in runs["yours"] else 0
+
+
+# How close to the reference's ring the learner's must come to "look fine": the smallest change
+# of ring_hit worth calling real (graders/draft's floor), and every sector the reference covers.
+LOOKS_FINE_RING_HIT = 0.05
+
+
+def toy_is_blind(checks: dict | None, stats: dict[str, dict], exercise_id: str = "EX") -> str:
+    """The note for a function the checks fail while its toy run looks as good as the
+    reference's or better: the toy cannot see this bug, the checks can. '' otherwise."""
+    if not checks or checks.get("state") not in ("failing", "not_attempted") \
+            or set(stats) != {"reference", "yours"}:
+        return ""
+    ref, yours = stats["reference"], stats["yours"]
+    if yours["ring_hit"] < ref["ring_hit"] - LOOKS_FINE_RING_HIT \
+            or yours["modes_covered"] < ref["modes_covered"]:
+        return ""  # the toy shows something is wrong too
+    better = "better than" if yours["ring_hit"] > ref["ring_hit"] + 0.005 else "as good as"
+    return (f"The checks fail this function ({checks.get('summary', checks['state'])}), yet "
+            f"its ring looks {better} the reference's (ring_hit {yours['ring_hit']:.2f} "
+            f"against {ref['ring_hit']:.2f}, {yours['modes_covered']}/8 sectors). The toy "
+            "cannot see this bug: it scores one trained model's samples on one ring at one "
+            "seed, and a wrong coefficient can still land them on the ring. The checks can: "
+            f"they test the function itself against the formula on many inputs (pytest -k "
+            f"{exercise_id} shows which law it breaks).")

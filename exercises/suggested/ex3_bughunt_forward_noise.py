@@ -63,6 +63,18 @@ EXERCISE = {
     "reflection": {
         "variable": "WHY_LOSS_FALLS",
         "question": "Why does the training loss still fall with the bug in place?",
+        # shown after the checks pass (python -m graders check / watch, pytest -k ex3)
+        "model_answer": (
+            "The loss only measures how well the denoiser recovers the noise from x_t and t. "
+            "With the bug, x_t is still, at each step, one fixed mix of x0 and the noise that "
+            "depends on t alone, so the network can learn to undo that mix and the loss "
+            "falls. What the loss cannot see is whether the mix is the forward process the "
+            "rest of DDPM assumes: the x0 estimate and the reverse step take x_t to have unit "
+            "variance at every step, and the buggy x_t does not, so a well-fitted denoiser "
+            "drives a sampler that reverses a different process from the one it was trained "
+            "on. A falling loss says the network fits its targets, not that the targets are "
+            "right."
+        ),
     },
 }
 

@@ -273,6 +273,14 @@ def predict(exercise, choice: str | None, again: bool = False, *,
           f"(commitment {event['hash'][:16]}; {count} prediction{'s' * (count > 1)} on record).")
     if latest:
         print(f"Your earlier prediction ({latest['choice']}) stays in the record.")
+    counted = counted_prediction(state)
+    if counted["hash"] != event["hash"]:  # the README's rule: revised after an outcome
+        shown = state.checks[0]["time"]
+        print(_wrap(f"An outcome was shown already (your check of {shown}), so {letter} is "
+                    f"recorded but does not count: the prediction that counts stays "
+                    f"{counted['choice']}, and the exercise stays complete. "
+                    f"{ex.check_command()} shows the outcome again.", ""))
+        return 0
     _print_next(ex, outputs_dir(outputs_root))
     return 0
 
@@ -297,8 +305,11 @@ def predict_status(exercise, *, state_root: str | os.PathLike | None = None) -> 
     latest = state.latest_prediction if state else None
     if latest is None:
         return "not_attempted", ex.predict_command()
-    settled = [c for c in state.checks if c.get("prediction_hash") == latest["hash"]]
     counted = counted_prediction(state)
+    # a check that settled the prediction that counts keeps the exercise complete, whatever
+    # was predicted after its outcome was shown (recorded, never counted)
+    settled = [c for c in state.checks
+               if c.get("prediction_hash") in (latest["hash"], counted["hash"])]
     note = f"done (your prediction: {counted['choice']}" + (
         f"; {latest['choice']}, made after an outcome was shown, does not count)"
         if counted["hash"] != latest["hash"] else ")")
@@ -338,6 +349,10 @@ def grade_predict(exercise, *, run: bool = True,
     if isinstance(committed, ExerciseResult):
         return committed
     ex, state, latest = committed
+    # The prediction a run must settle: the one that counts (the last made before any outcome
+    # was shown). A revision made after an outcome (`predict --again`) is recorded, not
+    # counted, so it neither needs a new run nor undoes the settlement already made.
+    target = counted_prediction(state)
     outputs = outputs_dir(outputs_root)
     dirs = {name: outputs / ex.id / name for name in ex.runs}
     try:
@@ -345,7 +360,7 @@ def grade_predict(exercise, *, run: bool = True,
     except OSError as err:
         return _result(ex, "error", f"cannot read the reference program ({err})",
                        {"error": "reference missing"})
-    evidence, problems = _settling_runs(ex, dirs, latest, code_sha)
+    evidence, problems = _settling_runs(ex, dirs, target, code_sha)
     ran_now: dict[str, str] = {}  # run name -> why an earlier run could not be used
     if problems and run:
         try:
@@ -353,7 +368,7 @@ def grade_predict(exercise, *, run: bool = True,
         except RunProblem as err:
             return _result(ex, "error", str(err), {"error": "the experiment failed"})
         ran_now = {name: p.kind for name, p in problems.items()}
-        fresh, problems = _settling_runs(ex, {n: dirs[n] for n in ran_now}, latest, code_sha)
+        fresh, problems = _settling_runs(ex, {n: dirs[n] for n in ran_now}, target, code_sha)
         evidence |= fresh
     if problems:
         text = "\n".join(f"- {name}: {p}" for name, p in problems.items())
@@ -361,10 +376,10 @@ def grade_predict(exercise, *, run: bool = True,
             return _result(ex, "error", f"The experiment ran but its output cannot be used:\n"
                            f"{text}", {"error": "unusable metrics"})
         return _result(ex, "predicted",
-                       f"Prediction {latest['choice']} is committed, but no run started after "
-                       f"it settles it yet:\n{text}", {"prediction": latest["choice"]},
+                       f"Prediction {target['choice']} is committed, but no run started after "
+                       f"it settles it yet:\n{text}", {"prediction": target["choice"]},
                        ex.check_command())
-    return _report(ex, state, latest, evidence, ran_now)
+    return _report(ex, state, latest, evidence, ran_now, target)
 
 
 def _settling_runs(ex: PredictExercise, dirs: dict[str, Path], prediction: dict,
@@ -390,7 +405,8 @@ def _settling_runs(ex: PredictExercise, dirs: dict[str, Path], prediction: dict,
 
 
 def _report(ex: PredictExercise, state: PredictionState, latest: dict,
-            evidence: dict[str, RunEvidence], ran_now: dict[str, str]) -> ExerciseResult:
+            evidence: dict[str, RunEvidence], ran_now: dict[str, str],
+            target: dict | None = None) -> ExerciseResult:
     metrics = {name: ev.metrics for name, ev in evidence.items()}
     try:
         outcome, holding = measured_outcome(ex, metrics)
@@ -402,9 +418,10 @@ def _report(ex: PredictExercise, state: PredictionState, latest: dict,
     intended = is_intended(ex.meta, outcome)
     predictions = state.predictions
     first = predictions[0]
+    target = target or latest   # the prediction these runs settle
     record = {
-        "prediction_hash": latest["hash"], "prediction": latest["choice"],
-        "outcome": outcome, "holding": holding, "matched": outcome == latest["choice"],
+        "prediction_hash": target["hash"], "prediction": target["choice"],
+        "outcome": outcome, "holding": holding, "matched": outcome == target["choice"],
         "outcome_is_intended": intended, "numbers": numbers,
         "runs": {name: ev.record() for name, ev in evidence.items()},
     }
@@ -492,19 +509,29 @@ def _extra(state: PredictionState, latest: dict, record: dict) -> dict:
 def recorded_result(exercise, *, state_root: str | os.PathLike | None = None,
                     outputs_root: str | os.PathLike | None = None) -> ExerciseResult:
     """Grade from the learner's record alone, never running anything (batch grading of a
-    submitted `.z2r/`): complete when a check settled the latest prediction with runs that
-    started after it. With `outputs_root`, each recorded metrics SHA-256 is compared with the
-    file found there (extra_data `metrics_verified`: True, False, or None when absent)."""
+    submitted `.z2r/`): complete when a check settled the prediction that counts (or the
+    latest) with runs that started after it; a revision made after an outcome was shown is
+    recorded and costs nothing. With `outputs_root`, each recorded metrics SHA-256 is
+    compared with the file found there (extra_data `metrics_verified`: True, False, or None
+    when absent)."""
     committed = _committed(exercise, state_root)
     if isinstance(committed, ExerciseResult):
         return committed
     ex, state, latest = committed
-    settled = [c for c in state.checks if c.get("prediction_hash") == latest["hash"]]
-    record = settled[-1] if settled else None
+    counted = counted_prediction(state)
+    # a check that settled the prediction that counts (or the latest) completes the exercise;
+    # a revision made after that outcome is recorded and never costs the point
+    record = None
+    for check in state.checks:
+        target = counted if check.get("prediction_hash") == counted["hash"] else \
+            latest if check.get("prediction_hash") == latest["hash"] else None
+        runs = check.get("runs")
+        if target is not None and isinstance(runs, dict) and set(runs) == set(ex.runs) \
+                and all(isinstance(r, dict) and isinstance(r.get("started_ns"), int)
+                        and r["started_ns"] >= target["time_ns"] for r in runs.values()):
+            record = check
     runs = record.get("runs") if record else None
-    if not isinstance(runs, dict) or set(runs) != set(ex.runs) or not all(
-            isinstance(r, dict) and isinstance(r.get("started_ns"), int)
-            and r["started_ns"] >= latest["time_ns"] for r in runs.values()):
+    if record is None:
         return _result(ex, "predicted", f"Prediction {latest['choice']} is committed; no check "
                        "settled it with runs started after it.", {"prediction": latest["choice"]},
                        ex.check_command())
@@ -520,7 +547,6 @@ def recorded_result(exercise, *, state_root: str | os.PathLike | None = None,
             False if not all(found.values()) else None)
     extra = _extra(state, latest, record) | {"metrics_verified": verified,
                                              "self_reported": True}
-    counted = counted_prediction(state)
     revised = "" if counted["hash"] == latest["hash"] else \
         f" (then changed to {latest['choice']} after an outcome was shown: not counted)"
     message = (f"Prediction {counted['choice']} committed {counted['time']}{revised}, settled "

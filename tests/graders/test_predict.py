@@ -397,8 +397,12 @@ def test_recorded_result_grades_from_the_state_alone(roots: dict) -> None:
     metrics.write_text(metrics.read_text().replace('"toy_regress_modes_covered": 0',
                                                    '"toy_regress_modes_covered": 5'))
     assert recorded_result(EX1, **roots).extra_data["metrics_verified"] is False
-    assert predict(EX1, "B", again=True, **roots) == 0  # a new prediction is not yet settled
-    assert recorded_result(EX1, **roots).state == "predicted"
+    # a revision after the outcome is recorded and never costs the counted prediction's point
+    assert predict(EX1, "B", again=True, **roots) == 0
+    revised = recorded_result(EX1, **roots)
+    assert (revised.state, revised.score) == ("checked", 1.0)
+    assert revised.extra_data["prediction"] == "A"
+    assert revised.extra_data["latest_prediction"] == "B"
 
 
 def test_a_measurement_matching_no_choice_is_reported_as_such(roots: dict) -> None:
@@ -452,9 +456,13 @@ def test_predict_then_check_end_to_end(roots: dict, ex) -> None:
     assert "ran just now" not in again.message
     assert len(load_state(ex.id, roots["state_root"]).checks) == 1  # same settlement, one entry
 
-    assert predict(ex, letter, again=True, **roots) == 0  # revising needs a new run
-    assert predict_status(ex, state_root=roots["state_root"])[0] == "predicted"
-    assert grade_predict(ex, run=False, **roots).exit_code == 1
+    # revising after the outcome is recorded, not counted, and keeps the exercise complete
+    assert predict(ex, letter, again=True, **roots) == 0
+    state, note = predict_status(ex, state_root=roots["state_root"])
+    assert state == "checked" and f"your prediction: {wrong}" in note and "does not count" in note
+    revised = grade_predict(ex, run=False, **roots)
+    assert revised.exit_code == 0 and revised.extra_data["prediction"] == wrong
+    assert revised.extra_data["revised_after_result"]
 
 
 def test_authoring_check_on_the_reference_seeds_0_to_4() -> None:
