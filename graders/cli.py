@@ -300,7 +300,7 @@ def cmd_watch(args: argparse.Namespace) -> int:
             _say(f"\n--- {stamp}  {learner.missing_text(args.root, entry)}")
             return
         exercise = entry.exercise
-        _say(f"\n--- {stamp}  {exercise.relpath()} changed: grading {exercise.id} ...")
+        _say(f"\n--- {stamp}  grading {exercise.id} ({exercise.relpath()}) ...")
         digest = learner.file_digest(exercise.path)
         result = _grade(exercise, None, args.time_limit)
         learner.remember(exercise, result, None, args.time_limit, digest)
