@@ -442,13 +442,13 @@ def rows_for(root: Path, grade: Callable[[Exercise], ExerciseResult],
 
 def summary_line(rows: list[Standing]) -> str:
     done = sum(r.complete for r in rows)
-    line = f"{done} of {len(rows)} exercises complete"
+    line = f"{done} of {len(rows)} exercises complete."
     missing = [r.entry.id for r in rows if r.state == "missing"]
     if missing:
-        return line + f" ({', '.join(missing)} missing: see the restore command in its row)."
+        return line + f" Missing: {', '.join(missing)} (the restore command is in its row)."
     total = sum(r.score for r in rows)
     most = sum(r.max_score or 0 for r in rows)
-    return line + f", {total:g} of {most:g} points."
+    return line + f" {total:g} of {most:g} points."
 
 
 

@@ -94,7 +94,7 @@ def test_a_deleted_file_is_missing_with_the_command_that_restores_it(course, cap
     assert code == 1
     row = next(line for line in out.splitlines() if line.startswith("ex3"))
     assert "missing" in row and f"git checkout HEAD -- {EX3}" in row
-    assert "0 of 4 exercises complete (ex3 missing" in out       # four, not "3 of 3"
+    assert "0 of 4 exercises complete. Missing: ex3" in out      # four, not "3 of 3"
     assert "exercises/ex3_bughunt_forward_noise.py" in out       # the copy is named
     code, out, err = main(["--root", str(course), "check", "ex3"], capsys)
     assert code == 1 and f"Restore it:  git checkout HEAD -- {EX3}" in out
