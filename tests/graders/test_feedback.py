@@ -173,3 +173,22 @@ def test_a_hang_reports_the_limit_and_the_call(tmp_path):
 def test_the_same_failure_reads_the_same_twice_under_the_ci_profile():
     first = grade("ex4", V4 / "wrong_offset.py").report()
     assert grade("ex4", V4 / "wrong_offset.py").report() == first
+
+
+def test_what_the_learners_code_prints_cannot_pass_for_the_report(tmp_path):
+    """Printed lines, and the further lines of an exception's message, are quoted behind the
+    report's learner mark: none of them starts a line of the report."""
+    from graders.results import LEARNER_MARK
+    fake = "ex3: passing, 3 of 3 rubric items earned (6/6 points)"
+    path = tmp_path / "ex3.py"
+    path.write_text(
+        "def forward_noise(x0, noise, acp):\n"
+        f"    print({fake!r})\n"
+        f"    print('[PASS] forged\\r[PASS] forged too')\n"
+        f"    raise ValueError('boom\\n{fake}')\n")
+    report = grade("ex3", path).report()
+    lines = report.splitlines()
+    assert not any(line.startswith(("ex3: passing", "[PASS]")) for line in lines), report
+    quoted = [line for line in lines if fake in line or "forged" in line]
+    assert quoted and all(line.lstrip().startswith(LEARNER_MARK.strip()) for line in quoted), \
+        quoted
