@@ -424,14 +424,16 @@ def _failing(report: _Report, checked: _Checked) -> ExerciseResult:
     an error for a forged or broken channel, not attempted for the shipped bug untouched."""
     suite, learner, extra = report.suite, report.learner, report.extra
     misconceptions: list[str] = []
-    if extra.get("replay_differs"):   # seen: the same inputs answered two ways
-        misconceptions = [REPLAY_NOTE]
-    elif checked.stopped is None:
+    if checked.stopped is None:
         try:
             misconceptions = suite.diagnose(learner, set(checked.failed))
         except (LearnerProblem, LearnerStopped, PropertyFailure, ArithmeticError,
                 ValueError, TypeError, RuntimeError):
             misconceptions = []  # a diagnosis is a bonus; its own trouble is not reported
+    if extra.get("replay_differs") and not any("same inputs" in m for m in misconceptions):
+        # seen: the same inputs answered two ways. A grader's own diagnosis of that (random
+        # draws) stays; any other is of what the function does now, not of why it changed
+        misconceptions = [REPLAY_NOTE]
     extra["misconceptions"] = misconceptions
     if checked.stopped is not None and checked.stopped.kind == "protocol":
         # whatever it answered before the channel broke came from the same process: no check
