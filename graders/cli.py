@@ -344,6 +344,30 @@ def _autograder_args(p: argparse.ArgumentParser) -> None:
                    help="a new (or empty) folder to write the bundle and its zip into")
 
 
+def cmd_release(args: argparse.Namespace) -> int:
+    from graders.instructor.release import release_command
+    return release_command(args)
+
+
+def cmd_submit(args: argparse.Namespace) -> int:
+    from graders.submit import submit_command
+    return submit_command(args)
+
+
+@command("release", "write the learner release into DIR: stubs, reference, chapter, graders; "
+                    "no solutions, variants, drafts or answer keys", cmd_release)
+def _release_args(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--out", required=True, metavar="DIR", help="a new (or empty) folder")
+    p.add_argument("--git", action="store_true", help="make it a git repository of one commit")
+
+
+@command("submit", "write your hand-in: a zip of your exercise files, prediction records and "
+                   "runs, as the course's grader reads it", cmd_submit)
+def _submit_args(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--out", metavar="FILE", default=None,
+                   help="the zip to write (default: z2r-submission.zip here)")
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = _Parser(prog="python -m graders", description="Grade the chapter's exercises.")
     parser.add_argument("--root", type=Path, default=None, help=argparse.SUPPRESS)

@@ -2,8 +2,9 @@
 (batch.py) and by the Gradescope runner (autograder_run.py) alike.
 
 A submission may hold the code exercise files (`ex3_bughunt_forward_noise.py`, ...: at its top,
-under `exercises/{promoted,suggested}/`, or once anywhere a few folders down), the learner state
-`.z2r/predictions/EX.json` of the predict-then-run exercises (with `outputs/exercises/` when the
+under `exercises/{promoted,suggested}/`, or once anywhere a few folders down), the records of
+the predict-then-run exercises, `predictions/EX.json` (committed with the learner's work; the
+older `.z2r/predictions/EX.json` is read when it is absent), with `outputs/exercises/` when the
 learner kept the runs, to check the recorded metrics hashes) and `.z2r/hints/EX.json`, the
 feedback-ladder step reached. Nothing is followed through a symbolic link (a linked folder would
 grade a classmate's file as this learner's), and a file that is not what it should be (a folder,
@@ -21,6 +22,7 @@ from __future__ import annotations
 
 import itertools
 import os
+import re
 import stat
 import tempfile
 from collections.abc import Iterator
@@ -37,15 +39,32 @@ METRICS_LIMIT = 5_000_000     # bytes: one metrics.json kept for the hash compar
 WALK_LIMIT = 100_000          # files looked at when searching a submission for a misplaced one
 
 
+RECORD_PLACES = (("predictions",), (".z2r", "predictions"))  # the committed place first
+RECORD_NAME = re.compile(r"ex\d+\.json")
+
+
 def is_submission(folder: Path) -> bool:
     """True when `folder` is itself one learner's submission: it holds an exercise file
-    (exN_*.py), an `exercises/` folder or a `.z2r/` record folder directly."""
+    (exN_*.py), an `exercises/` folder, a `.z2r/` record folder or a `predictions/` folder of
+    records (exN.json) directly."""
     try:
         entries = list(folder.iterdir())
     except OSError:
         return False
     return any((p.name in ("exercises", ".z2r") and p.is_dir() and not p.is_symlink())
+               or (p.name == "predictions" and _holds_records(p))
                or (FILE_PATTERN.match(p.name) is not None) for p in entries)
+
+
+def _holds_records(folder: Path) -> bool:
+    """A `predictions/` folder of records, not a learner's folder that happens to be called
+    so in a class folder (which holds exercise files, not exN.json)."""
+    if folder.is_symlink() or not folder.is_dir():
+        return False
+    try:
+        return any(RECORD_NAME.fullmatch(p.name) for p in itertools.islice(folder.iterdir(), 100))
+    except OSError:
+        return False
 
 
 def intake(folder: Path, exercise: Exercise, snapshots: Path
@@ -187,10 +206,12 @@ def hint_level(sub_dir: Path, exercise_id: str) -> int:
 
 # ---- prediction records: plain data, read here ----------------------------------------------
 def grade_record(sub_dir: Path, exercise: Exercise) -> ExerciseResult:
-    """A predict-then-run exercise from the submission's `.z2r/` record, copied first (never
-    through a symlink: a record linked to a classmate's is refused)."""
+    """A predict-then-run exercise from the submission's record, `predictions/EX.json` or,
+    when that is absent, `.z2r/predictions/EX.json`, copied first (never through a symlink: a
+    record linked to a classmate's is refused)."""
     ex_id = exercise.id
-    rel = (".z2r", "predictions", f"{ex_id}.json")
+    places = [(*place, f"{ex_id}.json") for place in RECORD_PLACES]
+    rel = next((r for r in places if os.path.lexists(sub_dir.joinpath(*r))), places[0])
     with tempfile.TemporaryDirectory(prefix="z2r-record-") as tmp:
         state_root = Path(tmp) / ".z2r"
         (state_root / "predictions").mkdir(parents=True)

@@ -1,7 +1,8 @@
 """Predict-then-run exercises: commit a prediction, run the experiment, let the numbers decide.
 
-- `predict(exercise, choice, again)` records a commitment in `.z2r/predictions/EX.json` and
-  prints the command that runs the experiment.
+- `predict(exercise, choice, again)` records a commitment in `predictions/EX.json` (committed
+  with the learner's work; `.z2r/predictions/` is still read) and prints the command that
+  runs the experiment.
 - `grade_predict(exercise)` reuses a run started after the latest prediction, or runs the
   reference itself (`--toy-only` at the exercise configuration, under `outputs/exercises/EX/`),
   evaluates the exercise's predicates on the measured metrics and reports. The exercise is
@@ -12,7 +13,9 @@
 An exercise file is never imported here: its plain data is read from its syntax tree and its
 predicates run in an evaluator child (`graders.predict.definition`), since a suggested file,
 or a submitted checkout's, may hold any code. The intended answer never appears in plain
-text: see `graders.predict.keys`.
+text: see `graders.predict.keys`. A learner release (`graders.instructor.release`) holds no key
+at all: there the outcome comes from the predicates on the measured run alone, and the
+explanation is the page's.
 """
 
 from __future__ import annotations
@@ -44,9 +47,10 @@ from graders.predict.state import (
     PredictionState,
     PredictStateError,
     load_state,
+    legacy_root,
     new_state,
+    records_root,
     save_state,
-    state_dir,
     utc_text,
 )
 from graders.results import ExerciseResult, TestResult, no_score
@@ -54,6 +58,7 @@ from graders.results import ExerciseResult, TestResult, no_score
 WHY_RUN = {"missing": "no earlier run", "stale": "the earlier run predates your prediction",
            "corrupt": "the earlier metrics were unreadable",
            "mismatch": "the earlier run used another configuration or code"}
+KEY_FIELDS = ("answer_salt", "answer_sha256", "explanation_sealed")  # absent in a release
 LOAD_ERRORS = (ExerciseNotFound, MetadataError, ExerciseDefinitionError, TypeError, OSError)
 
 
@@ -78,6 +83,15 @@ class PredictExercise:
 
     def check_command(self) -> str:
         return f"python -m graders check {self.id}"
+
+    @property
+    def keyed(self) -> bool:
+        """Whether this copy holds the answer key (a course checkout) or not (a release)."""
+        return all(k in self.meta for k in KEY_FIELDS)
+
+    def intended(self, choice: str | None) -> bool | None:
+        """Whether `choice` is the intended outcome; None when this copy has no key."""
+        return is_intended(self.meta, choice) if self.keyed else None
 
 
 class Rule:
@@ -140,10 +154,15 @@ def load_exercise(exercise) -> PredictExercise:
     if not isinstance(meta, dict):
         problems.append("EXERCISE is not a metadata dict")
     else:
-        for key in ("id", "title", "prompt", "choices", "answer_salt", "answer_sha256",
-                    "explanation_sealed"):
+        for key in ("id", "title", "prompt", "choices"):
             if key not in meta:
                 problems.append(f"EXERCISE lacks {key!r}")
+        # the key is all or nothing: a learner release strips all three, a course checkout
+        # holds all three; one or two is a broken edit
+        keyed = [k for k in KEY_FIELDS if k in meta]
+        if keyed and len(keyed) != len(KEY_FIELDS):
+            problems.append(f"EXERCISE has {', '.join(keyed)} but not "
+                            f"{', '.join(k for k in KEY_FIELDS if k not in keyed)}")
         if isinstance(rules, dict) and isinstance(meta.get("choices"), dict) \
                 and set(rules) != set(meta["choices"]):
             problems.append("PREDICATES and EXERCISE['choices'] name different letters")
@@ -245,11 +264,11 @@ def predict(exercise, choice: str | None, again: bool = False, *,
               f"{next(iter(ex.choices))}", file=sys.stderr)
         return 2
     try:
-        state = load_state(ex.id, state_dir(state_root))
+        state = _load_record(ex.id, state_root)
     except PredictStateError as err:
         print(f"error: {err}", file=sys.stderr)
         return 2
-    state = state or new_state(ex.id, state_dir(state_root))
+    state = state or new_state(ex.id, records_root(state_root))
     latest = state.latest_prediction
     if latest and latest["choice"] == letter:
         print(f"{ex.id}: your prediction is already {letter} (committed {latest['time']}); "
@@ -291,7 +310,7 @@ def predict_status(exercise, *, state_root: str | os.PathLike | None = None) -> 
     except LOAD_ERRORS as err:
         return "error", str(err)
     try:
-        state = load_state(ex.id, state_dir(state_root))
+        state = _load_record(ex.id, state_root)
     except PredictStateError:
         return "error", f"{ex.check_command()}  (the prediction record is broken: it says why)"
     latest = state.latest_prediction if state else None
@@ -307,6 +326,12 @@ def predict_status(exercise, *, state_root: str | os.PathLike | None = None) -> 
     return "predicted", ex.check_command()
 
 
+def _load_record(exercise_id: str, state_root) -> PredictionState | None:
+    """The learner's record: `predictions/EX.json`, else (at the default place) the old
+    `.z2r/predictions/EX.json`, which the next save moves to the committed place."""
+    return load_state(exercise_id, records_root(state_root), legacy_root(state_root))
+
+
 def _committed(exercise, state_root) -> ExerciseResult | tuple:
     """(exercise, state, latest prediction), or the result that ends grading before a run:
     an unknown exercise, a broken record, or no prediction yet."""
@@ -315,7 +340,7 @@ def _committed(exercise, state_root) -> ExerciseResult | tuple:
     except LOAD_ERRORS as err:
         return _error(exercise, f"error: {err}")
     try:
-        state = load_state(ex.id, state_dir(state_root))
+        state = _load_record(ex.id, state_root)
     except PredictStateError as err:
         return _result(ex, "error", str(err), {"error": "broken prediction record"})
     latest = state.latest_prediction if state else None
@@ -399,7 +424,7 @@ def _report(ex: PredictExercise, state: PredictionState, latest: dict,
         return _result(ex, "error", f"a predicate could not read the metrics ({err!r})",
                        {"error": "predicate failed"})
     numbers = measured_numbers(ex, metrics)
-    intended = is_intended(ex.meta, outcome)
+    intended = ex.intended(outcome)
     predictions = state.predictions
     first = predictions[0]
     record = {
@@ -453,6 +478,10 @@ def _report(ex: PredictExercise, state: PredictionState, latest: dict,
             if intended else None
         if text:
             lines += ["Why:", _wrap(text, "  ")]
+        elif intended is None:  # a release: no sealed text, the chapter explains it
+            lines.append(_wrap(f"Why: the chapter page explains this outcome in the folds "
+                               f"marked {ex.id}, after the question (python -m site_render "
+                               "build, then open build/site/index.html); open them now.", ""))
         else:
             lines.append(_wrap("This is not the outcome the exercise was written for, so its "
                                "explanation is withheld; tell your instructor (with the numbers "
@@ -520,6 +549,8 @@ def recorded_result(exercise, *, state_root: str | os.PathLike | None = None,
             False if not all(found.values()) else None)
     extra = _extra(state, latest, record) | {"metrics_verified": verified,
                                              "self_reported": True}
+    if ex.keyed:  # the harness's own key decides, not what the learner's copy recorded
+        extra["outcome_is_intended"] = ex.intended(record.get("outcome"))
     counted = counted_prediction(state)
     revised = "" if counted["hash"] == latest["hash"] else \
         f" (then changed to {latest['choice']} after an outcome was shown: not counted)"

@@ -1,4 +1,7 @@
-"""The learner's predict-then-run record: one JSON file per exercise under `.z2r/predictions/`.
+"""The learner's predict-then-run record: one JSON file per exercise, `predictions/EX.json` at
+the repository root. That folder is committed with the learner's work (not git-ignored as
+`.z2r/` is), so a repository hand-in carries the records; a record still at the old place,
+`.z2r/predictions/EX.json`, is read when the new one is absent and moves on its next save.
 
 Each file holds a random salt and a history of events (predictions and checks), oldest first.
 Every event carries a salted SHA-256 over its content and the previous event's hash, so a
@@ -35,6 +38,22 @@ def state_dir(override: str | os.PathLike | None = None) -> Path:
     if override is not None:
         return Path(override)
     return Path(os.environ.get(STATE_ENV) or ROOT / ".z2r")
+
+
+def records_root(override: str | os.PathLike | None = None) -> Path:
+    """The folder holding `predictions/`: `override`, else $Z2R_STATE_DIR, else the
+    repository root (committed, unlike `.z2r/`, which keeps only the hint steps)."""
+    if override is not None:
+        return Path(override)
+    return Path(os.environ.get(STATE_ENV) or ROOT)
+
+
+def legacy_root(override: str | os.PathLike | None = None) -> Path | None:
+    """Where a record made before records were committed lies (`.z2r/`), when the default
+    place is in use; None for an explicit folder (a test's, intake's copy)."""
+    if override is not None or os.environ.get(STATE_ENV):
+        return None
+    return ROOT / ".z2r"
 
 
 def state_path(exercise_id: str, directory: Path) -> Path:
@@ -127,9 +146,15 @@ def _check_event(event: object, index: int) -> str | None:
     return None
 
 
-def load_state(exercise_id: str, directory: Path) -> PredictionState | None:
-    """The exercise's record, None if there is none yet; PredictStateError if it is broken."""
+def load_state(exercise_id: str, directory: Path,
+               legacy: Path | None = None) -> PredictionState | None:
+    """The exercise's record, None if there is none yet; PredictStateError if it is broken.
+    With `legacy`, a record found only there is read, and saved to `directory` next time."""
     path = state_path(exercise_id, directory)
+    target = path
+    if legacy is not None and not os.path.lexists(path) \
+            and os.path.lexists(state_path(exercise_id, legacy)):
+        path = state_path(exercise_id, legacy)
     try:
         raw = path.read_bytes()
     except FileNotFoundError:
@@ -156,7 +181,7 @@ def load_state(exercise_id: str, directory: Path) -> PredictionState | None:
             raise _broken(path, raw, f"history entry {i} does not match its hash "
                                      "(the file was edited by hand)")
         prev = event["hash"]
-    return PredictionState(exercise_id, path, salt, history)
+    return PredictionState(exercise_id, target, salt, history)
 
 
 def new_state(exercise_id: str, directory: Path) -> PredictionState:
