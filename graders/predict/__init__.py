@@ -46,8 +46,8 @@ from graders.predict.runs import (
 from graders.predict.state import (
     PredictionState,
     PredictStateError,
-    load_state,
     legacy_root,
+    load_state,
     new_state,
     records_root,
     save_state,

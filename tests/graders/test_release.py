@@ -179,7 +179,7 @@ def test_drafts_tests_and_solutions_stay_out(tmp_path: Path) -> None:
         strip_answers('EXERCISE = {"id": "ex9", "answer_salt": "x", "answer_sha256": "y"}\n')
 
 
-# ---- used as a learner uses it -----------------------------------------------------------------------
+# ---- used as a learner uses it ------------------------------------------------------------
 def test_predict_then_check_settles_without_the_key(release: Path) -> None:
     done = in_release(release, "-m", "graders", "predict", "ex1", "B")
     assert done.returncode == 0, done.stdout + done.stderr
