@@ -292,6 +292,7 @@ def predict(exercise, choice: str | None, again: bool = False, *,
           f"(commitment {event['hash'][:16]}; {count} prediction{'s' * (count > 1)} on record).")
     if latest:
         print(f"Your earlier prediction ({latest['choice']}) stays in the record.")
+    print(f"The record: {shown_path(state.path)} (commit it with your work: it is your hand-in)")
     _print_next(ex, outputs_dir(outputs_root))
     return 0
 

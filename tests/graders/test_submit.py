@@ -143,3 +143,18 @@ def test_a_predictions_folder_alone_is_a_submission(tmp_path: Path) -> None:
     (tmp_path / "class" / "predictions").mkdir(parents=True)   # a learner called "predictions"
     (tmp_path / "class" / "predictions" / EX3.rsplit("/", 1)[1]).write_text("x")
     assert not is_submission(tmp_path / "class")
+
+
+def test_a_linked_predictions_folder_is_refused(learner: Path, tmp_path: Path) -> None:
+    """A `predictions/` linked to a classmate's folder would grade their record as this
+    learner's: an error naming the link, as for a linked `.z2r/`."""
+    classmate = tmp_path / "class" / "erin"
+    shutil.copytree(learner / "predictions", classmate / "predictions")
+    mallory = tmp_path / "class" / "mallory"
+    mallory.mkdir()
+    (mallory / "predictions").symlink_to(classmate / "predictions", target_is_directory=True)
+    results = grade_dir(tmp_path / "class", tmp_path / "results.json")
+    assert states(results["erin"])["ex1"] == "checked"
+    assert states(results["mallory"])["ex1"] == "error"
+    ex1 = [t for t in results["mallory"]["tests"] if t["name"].startswith("ex1")]
+    assert "predictions is a symbolic link" in ex1[0]["output"], ex1
