@@ -221,7 +221,7 @@ def code_fingerprint(source: str, answers: Iterable[str] = ()) -> str | None:
         tree = ast.parse(source)
     except (SyntaxError, ValueError, RecursionError, MemoryError):
         return None
-    tree.body = [node for node in tree.body if _assignment(node)[0] not in skipped]
+    tree.body = [node for node in tree.body if assignment(node)[0] not in skipped]
     try:
         for node in list(ast.walk(tree)):
             body = getattr(node, "body", None)
@@ -341,13 +341,14 @@ def literals_in(data: bytes, names: Iterable[str], where: str = "<source>"
                 if (found := _literal_from_fragment(where, source, name)) is not None}
     found: dict[str, tuple[Any, int]] = {}
     for node in tree.body:
-        target, value = _assignment(node)
+        target, value = assignment(node)
         if target in wanted:
             found[target] = (_evaluate(where, target, value), node.lineno)
     return found
 
 
-def _assignment(node: ast.stmt) -> tuple[str | None, ast.expr | None]:
+def assignment(node: ast.stmt) -> tuple[str | None, ast.expr | None]:
+    """(name, value) of a top-level `NAME = value` or `NAME: T = value`, else (None, None)."""
     if isinstance(node, ast.Assign) and len(node.targets) == 1 \
             and isinstance(node.targets[0], ast.Name):
         return node.targets[0].id, node.value
@@ -386,7 +387,7 @@ def _literal_from_fragment(where: str, source: str, name: str) -> tuple[Any, int
             tree = ast.parse("".join(lines[i:end]))
         except (SyntaxError, ValueError, MemoryError, RecursionError):
             continue
-        target, value = _assignment(tree.body[0]) if len(tree.body) == 1 else (None, None)
+        target, value = assignment(tree.body[0]) if len(tree.body) == 1 else (None, None)
         if target == name:
             return _evaluate(where, name, value), i + 1
     return None
@@ -596,7 +597,7 @@ def set_literal(path: Path, name: str, value: Any) -> None:
     lines = source.splitlines(keepends=True)
     new = f"{name} = {text}\n".splitlines(keepends=True)
     for node in tree.body:
-        if _assignment(node)[0] == name:
+        if assignment(node)[0] == name:
             lines[node.lineno - 1:node.end_lineno] = new
             break
     else:

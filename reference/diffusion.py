@@ -2,8 +2,7 @@
 
     python reference/diffusion.py --seed 0 --device cpu   [--toy-only] [--break few_steps]
 
-Seven regions, top to bottom: `core` is the method, `toy` shows why it matters, `data`,
-`train` and `eval` turn it into a policy; `setup` and `report` are plumbing."""
+Seven regions: `core` is the method, `toy` why it matters, `data`/`train`/`eval` the policy."""
 
 # --- region: setup ---
 from __future__ import annotations
@@ -305,7 +304,6 @@ def load_demonstrations(args: Args, out: Path) -> dict:
     return {"obs": obs, "act": (act - mean) / std, "act_mean": mean, "act_std": std,
             "episodes": int(demos["episode_index"].max()) + 1}
 # --- endregion: data ---
-
 
 # --- region: train ---
 def make_policy(args: Args, demos: dict, init_seed: int) -> Denoiser:

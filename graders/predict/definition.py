@@ -20,7 +20,7 @@ import tempfile
 from pathlib import Path
 from typing import Any
 
-from graders.metadata import RefusedFile, read_regular
+from graders.metadata import RefusedFile, assignment, read_regular
 
 ANSWER_LIMIT = 100_000     # bytes of one verdict the child may send (a few dozen are needed)
 CALL_S = 10.0              # seconds one evaluation of the predicates may take
@@ -78,15 +78,6 @@ def _plain(node: ast.expr, known: dict[str, Any]) -> Any:
     raise _NotPlain(type(node).__name__)
 
 
-def _assigned(node: ast.stmt) -> tuple[str | None, ast.expr | None]:
-    if isinstance(node, ast.Assign) and len(node.targets) == 1 \
-            and isinstance(node.targets[0], ast.Name):
-        return node.targets[0].id, node.value
-    if isinstance(node, ast.AnnAssign) and isinstance(node.target, ast.Name) and node.value:
-        return node.target.id, node.value
-    return None, None
-
-
 class Definition:
     """What the trusted side knows of one exercise file: its plain data, the names and
     docstrings of its rules, and (lazily) the evaluator child that runs them."""
@@ -105,7 +96,7 @@ class Definition:
                 self.docs[node.name] = ast.get_docstring(node) or ""
                 known.pop(node.name, None)
                 continue
-            target, value = _assigned(node)
+            target, value = assignment(node)
             if target is None or value is None:
                 continue
             code[target] = value
