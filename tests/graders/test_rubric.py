@@ -109,7 +109,9 @@ def test_the_examples_come_from_the_key_and_the_file(tmp_path, monkeypatch):
 
 def test_grade_dir_and_the_bundle_use_the_courses_own_key(tmp_path, monkeypatch):
     from graders.profiles import KEY_ENV, KEY_FILE, grading_key, use_course_key
-    monkeypatch.delenv(KEY_ENV, raising=False)
+    # set (to the public key's empty value) rather than deleted: monkeypatch then restores
+    # the variable that use_course_key writes below, and no later test grades with it
+    monkeypatch.setenv(KEY_ENV, "")
     assert grading_key() == "public"
     path = use_course_key(tmp_path)
     key = (tmp_path / KEY_FILE).read_text().strip()
