@@ -5,7 +5,7 @@ It holds, laid out exactly as `grade-dir` and the Gradescope runner read a submi
 (`exercises/suggested/ex3_...py`), each predict-then-run record at `predictions/EX.json`
 (from `.z2r/predictions/` when it is still there), the metrics of the runs that settled them
 (`outputs/exercises/EX/RUN/metrics.json`, so the grader can compare the recorded hashes) and
-the hint steps reached (`.z2r/hints/EX.json`). Nothing is run; a broken record refuses the
+the hint steps reached (`hints/EX.json`). Nothing is run; a broken record refuses the
 hand-in with the reason (handed in, it would be graded as an error). The zip is written
 atomically; the same files give the same bytes.
 """
@@ -45,7 +45,6 @@ def hand_in(root: Path = ROOT) -> tuple[dict[str, bytes], list[str]]:
         legacy_root,
         load_state,
         records_root,
-        state_dir,
     )
     try:
         exercises: list[Exercise] = find_exercises(root)
@@ -54,9 +53,12 @@ def hand_in(root: Path = ROOT) -> tuple[dict[str, bytes], list[str]]:
     files: dict[str, bytes] = {}
     lines = []
     for exercise in exercises:
-        hint = _regular(state_dir() / "hints" / f"{exercise.id}.json")
+        hint = _regular(records_root() / "hints" / f"{exercise.id}.json")
+        old = legacy_root()
+        if hint is None and old is not None:
+            hint = _regular(old / "hints" / f"{exercise.id}.json")
         if hint is not None:
-            files[f".z2r/hints/{exercise.id}.json"] = hint
+            files[f"hints/{exercise.id}.json"] = hint
         if exercise.kind != "predict":
             data = _regular(exercise.path)
             if data is None:

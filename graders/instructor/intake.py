@@ -5,10 +5,10 @@ A submission may hold the code exercise files (`ex3_bughunt_forward_noise.py`, .
 under `exercises/{promoted,suggested}/`, or once anywhere a few folders down), the records of
 the predict-then-run exercises, `predictions/EX.json` (committed with the learner's work; the
 older `.z2r/predictions/EX.json` is read when it is absent), with `outputs/exercises/` when the
-learner kept the runs, to check the recorded metrics hashes) and `.z2r/hints/EX.json`, the
-feedback-ladder step reached. Nothing is followed through a symbolic link (a linked folder would
-grade a classmate's file as this learner's), and a file that is not what it should be (a folder,
-a FIFO, too large, not JSON) is a verdict naming it.
+learner kept the runs, to check the recorded metrics hashes) and `hints/EX.json` (or the
+older `.z2r/hints/EX.json`), the feedback-ladder step reached. Nothing is followed through a
+symbolic link (a linked folder would grade a classmate's file as this learner's), and a file
+that is not what it should be (a folder, a FIFO, too large, not JSON) is a verdict naming it.
 
 Every file of a submission is read once, here, through `graders.metadata.read_regular` (no
 link followed on the way, never blocking on a FIFO, its size capped), and everything else is
@@ -191,17 +191,18 @@ def _look_alikes(sub: Path, name: str, limit: int = 3) -> list[str]:
 
 
 def hint_level(sub_dir: Path, exercise_id: str) -> int:
-    """The feedback-ladder step a submission's `.z2r/hints/EX.json` records (self-reported;
-    0 when absent, linked or unreadable)."""
+    """The feedback-ladder step a submission records, `hints/EX.json` or, when that is absent,
+    the older `.z2r/hints/EX.json` (self-reported; 0 when absent, linked or unreadable)."""
     from graders.properties.ladder import level
-    rel = (".z2r", "hints", f"{exercise_id}.json")
-    if _symlink_on_the_way(sub_dir, rel) or not sub_dir.joinpath(*rel).is_file():
-        return 0
-    with tempfile.TemporaryDirectory(prefix="z2r-hints-") as tmp:
-        (Path(tmp) / "hints").mkdir()
-        if copy_in(sub_dir, rel, Path(tmp) / "hints" / f"{exercise_id}.json"):
-            return 0
-        return level(exercise_id, tmp)
+    for rel in (("hints", f"{exercise_id}.json"), (".z2r", "hints", f"{exercise_id}.json")):
+        if _symlink_on_the_way(sub_dir, rel) or not sub_dir.joinpath(*rel).is_file():
+            continue
+        with tempfile.TemporaryDirectory(prefix="z2r-hints-") as tmp:
+            (Path(tmp) / "hints").mkdir()
+            if copy_in(sub_dir, rel, Path(tmp) / "hints" / f"{exercise_id}.json"):
+                return 0
+            return level(exercise_id, tmp)
+    return 0
 
 
 # ---- prediction records: plain data, read here ----------------------------------------------

@@ -6,9 +6,10 @@
     step 2  again: the diagnosed misconception, when the failure pattern is a known one
     step 3  again: a worked check on one input, the right numbers beside the learner's
 
-The step reached is kept in `.z2r/hints/EX.json` (the same folder as the predictions), shown
-by `pytest -k EX` and `check` from then on, and passed to the instructor in extra_data. It
-costs no points.
+The step reached is kept in `hints/EX.json` at the repository root, committed with the
+learner's work as `predictions/` is (so a repository hand-in carries it; a step recorded at the
+older place, `.z2r/hints/EX.json`, is still read). It is shown by `pytest -k EX` and `check`
+from then on, and passed to the instructor in extra_data. It costs no points.
 """
 
 from __future__ import annotations
@@ -18,7 +19,7 @@ import os
 import time
 from pathlib import Path
 
-from graders.predict.state import state_dir
+from graders.predict.state import legacy_root, records_root
 from reference.atomic import write_json_atomic
 
 TOP = 3
@@ -26,17 +27,27 @@ STEPS = {1: "the exercise's hint", 2: "the likely misconception", 3: "a worked c
 
 
 def _path(exercise_id: str, root: str | os.PathLike | None = None) -> Path:
-    return state_dir(root) / "hints" / f"{exercise_id}.json"
+    return records_root(root) / "hints" / f"{exercise_id}.json"
+
+
+def _read(path: Path) -> int | None:
+    """The step a file records; None when it is absent, unreadable or out of range."""
+    try:
+        data = json.loads(path.read_text(encoding="utf-8"))
+        value = data.get("level") if isinstance(data, dict) else None
+    except (OSError, ValueError, RecursionError):  # ValueError: also a 5,000-digit number
+        return None
+    return value if isinstance(value, int) and 0 <= value <= TOP else None
 
 
 def level(exercise_id: str, root: str | os.PathLike | None = None) -> int:
-    """The step reached (0 when none was asked for, or the file is unreadable)."""
-    try:
-        data = json.loads(_path(exercise_id, root).read_text(encoding="utf-8"))
-        value = data.get("level", 0) if isinstance(data, dict) else 0
-    except (OSError, ValueError, RecursionError):  # ValueError: also a 5,000-digit number
-        return 0
-    return value if isinstance(value, int) and 0 <= value <= TOP else 0
+    """The step reached (0 when none was asked for, or the file is unreadable): the committed
+    record, else one left at the older place."""
+    found = _read(_path(exercise_id, root))
+    old = legacy_root(root)
+    if found is None and old is not None:
+        found = _read(old / "hints" / f"{exercise_id}.json")
+    return found or 0
 
 
 def advance(exercise_id: str, root: str | os.PathLike | None = None) -> int:

@@ -25,12 +25,13 @@ EX3 = "exercises/suggested/ex3_bughunt_forward_noise.py"
 
 @pytest.fixture(scope="module")
 def learner(tmp_path_factory: pytest.TempPathFactory) -> Path:
-    """A learner's own checkout: ex1 predicted, then checked (a real toy run); ex3 fixed."""
+    """A learner's own checkout: ex1 predicted, then checked (a real toy run); ex3's first hint
+    asked for, then ex3 fixed."""
     home = tmp_path_factory.mktemp("learner") / "chapter"
     done = subprocess.run([sys.executable, "-m", "graders", "release", "--out", str(home),
                            "--git"], cwd=ROOT, capture_output=True, text=True, timeout=300)
     assert done.returncode == 0, done.stdout + done.stderr
-    for argv in (("predict", "ex1", "B"), ("check", "ex1")):
+    for argv in (("predict", "ex1", "B"), ("check", "ex1"), ("hint", "ex3")):
         done = in_release(home, "-m", "graders", *argv)
         assert done.returncode == 0, done.stdout + done.stderr
     ex3 = home / EX3
@@ -56,7 +57,7 @@ def test_the_zip_is_laid_out_as_the_graders_read_it(learner: Path, tmp_path: Pat
     done = in_release(learner, "-m", "graders", "submit", "--out", str(out))
     assert done.returncode == 0, done.stdout + done.stderr
     names = zipfile.ZipFile(out).namelist()
-    assert "predictions/ex1.json" in names and EX3 in names
+    assert "predictions/ex1.json" in names and EX3 in names and "hints/ex3.json" in names
     assert "outputs/exercises/ex1/toy/metrics.json" in names
     assert "ex2: no prediction yet" in done.stdout
     again = tmp_path / "again.zip"
@@ -71,6 +72,7 @@ def test_the_zip_is_laid_out_as_the_graders_read_it(learner: Path, tmp_path: Pat
     ex1 = results["extra_data"]["ex1"]
     assert ex1["metrics_verified"] is True          # the recorded hash matches the zipped run
     assert ex1["outcome_is_intended"] is True       # decided by the harness's key, not the record
+    assert results["extra_data"]["ex3"]["hint_level"] == 1
 
 
 @pytest.mark.skipif(bool(sandbox_unavailable()), reason="bubblewrap cannot run here")
@@ -93,10 +95,12 @@ def test_a_repository_hand_in_keeps_the_predict_credit(learner: Path, tmp_path: 
     clone = tmp_path / "class" / "bob"
     subprocess.run(["git", "clone", "-q", str(learner), str(clone)], check=True)
     assert (clone / "predictions" / "ex1.json").is_file()
+    assert (clone / "hints" / "ex3.json").is_file()   # the hint steps travel too (committed)
     assert not (clone / ".z2r").exists() and not (clone / "outputs").exists()  # git-ignored
     results = grade_dir(tmp_path / "class", tmp_path / "results.json")["bob"]
     assert states(results)["ex1"] == "checked" and states(results)["ex3"] == "passing"
     assert results["extra_data"]["ex1"]["metrics_verified"] is None   # no runs: not checked
+    assert results["extra_data"]["ex3"]["hint_level"] == 1
 
 
 def test_an_old_record_under_z2r_is_still_read(learner: Path, tmp_path: Path) -> None:
@@ -104,11 +108,14 @@ def test_an_old_record_under_z2r_is_still_read(learner: Path, tmp_path: Path) ->
     shutil.copytree(learner, home, ignore=shutil.ignore_patterns(".git"))
     (home / ".z2r" / "predictions").mkdir(parents=True)
     (home / "predictions" / "ex1.json").rename(home / ".z2r" / "predictions" / "ex1.json")
+    (home / ".z2r" / "hints").mkdir()
+    (home / "hints" / "ex3.json").rename(home / ".z2r" / "hints" / "ex3.json")
     status = in_release(home, "-m", "graders", "status")
     assert "ex1  predict     checked" in status.stdout, status.stdout
     out = tmp_path / "hand-in.zip"
     assert in_release(home, "-m", "graders", "submit", "--out", str(out)).returncode == 0
-    assert "predictions/ex1.json" in zipfile.ZipFile(out).namelist()   # moved to the new place
+    names = zipfile.ZipFile(out).namelist()
+    assert "predictions/ex1.json" in names and "hints/ex3.json" in names  # at the new places
     # a new prediction is saved at the committed place, with the old history in it
     done = in_release(home, "-m", "graders", "predict", "ex1", "C", "--again")
     assert done.returncode == 0, done.stdout + done.stderr
