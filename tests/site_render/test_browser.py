@@ -101,10 +101,28 @@ def open_folds(page) -> None:
 def replay_state(page) -> list[list[float]]:
     """Where SVG animation has put each visible table's block and pusher (screen matrix)."""
     return page.locator(".pusht-view").evaluate_all("""views => views
-        .filter(v => v.offsetParent !== null).map(v => v.querySelector("svg.pusht")).map(s => {
+        .filter(v => getComputedStyle(v).visibility === "visible")
+        .map(v => v.querySelector("svg.pusht")).map(s => {
         const b = s.querySelector("g.block").getCTM();
         const p = s.querySelector("circle.pusher").getCTM();
         return [s.getCurrentTime(), b.a, b.b, b.e, b.f, p.e, p.f]; })""")
+
+
+def replay_moves(page, within_s: float = 40.0) -> tuple[list, list]:
+    """The shown replay's state now and once the block or the pusher has moved. Each replay
+    loops (31 s) from the page's load and ends in a still hold of up to 18 s, so this waits
+    up to a loop and a bit; a replay frozen by the browser fails."""
+    before = replay_state(page)
+    deadline = time.monotonic() + within_s
+    while time.monotonic() < deadline:
+        time.sleep(0.5)
+        after = replay_state(page)
+        assert len(after) == len(before) == 1
+        if after[0][1:] != before[0][1:]:
+            assert after[0][0] > before[0][0], (before, after)  # and its clock ran
+            return before, after
+    raise AssertionError(f"the SMIL replay moved neither the block nor the pusher in "
+                         f"{within_s:.0f} s: {before}")
 
 
 def shown_steps(page, panel: str) -> list[str]:
@@ -126,10 +144,12 @@ def test_the_steps_controls_switch_ring_and_pusht_views_without_script(browser, 
         assert page.evaluate("document.documentElement.className") == ("js" if js else "no-js")
         assert page.locator("#ring-target-pts circle").count() == 300
         assert page.locator("#ring-regression-pts circle").count() == 300
-        # The ring panel shows outcomes of the predict-then-run exercises: folded until opened.
+        # The ring and PushT panels show outcomes of the predict-then-run exercises (the PushT
+        # captions give the two-step policy's success rate): folded until opened.
         assert not page.locator(".ring-panel").is_visible()
-        assert page.locator(".pusht-panel").is_visible()
+        assert not page.locator(".pusht-panel").is_visible()
         open_folds(page)
+        assert page.locator(".pusht-panel").is_visible()
         # The ring: one view at a time, the full budget first; the labels switch it.
         assert shown_steps(page, "ring") == ["100"]
         at = {"100": visible_diffusion_points(page)}
@@ -144,22 +164,19 @@ def test_the_steps_controls_switch_ring_and_pusht_views_without_script(browser, 
         assert all(len(points) == 300 for points in at.values())
         assert len({tuple(map(tuple, points)) for points in at.values()}) == 3
         assert len({p.read_bytes() for p in shots.values()}) == 3
-        # PushT: the same control; the shown replay runs by SVG animation alone.
+        # PushT: the same control; the shown replay runs by SVG animation alone, although its
+        # SVG was hidden in a closed fold at first paint.
         assert page.locator("svg.pusht").count() == 3
         assert shown_steps(page, "pusht") == ["100"]
-        before = replay_state(page)
         pusht = page.locator(".pusht-panel")
         first = shot(pusht, f"{'js' if js else 'nojs'}-pusht-100-a.png")
-        time.sleep(1.5)
-        after = replay_state(page)
+        before, after = replay_moves(page)
         second = shot(pusht, f"{'js' if js else 'nojs'}-pusht-100-b.png")
         assert len(before) == len(after) == 1
-        for old, new in zip(before, after, strict=True):  # the clock runs, the scene moves
-            assert new[0] > old[0] + 1.0, (old, new)
-            assert new[1:] != old[1:], "the SMIL replay moved neither the block nor the pusher"
         assert first.read_bytes() != second.read_bytes()
         page.locator('label[for="pusht-steps-2"]').click()
         assert shown_steps(page, "pusht") == ["2"]
+        replay_moves(page)      # not shown at first paint, it runs once chosen too
         assert "2 denoising steps" in page.locator(".pusht-view[data-steps='2'] figcaption"
                                                    ).inner_text()
         shot(pusht, f"{'js' if js else 'nojs'}-pusht-2.png")

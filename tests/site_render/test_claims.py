@@ -332,8 +332,8 @@ def test_the_questions_are_asked_once(project):
 
 def test_predictions_declared_for_a_missing_exercise_or_panel_are_reported(project):
     edit(project / "chapter/chapter.toml", 'exercise = "ex2"\n', 'exercise = "ex7"\n')
-    edit(project / "chapter/chapter.toml", 'panels = ["ring", "ring_seeds"]\n\n# Claims',
-         'panels = ["ring", "ring_seeds", "pushy"]\n\n# Claims')
+    edit(project / "chapter/chapter.toml", 'panels = ["ring", "ring_seeds", "pusht"]\n\n# Claims',
+         'panels = ["ring", "ring_seeds", "pusht", "pushy"]\n\n# Claims')
     found = messages(project)
     assert any(m.startswith("chapter/chapter.toml:") and "no panel pushy" in m for m in found)
     assert "chapter/chapter.toml: [[predictions]] ex7: not a predict-then-run exercise of " \
