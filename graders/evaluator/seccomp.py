@@ -26,6 +26,7 @@ from __future__ import annotations
 
 import ctypes
 import errno
+import functools
 import os
 import platform
 import struct
@@ -90,7 +91,11 @@ def _assemble(lines: list[tuple]) -> bytes:
 def program(machine: str | None = None) -> bytes | None:
     """The filter for `machine` (this one's by default) as struct sock_filter records, what
     bubblewrap's --seccomp reads; None for an architecture it does not know."""
-    machine = machine or platform.machine()
+    return _assembled(machine or platform.machine())
+
+
+@functools.cache   # the same bytes for every sandbox a grader starts
+def _assembled(machine: str) -> bytes | None:
     if machine not in _ARCHES:
         return None
     audit_arch, nr = _ARCHES[machine]
