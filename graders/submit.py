@@ -37,7 +37,7 @@ def _regular(path: Path) -> bytes | None:
 
 def hand_in(root: Path = ROOT) -> tuple[dict[str, bytes], list[str]]:
     """({path in the zip: bytes}, one line per exercise saying what goes in)."""
-    from graders.predict import load_exercise
+    from graders.predict import counted_prediction, load_exercise
     from graders.predict.definition import ExerciseDefinitionError
     from graders.predict.runs import outputs_dir
     from graders.predict.state import (
@@ -87,8 +87,10 @@ def hand_in(root: Path = ROOT) -> tuple[dict[str, bytes], list[str]]:
             if metrics is not None:
                 files[f"outputs/exercises/{exercise.id}/{name}/metrics.json"] = metrics
                 kept.append(name)
-        settled = any(c.get("prediction_hash") == state.latest_prediction["hash"]
-                      for c in state.checks)
+        # settled: a check judged the prediction that counts (or the latest); a revision made
+        # after an outcome was shown is recorded and does not unsettle it (as grading reads it)
+        judged = {counted_prediction(state)["hash"], state.latest_prediction["hash"]}
+        settled = any(c.get("prediction_hash") in judged for c in state.checks)
         lines.append(f"{exercise.id}: predictions/{exercise.id}.json ("
                      + ("settled by a check" if settled else
                         f"not settled yet: run {ex.check_command()} first")

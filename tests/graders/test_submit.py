@@ -25,13 +25,15 @@ EX3 = "exercises/suggested/ex3_bughunt_forward_noise.py"
 
 @pytest.fixture(scope="module")
 def learner(tmp_path_factory: pytest.TempPathFactory) -> Path:
-    """A learner's own checkout: ex1 predicted, then checked (a real toy run); ex3's first hint
-    asked for, then ex3 fixed."""
+    """A learner's own checkout: ex1 predicted, then checked (a real toy run), then revised
+    after its outcome was shown (recorded, not counted); ex3's first hint asked for, then ex3
+    fixed."""
     home = tmp_path_factory.mktemp("learner") / "chapter"
     done = subprocess.run([sys.executable, "-m", "graders", "release", "--out", str(home),
                            "--git"], cwd=ROOT, capture_output=True, text=True, timeout=300)
     assert done.returncode == 0, done.stdout + done.stderr
-    for argv in (("predict", "ex1", "B"), ("check", "ex1"), ("hint", "ex3")):
+    for argv in (("predict", "ex1", "B"), ("check", "ex1"), ("predict", "ex1", "A", "--again"),
+                 ("hint", "ex3")):
         done = in_release(home, "-m", "graders", *argv)
         assert done.returncode == 0, done.stdout + done.stderr
     ex3 = home / EX3
@@ -60,6 +62,8 @@ def test_the_zip_is_laid_out_as_the_graders_read_it(learner: Path, tmp_path: Pat
     assert "predictions/ex1.json" in names and EX3 in names and "hints/ex3.json" in names
     assert "outputs/exercises/ex1/toy/metrics.json" in names
     assert "ex2: no prediction yet" in done.stdout
+    # the revision after the outcome does not unsettle the prediction that counts
+    assert "ex1: predictions/ex1.json (settled by a check; runs: toy)" in done.stdout
     again = tmp_path / "again.zip"
     in_release(learner, "-m", "graders", "submit", "--out", str(again))
     assert again.read_bytes() == out.read_bytes()   # the same work, the same bytes
@@ -120,7 +124,7 @@ def test_an_old_record_under_z2r_is_still_read(learner: Path, tmp_path: Path) ->
     done = in_release(home, "-m", "graders", "predict", "ex1", "C", "--again")
     assert done.returncode == 0, done.stdout + done.stderr
     record = json.loads((home / "predictions" / "ex1.json").read_text())
-    assert [e["choice"] for e in record["history"] if e["type"] == "prediction"] == ["B", "C"]
+    assert [e["choice"] for e in record["history"] if e["type"] == "prediction"] == ["B", "A", "C"]
     # and a submission holding only the old place is graded from it (intake)
     sub = tmp_path / "class" / "carol" / ".z2r" / "predictions"
     sub.mkdir(parents=True)
