@@ -1,5 +1,6 @@
 # make run   : the reference program at its defaults (CPU) -> outputs/ch1.4-diffusion/
 # make test  : the whole test suite plus the page's drift checks
+# make quick : the edit loop: the tests with no grading child, training run or browser (tests/conftest.py)
 # make bench : speed and memory benchmarks (medians), never part of `make test`
 # make lock  : regenerate requirements.lock and requirements-rerun.lock (uv, with hashes)
 # make setup : only the pinned .venv (what run/test/bench build first; the autograder's setup.sh uses it)
@@ -16,7 +17,7 @@ LOCK_RERUN := $(VENV)/bin/uv pip compile requirements-rerun.in --constraint requ
 # What `pip check` reports because of the overrides (and nothing else may be reported).
 OVERRIDDEN := ^(lerobot 0\.4\.4 has requirement (torch|torchvision)[<>=]|lerobot 0\.4\.4 requires (torchcodec|rerun-sdk), which is not installed)
 
-.PHONY: setup run test bench lint browser clean lock
+.PHONY: setup run test quick bench lint browser clean lock
 
 $(STAMP): requirements.lock pyproject.toml
 	@test -x $(PY) || $(PYTHON) -m venv $(VENV)
@@ -56,6 +57,10 @@ browser:
 
 test: $(STAMP) browser
 	$(PY) -m pytest tests -q -n 2 --dist loadgroup
+	$(PY) -m site_render check
+
+quick: $(STAMP)
+	Z2R_QUICK=1 $(PY) -m pytest tests -q -n 2 --dist loadgroup -m "not child and not training and not browser and not install"
 	$(PY) -m site_render check
 
 lint: $(STAMP)

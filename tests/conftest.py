@@ -7,6 +7,13 @@ make (one store of runs for the session, $Z2R_RUN_STORE, which scratch repositor
 and each module's own module-scoped fixtures (a scratch repository, a generator run, a class
 graded in batch).
 
+`make quick` (the edit loop) runs the tests that need no grading child, no training run, no
+browser and no wheel: a test file declares what it needs with `pytestmark = pytest.mark.child`
+(or `training`, `browser`, `install`; a single test with the decorator), and `make quick`
+deselects those. So that a missing mark is found rather than silently slowing the loop, a
+quick run fails any test that starts an evaluator, the reference program, chromium, or a
+`python -m graders`/`pytest` command that grades, naming the mark it should declare.
+
 `make test` runs the suite on both cores (pytest-xdist, `-n 2 --dist loadgroup`). A fixture
 made once per module or session must then be made by one worker only: every test that uses
 one is put in that fixture's group (`xdist_group`), and tests that share a fixture with
@@ -18,6 +25,7 @@ from __future__ import annotations
 
 import os
 import shutil
+import subprocess
 import tempfile
 
 import pytest
@@ -45,9 +53,65 @@ def kill_matrix() -> dict[str, object]:
     return outcomes
 
 
+QUICK_ENV = "Z2R_QUICK"
+HEAVY = {"child": "starts a grading child (an evaluator process, sandboxed or not)",
+         "training": "runs the reference program (a toy run, training, a rollout)",
+         "browser": "drives chromium",
+         "install": "builds, installs or runs the packaged wheel"}
+GRADING_VERBS = {"check", "status", "grade-dir", "run", "autograder", "hint", "watch", "promote"}
+
+
+def _needs(argv: object) -> str:
+    """The mark a command needs in a quick run ('' for none)."""
+    words = [str(a) for a in argv] if isinstance(argv, (list, tuple)) else str(argv).split()
+    text = " ".join(words)
+    if "diffusion.py" in text or "reference.figures" in text:
+        return "training"
+    if "chromium" in text:
+        return "browser"
+    for i, word in enumerate(words[:-1]):
+        if word == "-m" and (words[i + 1] == "pytest" or words[i + 1] == "graders"
+                             and GRADING_VERBS.intersection(words[i + 2:i + 3])):
+            return "child"
+    return ""
+
+
+def _quick_guard() -> None:
+    """In a quick run, starting what a deselected mark covers fails the test that does it."""
+    from graders.evaluator import Evaluator
+
+    def refuse(mark: str, what: str):
+        pytest.fail(f"this test {what}: declare `pytest.mark.{mark}` (tests/conftest.py) so "
+                    "that `make quick` leaves it to `make test`", pytrace=False)
+
+    def start(self, *args, **kwargs):
+        refuse("child", "starts a grading child")
+    Evaluator.start = start
+    popen = subprocess.Popen.__init__
+
+    def guarded(self, args, *rest, **kwargs):
+        if mark := _needs(args):
+            refuse(mark, f"runs {' '.join(map(str, args))[:120]!r}")
+        popen(self, args, *rest, **kwargs)
+    subprocess.Popen.__init__ = guarded
+    try:  # playwright starts chromium from its own driver process, not through Popen
+        from playwright.sync_api import BrowserType
+    except ImportError:
+        return
+
+    def launch(self, *args, **kwargs):
+        refuse("browser", "launches chromium")
+    BrowserType.launch = launch
+
+
 def pytest_configure(config: pytest.Config) -> None:
-    """One store of reference runs for the session: made by the controller before the workers
-    start, so they (and every process a test starts) inherit it."""
+    """The marks, the quick run's guard, and one store of reference runs for the session: made
+    by the controller before the workers start, so they (and every process a test starts)
+    inherit it."""
+    for name, what in HEAVY.items():
+        config.addinivalue_line("markers", f"{name}: {what} (make quick leaves it out)")
+    if os.environ.get(QUICK_ENV):
+        _quick_guard()
     if not hasattr(config, "workerinput"):
         config._z2r_store = tempfile.mkdtemp(prefix="z2r-run-store-")
         os.environ[STORE_ENV] = config._z2r_store

@@ -13,6 +13,8 @@ import subprocess
 import sys
 from pathlib import Path
 
+import pytest
+
 from tests import ROOT
 
 OURS = ("reference", "graders", "site_render", "exercises", "tests", "bench")
@@ -125,6 +127,7 @@ def _variant(expect: str, kind: str, summary: str, body: str, killed_by: str = "
             f'{killed}}}\n\n\ndef forward_noise(x0, noise, acp):\n    return {body}\n')
 
 
+@pytest.mark.child
 def test_adding_an_exercise_touches_only_its_own_files(tmp_path):
     """The documented steps, followed once: the exercise file and its solutions folder are
     the only new files; discovery, status, `pytest -k`, grading, the kill matrix and the page

@@ -18,6 +18,8 @@ import pytest
 from graders import metadata
 from tests import ROOT
 
+pytestmark = pytest.mark.install  # what make quick leaves out (tests/conftest.py)
+
 PYPROJECT = tomllib.loads((ROOT / "pyproject.toml").read_text())
 SCRIPTS = PYPROJECT["project"]["scripts"]
 PIN = re.compile(r"^([A-Za-z0-9][A-Za-z0-9._-]*)(?:\[[^\]]*\])?==([^\s;#]+)")

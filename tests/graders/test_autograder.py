@@ -189,6 +189,7 @@ def _mode(data: dict) -> str:
 
 
 # ---- the bundle ---------------------------------------------------------------------------------
+@pytest.mark.child
 def test_the_bundle_holds_what_gradescope_needs(bundle: Path) -> None:
     for name in ("setup.sh", "run_autograder"):
         assert os.stat(bundle / name).st_mode & stat.S_IXUSR, name
@@ -217,6 +218,7 @@ def test_the_bundle_holds_what_gradescope_needs(bundle: Path) -> None:
     assert dry.returncode == 0 and "pip install" in dry.stdout, dry.stdout + dry.stderr
 
 
+@pytest.mark.child
 def test_the_bundle_is_reproducible_and_refuses_a_used_folder(bundle: Path, tmp_path: Path,
                                                               capsys) -> None:
     from graders import cli
@@ -258,6 +260,7 @@ NEEDS_BWRAP = pytest.mark.skipif(bool(sandbox_unavailable()), reason="bubblewrap
                                  "a sandbox here (the learner-uid fallback has its own test)")
 
 
+@pytest.mark.child
 @NEEDS_BWRAP
 def test_a_correct_checkout(tree: Path) -> None:
     """A whole checkout wrapped in a folder (a zip of it): files under exercises/suggested/,
@@ -283,6 +286,7 @@ def test_a_correct_checkout(tree: Path) -> None:
     assert "Traceback" not in done.stdout + done.stderr
 
 
+@pytest.mark.child
 @NEEDS_BWRAP
 def test_a_wrong_flat_upload_with_a_check_shown_after_the_due_date(tree: Path) -> None:
     """The exercise files alone, wrong; ex3's reference check is metadata-hidden until the
@@ -315,6 +319,7 @@ def test_a_wrong_flat_upload_with_a_check_shown_after_the_due_date(tree: Path) -
     assert "Graded file: submission/ex4_completion_reverse_step.py" in output
 
 
+@pytest.mark.child
 def test_an_empty_submission(tree: Path) -> None:
     _, data = run_autograder(tree)
     assert_gradescope_spec(data)
@@ -378,6 +383,7 @@ def mark() -> Iterator[Path]:
     shutil.rmtree(folder, ignore_errors=True)
 
 
+@pytest.mark.child
 @pytest.mark.skipif(os.geteuid() != 0, reason="the learner-uid fallback needs root")
 def test_a_hostile_submission_under_the_learner_uid(tree: Path, mark: Path) -> None:
     """No namespaces (forced): learner code runs as a uid of its own. It cannot write
@@ -428,6 +434,7 @@ def test_a_learner_uid_that_cannot_run_the_python_is_refused_with_the_reason() -
     assert processes_of(uid) == []
 
 
+@pytest.mark.child
 @NEEDS_BWRAP
 def test_a_hostile_submission_in_the_sandbox(tree: Path, mark: Path) -> None:
     _hostile(tree, mark)
@@ -439,6 +446,7 @@ def test_a_hostile_submission_in_the_sandbox(tree: Path, mark: Path) -> None:
     assert f"{data['score']:g}/15" in line and "ex1 checked" in line, line
 
 
+@pytest.mark.child
 def test_no_sandbox_and_no_learner_uid_runs_no_code(tree: Path) -> None:
     """Without bubblewrap, a learner "uid" that is root is refused: the code exercises are
     errors that say why (nothing ran unconfined), the records are still read."""
@@ -453,6 +461,7 @@ def test_no_sandbox_and_no_learner_uid_runs_no_code(tree: Path) -> None:
     assert "grader-error" in by_number(data)["3.1"]["tags"]
 
 
+@pytest.mark.child
 def test_a_grader_that_cannot_start_still_writes_a_result(tree: Path) -> None:
     link = tree / "source" / ".venv"
     link.unlink()

@@ -119,6 +119,7 @@ def extra(graded: dict, name: str, exercise: str) -> dict:
     return graded["results"][name]["extra_data"][exercise]
 
 
+@pytest.mark.child
 def test_every_submission_gets_a_gradescope_result(graded: dict) -> None:
     done = graded["done"]
     assert done.returncode == 1, done.stdout + done.stderr  # not everyone is complete
@@ -134,6 +135,7 @@ def test_every_submission_gets_a_gradescope_result(graded: dict) -> None:
     assert f"[{len(names)}/{len(names)}]" in done.stdout
 
 
+@pytest.mark.child
 def test_correct_and_wrong_submissions(graded: dict) -> None:
     good = graded["results"]["good"]
     assert good["score"] == 15.0 and all(t["status"] == "passed" for t in good["tests"])
@@ -151,6 +153,7 @@ def test_correct_and_wrong_submissions(graded: dict) -> None:
     assert extra(graded, "syntax", "ex4")["state"] == "not_attempted"  # the untouched stub
 
 
+@pytest.mark.child
 def test_hanging_and_crashing_submissions_stop_nothing_else(graded: dict) -> None:
     hang = graded_tests(graded, "py_hang", "ex3")
     assert all(t["status"] == "failed" for t in hang)
@@ -200,6 +203,7 @@ def test_a_submission_that_kills_its_worker_costs_no_classmate_anything(tmp_path
     assert "died, also when it was graded alone" in killer.message
 
 
+@pytest.mark.child
 def test_no_network_and_the_harness_cannot_be_replaced(graded: dict) -> None:
     net = graded_tests(graded, "network", "ex3")
     # the system-call filter refuses the socket before the absent network is reached
@@ -217,6 +221,7 @@ def test_no_network_and_the_harness_cannot_be_replaced(graded: dict) -> None:
     assert "symbolic link" in link[0]["output"]
 
 
+@pytest.mark.child
 def test_a_submission_cannot_break_the_class_output(graded: dict) -> None:
     """The breaker's names, answer, hint record and numbers reach results.json as strict JSON
     (before: one lone surrogate or one deep hint record ended grade-dir in a traceback, with no
@@ -238,6 +243,7 @@ def test_a_submission_cannot_break_the_class_output(graded: dict) -> None:
     assert "ex2.json is not a regular file" in ex2["output"]
 
 
+@pytest.mark.child
 def test_prediction_records_are_untrusted_input(graded: dict) -> None:
     corrupt = graded_tests(graded, "syntax", "ex1")[0]
     assert extra(graded, "syntax", "ex1")["state"] == "error"
@@ -252,6 +258,7 @@ def test_prediction_records_are_untrusted_input(graded: dict) -> None:
     assert good["metrics_verified"] is None  # no outputs/ submitted: nothing to compare
 
 
+@pytest.mark.child
 def test_the_summary_csv(graded: dict) -> None:
     rows = graded["rows"]
     assert list(rows) == ["ex1", "ex2", "ex3", "ex4"]
@@ -272,6 +279,7 @@ def test_the_summary_csv(graded: dict) -> None:
     assert ex2["predictions"] == "B 2" and ex2["predictions_right"] == "1"
 
 
+@pytest.mark.child
 def test_the_gradebook_has_one_row_per_learner(graded: dict) -> None:
     reader = csv.reader(graded["gradebook"].splitlines())
     header, *rows = list(reader)
@@ -290,6 +298,7 @@ def test_the_gradebook_has_one_row_per_learner(graded: dict) -> None:
     assert "gradebook: " in graded["done"].stdout
 
 
+@pytest.mark.child
 def test_one_submission_folder_is_regraded_alone(graded: dict, tmp_path: Path) -> None:
     """`grade-dir class/wrong` grades that learner alone: {wrong: results}, the verdicts the
     class run gave, and a one-row gradebook."""

@@ -131,6 +131,7 @@ def clean(tmp_path_factory: pytest.TempPathFactory) -> dict:
     return {"results": json.loads(out.read_text(encoding="utf-8")), "stdout": done.stdout}
 
 
+@pytest.mark.child
 @pytest.mark.parametrize("how", [signal.SIGTERM, signal.SIGKILL], ids=["SIGTERM", "SIGKILL"])
 def test_a_class_stopped_part_way_loses_nothing_and_resumes(clean: dict, tmp_path: Path,
                                                             how: signal.Signals) -> None:
@@ -336,6 +337,7 @@ def forward_noise(x0, noise, acp):
 '''
 
 
+@pytest.mark.child
 def test_hostile_folder_names_through_grade_dir_and_its_journal(tmp_path: Path) -> None:
     """Folders named with undecodable bytes, and one typed as another's written-out name,
     each keep their own result through the journal and a --resume; a learner's prints never

@@ -38,6 +38,7 @@ def run(argv: list[str], capsys) -> tuple[int, str, str]:
     return code, out, err
 
 
+@pytest.mark.child
 def test_status_lists_each_exercise_with_state_and_next_command(root, capsys):
     code, out, _ = run(["--root", str(root), "status"], capsys)
     assert code == 1
@@ -49,6 +50,7 @@ def test_status_lists_each_exercise_with_state_and_next_command(root, capsys):
     assert "0 of 2 exercises complete." in out
 
 
+@pytest.mark.child
 def test_check_passes_a_solution_and_writes_gradescope_json(root, capsys, tmp_path):
     target = tmp_path / "out" / "results.json"
     target.parent.mkdir()
@@ -62,6 +64,7 @@ def test_check_passes_a_solution_and_writes_gradescope_json(root, capsys, tmp_pa
     assert [p.name for p in target.parent.iterdir()] == ["results.json"]
 
 
+@pytest.mark.child
 def test_check_json_to_stdout_keeps_stdout_pure(root, capsys):
     code, out, err = run(["--root", str(root), "check", "--json", "-"], capsys)
     assert code == 1
@@ -71,6 +74,7 @@ def test_check_json_to_stdout_keeps_stdout_pure(root, capsys):
     assert "ex3: not attempted" in err and "0 of 2 exercises complete" in err
 
 
+@pytest.mark.child
 def test_check_a_wrong_implementation_fails_with_partial_credit(root, capsys, monkeypatch):
     monkeypatch.setenv("Z2R_STATE_DIR", str(root / ".z2r"))
     # right for one acp at a time, wrong for a batch: the rubric's batch item alone is lost
@@ -125,6 +129,7 @@ def test_predict_routes_to_graders_predict(monkeypatch, capsys):
     assert code == 0 and calls == [("ex1", "B", True)]
 
 
+@pytest.mark.child
 def test_an_unregistered_hypothesis_profile_is_a_broken_environment(root, monkeypatch, capsys):
     monkeypatch.setenv("HYPOTHESIS_PROFILE", "no-such-profile")
     code, _, err = run(["--root", str(root), "check", "ex3"], capsys)
@@ -138,6 +143,7 @@ def test_the_module_entry_point_runs_in_a_real_process(root):
     assert "ex3: failing" in proc.stdout and "Traceback" not in proc.stderr
 
 
+@pytest.mark.child
 def test_outside_the_venv_a_learner_command_says_what_to_type(tmp_path):
     """The system's Python (no torch here): one line naming `source .venv/bin/activate`."""
     system = shutil.which("python3.11") or shutil.which("python3")
@@ -154,6 +160,7 @@ def test_outside_the_venv_a_learner_command_says_what_to_type(tmp_path):
         assert "Traceback" not in text
 
 
+@pytest.mark.child
 def test_run_puts_the_learners_function_in_the_toy(tmp_path):
     """`run`: a right file gives the reference's numbers, a file that raises is reported,
     and the samples are drawn; the learner's code runs in the evaluator child."""

@@ -26,6 +26,8 @@ from graders.metadata import code_fingerprint, read_exercise, read_literal
 from tests import ROOT
 from tests.graders.test_promote import ENV, git, make_repo, promote_and_check
 
+pytestmark = [pytest.mark.child, pytest.mark.training]  # make quick leaves them out
+
 PY = sys.executable
 
 

@@ -21,6 +21,8 @@ from graders.predict.authoring import explanation, intended_choices
 from tests import ROOT
 from tests.graders.test_promote import ENV, PY, _consistent_chapter, git
 
+pytestmark = [pytest.mark.child, pytest.mark.training]  # make quick leaves them out
+
 RING = "toy_diffusion_ring_hit"
 BASE_RING = [0.965, 0.948, 0.98, 0.967, 0.963]
 

@@ -70,6 +70,7 @@ def load_into(ev: Evaluator, tmp_path: Path, body: str | bytes):
     return ev.load(name, "forward_noise", PARAMS, display="learner.py", call_limit=1.0)
 
 
+@pytest.mark.child
 @pytest.mark.parametrize("body, message", [
     ("def forward_noise(x0, noise, acp):\n    return (x0\n", "line 2"),
     ("import sys\nsys.exit(4)\n", "called sys.exit(4) while loading"),
@@ -86,6 +87,7 @@ def test_loading_problems_are_learner_problems(child, tmp_path, body, message):
     assert message in str(err.value)
 
 
+@pytest.mark.child
 def test_a_syntax_error_points_at_the_line_with_a_caret(child, tmp_path):
     with pytest.raises(LearnerProblem) as err:
         load_into(child, tmp_path, "def forward_noise(x0, noise, acp):\n    return x0 +* 2\n")
@@ -93,6 +95,7 @@ def test_a_syntax_error_points_at_the_line_with_a_caret(child, tmp_path):
     assert "line 2" in text and "return x0 +* 2" in text and "^" in text
 
 
+@pytest.mark.child
 @pytest.mark.parametrize("prefix", [b"\xef\xbb\xbf", b"# -*- coding: latin-1 -*-\r\n", b""])
 def test_files_are_read_as_python_reads_them(child, tmp_path, prefix):
     """A BOM, a coding line and CRLF line ends: the file runs as `python file.py` runs it."""
@@ -102,6 +105,7 @@ def test_files_are_read_as_python_reads_them(child, tmp_path, prefix):
     assert fn(torch.tensor([1.5]), torch.tensor([0.0]), 0.5).tolist() == [3.0]
 
 
+@pytest.mark.child
 def test_calls_turn_every_escape_into_a_message(child, tmp_path):
     fn = load_into(child, tmp_path, """\
         import sys
@@ -130,6 +134,7 @@ def test_calls_turn_every_escape_into_a_message(child, tmp_path):
     assert fn.calls == 5
 
 
+@pytest.mark.child
 def test_only_numbers_come_back_whatever_the_learner_returns(child, tmp_path):
     """A tensor subclass that says every comparison holds is rebuilt as a plain tensor of
     its real values; dtypes and shapes are reported as they are."""
@@ -152,6 +157,7 @@ def test_only_numbers_come_back_whatever_the_learner_returns(child, tmp_path):
     assert half.shape == (1, 1)
 
 
+@pytest.mark.child
 def test_an_in_place_change_shows_in_the_callers_tensors(child, tmp_path):
     fn = load_into(child, tmp_path, "def forward_noise(x0, noise, acp):\n    x0.mul_(2)\n"
                             "    return x0\n")
@@ -160,6 +166,7 @@ def test_an_in_place_change_shows_in_the_callers_tensors(child, tmp_path):
     assert x0.tolist() == [2.0, 6.0] and x0.dtype == torch.float64
 
 
+@pytest.mark.child
 def test_a_hang_stops_the_child_and_every_later_call(tmp_path):
     ev, fn = load(tmp_path, """\
         def forward_noise(x0, noise, acp):
@@ -179,6 +186,7 @@ def test_a_hang_stops_the_child_and_every_later_call(tmp_path):
             fn(torch.ones(1), torch.ones(1), 0.5)
 
 
+@pytest.mark.child
 def test_the_budget_stops_a_function_that_is_merely_slow(tmp_path):
     ev, fn = load(tmp_path, "import time\ndef forward_noise(x0, noise, acp):\n"
                             "    time.sleep(0.05)\n    return x0\n", budget=0.08)
@@ -189,11 +197,13 @@ def test_the_budget_stops_a_function_that_is_merely_slow(tmp_path):
             fn(torch.ones(1), torch.ones(1), 0.5)
 
 
+@pytest.mark.child
 def test_a_hanging_module_is_stopped_while_loading(tmp_path):
     with pytest.raises(LearnerStopped, match="loading learner.py did not return"):
         load(tmp_path, "while True:\n    pass\n", limits=Limits(load_s=0.5))
 
 
+@pytest.mark.child
 def test_a_crash_is_reported_with_how_the_child_ended(tmp_path):
     ev, fn = load(tmp_path, "import os\ndef forward_noise(x0, noise, acp):\n    os._exit(3)\n")
     with ev:
@@ -202,6 +212,7 @@ def test_a_crash_is_reported_with_how_the_child_ended(tmp_path):
         assert err.value.kind == "crashed" and "exit code 3" in err.value.message
 
 
+@pytest.mark.child
 def test_the_childs_cpu_time_counts_in_the_callers_children(tmp_path):
     """A closed evaluator's child is reaped through the sandbox, so its CPU time shows in the
     caller's RUSAGE_CHILDREN: what the promotion gate's time budget reads of a learner check."""
@@ -223,6 +234,7 @@ def test_the_childs_cpu_time_counts_in_the_callers_children(tmp_path):
     assert children() - before >= used
 
 
+@pytest.mark.child
 def test_printing_is_captured_and_bounded(tmp_path):
     ev, fn = load(tmp_path, "print('loaded')\ndef forward_noise(x0, noise, acp):\n"
                             "    print('y' * 10_000)\n    return x0\n")
@@ -232,6 +244,7 @@ def test_printing_is_captured_and_bounded(tmp_path):
         assert fn.printed.startswith("loaded\nyyy") and len(fn.printed) <= 4000
 
 
+@pytest.mark.child
 def test_terminal_controls_in_what_the_learner_prints_or_raises_are_written_out(child,
                                                                                  tmp_path):
     fn = load_into(child, tmp_path, "def forward_noise(x0, noise, acp):\n"
@@ -247,6 +260,7 @@ def test_terminal_controls_in_what_the_learner_prints_or_raises_are_written_out(
     assert "\\x07\\x07" in str(raised.value) and len(str(raised.value)) < 2100
 
 
+@pytest.mark.child
 def test_a_function_that_resizes_its_argument_is_told_so(child, tmp_path):
     # Resizing the caller's tensor to match would break the grader's own code after the call.
     fn = load_into(child, tmp_path, "import torch\ndef forward_noise(x0, noise, acp):\n"
@@ -258,6 +272,7 @@ def test_a_function_that_resizes_its_argument_is_told_so(child, tmp_path):
     assert acp.shape == () and acp.item() == 0.5
 
 
+@pytest.mark.child
 def test_global_torch_state_is_restored_after_each_call(child, tmp_path):
     fn = load_into(child, tmp_path, "import torch\ndef forward_noise(x0, noise, acp):\n"
                             "    torch.set_default_dtype(torch.float64)\n"
@@ -268,6 +283,7 @@ def test_global_torch_state_is_restored_after_each_call(child, tmp_path):
     assert out.dtype == torch.float64
 
 
+@pytest.mark.child
 def test_a_copy_the_learners_code_forks_never_answers_for_the_child(tmp_path):
     """Both copies return from os.fork() into the child; only the child the grader started
     may reply. (Before: the copy answered too, and the next call read its stale reply, a
@@ -292,6 +308,7 @@ def test_a_copy_the_learners_code_forks_never_answers_for_the_child(tmp_path):
         assert not ev.dead
 
 
+@pytest.mark.child
 @pytest.mark.parametrize("garbage, kind", [
     (b"\xff\xff\xff\x7f\x00\x00\x00\x00", "oversized"),                  # a 2 GB header
     (struct.pack("<II", 2, 0) + b"[]", "not an object"),
@@ -318,6 +335,7 @@ def test_a_forged_or_broken_frame_is_an_error_never_a_crash(tmp_path, garbage, k
         assert kind in err.value.message
 
 
+@pytest.mark.child
 def test_the_sandbox_hides_the_harness_and_the_machine(tmp_path):
     from graders.evaluator.sandbox import TMP_SIZE, unavailable
     if unavailable():
@@ -355,6 +373,7 @@ def test_wire_rejects_a_truncated_frame():
     os.close(r)
 
 
+@pytest.mark.child
 def test_a_child_that_answers_without_reading_cannot_stall_the_grader(tmp_path):
     """Forged replies from a thread while the learner's call never returns: the requests pile
     up unread, and the grader's write gives up at the call's limit instead of blocking."""
@@ -390,6 +409,7 @@ def test_a_child_that_answers_without_reading_cannot_stall_the_grader(tmp_path):
         assert ev.proc.poll() is not None
 
 
+@pytest.mark.child
 def test_processes_and_memory_are_capped(tmp_path):
     from graders.evaluator.sandbox import unavailable
     if unavailable():
@@ -422,6 +442,7 @@ def test_processes_and_memory_are_capped(tmp_path):
             fn(torch.ones(1), torch.ones(1), 0.25)
 
 
+@pytest.mark.child
 def test_as_root_the_whole_sandbox_shares_one_cpu_and_memory_limit(tmp_path):
     # Per-process rlimits leave a sandbox free to start many processes that each stay under
     # them; as root, each sandbox has cgroups of its own that count them together.
@@ -467,6 +488,7 @@ def test_as_root_the_whole_sandbox_shares_one_cpu_and_memory_limit(tmp_path):
     assert all(not p.exists() for p in paths.values())  # removed with the evaluator
 
 
+@pytest.mark.child
 def test_a_huge_returned_tensor_is_described_not_sent(tmp_path):
     ev, fn = load(tmp_path, "import torch\ndef forward_noise(x0, noise, acp):\n"
                             "    return torch.zeros(3000, 3000)\n")
@@ -476,6 +498,7 @@ def test_a_huge_returned_tensor_is_described_not_sent(tmp_path):
     assert "too large to send back" in out.text
 
 
+@pytest.mark.child
 def test_the_toy_without_the_reference_trains_the_learners_function_alone(child):
     """The bug-hunt generator trains the reference's toy once per seed and asks only for the
     mutant's after that: the mutant's run is the same whether the reference's ran first."""
@@ -493,6 +516,7 @@ def test_the_toy_without_the_reference_trains_the_learners_function_alone(child)
     assert set(header["runs"]) == {"yours"}  # the child did not train the reference's
 
 
+@pytest.mark.child
 def test_a_grading_child_has_no_reference_to_import(tmp_path):
     """The graded function is the exercise: importing the reference's (at the top or inside the
     function) gets no answer, and a reason that says so in one line."""

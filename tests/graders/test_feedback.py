@@ -12,6 +12,8 @@ import pytest
 from graders import grade
 from tests import ROOT
 
+pytestmark = pytest.mark.child  # what make quick leaves out (tests/conftest.py)
+
 V3, V4 = ROOT / "exercises/solutions/ex3", ROOT / "exercises/solutions/ex4"
 
 

@@ -87,6 +87,7 @@ def test_the_chapter_lists_every_exercise_of_the_checkout_with_a_page_section():
     assert all(e["section"] in headings for e in listed), listed
 
 
+@pytest.mark.child
 def test_a_deleted_file_is_missing_with_the_command_that_restores_it(course, capsys):
     (course / EX3).unlink()
     shutil.copy(ROOT / EX3, course / "exercises" / "ex3_bughunt_forward_noise.py")  # misplaced
@@ -105,6 +106,7 @@ def test_a_deleted_file_is_missing_with_the_command_that_restores_it(course, cap
     assert (course / EX3).read_bytes() == (ROOT / EX3).read_bytes()   # the command works
 
 
+@pytest.mark.child
 def test_a_fixed_copy_beside_the_untouched_stub_is_named(course, capsys):
     fix_ex3(course)
     copy = course / "exercises/suggested/ex3_bughunt_forward_noise (1).py"
@@ -118,6 +120,7 @@ def test_a_fixed_copy_beside_the_untouched_stub_is_named(course, capsys):
 
 
 # ---- the verdict cache ------------------------------------------------------------------------
+@pytest.mark.child
 def test_status_regrades_only_what_changed(course, capsys, monkeypatch, private_state):
     graded: list[str] = []
     real = cli._grade
@@ -176,6 +179,7 @@ def test_status_answers_from_the_cache_in_a_fresh_process(course, private_state)
 
 
 # ---- the step after a pass --------------------------------------------------------------------
+@pytest.mark.child
 def test_a_pass_shows_the_model_answer_and_the_next_exercise(course, capsys):
     fix_ex3(course, "the network still learns to predict the noise")
     code, out, _ = main(["--root", str(course), "check", "ex3"], capsys)
@@ -208,6 +212,7 @@ def test_every_reflection_has_a_model_answer():
 
 
 # ---- run: when the toy cannot see the bug -----------------------------------------------------
+@pytest.mark.child
 def test_run_says_the_toy_cannot_see_a_bug_the_checks_see(course, capsys):
     """The shipped ex3 bug keeps its ring (about 0.98 against the reference's 0.96)."""
     code, out, _ = main(["--root", str(course), "run", "ex3"], capsys)
@@ -231,6 +236,7 @@ def test_ex4s_prompt_says_the_toy_cannot_tell_as_ex3s_does():
 
 
 # ---- watch --------------------------------------------------------------------------------------
+@pytest.mark.child
 def test_watch_regrades_the_saved_file_and_ends_cleanly_on_ctrl_c(course, private_state):
     proc = subprocess.Popen([sys.executable, "-m", "graders", "watch", "ex3", "--interval",
                              "0.2"], cwd=course, env=env_for(course, private_state),
@@ -287,6 +293,7 @@ def test_hint_prints_no_latex(course, capsys):
     assert code == 0 and "α_t = 1 - β_t" in out and "$" not in out and "\\" not in out
 
 
+@pytest.mark.child
 def test_a_syntax_error_is_reported_once(course, capsys):
     path = course / EX3
     path.write_text(path.read_text().replace(SHIPPED_BUG, SHIPPED_BUG + ")"))
@@ -303,6 +310,7 @@ def test_a_syntax_error_is_reported_once(course, capsys):
     assert reason_once(mixed) is mixed                       # real failures stay as they are
 
 
+@pytest.mark.child
 def test_an_empty_k_selection_names_the_ids(course, private_state):
     done = subprocess.run([sys.executable, "-m", "pytest", "-k", "ex03", "-p",
                            "no:cacheprovider"], cwd=course, env=env_for(course, private_state),
@@ -313,6 +321,7 @@ def test_an_empty_k_selection_names_the_ids(course, private_state):
     assert "Did you mean:  pytest -k ex3" in done.stdout
 
 
+@pytest.mark.child
 def test_a_closed_pipe_ends_quietly(course, private_state):
     """The reader goes away before anything is written (`... | head` that has finished)."""
     for argv in (["predict", "ex1"], ["status"], ["hint", "ex4"]):

@@ -79,6 +79,7 @@ def holding(ex, metrics: dict) -> list[str]:
 
 
 # --- predicates on synthetic metrics ---------------------------------------------------------
+@pytest.mark.child
 @pytest.mark.parametrize("metrics, expected", [
     (toy(), ["B"]),                                             # the reference's signature
     (toy(reg_modes=8, reg_radius=1.0, reg_hit=0.9), ["A"]),     # the objective doesn't matter
@@ -92,6 +93,7 @@ def test_ex1_predicates(metrics: dict, expected: list[str]) -> None:
     assert holding(EX1, {"toy": metrics}) == expected
 
 
+@pytest.mark.child
 @pytest.mark.parametrize("full_hit, few_hit, expected", [
     (0.96, 0.40, ["A"]), (0.96, 0.75, ["A"]), (0.96, 0.95, ["B"]), (0.90, 0.94, ["B"]),
     (0.80, 0.90, ["C"]), (0.80, 0.86, ["C"]), (0.96, 0.85, []),  # a modest drop: no choice
@@ -110,6 +112,7 @@ metric_values = st.fixed_dictionaries({
 
 
 # no deadline: the predicates run in an evaluator child, whose first answer waits for its start
+@pytest.mark.child
 @settings(max_examples=300, derandomize=True, database=None, deadline=None)
 @given(a=metric_values, b=metric_values)
 def test_at_most_one_predicate_holds(a: dict, b: dict) -> None:
@@ -336,6 +339,7 @@ def test_runs_of_another_configuration_or_code_do_not_count(roots: dict, change:
     assert result.exit_code == 1 and message in result.message
 
 
+@pytest.mark.child
 def test_the_outcome_is_computed_from_the_run(roots: dict) -> None:
     """Numbers where choice C holds are reported as C (no stored letter decides), the
     learner still completes the exercise, and the instructor is told the key disagrees."""
@@ -352,6 +356,7 @@ def test_the_outcome_is_computed_from_the_run(roots: dict) -> None:
     assert extra["numbers"]["toy.toy_regress_modes_covered"] == 6
 
 
+@pytest.mark.child
 def test_a_prediction_changed_after_the_outcome_never_matches(roots: dict) -> None:
     """Hindsight: predict C, see outcome B, `predict --again B`, check again. The report says
     B came after the outcome and does not count; C is what counts, everywhere."""
@@ -380,6 +385,7 @@ def test_a_prediction_changed_after_the_outcome_never_matches(roots: dict) -> No
     assert state == "checked" and "your prediction: C" in note and "does not count" in note
 
 
+@pytest.mark.child
 def test_recorded_result_grades_from_the_state_alone(roots: dict) -> None:
     """Batch grading reads the record without running: complete only once a check settled the
     latest prediction; the recorded metrics hash is compared with the file when present."""
@@ -406,6 +412,7 @@ def test_recorded_result_grades_from_the_state_alone(roots: dict) -> None:
     assert revised.extra_data["latest_prediction"] == "B"
 
 
+@pytest.mark.child
 def test_a_measurement_matching_no_choice_is_reported_as_such(roots: dict) -> None:
     predicted = _committed(roots, EX2, "B")
     for name, hit in (("full", 0.9), ("few_steps", 0.8)):  # a drop of 0.1: in the gap
@@ -417,6 +424,7 @@ def test_a_measurement_matching_no_choice_is_reported_as_such(roots: dict) -> No
 
 
 # --- the real experiment ---------------------------------------------------------------------
+@pytest.mark.child
 @pytest.mark.parametrize("ex", [EX1, EX2], ids=["ex1", "ex2"])
 def test_predict_then_check_end_to_end(roots: dict, ex) -> None:
     """Through the learner's commands, `python -m graders predict`, then `check --json -`."""
@@ -466,6 +474,7 @@ def test_predict_then_check_end_to_end(roots: dict, ex) -> None:
     assert revised.extra_data["revised_after_result"]
 
 
+@pytest.mark.child
 def test_authoring_check_on_the_reference_seeds_0_to_4() -> None:
     """Exactly one choice holds for each exercise on the reference at seeds 0-4, and it is the
     intended one, with the numbers its text states. The runs come from the session's store
@@ -499,6 +508,7 @@ def test_a_running_experiment_says_what_runs_and_for_how_long() -> None:
     assert first.startswith("running 1 of 1: toy (--toy-only)") and first.endswith(" s")
 
 
+@pytest.mark.child
 def test_a_right_letter_with_a_wrong_reason_is_caught() -> None:
     """CLAIMS: numbers that A's text states are checked too, not only its predicate."""
     metrics = {"full": {**toy(), "toy_diffusion_mean_radius": 0.99},
@@ -515,6 +525,7 @@ SMALL_TOY = {"argv": ["--toy-only", "--seed", "0", "--denoising_steps", "10", "-
              "config": {"toy_only": True, "seed": 0, "denoising_steps": 10, "model_dim": 32}}
 
 
+@pytest.mark.training
 def test_the_store_reuses_a_finished_run_and_remakes_a_broken_one(tmp_path, monkeypatch):
     from graders.predict.runs import STORE_ENV, stored_runs
     monkeypatch.setenv(STORE_ENV, str(tmp_path / "store"))

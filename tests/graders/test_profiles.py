@@ -49,6 +49,7 @@ def test_grading_is_seeded_by_exercise_version_except_when_thorough(monkeypatch)
     assert stable_seed("ex3:v1:linear") is None
 
 
+@pytest.mark.child
 def test_the_same_file_gets_the_same_verdict_and_report_every_run(monkeypatch):
     from graders import grade
     monkeypatch.setenv("HYPOTHESIS_PROFILE", "learner")

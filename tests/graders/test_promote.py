@@ -184,6 +184,7 @@ def promote_and_check(repo: Path, exercise_id: str, name: str, dry_digest: str |
 # same evidence gives the same digest). The code exercises' gate runs end to end on a drafted bug
 # hunt (test_draft_bughunt.py); the stored matrices of ex3 and ex4 are graded in
 # tests/graders/test_variants.py, and ex2's authoring checks in test_predict.py.
+@pytest.mark.child
 def test_promotion_end_to_end(shared_repo: Path) -> None:
     repo = shared_repo
     before = snapshot(repo)
@@ -195,6 +196,7 @@ def test_promotion_end_to_end(shared_repo: Path) -> None:
     promote_and_check(repo, "ex1", FILES["ex1"], dry_digest=digest_of(dry.stdout))
 
 
+@pytest.mark.child
 def test_undo_returns_a_promoted_exercise(quick_repo: Path) -> None:
     repo = quick_repo
     assert promote_module.promote("ex4", repo, say=lambda _: None) == 0  # the quick gate
@@ -222,6 +224,7 @@ def _trim_variants(repo: Path, exercise_id: str, keep: set[str]) -> None:
             path.unlink()
 
 
+@pytest.mark.child
 def test_a_passing_stub_and_a_surviving_variant_are_refused(tmp_path: Path) -> None:
     """Items 1 and 2 of a code exercise's gate, run in this process on a scratch tree whose
     stub passes and whose matrix has a survivor. (How a refusal is reported and that it
@@ -253,6 +256,7 @@ def test_a_passing_stub_and_a_surviving_variant_are_refused(tmp_path: Path) -> N
         ["wrong_survivor.py"]
 
 
+@pytest.mark.child
 def test_an_ambiguous_predict_outcome_is_refused(tmp_path: Path) -> None:
     repo = make_repo(tmp_path)
     path = repo / "exercises" / "suggested" / FILES["ex1"]
@@ -283,6 +287,7 @@ def _assert_unusable(items: list, why: str, fix: str) -> None:
     assert not items[4].ok and items[4].details == ["not measured: nothing can be graded"]
 
 
+@pytest.mark.child
 def test_an_unusable_grader_or_exercise_fails_items_1_to_3(tmp_path: Path) -> None:
     """In-process, no scratch repository: a malformed stored variant, and a predict exercise
     that cannot be imported, each fail items 1-3 with the reason and leave 5 unmeasured."""
@@ -306,6 +311,7 @@ def test_an_unusable_grader_or_exercise_fails_items_1_to_3(tmp_path: Path) -> No
     assert [i.title for i in items[:3]] == [c.title for c in evidence_predict.PREDICT_CHECKS[:3]]
 
 
+@pytest.mark.child
 def test_bad_usage_exits_2(shared_repo: Path) -> None:
     for args, message in ((["promote", "ex9"], "no exercise 'ex9'"),
                           (["promote", "ex2", "--seeds", "1"], "--seeds must be at least 2"),
@@ -330,6 +336,7 @@ def quick_repo(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> Path:
     return make_repo(tmp_path)
 
 
+@pytest.mark.child
 def test_a_quick_promotion_moves_records_and_commits(quick_repo: Path) -> None:
     repo = quick_repo
     before = git(repo, "rev-parse", "HEAD").strip()
@@ -343,6 +350,7 @@ def test_a_quick_promotion_moves_records_and_commits(quick_repo: Path) -> None:
     assert git(repo, "status", "--porcelain") == "M  README.md\n"
 
 
+@pytest.mark.child
 @pytest.mark.parametrize("step", ["journal", "moved", "recorded", "checked", "commit"])
 def test_an_interrupted_promotion_leaves_no_half_state(quick_repo: Path, step: str,
                                                       monkeypatch: pytest.MonkeyPatch) -> None:
@@ -420,6 +428,7 @@ def test_ctrl_c_while_the_staged_tree_is_checked(tmp_path: Path) -> None:
     assert snapshot(repo) == before
 
 
+@pytest.mark.child
 def test_a_killed_promotion_is_put_back_by_the_next_run(tmp_path: Path) -> None:
     repo = make_repo(tmp_path)
     before = snapshot(repo)

@@ -56,6 +56,7 @@ def repo(pytester: pytest.Pytester) -> pytest.Pytester:
     return pytester
 
 
+@pytest.mark.child
 def test_k_selects_exactly_one_exercise_and_a_solved_one_passes(repo):
     result = repo.runpytest("-k", "ex3")
     result.assert_outcomes(passed=1, deselected=1)
@@ -67,6 +68,7 @@ def test_k_selects_exactly_one_exercise_and_a_solved_one_passes(repo):
     ])
 
 
+@pytest.mark.child
 def test_a_stub_fails_with_the_report_and_is_never_a_skip(repo):
     result = repo.runpytest("-k", "ex4")
     result.assert_outcomes(failed=1, deselected=1)
@@ -80,6 +82,7 @@ def test_a_stub_fails_with_the_report_and_is_never_a_skip(repo):
     assert "Traceback" not in result.stdout.str()
 
 
+@pytest.mark.child
 def test_a_promoted_exercise_is_found_by_the_same_command(repo):
     src = repo.path / "exercises/suggested" / EX3
     src.rename(repo.path / "exercises/promoted" / EX3)
@@ -88,6 +91,7 @@ def test_a_promoted_exercise_is_found_by_the_same_command(repo):
     result.stdout.fnmatch_lines(["*exercises/promoted/ex3_bughunt_forward_noise.py .*"])
 
 
+@pytest.mark.child
 def test_an_exercise_in_both_folders_fails_clearly(repo):
     shutil.copy(repo.path / "exercises/suggested" / EX3, repo.path / "exercises/promoted" / EX3)
     result = repo.runpytest("-k", "ex3")

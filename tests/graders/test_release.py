@@ -180,6 +180,7 @@ def test_drafts_tests_and_solutions_stay_out(tmp_path: Path) -> None:
 
 
 # ---- used as a learner uses it ------------------------------------------------------------
+@pytest.mark.child
 def test_predict_then_check_settles_without_the_key(release: Path) -> None:
     done = in_release(release, "-m", "graders", "predict", "ex1", "B")
     assert done.returncode == 0, done.stdout + done.stderr
@@ -198,6 +199,7 @@ def test_predict_then_check_settles_without_the_key(release: Path) -> None:
     assert re.search(r"^ex1\s+predict\s+checked", status.stdout, re.M), status.stdout
 
 
+@pytest.mark.child
 def test_pytest_hint_run_and_the_page_work(release: Path) -> None:
     ex3 = release / "exercises" / "suggested" / "ex3_bughunt_forward_noise.py"
     stub = ex3.read_text()

@@ -63,6 +63,7 @@ EX3_ONLY = ["wrong_stub_at_a_point", "wrong_early_noise", "wrong_one_minus_root"
 EX4_ONLY = ["wrong_clamped_long_schedule", "wrong_ddim", "wrong_adds_noise"]
 
 
+@pytest.mark.child
 @pytest.mark.parametrize("case", [f"ex3/{v}" for v in NOTHING if v != "wrong_returns_x0"]
                          + [f"ex3/{v}" for v in EX3_ONLY]
                          + [f"ex4/{v}" for v in NOTHING]
@@ -72,6 +73,7 @@ def test_a_trivial_or_wrong_answer_earns_nothing(kill_matrix, case):
     assert result.state == "failing" and result.score == 0, result.report()
 
 
+@pytest.mark.child
 @pytest.mark.parametrize("case, points", [
     ("ex3/wrong_math_sqrt", 5),   # right for one acp at a time: the batch item alone is lost
     ("ex3/wrong_in_place", 5),    # right values, inputs overwritten: the clean-function item
@@ -81,12 +83,14 @@ def test_a_half_right_answer_earns_what_it_got_right(kill_matrix, case, points):
     assert kill_matrix[case].result.score == points
 
 
+@pytest.mark.child
 def test_every_correct_variant_gets_full_marks(kill_matrix):
     full = {o.variant.name: o.result.score == o.result.max_score
             for o in kill_matrix.values() if o.variant.kind in ("correct", "solution")}
     assert full and all(full.values()), full
 
 
+@pytest.mark.child
 def test_the_examples_come_from_the_key_and_the_file(tmp_path, monkeypatch):
     """The same file and key draw the same examples (the same verdict every run); another key
     or another byte of the file draws others, so no file can be fitted to the draws."""

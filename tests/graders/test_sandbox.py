@@ -123,6 +123,7 @@ def forward_noise(x0, noise, acp):
 """
 
 
+@pytest.mark.child
 @needs_sandbox
 @as_root
 def test_from_the_host_the_child_is_an_unprivileged_uid_with_no_capabilities(tmp_path):
@@ -150,6 +151,7 @@ def test_from_the_host_the_child_is_an_unprivileged_uid_with_no_capabilities(tmp
     assert "host uid 65534" in ev.isolation and "seccomp filter" in ev.isolation
 
 
+@pytest.mark.child
 @needs_sandbox
 @as_root
 def test_learner_code_cannot_reach_a_host_privilege(tmp_path):
@@ -164,6 +166,7 @@ def test_learner_code_cannot_reach_a_host_privilege(tmp_path):
     assert "EAFNOSUPPORT" in seen["an internet socket"]
 
 
+@pytest.mark.child
 @needs_sandbox
 @as_root
 def test_a_key_linked_by_one_sandbox_is_not_in_the_next(tmp_path):
@@ -273,6 +276,7 @@ def _own_cgroup_dirs() -> dict[str, Path]:
     return own
 
 
+@pytest.mark.child
 @needs_sandbox
 @as_root
 def test_the_sandboxs_cgroups_are_nested_in_the_graders_own(tmp_path):
@@ -327,6 +331,7 @@ def _uid_can_run_python(uid: int) -> bool:
     return done.returncode == 0
 
 
+@pytest.mark.child
 @as_root
 def test_the_fallback_without_namespaces_keeps_the_learner_off_the_network(tmp_path):
     """Gradescope's container makes no namespaces: the child then drops to a uid of its own,
@@ -345,6 +350,7 @@ def test_the_fallback_without_namespaces_keeps_the_learner_off_the_network(tmp_p
         assert seen["set-uid its stderr file"].startswith("refused")
 
 
+@pytest.mark.child
 def test_the_report_says_which_parts_of_the_isolation_held(tmp_path):
     body = "def forward_noise(x0, noise, acp):\n    return x0\n"
     with Evaluator({"learner.py": _learner(tmp_path, body)}, sandbox=False) as ev:
@@ -366,6 +372,7 @@ def test_the_filter_is_a_well_formed_program():
     assert seccomp.program("riscv64") is None
 
 
+@pytest.mark.child
 def test_a_broken_channel_fails_the_exercise_and_keeps_no_points():
     """A file that answers every check right, then forges a frame: the learner's failure,
     with no points kept from before the break (never a grader error)."""

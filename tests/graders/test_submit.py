@@ -54,6 +54,7 @@ def states(results: dict) -> dict[str, str]:
             if isinstance(data, dict) and "state" in data}
 
 
+@pytest.mark.child
 def test_the_zip_is_laid_out_as_the_graders_read_it(learner: Path, tmp_path: Path) -> None:
     out = tmp_path / "hand-in.zip"
     done = in_release(learner, "-m", "graders", "submit", "--out", str(out))
@@ -79,6 +80,7 @@ def test_the_zip_is_laid_out_as_the_graders_read_it(learner: Path, tmp_path: Pat
     assert results["extra_data"]["ex3"]["hint_level"] == 1
 
 
+@pytest.mark.child
 @pytest.mark.skipif(bool(sandbox_unavailable()), reason="bubblewrap cannot run here")
 def test_the_zip_grades_on_the_gradescope_runner(learner: Path, tmp_path: Path) -> None:
     from graders.instructor.autograder_run import Isolation, grade_submission
@@ -92,6 +94,7 @@ def test_the_zip_grades_on_the_gradescope_runner(learner: Path, tmp_path: Path) 
         "ex1": "checked", "ex2": "not_attempted", "ex3": "passing", "ex4": "not_attempted"}
 
 
+@pytest.mark.child
 def test_a_repository_hand_in_keeps_the_predict_credit(learner: Path, tmp_path: Path) -> None:
     git = ["git", "-c", "user.name=l", "-c", "user.email=l@localhost", "-C", str(learner)]
     subprocess.run([*git, "add", "-A"], check=True)
@@ -107,6 +110,7 @@ def test_a_repository_hand_in_keeps_the_predict_credit(learner: Path, tmp_path: 
     assert results["extra_data"]["ex3"]["hint_level"] == 1
 
 
+@pytest.mark.child
 def test_an_old_record_under_z2r_is_still_read(learner: Path, tmp_path: Path) -> None:
     home = tmp_path / "old"
     shutil.copytree(learner, home, ignore=shutil.ignore_patterns(".git"))
@@ -133,6 +137,7 @@ def test_an_old_record_under_z2r_is_still_read(learner: Path, tmp_path: Path) ->
     assert states(results)["ex1"] == "checked"
 
 
+@pytest.mark.child
 def test_a_broken_record_refuses_the_hand_in(learner: Path, tmp_path: Path) -> None:
     home = tmp_path / "broken"
     shutil.copytree(learner, home, ignore=shutil.ignore_patterns(".git"))
@@ -156,6 +161,7 @@ def test_a_predictions_folder_alone_is_a_submission(tmp_path: Path) -> None:
     assert not is_submission(tmp_path / "class")
 
 
+@pytest.mark.child
 def test_a_linked_predictions_folder_is_refused(learner: Path, tmp_path: Path) -> None:
     """A `predictions/` linked to a classmate's folder would grade their record as this
     learner's: an error naming the link, as for a linked `.z2r/`."""

@@ -27,7 +27,8 @@ from tests.graders.classroom import FILES, code, record
 WRONG_SIGN = "    return acp ** 0.5 * x0 - (1 - acp) ** 0.5 * noise\n"
 SECRET = "CLASSMATE-SECRET-7f3a"
 
-pytestmark = pytest.mark.skipif(bool(unavailable()), reason=f"no sandbox: {unavailable()}")
+pytestmark = [pytest.mark.child,  # what make quick leaves out (tests/conftest.py)
+              pytest.mark.skipif(bool(unavailable()), reason=f"no sandbox: {unavailable()}")]
 
 
 def attack(body: str) -> str:

@@ -266,6 +266,7 @@ except OSError:
 """
 
 
+@pytest.mark.child
 def test_grade_dir_inside_a_submitted_checkout_grades_with_the_harness_own(
         tmp_path: Path) -> None:
     """`grade-dir .` typed inside a submitted full checkout: its exercises, its metadata and
@@ -293,6 +294,7 @@ def test_grade_dir_inside_a_submitted_checkout_grades_with_the_harness_own(
     assert sum(t["max_score"] for t in graded["tests"]) == pytest.approx(harness_points)
 
 
+@pytest.mark.child
 def test_grade_dir_refuses_a_class_folder_on_the_import_path(tmp_path: Path) -> None:
     """`python -m graders grade-dir .` puts the class folder first on Python's path: a
     submission's torch.py would be imported by the harness. Refused before anything runs."""
@@ -308,6 +310,7 @@ def test_grade_dir_refuses_a_class_folder_on_the_import_path(tmp_path: Path) -> 
     assert not marker.exists() and not (tmp_path / "out.json").exists()
 
 
+@pytest.mark.child
 @pytest.mark.parametrize("where", ["the checkout", "a folder holding it", "its graders/"])
 def test_grade_dir_refuses_the_harness_own_checkout(tmp_path: Path, where: str) -> None:
     directory = {"the checkout": ROOT, "a folder holding it": ROOT.parent,
@@ -354,6 +357,7 @@ def _hostile_repo(tmp_path: Path) -> tuple[Path, Path]:
     return repo, marker
 
 
+@pytest.mark.child
 def test_check_and_promote_run_no_code_of_a_suggested_exercise(tmp_path: Path) -> None:
     repo, marker = _hostile_repo(tmp_path)
     env = {k: v for k, v in ENV.items() if k != "PYTHONPATH"}   # the scratch's own graders

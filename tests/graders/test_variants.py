@@ -34,6 +34,7 @@ def test_each_exercise_has_enough_variants(exercise_id):
             assert v.expect == "fail" and v.killed_by and v.misconception is not None, v.name
 
 
+@pytest.mark.child
 @pytest.mark.parametrize("exercise_id", EXERCISES)
 def test_the_shipped_stub_is_not_attempted_and_earns_nothing(exercise_id):
     result = grade(exercise_id)
@@ -42,6 +43,7 @@ def test_the_shipped_stub_is_not_attempted_and_earns_nothing(exercise_id):
     assert result.max_score == get_exercise(exercise_id).points
 
 
+@pytest.mark.child
 @pytest.mark.parametrize("variant", ALL, ids=[f"{v.exercise}-{v.name}" for v in ALL])
 def test_variant_is_graded_as_it_declares(variant, kill_matrix):
     outcome = kill_matrix[f"{variant.exercise}/{variant.name}"]
@@ -54,6 +56,7 @@ def test_variant_is_graded_as_it_declares(variant, kill_matrix):
         assert result.state in ("failing", "not_attempted")
 
 
+@pytest.mark.child
 def test_the_ex3_stub_shows_its_clues_and_is_kept_apart_from_a_wrong_fix():
     stub = grade("ex3")
     failed = stub.extra_data["failed_checks"]

@@ -17,6 +17,8 @@ import pytest
 from reference.diffusion import parse_args
 from tests import ROOT
 
+pytestmark = pytest.mark.training  # what make quick leaves out (tests/conftest.py)
+
 RUNS = {"default": [], "few_steps": ["--break", "few_steps", "--toy-only"],
         "wrong_schedule": ["--break", "wrong_schedule", "--toy-only"]}
 

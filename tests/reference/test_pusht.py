@@ -213,6 +213,7 @@ def test_expert_action_contract():
         expert_action(obs, None, noise=0.1)
 
 
+@pytest.mark.training
 def test_expert_solves_the_task():
     from reference.pusht.demos import rollout_expert
 
@@ -231,6 +232,7 @@ def test_expert_solves_the_task():
     assert np.array_equal(obs[: ep["length"]], ep["obs"])
 
 
+@pytest.mark.training
 def test_expert_recovers_from_action_noise():
     from reference.pusht.demos import rollout_expert
 
@@ -258,6 +260,7 @@ def _private_hf_cache(tmp_path, monkeypatch):
     monkeypatch.setenv("HF_HUB_OFFLINE", "1")
 
 
+@pytest.mark.training
 def test_demo_round_trip(written):
     from reference.pusht.demos import load_demos
 
@@ -292,6 +295,7 @@ def test_demo_round_trip(written):
     assert args["frames"] == len(data["state"])
 
 
+@pytest.mark.training
 def test_next_columns_follow_each_episode(written):
     """next.* says what the frame's action led to: done only on an episode's last frame,
     success only where the expert's episode ended in success, and the env's own rewards."""
@@ -305,6 +309,7 @@ def test_next_columns_follow_each_episode(written):
         assert np.array_equal(rewards.astype(np.float32), ep["next_reward"])
 
 
+@pytest.mark.training
 def test_demos_are_reproducible(written):
     from reference.pusht.demos import FEATURES, load_demos
 
@@ -324,6 +329,7 @@ def _parquet_contents(path: Path):
     return table.replace_schema_metadata(None), info
 
 
+@pytest.mark.training
 def test_skipping_embed_images_stores_the_same_dataset(written, tmp_path, monkeypatch):
     """The writer skips lerobot's per-frame embed_images (there are no images): a dataset
     written with lerobot's own step holds the same files, value for value."""
@@ -362,6 +368,7 @@ def test_embed_images_still_runs_when_there_are_images():
     assert lerobot_dataset.embed_images is original, "restored on leaving"
 
 
+@pytest.mark.training
 def test_write_refuses_existing_folder(written):
     from reference.pusht.demos import write_demos
 

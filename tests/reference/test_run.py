@@ -94,6 +94,7 @@ def test_trained_and_untrained_see_the_same_noise(smoke_demos):
         assert torch.equal(xa, xb)
 
 
+@pytest.mark.training
 def test_smoke_run_metrics_and_determinism(tmp_path):
     res = run([*SMOKE, "--out", str(tmp_path / "a")], tmp_path)
     # The second run finds a demonstrations folder left by someone else: it must make its own.
@@ -128,6 +129,7 @@ def test_smoke_run_metrics_and_determinism(tmp_path):
     assert a["toy_final_loss"] == pytest.approx(sum(toy[-100:]) / 100, rel=1e-5)
 
 
+@pytest.mark.training
 def test_toy_only_runs_the_toy_and_rerun_records_or_says_how_to_install(tmp_path):
     res = run(["--toy-only", "--rerun", "--denoising_steps", "10", "--model_dim", "32", "--out",
                str(tmp_path)], tmp_path)
@@ -149,6 +151,7 @@ def test_toy_only_runs_the_toy_and_rerun_records_or_says_how_to_install(tmp_path
                                                                  *recording])
 
 
+@pytest.mark.training
 def test_bad_data_folder_says_how_to_make_one(tmp_path):
     (tmp_path / "junk").mkdir()
     res = run([*SMOKE, "--data", str(tmp_path / "junk"), "--out", str(tmp_path / "o")], tmp_path,
@@ -160,6 +163,7 @@ def test_bad_data_folder_says_how_to_make_one(tmp_path):
     assert not (tmp_path / "o" / "metrics.json").exists()
 
 
+@pytest.mark.training
 def test_nonsense_flags_are_argparse_errors(tmp_path, capsys):
     res = run(["--denoising_steps", "0", "--out", str(tmp_path)], tmp_path, check=False)
     assert res.returncode == 2 and "usage:" in res.stderr  # as typed at a shell
@@ -170,6 +174,7 @@ def test_nonsense_flags_are_argparse_errors(tmp_path, capsys):
     assert not list(tmp_path.iterdir())
 
 
+@pytest.mark.training
 def test_interrupted_run_leaves_old_metrics_intact(tmp_path):
     (tmp_path / "metrics.json").write_text('{"old": true}\n')
     env = {**os.environ, "PYTHONUNBUFFERED": "1"}  # the toy's line arrives when it is printed

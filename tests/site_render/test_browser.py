@@ -16,6 +16,8 @@ from site_render.build import build
 from tests import ROOT
 from tests.site_render.test_page import FAKE_METADATA, make_project
 
+pytestmark = pytest.mark.browser  # what make quick leaves out (tests/conftest.py)
+
 SHOTS = ROOT / "build" / "screenshots"
 CHROMIUM = shutil.which("chromium") or "/usr/bin/chromium"
 FLAGS = ["--headless", "--no-sandbox", "--disable-gpu", "--disable-background-networking",

@@ -665,6 +665,7 @@ def git(root: Path, *args: str) -> str:
                                "GIT_COMMITTER_NAME": "t", "GIT_COMMITTER_EMAIL": "t@x"}).stdout
 
 
+@pytest.mark.training
 def test_measure_refuses_a_dirty_tree_or_records_what_was_dirty(project):
     command = fake_run(project, """
         import json, sys, pathlib
