@@ -1,5 +1,5 @@
-"""`python -m graders`: status, check, predict, hint, run, promote, grade-dir, draft and
-autograder.
+"""`python -m graders`: status, check, predict, hint, run, promote, grade-dir, merge, draft
+and autograder.
 
 Exit codes (ARCHITECTURE.md, "Contracts"): 0 every graded item passes, 1 something fails (or
 is not attempted), 2 bad usage or a broken environment. Every message names what went wrong;
@@ -36,6 +36,7 @@ if TYPE_CHECKING:
     from graders.learner import ChapterEntry as LearnerEntry
 
 EXIT_OK, EXIT_FAIL, EXIT_USAGE = 0, 1, 2
+LMS_FORMATS = ("canvas",)   # graders.instructor.gradebook writes each (not imported here)
 
 
 class CliError(Exception):
@@ -349,7 +350,8 @@ def cmd_grade_dir(args: argparse.Namespace) -> int:
                                  csv_path=args.csv, workers=args.workers, timeout=args.timeout,
                                  time_limit=args.time_limit, no_sandbox=args.no_sandbox,
                                  gradebook_path=args.gradebook, journal_path=args.journal,
-                                 resume=args.resume)
+                                 resume=args.resume, roster_path=args.roster, lms=args.lms,
+                                 lms_path=args.lms_csv, only=args.only, shard=args.shard)
     except BatchError as err:
         raise CliError(str(err)) from None
     except (OSError, MetadataError) as err:
@@ -464,6 +466,51 @@ def _grade_dir_args(p: argparse.ArgumentParser) -> None:
     p.add_argument("--no-sandbox", action="store_true",
                    help="grade without bubblewrap (every result says so); only for a machine "
                         "where the sandbox cannot be had")
+    p.add_argument("--roster", metavar="FILE", help="a CSV with the header folder,sis_id,login "
+                   "(optionally name,section): each folder's learner; unknown, missing and "
+                   "duplicate entries are named")
+    p.add_argument("--lms", choices=LMS_FORMATS, default=None, help="also write a gradebook "
+                   "that LMS imports as it is (needs --roster)")
+    p.add_argument("--lms-csv", metavar="PATH", help="where --lms writes it (default: "
+                   "NAME-canvas.csv beside --json NAME.json, else grade-dir-canvas.csv here)")
+    p.add_argument("--only", nargs="+", metavar="NAME", help="regrade only these submission "
+                   "folders and update the class's existing results, summary and gradebooks "
+                   "in place (the same --json, --journal and --roster as the class run)")
+    p.add_argument("--shard", metavar="K/N", help="grade shard K of N (a stable share of the "
+                   "class, by folder name); join the shards' --json files with merge")
+
+
+def cmd_merge(args: argparse.Namespace) -> int:
+    from graders.instructor.batch import BatchError
+    from graders.instructor.merge import merge_command
+    try:
+        return merge_command([Path(p) for p in args.results], root=args.root,
+                             json_path=args.json, csv_path=args.csv,
+                             gradebook_path=args.gradebook, journal_path=args.journal,
+                             lms=args.lms, lms_path=args.lms_csv)
+    except BatchError as err:
+        raise CliError(str(err)) from None
+    except (OSError, MetadataError) as err:
+        raise CliError(f"merge stopped ({type(err).__name__}: {err})") from None
+
+
+@command("merge", "join the results of grade-dir --shard K/N runs into what one run over the "
+                  "whole class writes", cmd_merge)
+def _merge_args(p: argparse.ArgumentParser) -> None:
+    p.add_argument("results", nargs="+", metavar="RESULTS",
+                   help="the shards' --json files, one per shard")
+    p.add_argument("--json", metavar="PATH", required=True,
+                   help="the class's results JSON to write")
+    p.add_argument("--csv", metavar="PATH", help="the summary CSV (default: NAME-summary.csv "
+                   "beside --json NAME.json)")
+    p.add_argument("--gradebook", metavar="PATH", help="the per-learner CSV (default: "
+                   "NAME-gradebook.csv beside --json NAME.json)")
+    p.add_argument("--journal", metavar="PATH", help="the class's journal, for a later "
+                   "grade-dir --only (default: NAME-journal.jsonl beside --json NAME.json)")
+    p.add_argument("--lms", choices=LMS_FORMATS, default=None, help="also write that LMS's "
+                   "gradebook (the shards must have been graded with --roster)")
+    p.add_argument("--lms-csv", metavar="PATH", help="where --lms writes it (default: "
+                   "NAME-canvas.csv beside --json NAME.json)")
 
 
 @command("draft", "the exercise generator: measured candidates into exercises/suggested/",
@@ -538,7 +585,7 @@ def main(argv: list[str] | None = None) -> int:
         problem = environment_problem()
         if problem:
             raise CliError(problem)
-        if args.root is None and args.command == "grade-dir":
+        if args.root is None and args.command in ("grade-dir", "merge"):
             # another's work is graded with the harness's own checkout, never with what the
             # current directory holds (a submitted checkout has exercises of its own)
             args.root = harness_root()

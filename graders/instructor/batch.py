@@ -28,10 +28,8 @@ from __future__ import annotations
 import collections
 import concurrent.futures
 import contextlib
-import csv
 import dataclasses
 import hashlib
-import io
 import multiprocessing
 import os
 import re
@@ -47,18 +45,22 @@ from typing import Any
 
 from graders.evaluator import Limits, visible
 from graders.evaluator.sandbox import unavailable as sandbox_unavailable
-from graders.instructor import journal
+from graders.instructor import gradebook, journal
+from graders.instructor.gradebook import gradebook_columns, gradebook_rows  # noqa: F401
 from graders.instructor.intake import intake, is_submission
+from graders.instructor.roster import RosterCheck, RosterError, check_roster, read_roster
+from graders.instructor.shards import ShardError, parse_shard, shard_entry, shard_of
 from graders.metadata import ROOT, Exercise, MetadataError, find_exercises
 from graders.profiles import grading_key, use_course_key
 from graders.results import (
     COMPLETE_STATES,
     ExerciseResult,
     gradescope_results,
+    json_safe,
     no_score,
     result_key,
 )
-from reference.atomic import write_json_atomic, write_text_atomic
+from reference.atomic import write_text_atomic
 
 DEFAULT_TIMEOUT_S = 30.0
 CSV_COLUMNS = ("exercise", "kind", "title", "submissions", "complete", "complete_rate",
@@ -66,7 +68,6 @@ CSV_COLUMNS = ("exercise", "kind", "title", "submissions", "complete", "complete
                "timed_out", "mean_score", "max_score", "check_pass_rates",
                "top_misconceptions", "hint_levels", "predictions", "predictions_checked",
                "predictions_right", "first_predictions_right")
-GRADEBOOK_FIRST = "student"   # the gradebook's first column: the submission folder's name
 
 Say = Callable[[str], None]
 
@@ -217,16 +218,20 @@ def grade_class(directory: Path, *, root: Path = ROOT, workers: int | None = Non
                 run_as: tuple[int, int] | None = None,
                 sandbox_label: str | None = None, single: bool = False,
                 previous: dict[str, dict[str, ExerciseResult]] | None = None,
-                on_graded: Graded | None = None) -> ClassResults:
+                on_graded: Graded | None = None,
+                chosen: Callable[[str], bool] | None = None) -> ClassResults:
     """Grade every submission folder of `directory` (see the module docstring). `results`,
     when given, is filled in as grading goes. `run_as` (without the sandbox): the uid and gid
     each evaluator child drops to; `sandbox_label`: how the verdicts were reached, for
     extra_data["sandbox"]; `single`: `directory` is one submission, whatever it holds (the
     Gradescope autograder's case). `previous`: results by result_key of submissions graded
     before (a resumed run's journal), taken as they are; `on_graded(name, results)` is called
-    the moment a submission's final verdicts are known (grade-dir's journal)."""
+    the moment a submission's final verdicts are known (grade-dir's journal). `chosen(name)`:
+    whether this run grades the folder `name` (a shard's share, --only's names); the others
+    are left out of the results."""
     start = time.monotonic()
     folders, workers, timeout = _arguments(directory, workers, timeout, single=single)
+    folders = [f for f in folders if chosen is None or chosen(f.name)]
     exercises = class_exercises(root)
     results = {} if results is None else results
     previous = previous or {}
@@ -471,39 +476,9 @@ def summary_rows(results: ClassResults) -> list[dict]:
     return rows
 
 
-def gradebook_columns(exercises: list[Exercise]) -> tuple[str, ...]:
-    return (GRADEBOOK_FIRST, *(e.id for e in exercises), "total")
-
-
-def _cell(text: str) -> str:
-    """A folder name as a spreadsheet shows it: its control characters written out (a bare
-    carriage return would start a new row for some readers), and one starting with =, +, -,
-    @ or a tab, which a spreadsheet would read as a formula, with a leading apostrophe (what
-    spreadsheets take as "text")."""
-    text = visible(text)
-    return f"'{text}" if text[:1] in ("=", "+", "-", "@", "\t") else text
-
-
-def gradebook_rows(results: ClassResults) -> list[dict]:
-    """One row per learner (in submission order): the folder's name, the points of each
-    exercise, and the total; what a spreadsheet or an LMS grade import reads."""
-    rows = []
-    for name, found in results.by_submission.items():
-        row: dict[str, Any] = {GRADEBOOK_FIRST: _cell(result_key(name))}
-        for exercise in results.exercises:
-            row[exercise.id] = f"{found[exercise.id].score:g}"
-        row["total"] = f"{round(sum(found[e.id].score for e in results.exercises), 6):g}"
-        rows.append(row)
-    return rows
-
-
 def write_csv_atomic(path: Path, rows: list[dict],
                      columns: tuple[str, ...] = CSV_COLUMNS) -> None:
-    text = io.StringIO()
-    writer = csv.DictWriter(text, fieldnames=columns, lineterminator="\n")
-    writer.writeheader()
-    writer.writerows(rows)
-    write_text_atomic(path, text.getvalue())
+    write_text_atomic(path, gradebook.csv_text(rows, columns, end="\n"))
 
 
 def summary_text(rows: list[dict]) -> str:
@@ -551,27 +526,37 @@ def grade_dir_command(directory: Path, *, root: Path = ROOT, json_path: str | No
                       timeout: float | None = None, time_limit: float | None = None,
                       no_sandbox: bool = False, say: Say = print,
                       gradebook_path: str | None = None, journal_path: str | None = None,
-                      resume: bool = False) -> int:
+                      resume: bool = False, roster_path: str | None = None,
+                      lms: str | None = None, lms_path: str | None = None,
+                      only: list[str] | None = None, shard: str | None = None) -> int:
     """The CLI command: grade, journal each submission as it is graded, then write the JSON
     and the CSVs from the journal and print the summary. Exit 0 when every item of every
     submission is complete, 1 otherwise; 2 on bad usage (BatchError) and when stopped by
     Ctrl-C, SIGTERM or SIGHUP (what was graded is written all the same). `resume`: take the
-    journal's results and grade only the submissions it lacks."""
+    journal's results and grade only the submissions it lacks. `roster_path`: the roster
+    (roster.py) the folders are matched to; `lms` ("canvas"): also write that LMS's gradebook
+    (at `lms_path`). `only`: regrade these folders of a class graded before and rewrite its
+    files; `shard` ("K/N"): grade that share of the class (shards.py)."""
     csv_target = Path(csv_path) if csv_path else _beside_json(json_path, "summary")
     book_target = Path(gradebook_path) if gradebook_path else _beside_json(json_path,
                                                                             "gradebook")
     journal_target = Path(journal_path) if journal_path else _beside_json(json_path, "journal",
                                                                           ".jsonl")
+    lms_target = (Path(lms_path) if lms_path else _beside_json(json_path, lms)) if lms else None
     targets = ([Path(json_path)] if json_path else []) + [csv_target, book_target,
-                                                           journal_target]
+                                                           journal_target] + \
+        ([lms_target] if lms_target else [])
     if len({t.resolve() for t in targets}) < len(targets):
-        raise BatchError("--json, --csv, --gradebook and --journal must be different files")
+        raise BatchError("--json, --csv, --gradebook, --journal and --lms-csv must be "
+                         "different files")
     for target in targets:
         problem = _writable(target)
         if problem:
             raise BatchError(problem)
     # a wrong argument is said before a missing sandbox
     folders, _, timeout = _arguments(directory, workers, timeout)
+    plan = _plan(folders, roster_path=roster_path, lms=lms, lms_path=lms_path, only=only,
+                 shard=shard, resume=resume, json_path=json_path)
     missing = sandbox_unavailable()
     if missing and not no_sandbox:
         raise BatchError(f"grade-dir runs every submission in a sandbox, and {missing}; "
@@ -583,8 +568,12 @@ def grade_dir_command(directory: Path, *, root: Path = ROOT, json_path: str | No
     header = journal.course(root, exercises, Path(directory).resolve(), {
         "profile": os.environ.get("HYPOTHESIS_PROFILE", "learner"), "sandbox": not no_sandbox,
         "timeout": timeout, "time_limit": time_limit,
-        "key": hashlib.sha256(grading_key().encode("utf-8")).hexdigest()[:16]})
-    book, previous = _open_journal(journal_target, header, exercises, resume, say)
+        "key": hashlib.sha256(grading_key().encode("utf-8")).hexdigest()[:16],
+        **({"shard": shard_text(plan.shard)} if plan.shard else {})})
+    if only:
+        book, previous = _open_for_only(journal_target, header, exercises, plan.only, say)
+    else:
+        book, previous = _open_journal(journal_target, header, exercises, resume, say)
     if no_sandbox:
         say("WARNING: --no-sandbox: submissions run unconfined, as this user")
     start = time.monotonic()
@@ -593,7 +582,7 @@ def grade_dir_command(directory: Path, *, root: Path = ROOT, json_path: str | No
         try:
             grade_class(directory, root=root, workers=workers, timeout=timeout,
                         time_limit=time_limit, sandbox=not no_sandbox, say=say,
-                        previous=previous,
+                        previous=previous, chosen=plan.chosen,
                         on_graded=lambda name, found: book.append(
                             result_key(name), [found[e.id].to_dict() for e in exercises]))
             book.finish()
@@ -603,32 +592,140 @@ def grade_dir_command(directory: Path, *, root: Path = ROOT, json_path: str | No
             signals.armed = False
             book.close()
             # the files are built from the journal alone, whatever happened above
-            results = from_journal(journal_target, folders, exercises, stopped,
+            results = from_journal(journal_target, plan.written, exercises, stopped,
                                    time.monotonic() - start)
             rows = summary_rows(results)
+            entry = None
+            if plan.shard:
+                entry = shard_entry(*plan.shard, [result_key(f.name) for f in folders], header,
+                                    {result_key(name): json_safe([r.to_dict() for r in
+                                                                  found.values()])
+                                     for name, found in results.by_submission.items()})
             try:
-                if json_path:
-                    write_json_atomic(Path(json_path), results.gradescope())
-                write_csv_atomic(csv_target, rows)
-                write_csv_atomic(book_target, gradebook_rows(results),
-                                 gradebook_columns(results.exercises))
+                gradebook.write_class_files(
+                    results, json_path=Path(json_path) if json_path else None,
+                    summary_path=csv_target, gradebook_path=book_target, summary_rows=rows,
+                    summary_columns=CSV_COLUMNS, check=plan.check, canvas_path=lms_target,
+                    shard=entry)
             except OSError as err:
                 raise BatchError(f"cannot write the results: {err}") from None
     say("")
     say(summary_text(rows))
+    for line in plan.check.lines() if plan.check else []:
+        say(line)
     if no_sandbox:
         say("Graded WITHOUT a sandbox (--no-sandbox).")
-    graded = sum(result_key(f.name) in journal.read(journal_target).records for f in folders)
-    say(f"\nGraded {graded} of {len(folders)} submission(s) in {results.seconds:.1f} s; "
-        f"summary: {csv_target}; gradebook: {book_target}"
+    records = journal.read(journal_target).records
+    graded = sum(result_key(f.name) in records for f in plan.written)
+    if only:
+        say(f"\nRegraded {len(plan.only)} submission(s) ("
+            + ", ".join(visible(n) for n in only) + "); the class's files now hold "
+            f"{graded} of {len(plan.written)} submission(s) graded")
+    elif plan.shard:
+        say(f"\nShard {shard_text(plan.shard)}: {len(plan.written)} of the class's "
+            f"{len(folders)} submission folder(s); graded {graded} in {results.seconds:.1f} s; "
+            "join the shards' JSON files with python -m graders merge")
+    else:
+        say(f"\nGraded {graded} of {len(folders)} submission(s) in {results.seconds:.1f} s")
+    say(f"summary: {csv_target}; gradebook: {book_target}"
+        + (f"; {lms} gradebook: {lms_target}" if lms_target else "")
         + (f"; Gradescope results: {json_path}" if json_path else "")
         + f"; journal: {journal_target}")
     if stopped:
-        say(f"Stopped by {stopped}: the {len(folders) - graded} submission(s) not graded are "
-            "marked so in the results; the same command with --resume grades only those.")
+        say(f"Stopped by {stopped}: the {len(plan.written) - graded} submission(s) not graded "
+            "are marked so in the results; the same command with --resume grades only those.")
         return 2
     complete = all(r.passed for found in results.by_submission.values() for r in found.values())
     return 0 if complete else 1
+
+
+@dataclasses.dataclass
+class _Plan:
+    """What one grade-dir run grades and writes, from its options."""
+    written: list[Path]                    # the folders the files hold, in class order
+    chosen: Callable[[str], bool] | None   # the folders graded now (None: all of them)
+    check: RosterCheck | None = None
+    shard: tuple[int, int] | None = None
+    only: set[str] = dataclasses.field(default_factory=set)   # --only's results keys
+
+
+def _plan(folders: list[Path], *, roster_path: str | None, lms: str | None,
+          lms_path: str | None, only: list[str] | None, shard: str | None, resume: bool,
+          json_path: str | None) -> _Plan:
+    """The run's roster, shard and --only folders, or the BatchError saying which option is
+    wrong (before anything is graded)."""
+    keys = [result_key(f.name) for f in folders]
+    check = None
+    if roster_path:
+        try:
+            check = check_roster(read_roster(Path(roster_path)), keys)
+        except RosterError as err:
+            raise BatchError(str(err)) from None
+    if lms and check is None:
+        raise BatchError(f"--lms {lms} needs --roster FILE: the LMS matches learners by the "
+                         "SIS ids the roster gives each folder")
+    if lms_path and not lms:
+        raise BatchError("--lms-csv needs --lms canvas")
+    if only and (resume or shard):
+        raise BatchError("--only regrades named folders of a graded class; it does not go "
+                         "with " + ("--resume" if resume else "--shard"))
+    if shard:
+        if not json_path:
+            raise BatchError("--shard needs --json PATH: merge joins the shards' JSON files")
+        try:
+            index, count = parse_shard(shard)
+        except ShardError as err:
+            raise BatchError(str(err)) from None
+        mine = [f for f, k in zip(folders, keys, strict=True) if shard_of(k, count) == index]
+        return _Plan(mine, lambda name: shard_of(result_key(name), count) == index, check,
+                     (index, count))
+    if only:
+        by_name = {f.name: result_key(f.name) for f in folders}
+        by_name.update({k: k for k in keys})   # a key as the JSON writes it names it too
+        unknown = [n for n in only if n.rstrip("/") not in by_name]
+        if unknown:
+            shown = ", ".join(repr(visible(n)) for n in unknown)
+            raise BatchError(f"--only: {shown} is not a submission folder of "
+                             f"{folders[0].parent if folders else 'the class'}; nothing was "
+                             "graded (the names are the folders' names)")
+        wanted = {by_name[n.rstrip("/")] for n in only}
+        return _Plan(folders, lambda name: result_key(name) in wanted, check, only=wanted)
+    return _Plan(folders, None, check)
+
+
+def shard_text(shard: tuple[int, int]) -> str:
+    return f"{shard[0]}/{shard[1]}"
+
+
+def _open_for_only(path: Path, header: dict, exercises: list[Exercise], keys: set[str],
+                   say: Say) -> tuple[journal.Journal, dict[str, dict[str, ExerciseResult]]]:
+    """The class's journal, opened to add the regraded submissions, and every result it holds
+    but those of `keys`. Refused when there is none, or when it was written for other harness
+    code, exercises or settings (the class folder may have moved)."""
+    if not path.exists():
+        raise BatchError(f"--only regrades submissions of a class graded before, and there is "
+                         f"no journal at {path}: give the --json (or --journal) of that run, "
+                         "or grade the whole class first")
+    try:
+        state = journal.read(path)
+        found = state.header.get("course") or {}
+        mine = {k: v for k, v in header.items() if k != "directory"}
+        theirs = {k: v for k, v in found.items() if k != "directory"}
+        if mine != theirs:
+            raise BatchError(f"--only: {path} was written by a run with other "
+                             f"{journal._differences(theirs, mine)}; regrading some learners "
+                             "now would mix two gradings: grade the whole class again")
+        book, state = journal.Journal.resume(path, found)
+    except journal.JournalError as err:
+        raise BatchError(str(err)) from None
+    try:
+        previous = {key: _record(records, exercises) for key, records in state.records.items()
+                    if key not in keys}
+    except (TypeError, ValueError, KeyError) as err:
+        book.close()
+        raise BatchError(f"{path}: a record cannot be read ({type(err).__name__}: {err}); "
+                         "grade the whole class again") from None
+    return book, previous
 
 
 def _open_journal(path: Path, header: dict, exercises: list[Exercise], resume: bool,
