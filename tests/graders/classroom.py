@@ -151,3 +151,27 @@ def make_class(directory: Path, count: int) -> dict[str, str]:
         submission(directory / name, *spec, nested=slot == 1)
         plan[name] = "/".join(str(s) for s in spec)
     return plan
+
+
+LMS_ROSTER = """folder,sis_id,login,name,section
+alice,1001,alice@u.edu,"Smith, Alice",A
+bob,1002,bob@u.edu,Bob,A
+=1+1,1003,eq@u.edu,"=HYPERLINK(""http://x"")",B
+erin,1004,erin@u.edu,Erin,B
+carol,1005,carol@u.edu,Carol,B
+carol,1006,carol2@u.edu,Carol Two,B
+zed,1004,zed@u.edu,Zed,B
+"""
+
+
+def lms_class(directory: Path) -> Path:
+    """A small class for the gradebook and shard tests, cheap to grade (two code files): a
+    correct and a wrong learner, a formula-looking folder name, records alone, an empty
+    folder; LMS_ROSTER beside it has an unknown folder (dave), missing rows (erin, zed), a
+    duplicate folder (carol) and a duplicate sis_id (1004)."""
+    submission(directory / "alice", "solution", None, "checked")
+    submission(directory / "bob", "wrong_sign", None, "checked_wrong")
+    submission(directory / "=1+1", None, None, "predicted")
+    submission(directory / "carol", None, None, "checked")
+    (directory / "dave").mkdir()
+    return directory

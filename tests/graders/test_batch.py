@@ -15,7 +15,7 @@ from pathlib import Path
 import pytest
 
 from graders import cli
-from graders.instructor import batch, intake
+from graders.instructor import batch, gradebook, intake
 from graders.instructor.batch import (
     ClassResults,
     gradebook_columns,
@@ -275,18 +275,18 @@ def test_the_summary_csv(graded: dict) -> None:
 def test_the_gradebook_has_one_row_per_learner(graded: dict) -> None:
     reader = csv.reader(graded["gradebook"].splitlines())
     header, *rows = list(reader)
-    assert header == ["student", "ex1", "ex2", "ex3", "ex4", "total"]
+    assert header == ["key", "student", "ex1", "ex2", "ex3", "ex4", "total"]
     names = sorted(graded["results"], key=str.lower)
     assert [r[0] for r in rows] == sorted((r[0] for r in rows), key=str.lower)
-    assert sorted(r[0] for r in rows) == sorted(names)
+    assert sorted(r[0] for r in rows) == sorted(names)  # the key: the JSON's, exactly
     for row in rows:
         result = graded["results"][row[0]]
         per = {e: sum(t["score"] for t in result["tests"] if t["name"].startswith(e + ":"))
                for e in ("ex1", "ex2", "ex3", "ex4")}
-        assert [float(v) for v in row[1:5]] == [per[e] for e in ("ex1", "ex2", "ex3", "ex4")]
-        assert float(row[5]) == result["score"] == sum(per.values())
+        assert [float(v) for v in row[2:6]] == [per[e] for e in ("ex1", "ex2", "ex3", "ex4")]
+        assert float(row[6]) == result["score"] == sum(per.values())
     good = next(r for r in rows if r[0] == "good")
-    assert good[1:] == ["1", "1", "6", "7", "15"]
+    assert good[1:] == ["good", "1", "1", "6", "7", "15"]
     assert "gradebook: " in graded["done"].stdout
 
 
@@ -317,14 +317,17 @@ def test_a_gradebook_cell_is_never_a_formula() -> None:
     by = {"=HYPERLINK(1)": {"ex3": _result("ex3", "passing", [True] * 6)},
           "alice": {"ex3": _result("ex3", "failing", [True, False])}}
     rows = gradebook_rows(ClassResults([ex3], by, 0.0))
-    assert gradebook_columns([ex3]) == ("student", "ex3", "total")
-    assert rows == [{"student": "'=HYPERLINK(1)", "ex3": "6", "total": "6"},
-                    {"student": "alice", "ex3": "1", "total": "1"}]
+    assert gradebook_columns([ex3]) == ("key", "student", "ex3", "total")
+    # the key stays the JSON's (a program joins on it); the name shown is defused
+    assert rows == [{"key": "=HYPERLINK(1)", "student": "'=HYPERLINK(1)", "ex3": "6",
+                     "total": "6"},
+                    {"key": "alice", "student": "alice", "ex3": "1", "total": "1"}]
 
 
 def test_a_folder_name_cannot_forge_a_gradebook_row(tmp_path: Path) -> None:
-    # A bare carriage return is not quoted by the csv module; a reader would see a second
-    # "bob" with the forger's points. Control characters are written out, a tab is text.
+    # A bare carriage return is not quoted by the csv module with LF line ends; a reader would
+    # see a second "bob" with the forger's points. The gradebook ends lines with CRLF, so the
+    # key, kept exactly, is quoted; in the name shown control characters are written out.
     ex3 = get_exercise("ex3")
     by = {"zz\rbob": {"ex3": _result("ex3", "failing", [True, False])},
           "\t=1+1": {"ex3": _result("ex3", "failing", [True, False])},
@@ -332,8 +335,10 @@ def test_a_folder_name_cannot_forge_a_gradebook_row(tmp_path: Path) -> None:
           "bob": {"ex3": _result("ex3", "passing", [True] * 6)}}
     results = ClassResults([ex3], by, 0.0)
     book = tmp_path / "book.csv"
-    batch.write_csv_atomic(book, gradebook_rows(results), gradebook_columns([ex3]))
+    gradebook.write_class_files(results, json_path=None, summary_path=tmp_path / "s.csv",
+                                gradebook_path=book, summary_rows=[], summary_columns=("a",))
     read = list(csv.DictReader(book.open(encoding="utf-8", newline="")))
+    assert [r["key"] for r in read] == list(by)
     assert [r["student"] for r in read] == ["zz\\x0dbob", "'\t=1+1", "\\x1b[2Jeve", "bob"]
     assert [r["total"] for r in read] == ["1", "1", "1", "6"]
     assert batch.submission_line("\x1b[2Jeve", [ex3], by["\x1b[2Jeve"]).startswith(

@@ -290,6 +290,7 @@ def test_distinct_folder_names_give_distinct_result_keys() -> None:
     assert [out[k]["score"] for k in keys] == [float(i) for i in range(len(HOSTILE))]
     students = [row["student"] for row in gradebook_rows(results)]
     assert len(set(students)) == len(HOSTILE) and students[0] == "mallory\\udcfe"
+    assert [row["key"] for row in gradebook_rows(results)] == keys  # the JSON's, exactly
 
 
 def test_bad_usage_names_the_journal(tmp_path: Path) -> None:
