@@ -1,5 +1,8 @@
 """Batch grading of a class: `python -m graders grade-dir DIR [--json PATH] [--csv PATH]
-[--gradebook PATH] [--journal PATH] [--resume] [--workers N] [--timeout S] [--no-sandbox]`.
+[--gradebook PATH] [--journal PATH] [--resume] [--workers N] [--timeout S] [--no-sandbox]
+[--roster FILE] [--lms canvas] [--lms-csv PATH] [--only NAME...] [--shard K/N]`. The class's
+files are written by gradebook.py, the roster read by roster.py, a shard's share chosen by
+shards.py (merge.py joins the shards).
 
 Every sub-folder of DIR is one learner's submission; a DIR that is itself one submission (it
 holds an exercise file, `exercises/` or `.z2r/` directly) is graded alone, under its own name
@@ -688,6 +691,11 @@ def _plan(folders: list[Path], *, roster_path: str | None, lms: str | None,
             raise BatchError(f"--only: {shown} is not a submission folder of "
                              f"{folders[0].parent if folders else 'the class'}; nothing was "
                              "graded (the names are the folders' names)")
+        recorded = gradebook.recorded_roster(Path(json_path)) if json_path else None
+        if recorded is not None and not roster_path:
+            raise BatchError(f"--only: {json_path} was made with --roster {visible(recorded)}; "
+                             "give --roster (and --lms) again, or the class's roster entry and "
+                             "LMS gradebook would be dropped or left stale")
         wanted = {by_name[n.rstrip("/")] for n in only}
         return _Plan(folders, lambda name: result_key(name) in wanted, check, only=wanted)
     return _Plan(folders, None, check)

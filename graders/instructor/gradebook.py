@@ -23,6 +23,7 @@ from __future__ import annotations
 
 import csv
 import io
+import json
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
@@ -149,6 +150,18 @@ def write_class_files(results: ClassResults, *, json_path: Path | None, summary_
                                                                  check is not None)))
     if canvas_path is not None and check is not None:
         write_text_atomic(canvas_path, csv_text(canvas_rows(results, check)))
+
+
+def recorded_roster(path: Path) -> str | None:
+    """The roster file the class JSON at `path` was made with, if it was (None when there is
+    no such file, or it is not a class JSON)."""
+    try:
+        data = json.loads(Path(path).read_text(encoding="utf-8"))
+    except (OSError, ValueError):
+        return None
+    entry = data.get(CLASS_ENTRY) if isinstance(data, dict) else None
+    roster = entry.get("roster") if isinstance(entry, dict) else None
+    return str(roster.get("file", "")) if isinstance(roster, dict) else None
 
 
 def learners_of(data: dict[str, Any]) -> dict[str, Any]:

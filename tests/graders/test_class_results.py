@@ -227,6 +227,10 @@ def test_only_regrades_named_learners_in_place(graded: dict, tmp_path: Path) -> 
     refused = _grade_dir(*args, "--only", "bob", "nobody", "dave/")
     assert refused.returncode == 2 and "'nobody' is not a submission folder" in refused.stderr
     assert "dave" not in refused.stderr   # a folder given as dave/ is a folder
+    # the class was graded with a roster: without it, its roster entry and Canvas file would
+    # silently go stale
+    unrostered = _grade_dir(*args[:3], "--only", "bob")
+    assert unrostered.returncode == 2 and "give --roster" in unrostered.stderr
     assert {p.name: p.read_bytes() for p in base.iterdir() if p.is_file()} == before
     done = _grade_dir(*args, "--only", "bob")
     assert done.returncode == 1, done.stdout + done.stderr
