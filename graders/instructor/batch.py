@@ -59,7 +59,6 @@ from graders.results import (
     COMPLETE_STATES,
     ExerciseResult,
     gradescope_results,
-    json_safe,
     no_score,
     result_key,
 )
@@ -600,10 +599,12 @@ def grade_dir_command(directory: Path, *, root: Path = ROOT, json_path: str | No
             rows = summary_rows(results)
             entry = None
             if plan.shard:
+                # what the journal holds (a stopped run's "not graded" placeholders are no
+                # results: merge refuses the shard until --resume has graded them)
+                done = journal.read(journal_target).records
                 entry = shard_entry(*plan.shard, [result_key(f.name) for f in folders], header,
-                                    {result_key(name): json_safe([r.to_dict() for r in
-                                                                  found.values()])
-                                     for name, found in results.by_submission.items()})
+                                    {result_key(f.name): done[result_key(f.name)]
+                                     for f in plan.written if result_key(f.name) in done})
             try:
                 gradebook.write_class_files(
                     results, json_path=Path(json_path) if json_path else None,

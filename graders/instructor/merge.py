@@ -9,7 +9,8 @@ is not a shard's results; shards of different counts; a shard given twice (overl
 not at all (missing); shards graded by other harness code, exercises, course key or settings
 than each other (the class folder's path may differ between machines) or than this
 checkout's exercises; shards that saw different class folders, or different rosters; a shard
-whose folders are not its share of the class, or whose records lack one of them.
+whose folders are not its share of the class, or whose records lack one of them (a shard
+stopped part-way: its --resume grades the rest).
 """
 
 from __future__ import annotations
@@ -128,6 +129,11 @@ def joined(paths: list[Path], root: Path = ROOT) -> tuple[ClassResults, RosterCh
                 raise BatchError(f"merge: {visible(key)!r} is in {owner[key]} and {path}: "
                                  "overlapping shards")
             owner[key] = path
+        if shard.get("complete") is not True:
+            left = len(share) - len(shard["records"])
+            raise BatchError(f"merge: {path} (shard {shard['index']}/{count}) was stopped "
+                             f"before it graded {left} of its {len(share)} folder(s): run the "
+                             "same grade-dir --shard command with --resume, then merge")
         if shard["graded"] != share or set(shard["records"]) != set(share):
             raise BatchError(f"merge: {path} does not hold exactly its share of the class "
                              f"(shard {shard['index']}/{count}); was it edited?")

@@ -46,10 +46,13 @@ def shard_of(key: str, count: int) -> int:
 
 def shard_entry(index: int, count: int, class_keys: list[str], course: dict[str, Any],
                 records: dict[str, list[dict]]) -> dict[str, Any]:
-    """What a shard's results JSON says about itself (its class entry's "shard")."""
-    return {"index": index, "count": count,
-            "graded": [k for k in class_keys if shard_of(k, count) == index],
-            "class": list(class_keys), "course": course, "records": records}
+    """What a shard's results JSON says about itself (its class entry's "shard"): `records`
+    are its graded submissions' results, as its journal holds them; `complete`, whether that
+    is every folder of its share."""
+    share = [k for k in class_keys if shard_of(k, count) == index]
+    return {"index": index, "count": count, "graded": share, "class": list(class_keys),
+            "complete": all(k in records for k in share), "course": course,
+            "records": records}
 
 
 def folder_name(key: str) -> str:

@@ -426,6 +426,9 @@ def test_merge_refuses_shards_that_do_not_join(graded: dict, slurm_shards: list[
          "overlapping shards"),
         ([one, two, _edited(three, tmp_path / "r.json", lambda d: d[CLASS_ENTRY]
                             .update(roster=None))], "different rosters"),
+        ([one, two, _edited(three, tmp_path / "s.json", lambda d: d[CLASS_ENTRY]["shard"]
+                            .update(complete=False, records={}))],
+         "was stopped before it graded 3 of its 3 folder(s)"),
     ]
     for files, message in cases:
         out = tmp_path / "merged.json"
