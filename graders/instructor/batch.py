@@ -623,7 +623,7 @@ def grade_dir_command(directory: Path, *, root: Path = ROOT, json_path: str | No
     graded = sum(result_key(f.name) in records for f in plan.written)
     if only:
         say(f"\nRegraded {len(plan.only)} submission(s) ("
-            + ", ".join(visible(n) for n in only) + "); the class's files now hold "
+            + ", ".join(visible(k) for k in sorted(plan.only)) + "); the class's files now hold "
             f"{graded} of {len(plan.written)} submission(s) graded")
     elif plan.shard:
         say(f"\nShard {shard_text(plan.shard)}: {len(plan.written)} of the class's "

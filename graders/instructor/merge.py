@@ -52,8 +52,12 @@ def _load(path: Path) -> dict[str, Any]:
         raise BatchError(f"merge: {path} is not JSON ({err})") from None
     entry = data.get(gradebook.CLASS_ENTRY) if isinstance(data, dict) else None
     shard = entry.get("shard") if isinstance(entry, dict) else None
-    needed = ("index", "count", "graded", "class", "course", "records")
-    if not isinstance(shard, dict) or any(k not in shard for k in needed):
+    kinds = {"index": int, "count": int, "graded": list, "class": list, "course": dict,
+             "records": dict}
+    if not isinstance(shard, dict) or any(not isinstance(shard.get(k), t)
+                                          for k, t in kinds.items()) or \
+            not all(isinstance(k, str) for k in shard["graded"] + shard["class"]) or \
+            not all(isinstance(v, list) for v in shard["records"].values()):
         raise BatchError(f"merge: {path} is not a shard's results (grade-dir DIR --shard K/N "
                          "--json PATH writes them)")
     return {"path": path, "shard": shard, "roster": entry.get("roster")}

@@ -58,6 +58,8 @@ class Roster:
 def read_roster(path: Path) -> Roster:
     """The roster at `path`, or the RosterError saying what is wrong and where."""
     path = Path(path)
+    if path.exists() and not path.is_file():   # a folder or a FIFO: opening one would block
+        raise RosterError(f"--roster {path}: not a regular file; give the roster CSV")
     try:
         with path.open("rb") as handle:
             data = handle.read(MAX_BYTES + 1)

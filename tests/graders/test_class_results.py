@@ -188,6 +188,14 @@ def test_a_roster_read_as_spreadsheets_write_it(tmp_path: Path) -> None:
     roster.write_bytes(b"folder,sis_id,login\n\xff,1,x\n")
     with pytest.raises(RosterError, match="not UTF-8"):
         read_roster(roster)
+    with pytest.raises(RosterError, match="not a regular file"):
+        read_roster(tmp_path)
+    fifo = tmp_path / "fifo.csv"
+    os.mkfifo(fifo)
+    with pytest.raises(RosterError, match="not a regular file"):   # and it does not block
+        read_roster(fifo)
+    with pytest.raises(RosterError, match="cannot be read"):
+        read_roster(tmp_path / "absent.csv")
 
 
 @pytest.mark.parametrize("argv, message", [
@@ -410,6 +418,8 @@ def test_merge_refuses_shards_that_do_not_join(graded: dict, slurm_shards: list[
         ([one, two], "shard(s) 3/3 missing"),
         ([one, two, three, two], "shard 2/3 is given twice"),
         ([one, two, graded["json"]], "is not a shard's results"),
+        ([one, two, _edited(three, tmp_path / "i.json", lambda d: d[CLASS_ENTRY]["shard"]
+                            .update(index="3"))], "is not a shard's results"),
         ([one, two, _edited(three, tmp_path / "v.json", _course("code_sha256", "0" * 64))],
          "different harness code (grader version)"),
         ([one, two, _edited(three, tmp_path / "k.json", _course("key", "0" * 16))],
