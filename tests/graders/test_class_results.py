@@ -299,6 +299,13 @@ def test_the_sbatch_script_is_a_job_array_of_shards() -> None:
     assert _sbatch_array() >= 2
     assert 'K="${SLURM_ARRAY_TASK_ID:' in text and 'N="${SLURM_ARRAY_TASK_COUNT:' in text
     assert '--shard "$K/$N"' in text
+    # an array of another range than 1-N is refused before anything is graded
+    env = {**_env(), "COURSE": str(ROOT), "CLASS": "/nonexistent", "OUT": "/nonexistent",
+           "SLURM_ARRAY_TASK_ID": "0", "SLURM_ARRAY_TASK_COUNT": "3",
+           "SLURM_ARRAY_TASK_MIN": "0", "SLURM_ARRAY_TASK_MAX": "2"}
+    wrong = subprocess.run(["bash", str(SBATCH)], env=env, capture_output=True, text=True,
+                           timeout=60)
+    assert wrong.returncode == 2 and "--array=1-N (got 0-2)" in wrong.stderr
 
 
 def _job() -> dict:
