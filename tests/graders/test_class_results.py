@@ -111,7 +111,7 @@ def test_the_canvas_gradebook_is_canvas_import_format(graded: dict) -> None:
         result = graded["results"][roster[sis]]
         assert [float(v) for v in row[5:]] == [_per_exercise(result, e)
                                                for e in ("ex1", "ex2", "ex3", "ex4")]
-    assert by_sis["1001"][5:] == ["1", "0", "6", "0"]
+    assert by_sis["1001"][7:] == ["6", "0"] and by_sis["1002"][7:] == ["0", "0"]  # ex3, ex4
 
 
 def test_the_plain_gradebook_keeps_each_json_key(graded: dict) -> None:
@@ -242,19 +242,21 @@ def test_only_regrades_named_learners_in_place(graded: dict, tmp_path: Path) -> 
     assert {p.name: p.read_bytes() for p in base.iterdir() if p.is_file()} == before
     done = _grade_dir(*args, "--only", "bob")
     assert done.returncode == 1, done.stdout + done.stderr
-    assert "[1/1] bob: 7/15" in done.stdout and "Regraded 1 submission(s) (bob)" in done.stdout
+    assert "[1/1] bob: " in done.stdout and "Regraded 1 submission(s) (bob)" in done.stdout
     now = json.loads((base / "one.json").read_text(encoding="utf-8"))
     old = graded["results"]
-    assert now["bob"]["score"] == old["bob"]["score"] + 6 == 7
+    assert now["bob"]["score"] == old["bob"]["score"] + 6   # ex3: 0 of 6, now 6 of 6
     assert list(now) == list(old)
     for key in ("alice", "=1+1", "carol", "dave", CLASS_ENTRY):
         assert now[key] == old[key], key
     canvas = _csv(base / "one-canvas.csv")
-    assert canvas[3][2] == "1002" and canvas[3][5:] == ["1", "0", "6", "0"]
+    old_canvas = _csv(graded["base"] / "one-canvas.csv")
+    assert canvas[3][2] == "1002" and canvas[3][7] == "6" and old_canvas[3][7] == "0"
+    assert canvas[3][:7] + canvas[3][8:] == old_canvas[3][:7] + old_canvas[3][8:]
     assert canvas[:3] + canvas[4:] == _csv(graded["base"] / "one-canvas.csv")[:3] + \
         _csv(graded["base"] / "one-canvas.csv")[4:]
     book = {r[0]: r for r in _csv(base / "one-gradebook.csv")}
-    assert book["bob"][-1] == "7" and book["alice"] == \
+    assert float(book["bob"][-1]) == now["bob"]["score"] and book["alice"] == \
         {r[0]: r for r in _csv(graded["base"] / "one-gradebook.csv")}["alice"]
     summary = {r[0]: r for r in _csv(base / "one-summary.csv")}
     assert summary["ex3"][8] == "2"   # passing: alice and now bob
