@@ -13,11 +13,17 @@ grades it (or {"kind": "agreement", ...}: graders/properties/agreement.py); any 
 add "effort" {"reading_minutes": N, "runs": N} for the page, and "visibility", when a learner
 sees each check on Gradescope, see `VISIBILITIES`; a bug hunt may add "stub", the shipped
 file's `code_fingerprint`, so that a file whose code is still that one is graded *not
-attempted*, however many checks its bug lets pass), and optionally
-`PROMOTION = None`, the promotion record a tool rewrites with `set_literal`. A candidate written
-by the exercise generator (graders/draft/) also holds `DRAFT = {"generator": VERSION, "kind":
-"bughunt" | "predict", "mutation" | "knob": {...}, "measurements": {...}}`: what was changed and
-what qualified it.
+attempted*, however many checks its bug lets pass, and "reference", the name of the
+reference function the graded one stands for: what the generator reads to know which functions
+the exercises already grade), and optionally `PROMOTION = None`, the promotion record a tool
+rewrites with `set_literal`. A candidate written by the exercise generator (graders/draft/) has
+its record beside it, for the instructor only: `exercises/drafts/exN.json`, `{"exercise": ID,
+"file": its file name, "generator": VERSION, "kind": "bughunt" | "predict", "mutation" | "knob":
+{...}, "measurements": {...}, "overlaps": [...]}`, what was changed and what qualified it
+(it gives the answer away, so it is never in the exercise file, and the learner release leaves
+the folder out). An exercise file may still hold such a record as a `DRAFT = {...}` literal (a
+draft from before the record moved out); it is read the same way, and the promotion gate and
+the release refuse it.
 Literals are read with `ast.literal_eval`, so a learner's half-edited function below the metadata
 never stops discovery: when the whole file does not parse, the assignment alone is parsed.
 """
@@ -126,7 +132,7 @@ class Exercise:
     meta: dict
     promotion: Any = None          # the PROMOTION literal (None until promoted)
     root: Path | None = None       # the repository it was found in
-    draft: dict | None = None      # the DRAFT literal of a generator's candidate
+    draft: dict | None = None      # a generator candidate's record (exercises/drafts/ID.json)
 
     @property
     def number(self) -> int:
@@ -450,6 +456,11 @@ def validate(path: Path, meta: Any, line: int = 1) -> dict:
             problems.append(f"a {kind} exercise needs 'grader': the module whose SUITE grades "
                             "it, e.g. \"graders.properties.forward_noise\", or {\"kind\": "
                             "\"agreement\", \"reference\": NAME, \"region\": REGION}")
+    reference = meta.get("reference")
+    if reference is not None and not (kind in ("bughunt", "completion")
+                                      and isinstance(reference, str) and reference.isidentifier()):
+        problems.append("'reference' is for a bughunt or completion exercise: the name of the "
+                        "reference function the graded one stands for, e.g. \"q_sample\"")
     stub = meta.get("stub")
     if stub is not None and not (kind == "bughunt" and isinstance(stub, str)
                                  and FINGERPRINT.fullmatch(stub)):
@@ -519,6 +530,36 @@ def validate_draft(path: Path, draft: Any, line: int = 1) -> dict:
     return draft
 
 
+DRAFTS = ("exercises", "drafts")   # the generator's records, one JSON file per drafted id
+DRAFT_LIMIT = 2_000_000            # bytes: a record holds a few seeds' metrics, ~10 kB
+
+
+def draft_record_path(root: Path, exercise_id: str) -> Path:
+    """Where the generator keeps the record of the draft `exercise_id` (for the instructor)."""
+    return Path(root).joinpath(*DRAFTS, f"{exercise_id}.json")
+
+
+def read_draft_record(root: Path, exercise_id: str, file_name: str) -> dict | None:
+    """The generator's record of the exercise file `file_name` (None when it has none).
+
+    A record names the file it was written with: one left behind by a deleted draft does not
+    describe another exercise that later took its id (MetadataError for a malformed one)."""
+    import json
+    path = draft_record_path(root, exercise_id)
+    if not path.exists():
+        return None
+    try:
+        record = json.loads(read_regular(path, DRAFT_LIMIT).decode("utf-8"))
+    except (OSError, UnicodeDecodeError, ValueError) as err:
+        raise MetadataError(f"{path}: the generator's record of {exercise_id} cannot be read "
+                            f"({err}); restore it from git or delete it") from None
+    record = validate_draft(path, record)
+    if record.get("exercise") != exercise_id or not isinstance(record.get("file"), str):
+        raise MetadataError(f"{path}: a draft record needs 'exercise': {exercise_id!r} and "
+                            "'file': the exercise file's name")
+    return record if record["file"] == file_name else None
+
+
 def read_exercise(path: Path, status: str, root: Path | None = None) -> Exercise:
     """The Exercise of one file (MetadataError if its metadata is missing or malformed)."""
     path = Path(path)
@@ -533,9 +574,13 @@ def read_exercise(path: Path, status: str, root: Path | None = None) -> Exercise
     if meta["id"] != match.group(1):
         raise MetadataError(f"{path}:{line}: EXERCISE['id'] is {meta['id']!r} but the file "
                             f"name says {match.group(1)!r}")
-    draft = validate_draft(path, *found["DRAFT"]) if "DRAFT" in found else None
-    return Exercise(meta["id"], path, status, meta, found.get("PROMOTION", (None, 0))[0],
-                    Path(root) if root is not None else path.resolve().parents[2], draft)
+    base = Path(root) if root is not None else path.resolve().parents[2]
+    draft = read_draft_record(base, meta["id"], path.name)
+    if "DRAFT" in found:  # a record still inside the file (the gate and the release refuse it)
+        inline = validate_draft(path, *found["DRAFT"])
+        draft = draft if draft is not None else inline
+    return Exercise(meta["id"], path, status, meta, found.get("PROMOTION", (None, 0))[0], base,
+                    draft)
 
 
 def exercise_files(root: Path | None = None) -> list[tuple[Path, str]]:

@@ -17,7 +17,7 @@ EXERCISE = {
     "kind": "bughunt",
     "points": 6,
     "effort": {"reading_minutes": 12, "runs": 3},   # minutes to read and think; check runs
-    "function": "forward_noise",
+    "function": "forward_noise", "reference": "q_sample",   # the reference's own name
     "grader": "graders.properties.forward_noise",   # the module whose SUITE grades it
     # Points for understanding (graders/properties/rubric.py): an item is earned when all its
     # checks pass and the items it needs are earned.

@@ -15,7 +15,7 @@ EXERCISE = {
     "kind": "completion",
     "points": 7,
     "effort": {"reading_minutes": 15, "runs": 3},   # minutes to read and think; check runs
-    "function": "reverse_posterior_mean",
+    "function": "reverse_posterior_mean", "reference": "posterior_mean",  # reference's own
     "grader": "graders.properties.reverse_step",    # the module whose SUITE grades it
     # Points for understanding (graders/properties/rubric.py): an item is earned when all its
     # checks pass and the items it needs are earned.

@@ -15,10 +15,14 @@ the evaluator, the only place generated code runs, and kept only when all of thi
 
 A mutant that behaves like an existing exercise's file on the grader's inputs (same function,
 same outputs) is reported as its duplicate and not written. Survivors are ranked by teaching
-value; the best `--max` are written to exercises/suggested/exN_bughunt_*.py (the smallest free
-ids) with a DRAFT literal, and their kill matrix to exercises/solutions/exN/: the reference as the
-solution, the semantics-preserving rewrites that pass as correct variants, the other killed
-mutants of the same function as wrong variants.
+value, functions no exercise grades first (which ones an exercise grades is read from the
+exercises' metadata: EXERCISE["reference"]); a candidate of a graded function is said to overlap
+that exercise, in the table and in its record. The best `--max` are written to
+exercises/suggested/exN_bughunt_*.py (the smallest free ids), with their record (the mutation,
+what qualified it, the overlaps) in exercises/drafts/exN.json, beside the draft for the
+instructor and never in the exercise file (it names the fix), and their kill matrix to
+exercises/solutions/exN/: the reference as the solution, the semantics-preserving rewrites that
+pass as correct variants, the other killed mutants of the same function as wrong variants.
 
 Order of the stages, cheapest first, so most mutants cost a few calls: the static checks and the
 duplicate test (one evaluator), the kill (graders.grading.grade_files), then the toy runs on
@@ -40,7 +44,7 @@ import time
 from collections.abc import Callable
 from pathlib import Path
 
-from graders.draft.candidates import free_ids, short_text, write_candidates
+from graders.draft.candidates import short_text, write_candidates
 from graders.draft.measure import (
     SEEDS,
     DraftError,
@@ -60,6 +64,7 @@ from graders.draft.mutate import (
     RegionNotFound,
     mutants,
 )
+from graders.draft.record import free_ids, overlap_text
 from graders.metadata import ROOT, MetadataError, find_exercises
 
 DEFAULT_MAX = 5          # candidates written without --max: the best few, not every spelling
@@ -130,6 +135,9 @@ def table(outcome: Outcome, ids: dict[str, str] | None = None) -> str:
                      f"{r.teaching_value():<6.3f}")
         if r.kill["misconceptions"]:
             lines.append(f"{'':<11}misconception: {short_text(r.kill['misconceptions'][0], 110)}")
+        if r.target.overlaps:
+            lines.append(f"{'':<11}{overlap_text(r.target.overlaps)} (ranked after every "
+                         "function no exercise grades)")
     if not outcome.ranked:
         lines.append("(none qualified)")
     early = [r for r in outcome.records if r.candidate and not r.confirmed]
@@ -190,7 +198,14 @@ def draft_bughunt(args: argparse.Namespace) -> int:
         outcome.written = write_candidates(outcome, chosen, ids, root)
         print(table(outcome, ids))
         print("\nWrote: " + (", ".join(f"{i} ({p.relative_to(root)})" for i, p in outcome.written)
-                             or "nothing") + f" ({outcome.seconds:.0f} s of measuring).")
+                             or "nothing") + f" ({outcome.seconds:.0f} s of measuring); each "
+              "one's record (the mutation and what qualified it: it names the fix) is in "
+              "exercises/drafts/, for you, not the learners.")
+        fresh = sum(not r.target.overlaps for r in outcome.ranked)
+        for record in chosen:
+            if record.target.overlaps:
+                print(f"Note: {ids[record.key]} {overlap_text(record.target.overlaps)} "
+                      f"(only {fresh} candidate(s) of functions no exercise grades qualified).")
         print("Review each with:  python -m graders promote EX --dry-run")
         return 0 if outcome.written else 1
     except (DraftError, MetadataError, OSError) as err:

@@ -1,6 +1,7 @@
-"""Writing the chosen mutants as draft exercises: the smallest free ids, the exercise file with
-its DRAFT literal, its kill matrix in exercises/solutions/exN/ (regraded in a fresh process
-before anything is written), all files written atomically."""
+"""Writing the chosen mutants as draft exercises: the smallest free ids, the exercise file, its
+record for the instructor (exercises/drafts/exN.json: the mutation and what qualified it, kept
+out of the exercise file since it names the fix), its kill matrix in exercises/solutions/exN/
+(regraded in a fresh process before anything is written), all files written atomically."""
 
 from __future__ import annotations
 
@@ -30,7 +31,8 @@ from graders.draft.mutate import (
     rewrites,
     standalone,
 )
-from graders.metadata import ROOT, Exercise, code_fingerprint, find_exercises
+from graders.draft.record import overlap_text, write_record
+from graders.metadata import ROOT, Exercise, code_fingerprint
 from graders.variants import solutions_folder
 from reference.atomic import write_text_atomic
 
@@ -47,21 +49,6 @@ def short_text(text: str, width: int) -> str:
 
 
 # ---- writing ---------------------------------------------------------------------------------
-def free_ids(root: Path, count: int) -> list[str]:
-    taken = {e.id for e in find_exercises(root)}
-    taken |= {p.name for p in solutions_folder(root).iterdir() if p.is_dir()}
-    for status in ("suggested", "promoted"):
-        folder = root / "exercises" / status
-        if folder.is_dir():
-            taken |= {p.name.split("_", 1)[0] for p in folder.glob("ex*_*.py")}
-    out, n = [], 1
-    while len(out) < count:
-        if f"ex{n}" not in taken:
-            out.append(f"ex{n}")
-        n += 1
-    return out
-
-
 def write_candidates(outcome: Outcome, chosen: list[Record], ids: dict[str, str],
                      root: Path) -> list[tuple[str, Path]]:
     """Each candidate's exercise file and variants folder. The variants are graded once more
@@ -119,8 +106,11 @@ def write_candidates(outcome: Outcome, chosen: list[Record], ids: dict[str, str]
             name = f"{exercise_id}_bughunt_{target.name}_{record.mutant.mutation.operator}.py"
             dest = root / "exercises" / "suggested" / name
             laws = suggestions(target.name) if target.grader["kind"] == "agreement" else []
-            write_text_atomic(dest, exercise_source(outcome, record, exercise_id,
-                                                    chosen.index(record) + 1, laws))
+            # The record first: an exercise file without its record would read as a person's
+            # exercise; a record without its file only keeps the id taken.
+            write_record(root, exercise_id, name,
+                         draft_record(outcome, record, chosen.index(record) + 1, laws))
+            write_text_atomic(dest, exercise_source(outcome, record, exercise_id))
             written.append((exercise_id, dest))
         return written
     finally:
@@ -220,11 +210,44 @@ def _solution_text(target: Target, reference: Path) -> str:
     return source.render([], target.graded, target.fn.node)
 
 
-def exercise_source(outcome: Outcome, record: Record, exercise_id: str, rank: int,
-                    laws: list) -> str:
-    """The candidate's exercise file, in the layout of exercises/suggested/ex3_*.py."""
+def draft_record(outcome: Outcome, record: Record, rank: int, laws: list) -> dict:
+    """What the generator changed and what qualified the candidate, for the instructor alone
+    (graders/draft/record.py writes it beside the draft, never into the exercise file)."""
     target, m = record.target, record.mutant.mutation
     toy = {str(seed): t for seed, t in sorted(record.toy.items())}
+    measurements = {
+        "config": toy_argv(0)[:-2],
+        "seeds": list(SEEDS),
+        "toy": toy,
+        "silent": {"real_inputs": "runs, reference shapes and dtypes, finite",
+                   "loss_falls": f"last-100 loss <= {LOSS_FALL} x first-100 at every seed"},
+        "consequential": {"ring_hit_drop": RING_HIT_DROP, "radius_error_ratio":
+                          RADIUS_ERROR_RATIO, "holds_at_every_seed": True},
+        "kill": record.kill,
+        "severity": round(record.severity(), 4),
+        "teaching_value": record.teaching_value(),
+        "rank": rank,
+    }
+    draft = {"generator": GENERATOR, "kind": "bughunt",
+             "mutation": {"function": target.name, "graded": target.graded,
+                          "summary": f"{m.operator}: `{m.before}` -> `{m.after}`", **m.as_dict()},
+             "measurements": measurements, "grader": target.grader,
+             # the exercises that already grade this function: the instructor decides whether
+             # a second exercise on it is wanted (the generator ranked it after every other)
+             "overlaps": list(target.overlaps)}
+    if target.overlaps:
+        draft["overlap_note"] = overlap_text(target.overlaps)
+    if target.grader["kind"] == "agreement":
+        draft["properties_to_add"] = [
+            {"property": law.text, "key": law.key} for law in laws]
+    return draft
+
+
+def exercise_source(outcome: Outcome, record: Record, exercise_id: str) -> str:
+    """The candidate's exercise file, in the layout of exercises/suggested/ex3_*.py. It holds
+    nothing of what qualified it beyond the symptom the prompt states (draft_record has the
+    rest)."""
+    target, m = record.target, record.mutant.mutation
     worst = min(t["mutant"]["ring_hit"] for t in record.toy.values())
     ref_hit = min(t["reference"]["ring_hit"] for t in record.toy.values())
     phase = "training (the forward process)" if target.toy_target == "q_sample" else \
@@ -262,25 +285,7 @@ def exercise_source(outcome: Outcome, record: Record, exercise_id: str, rank: in
                        "question": "Why does the training loss still fall with the bug in place?"},
     }
     exercise["grader"] = target.metadata_grader  # graders.grading.suite_for reads it
-    measurements = {
-        "config": toy_argv(0)[:-2],
-        "seeds": list(SEEDS),
-        "toy": toy,
-        "silent": {"real_inputs": "runs, reference shapes and dtypes, finite",
-                   "loss_falls": f"last-100 loss <= {LOSS_FALL} x first-100 at every seed"},
-        "consequential": {"ring_hit_drop": RING_HIT_DROP, "radius_error_ratio":
-                          RADIUS_ERROR_RATIO, "holds_at_every_seed": True},
-        "kill": record.kill,
-        "severity": round(record.severity(), 4),
-        "teaching_value": record.teaching_value(),
-        "rank": rank,
-    }
-    draft = {"generator": GENERATOR, "kind": "bughunt",
-             "mutation": {"function": target.name, "graded": target.graded, **m.as_dict()},
-             "measurements": measurements, "grader": target.grader}
-    if target.grader["kind"] == "agreement":
-        draft["properties_to_add"] = [
-            {"property": law.text, "key": law.key} for law in laws]
+    exercise["reference"] = target.name          # the generator reads which functions are graded
     stub = replace_docstring(record.mutant.source, target.graded,
                              f"The chapter's {target.name}, with one change (see the prompt).")
     body = stub.partition("\n\n\n")
@@ -289,8 +294,8 @@ def exercise_source(outcome: Outcome, record: Record, exercise_id: str, rank: in
         "It runs, it keeps the shape, and a model trained with it still sees its loss go "
         "down. Find the bug, but first write one sentence in WHY_LOSS_FALLS.", 96)
     origin = textwrap.fill(
-        "Drafted by the exercise generator (python -m graders draft bughunt); the DRAFT "
-        "literal says what was changed and what qualified it.", 96)
+        "Drafted by the exercise generator (python -m graders draft bughunt) and measured: "
+        "it runs, the loss falls, the samples come out wrong, and the checks catch it.", 96)
 
     def text() -> str:
         return (f'"""{exercise_id} — bug hunt (a drafted candidate): {target.graded}.\n\n'
@@ -304,9 +309,6 @@ def exercise_source(outcome: Outcome, record: Record, exercise_id: str, rank: in
                 f"EXERCISE = {_literal(exercise)}\n\n"
                 "# Written by `python -m graders promote`; leave it as it is.\n"
                 "PROMOTION = None\n\n"
-                "# Written by the exercise generator: the mutation and the measurements behind "
-                "it.\n"
-                f"DRAFT = {_literal(draft)}\n\n"
                 "# Your one sentence, before you fix anything (not graded; your instructor reads "
                 f'it):\n{REFLECTION} = ""\n\n\n'
                 f"{body[2].strip()}\n")

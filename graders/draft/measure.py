@@ -20,6 +20,7 @@ from graders.draft.mutate import (
     RegionFunction,
     region_functions,
 )
+from graders.draft.record import graded_functions, reference_of
 from graders.metadata import Exercise, find_exercises
 
 SEEDS = (0, 1, 2)
@@ -46,6 +47,9 @@ class Target:
     grader: dict          # {"kind": "property", "module": ...} or {"kind": "agreement", ...}
     params: tuple[str, ...]
     toy_target: str       # the reference attribute the toy run replaces
+    # the exercises that already grade this function ({"exercise", "function"}, from their
+    # metadata): a draft of it teaches what they teach, so it ranks after every other
+    overlaps: list[dict] = dataclasses.field(default_factory=list)
 
     @property
     def name(self) -> str:
@@ -58,38 +62,35 @@ class Target:
         return self.grader["module"] if self.grader["kind"] == "property" else self.grader
 
 
-def graded_names() -> dict[str, str]:
-    """reference function -> the exercise function that stands for it (graders/run_toy.py)."""
-    from graders.run_toy import TARGETS
-    return {ref: graded for graded, (ref, _) in TARGETS.items()}
-
-
 def targets(region: str, root: Path) -> tuple[list[Target], dict[str, str]]:
     """The region's functions that can be graded, and why each other one cannot."""
     from graders.grading import suite_for
     from graders.properties.agreement import gradable
     reference = root / "reference" / "diffusion.py"
     found, skipped = [], {}
-    names = graded_names()
-    # A function an exercise already grades with a property suite keeps that suite: which one
-    # is the exercises' own metadata (EXERCISE["grader"]).
-    graded_by = {e.function: e for e in find_exercises(root)
-                 if e.function and isinstance(e.grader, str)}
+    exercises = find_exercises(root)
+    # Which exercises grade which reference function is their own metadata (graded_functions);
+    # a function one grades with a property suite keeps that suite and its graded name.
+    overlaps = graded_functions(root)
+    by_suite = {reference_of(e): e for e in reversed(exercises)
+                if reference_of(e) and isinstance(e.grader, str)}
     for fn in region_functions(region, reference):
-        graded = names.get(fn.name, fn.name)
-        if graded in graded_by:
-            exercise = graded_by[graded]
-            found.append(Target(fn, graded, {"kind": "property", "module": exercise.grader},
-                                tuple(suite_for(exercise).params), fn.name))
+        if fn.name in by_suite:
+            exercise = by_suite[fn.name]
+            found.append(Target(fn, exercise.function,
+                                {"kind": "property", "module": exercise.grader},
+                                tuple(suite_for(exercise).params), fn.name,
+                                overlaps.get(fn.name, [])))
             continue
         why = gradable(fn.name, region)
         if why:
             skipped[fn.name] = why
             continue
         from graders.properties.agreement import agreement_suite
-        suite = agreement_suite(fn.name, graded, region)
-        found.append(Target(fn, graded, {"kind": "agreement", "reference": fn.name,
-                                         "region": region}, tuple(suite.params), fn.name))
+        suite = agreement_suite(fn.name, fn.name, region)
+        found.append(Target(fn, fn.name, {"kind": "agreement", "reference": fn.name,
+                                          "region": region}, tuple(suite.params), fn.name,
+                            overlaps.get(fn.name, [])))
     return found, skipped
 
 
@@ -247,10 +248,9 @@ def static_stage(records: list[Record], suites: dict[str, Any], existing: list[E
         by_target.setdefault(r.target.name, probe_inputs(r.target, suites[r.target.name]))
     # The existing exercises' own files (a learner's file, maybe: only in the evaluator).
     existing_out: dict[str, list[tuple[str, list]]] = {}
-    names = graded_names()
     for ex in existing:
-        ref = next((k for k, v in names.items() if v == ex.function), ex.function)
-        if ex.kind in ("bughunt", "completion") and ref in by_target:
+        ref = reference_of(ex)
+        if ref in by_target:
             existing_out.setdefault(ref, []).append((ex.id, ex))
 
     exercise_outputs: dict[str, list[tuple[str, list]]] = {}
@@ -490,15 +490,17 @@ class Outcome:
 
 
 def rank(records: list[Record]) -> list[Record]:
-    """Best teaching value first; among equal values, a function and an operator not yet
-    chosen first, so that the first few candidates are not one bug in five spellings."""
+    """Functions no exercise grades first (a draft of ex4's function would hand its learners
+    a second copy of what they write there); then best teaching value first; among equal
+    values, a function and an operator not yet chosen first, so that the first few
+    candidates are not one bug in five spellings."""
     left = sorted(records, key=lambda r: r.key)
     out: list[Record] = []
     while left:
         def order(r: Record) -> tuple:
             same_fn = sum(o.target.name == r.target.name for o in out)
             same_op = sum(o.mutant.mutation.operator == r.mutant.mutation.operator for o in out)
-            return (-r.teaching_value(), same_fn + same_op, r.key)
+            return (bool(r.target.overlaps), -r.teaching_value(), same_fn + same_op, r.key)
         best = min(left, key=order)
         out.append(best)
         left.remove(best)

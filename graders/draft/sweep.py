@@ -26,7 +26,10 @@ and the intended choice, alone, at every seed.
 
 A kept knob that reproduces an existing predict-then-run exercise (it changes a configuration
 key that exercise changes, the same way, and that exercise's intended choice holds on the
-knob's measurements at every seed) is reported as a duplicate, not written. Exit codes: 0 at
+knob's measurements at every seed) is reported as a duplicate, not written; one that turns a key
+an exercise turns, but is no duplicate, is said to overlap it. A candidate's record (the knob,
+its measurements, their direction: the answer; the overlaps) is written beside it for the
+instructor, to exercises/drafts/exN.json, never into the exercise file. Exit codes: 0 at
 least one candidate drafted (or, with --dry-run, qualified), 1 none, 2 bad usage or a run that
 failed.
 """
@@ -46,6 +49,7 @@ import tempfile
 from pathlib import Path
 
 from graders.draft.knobs import BASE_ARGV, BASE_CONFIG, BASE_TEXT, KNOBS, METRICS, Knob, Metric
+from graders.draft.record import free_ids, overlap_text, write_record
 from graders.metadata import MetadataError, find_exercises
 from graders.predict.keys import answer_digest, seal
 from graders.predict.runs import RunProblem, store_dir, stored_runs
@@ -226,13 +230,13 @@ def _same_way(mine: tuple, theirs: tuple) -> bool:
     return mine[1] == theirs[1]
 
 
-def duplicate_of(knob: Knob, runs: dict[str, list[dict]], root: Path) -> str | None:
-    """The id of an existing predict-then-run exercise this knob reproduces, or None: one that
-    turns a configuration key of this knob the same way, and whose intended choice holds on
-    this knob's measurements at every seed (its own predicates decide)."""
-    from graders.predict import ExerciseDefinitionError, load_exercise, measured_outcome
-    from graders.predict.authoring import intended_choices
-    mine = _config_change([BASE_CONFIG, {**BASE_CONFIG, **knob.config}])
+def _predict_changes(root: Path) -> list[tuple]:
+    """(exercise, its base run's name, its other run's name, {key: (base, changed)}) of every
+    existing predict-then-run exercise that compares the exercise configuration with one
+    other configuration (the only ones a knob can be compared with)."""
+    from graders.predict import ExerciseDefinitionError, load_exercise
+    plain = {k: v for k, v in BASE_CONFIG.items() if k != "seed"}
+    found = []
     for exercise in find_exercises(root):
         if exercise.kind != "predict":
             continue
@@ -244,12 +248,23 @@ def duplicate_of(knob: Knob, runs: dict[str, list[dict]], root: Path) -> str | N
             continue
         names = list(ex.runs)
         configs = [{k: v for k, v in ex.runs[n]["config"].items() if k != "seed"} for n in names]
-        plain = {k: v for k, v in BASE_CONFIG.items() if k != "seed"}
         if plain not in configs:
             continue  # another base configuration: not comparable
         base_name = names[configs.index(plain)]
         other = names[1 - names.index(base_name)]
-        theirs = _config_change([ex.runs[base_name]["config"], ex.runs[other]["config"]])
+        found.append((ex, base_name, other, _config_change([ex.runs[base_name]["config"],
+                                                            ex.runs[other]["config"]])))
+    return found
+
+
+def duplicate_of(knob: Knob, runs: dict[str, list[dict]], root: Path) -> str | None:
+    """The id of an existing predict-then-run exercise this knob reproduces, or None: one that
+    turns a configuration key of this knob the same way, and whose intended choice holds on
+    this knob's measurements at every seed (its own predicates decide)."""
+    from graders.predict import measured_outcome
+    from graders.predict.authoring import intended_choices
+    mine = _config_change([BASE_CONFIG, {**BASE_CONFIG, **knob.config}])
+    for ex, base_name, other, theirs in _predict_changes(root):
         if not any(k in theirs and _same_way(v, theirs[k]) for k, v in mine.items()):
             continue
         intended = intended_choices(ex)
@@ -263,6 +278,15 @@ def duplicate_of(knob: Knob, runs: dict[str, list[dict]], root: Path) -> str | N
         if same:
             return ex.id
     return None
+
+
+def overlaps_of(knob: Knob, root: Path) -> list[dict]:
+    """The existing predict-then-run exercises that turn a configuration key this knob turns
+    too, either way ([{"exercise": id, "key": KEY}]): not duplicates (duplicate_of decides
+    that), but a learner who did them has seen that key move."""
+    mine = _config_change([BASE_CONFIG, {**BASE_CONFIG, **knob.config}])
+    return [{"exercise": ex.id, "key": key} for ex, _, _, theirs in _predict_changes(root)
+            for key in sorted(set(mine) & set(theirs))]
 
 
 # ---- writing ---------------------------------------------------------------------------------
@@ -404,10 +428,6 @@ def candidate_source(exercise_id: str, effect: Effect) -> tuple[str, str, str]:
         "answer_sha256": answer_digest(exercise_id, salt, intended),
         "explanation_sealed": seal(explanation_text(effect), exercise_id, salt, intended),
     }
-    draft = {"generator": GENERATOR, "kind": "predict",
-             "knob": {"name": knob.name, "flags": list(knob.flags), "config": knob.config,
-                      "base": list(BASE_ARGV)},
-             "measurements": effect.measurements()}
     changed = knob.name
     runs = {BASE: run_spec(None, 0), changed: run_spec(knob, 0)}
     numbers = _numbers(effect, changed)
@@ -426,16 +446,14 @@ edit this file. Commit a prediction, then let the measurement decide:
     python -m graders check {exercise_id}          (runs the toy twice and reports what happened)
 
 A wrong prediction does not lose points: the exercise is complete once you have committed a
-prediction before a real run. The intended answer is stored only as a salted hash and its
-explanation is sealed; hashing each letter, or reading DRAFT below, would reveal it. Predict
-first.
+prediction before a real run.
+
+Spoilers, honestly: the intended answer is stored only as a salted hash and its explanation is
+sealed; hashing each letter would reveal it. Predict first.
 """
 
 # Metadata, read by the graders without running this file (keep it a plain literal).
 EXERCISE = {_literal(meta)}
-
-# What the generator changed and the measurements that qualified this candidate.
-DRAFT = {_literal(draft)}
 
 # The two runs that settle it: the exercise configuration, toy only, and the knob turned.
 RUNS = {_literal(runs)}
@@ -480,6 +498,20 @@ CLAIMS = {{{json.dumps(intended)}: [{"falls" if effect.sign < 0 else "rises"}]}}
     return file_name, source, intended
 
 
+def draft_record(effect: Effect, overlaps: list[dict]) -> dict:
+    """What the generator changed and the measurements that qualified the candidate (its
+    direction is the answer), for the instructor alone: graders/draft/record.py writes it
+    beside the draft, never into the exercise file."""
+    knob = effect.knob
+    record = {"generator": GENERATOR, "kind": "predict",
+              "knob": {"name": knob.name, "flags": list(knob.flags), "config": knob.config,
+                       "base": list(BASE_ARGV)},
+              "measurements": effect.measurements(), "overlaps": list(overlaps)}
+    if overlaps:
+        record["overlap_note"] = overlap_text(overlaps)
+    return record
+
+
 def authoring_problems(path: Path, runs: dict[str, list[dict]], knob: Knob,
                        intended: str) -> list[str]:
     """The authoring check of graders.predict.authoring on a written file, with the sweep's own
@@ -510,14 +542,6 @@ def authoring_problems(path: Path, runs: dict[str, list[dict]], knob: Knob,
     return problems
 
 
-def _next_id(root: Path) -> str:
-    used = {e.id for e in find_exercises(root)}
-    n = 1
-    while f"ex{n}" in used:
-        n += 1
-    return f"ex{n}"
-
-
 def _write_new(path: Path, text: str) -> None:
     """Write a file that must not exist yet, atomically: a temporary sibling, hard-linked into
     place (the link fails if someone made the file meanwhile), then the temporary removed."""
@@ -532,6 +556,7 @@ class Row:
     best: Effect                # the largest margin, shown when nothing qualified
     verdict: str = ""
     rank: int | None = None
+    overlaps: list[dict] = dataclasses.field(default_factory=list)  # overlaps_of
 
     @property
     def shown(self) -> Effect:
@@ -547,7 +572,9 @@ def table(rows: list[Row]) -> str:
         lines.append((str(row.rank) if row.rank else "-", row.knob.name, row.knob.flag_text,
                       e.metric.key, " ".join(f"{d:+.3f}" for d in e.deltas), f"{e.band:.3f}",
                       f"{e.margin:.2f}", f"{e.threshold:g}" if e.sign else "-",
-                      f"{e.sureness:.1f}" if e.sign else "-", row.verdict))
+                      f"{e.sureness:.1f}" if e.sign else "-",
+                      row.verdict + (f" ({overlap_text(row.overlaps)})" if row.overlaps
+                                     else "")))
     widths = [max(len(x[i]) for x in [head, *lines]) for i in range(len(head) - 1)]
     fmt = "  ".join(f"{{:<{w}}}" for w in widths) + "  {}"
     return "\n".join(fmt.format(*x) for x in [head, *lines])
@@ -570,6 +597,7 @@ def sweep(knob_names: list[str], root: Path, dry_run: bool,
         else:
             dup = duplicate_of(knob, runs, root)
             row.verdict = f"duplicate of {dup}: not written" if dup else "candidate"
+            row.overlaps = [] if dup else overlaps_of(knob, root)
         rows.append(row)
     # Teaching value, as far as it is measured: the surest effect first (the mean change beyond
     # the threshold, in seed-to-seed standard deviations), so a learner's one-seed run, and
@@ -583,7 +611,7 @@ def sweep(knob_names: list[str], root: Path, dry_run: bool,
         if dry_run:
             row.verdict = "candidate (dry run: not written)"
             continue
-        exercise_id = _next_id(root)
+        exercise_id = free_ids(root, 1)[0]
         name, source, intended = candidate_source(exercise_id, row.effect)
         with tempfile.TemporaryDirectory(prefix="z2r-draft-") as tmp:
             trial = Path(tmp) / name
@@ -594,6 +622,8 @@ def sweep(knob_names: list[str], root: Path, dry_run: bool,
             row.verdict = "failed the authoring check: " + "; ".join(problems)
             continue
         path = root / "exercises" / "suggested" / name
+        # The record first: a file without its record would read as a person's exercise.
+        write_record(root, exercise_id, name, draft_record(row.effect, row.overlaps))
         _write_new(path, source)
         written.append(path)
         row.verdict = f"drafted {exercise_id}: exercises/suggested/{name}"
@@ -627,6 +657,8 @@ def draft_predict(args) -> int:
           f"the threshold by at least {SURENESS:g} standard deviations across seeds (sure).")
     if written:
         print("Written (candidates, pending promotion): " + ", ".join(
-            p.relative_to(root).as_posix() for p in written))
+            p.relative_to(root).as_posix() for p in written) + "; each one's record (the "
+            "knob and its measured direction: the answer) is in exercises/drafts/, for you, "
+            "not the learners.")
         print("Review one:  python -m graders promote EX --dry-run")
     return EXIT_OK if drafted and (written or dry_run) else EXIT_FAIL

@@ -28,7 +28,7 @@ from collections.abc import Callable, Iterator
 from pathlib import Path
 from typing import Any
 
-from graders.metadata import Exercise, read_regular
+from graders.metadata import DRAFTS, ROOT, Exercise, draft_record_path, read_regular
 
 DEFAULT_SEEDS = {"bughunt": 3, "completion": 3, "predict": 5}
 MIN_SEEDS = 2
@@ -161,6 +161,9 @@ def identity(root: Path, exercise_id: str) -> dict:
     if variants.is_dir():
         found["variants"] = _tree_sha256(variants, ("*.py", "*.py.txt"))
     found["reference"] = _tree_sha256(root / "reference", ("diffusion.py",))
+    record = draft_record_path(root, exercise_id)
+    if record.is_file():  # a generator's draft: what qualified it is part of what was checked
+        found["draft_record"] = sha256_bytes(read_regular(record))
     return found
 
 
@@ -224,7 +227,35 @@ def metadata(exercise: Exercise, item: Item, extra: list[str] = ()) -> None:
         item.saw(f"graded function {exercise.function}")
     for problem in problems:
         item.problem(f"edit the EXERCISE literal of {exercise.relpath()}: {problem}", problem)
+    problems += _draft_check(exercise, item)
     item.facts = {"problems": problems}
+
+
+def _draft_check(exercise: Exercise, item: Item) -> list[str]:
+    """A generator's draft: its record is where the generator keeps it, beside the draft
+    (exercises/drafts/ID.json, which the release leaves out), and not in the exercise file,
+    which learners get once it is promoted; the exercises it overlaps are shown. Returns the
+    problems it recorded."""
+    from graders.metadata import read_literals
+    problems = []
+    if "DRAFT" in read_literals(exercise.path, ("DRAFT",)):
+        problem = (f"{exercise.relpath()} holds a DRAFT literal: the generator's record, which "
+                   "names the fix or states the measured answer, in the file learners get")
+        problems.append(problem)
+        item.problem(f"move the literal's value, as JSON with \"exercise\" and \"file\" added, "
+                     f"to {'/'.join(DRAFTS)}/{exercise.id}.json (where the generator now writes "
+                     "it) and delete it from the exercise file", problem)
+    draft = exercise.draft
+    record = draft_record_path(exercise.root or ROOT, exercise.id)
+    if draft is not None and record.is_file():
+        item.saw(f"drafted by {draft['generator']}; its record (what was changed and what "
+                 f"qualified it): {'/'.join(DRAFTS)}/{exercise.id}.json, kept for you, out of "
+                 "the exercise file and the learner release")
+        for overlap in draft.get("overlaps") or []:
+            item.saw(f"overlaps {overlap.get('exercise')}: "
+                     + (f"it already grades this function as {overlap['function']}"
+                        if "function" in overlap else f"it also turns {overlap.get('key')}"))
+    return problems
 
 
 def check_seeds(count: int) -> None:

@@ -3,10 +3,12 @@
 The release is the course checkout's tracked files less what would give an answer away or is
 the instructor's alone:
 
-- `exercises/solutions/` (each exercise's solution and stored variants), every generator draft
-  (an exercise file with a DRAFT literal: it names the mutation, hence the fix), the project's
-  own `tests/` (they grade the solutions and name the intended letters), `bench/` and `.ci/`,
-  and the course grading key file (`.z2r-grading-key`, git-ignored anyway);
+- `exercises/solutions/` (each exercise's solution and stored variants), `exercises/drafts/`
+  (the generator's record of each draft: the mutation or the knob's measured direction, hence
+  the answer), every generator candidate not yet promoted (nobody has reviewed it; a promoted
+  one is handed out like any exercise, its record staying behind), the project's own `tests/`
+  (they grade the solutions and name the intended letters), `bench/` and `.ci/`, and the
+  course grading key file (`.z2r-grading-key`, git-ignored anyway);
 - in each predict-then-run file, the answer key (`answer_salt`, `answer_sha256`) and the sealed
   explanation (three letters to hash would recover either), and `CLAIMS` with the functions only
   it names (it is keyed by the intended letter). Its predicates stay: they say which choice a
@@ -16,7 +18,8 @@ The stubs, the reference, the chapter and its page sources, and the grading runt
 (`graders/`, `conftest.py`, `pyproject.toml`) are copied as they are, so `pytest -k EX`,
 `check`, `hint`, `run` and `python -m site_render build` work in the release as in the course
 checkout. Before the release is renamed into place, every file in it is searched for what must
-not be there (each stored variant's code, the key file, the digests and sealed texts); a hit
+not be there (each stored variant's code, the key file, the digests and sealed texts, every
+draft record's text and the change it names, a DRAFT literal left in an exercise file); a hit
 refuses the release. The folder is staged beside DIR and renamed into place whole.
 """
 
@@ -31,12 +34,12 @@ import subprocess
 import tempfile
 from pathlib import Path
 
-from graders.metadata import ROOT, MetadataError, literals_in
+from graders.metadata import DRAFTS, FILE_PATTERN, ROOT, MetadataError, literals_in
 from graders.profiles import KEY_FILE
 
 # Top-level folders and files a learner never gets (see the module docstring for why).
 LEFT_OUT_TOP = {"tests", "bench", ".ci", KEY_FILE}
-LEFT_OUT_UNDER = ("exercises/solutions/",)
+LEFT_OUT_UNDER = ("exercises/solutions/", "/".join(DRAFTS) + "/")
 KEY_FIELDS = ("answer_salt", "answer_sha256", "explanation_sealed")
 NOTE_NAME = "RELEASE.md"
 # the docstring's paragraph on hashed answers, which a release no longer holds
@@ -155,13 +158,52 @@ def release_content(root: Path) -> dict[str, bytes]:
         data = (root / rel).read_bytes()
         if is_exercise_file(rel):
             found = _literals(data, rel)
-            if found.get("DRAFT") is not None:
-                continue  # a generator's candidate: its DRAFT names the fix
+            if rel.split("/")[1] == "suggested" and _is_draft(root, rel, found):
+                continue  # a generator's candidate nobody has reviewed yet
             meta = found.get("EXERCISE")
             if isinstance(meta, dict) and meta.get("kind") == "predict":
                 data = strip_answers(data.decode("utf-8"), rel).encode("utf-8")
         content[rel] = data
     return content
+
+
+def _is_draft(root: Path, rel: str, found: dict) -> bool:
+    """Whether the exercise file `rel` is a generator's candidate: it has a draft record (or,
+    from before records moved out, a DRAFT literal)."""
+    from graders.metadata import read_draft_record
+    if found.get("DRAFT") is not None:
+        return True
+    name = rel.rsplit("/", 1)[-1]
+    match = FILE_PATTERN.match(name)
+    try:
+        return match is not None and read_draft_record(root, match.group(1), name) is not None
+    except MetadataError as err:
+        raise ReleaseError(f"{err}") from None
+
+
+def draft_secrets(root: Path) -> dict[str, str]:
+    """{text: what it is} of every draft record in exercises/drafts/: the record whole and the
+    change it names (a bug hunt's `before` -> `after`, a knob's measured direction), which
+    appear nowhere a learner should read them."""
+    import json
+    found: dict[str, str] = {}
+    folder = root.joinpath(*DRAFTS)
+    for path in sorted(folder.glob("*.json")) if folder.is_dir() else []:
+        rel = path.relative_to(root).as_posix()
+        text = path.read_text(encoding="utf-8", errors="replace")
+        found[text.strip()] = f"the draft record {rel}"
+        try:
+            record = json.loads(text)
+        except ValueError:
+            continue
+        mutation = record.get("mutation") if isinstance(record, dict) else None
+        if isinstance(mutation, dict) and mutation.get("before") and mutation.get("after"):
+            found[f"`{mutation['before']}` -> `{mutation['after']}`"] = \
+                f"the change {rel} records (it names the fix)"
+        measured = record.get("measurements") if isinstance(record, dict) else None
+        if isinstance(measured, dict) and isinstance(measured.get("summary"), str):
+            found[measured["summary"]] = f"the measured outcome {rel} records (the answer)"
+    return {k: v for k, v in found.items() if k}
 
 
 # ---- what must not be in it ----------------------------------------------------------------------
@@ -189,6 +231,7 @@ def secrets_of(root: Path) -> dict[str, str]:
             text = unseal(blob, exercise.id, meta["answer_salt"], choice)
             if text:
                 found[text.strip()] = f"{exercise.id}'s explanation, unsealed"
+    found.update(draft_secrets(root))
     key = root / KEY_FILE
     if key.is_file():
         found[key.read_text(encoding="ascii", errors="replace").strip()] = KEY_FILE
@@ -241,14 +284,21 @@ def leaks(content: dict[str, bytes], secrets: dict[str, str], root: Path) -> lis
     problems = []
     for rel, data in sorted(content.items()):
         text = data.decode("utf-8", "replace")
+        if rel.startswith(LEFT_OUT_UNDER):
+            problems.append(f"{rel} is the instructor's (solutions and draft records stay out)")
         problems += [f"{rel} holds {what}" for secret, what in secrets.items() if secret in text]
         if rel.endswith(".py"):
             for _, dump in _function_segments(text):
                 if dump in variant_dumps and dump not in stubs:
                     problems.append(f"{rel} holds the code of {variant_dumps[dump]}")
         if is_exercise_file(rel):
-            meta = _literals(data, rel).get("EXERCISE") or {}
+            found = _literals(data, rel)
+            meta = found.get("EXERCISE") or {}
             problems += [f"{rel} still has EXERCISE[{k!r}]" for k in KEY_FIELDS if k in meta]
+            if found.get("DRAFT") is not None:
+                problems.append(f"{rel} holds a DRAFT literal (the generator's record: it names "
+                                "the fix); move it to exercises/drafts/ as the generator "
+                                "writes it, and delete it from the file")
             if re.search(r"^CLAIMS\s*=", text, re.M):
                 problems.append(f"{rel} still has CLAIMS (keyed by the intended letter)")
     return problems
