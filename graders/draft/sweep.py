@@ -280,13 +280,22 @@ def duplicate_of(knob: Knob, runs: dict[str, list[dict]], root: Path) -> str | N
     return None
 
 
+def _same_key(mine: tuple, theirs: tuple) -> bool:
+    """Two changes of one configuration key that ask about the same thing: a number moved
+    either way (fewer or more steps), or a mode set to the same value (one `--break` mode is
+    not another)."""
+    if all(isinstance(v, int | float) and not isinstance(v, bool) for v in (*mine, *theirs)):
+        return True
+    return mine == theirs
+
+
 def overlaps_of(knob: Knob, root: Path) -> list[dict]:
     """The existing predict-then-run exercises that turn a configuration key this knob turns
-    too, either way ([{"exercise": id, "key": KEY}]): not duplicates (duplicate_of decides
-    that), but a learner who did them has seen that key move."""
+    too ([{"exercise": id, "key": KEY}]): not duplicates (duplicate_of decides that), but a
+    learner who did them has seen that key move."""
     mine = _config_change([BASE_CONFIG, {**BASE_CONFIG, **knob.config}])
     return [{"exercise": ex.id, "key": key} for ex, _, _, theirs in _predict_changes(root)
-            for key in sorted(set(mine) & set(theirs))]
+            for key in sorted(set(mine) & set(theirs)) if _same_key(mine[key], theirs[key])]
 
 
 # ---- writing ---------------------------------------------------------------------------------

@@ -22,7 +22,13 @@ from graders.draft.mutate import (
     replace_docstring,
     rewrites,
 )
-from graders.metadata import code_fingerprint, read_exercise, read_literal
+from graders.metadata import (
+    code_fingerprint,
+    find_exercises,
+    read_exercise,
+    read_literal,
+    read_literals,
+)
 from tests import ROOT
 from tests.graders.test_promote import ENV, git, make_repo, promote_and_check
 
@@ -151,6 +157,60 @@ def test_a_mutant_that_hangs_costs_one_time_limit(tmp_path: Path) -> None:
     assert seen["fine"] == "[2.0]"  # graded afterwards, in a fresh evaluator
 
 
+# ---- which functions the exercises grade, and the preference for the others --------------
+def test_the_graded_functions_come_from_the_exercises_metadata(tmp_path: Path) -> None:
+    """ex3 and ex4 name the reference function they stand for; an exercise added by hand
+    (here one of time_embedding, with an agreement grader) counts without any list to edit."""
+    from graders.draft.record import graded_functions
+    assert graded_functions(ROOT) == {
+        "q_sample": [{"exercise": "ex3", "function": "forward_noise"}],
+        "posterior_mean": [{"exercise": "ex4", "function": "reverse_posterior_mean"}]}
+    suggested = tmp_path / "exercises" / "suggested"
+    suggested.mkdir(parents=True)
+    for exercise in find_exercises(ROOT):
+        (suggested / exercise.path.name).write_bytes(exercise.path.read_bytes())
+    (suggested / "ex9_bughunt_time.py").write_text(
+        'EXERCISE = {"id": "ex9", "title": "t", "kind": "bughunt", "points": 1, "prompt": "p",\n'
+        '            "hint": "h", "function": "time_embedding", "grader": {"kind": "agreement",'
+        ' "reference": "time_embedding", "region": "core"}}\n')
+    found = graded_functions(tmp_path)
+    assert found["time_embedding"] == [{"exercise": "ex9", "function": "time_embedding"}]
+    assert found["posterior_mean"] == [{"exercise": "ex4", "function": "reverse_posterior_mean"}]
+
+
+def _record(name: str, graded: str, value: float, overlaps: list[dict], tmp_path: Path):
+    """A measured mutant of the reference's `name` whose teaching value is `value` (its
+    ring_hit lost at every seed; the grader names no misconception: weight 0.75 or 0.5)."""
+    from graders.draft.measure import Record, Target
+    fn = _core()[name]
+    kind = {"kind": "agreement", "reference": name, "region": "core"}
+    mutant = mutants(fn, graded)[0]
+    record = Record(mutant, Target(fn, graded, kind, fn.params, name, overlaps),
+                    tmp_path / f"{name}.py")
+    record.kill = {"state": "failing", "failed": ["agrees_with_reference"], "misconceptions": []}
+    record.toy = {seed: {"reference": {"ring_hit": 0.96},
+                         "mutant": {"ring_hit": 0.96 - value / 0.5, "loss_first": 1.0,
+                                    "loss_last": 0.4}} for seed in (0, 1, 2)}
+    return record
+
+
+def test_a_function_no_exercise_grades_ranks_before_a_graded_one(tmp_path: Path) -> None:
+    """ex4 asks learners to write posterior_mean: a draft of it ranks after one of
+    time_embedding, even one teaching less, and the table says what it overlaps."""
+    from graders.draft.bughunt import table
+    from graders.draft.measure import Outcome, rank
+    ex4 = [{"exercise": "ex4", "function": "reverse_posterior_mean"}]
+    graded = _record("posterior_mean", "reverse_posterior_mean", 0.4, ex4, tmp_path)
+    fresh = _record("time_embedding", "time_embedding", 0.1, [], tmp_path)
+    assert graded.teaching_value() > fresh.teaching_value()
+    assert rank([graded, fresh]) == [fresh, graded]
+    outcome = Outcome("core", [graded, fresh], {}, {}, rank([graded, fresh]), 1.0,
+                      ROOT / "reference" / "diffusion.py")
+    shown = table(outcome, {graded.key: "ex6", fresh.key: "ex5"})
+    assert "overlaps ex4, which already grades it as reverse_posterior_mean" in shown
+    assert shown.index("time_embedding") < shown.index("overlaps ex4")
+
+
 # ---- the generator, end to end in a scratch repository ----------------------------------------
 def _draft(repo: Path, *args: str, functions: tuple[str, ...] | None = None
            ) -> subprocess.CompletedProcess:
@@ -190,15 +250,26 @@ def test_the_generator_drafts_ranked_measured_candidates(drafted) -> None:
     # ex3's own bug is found, and reported as its duplicate rather than written
     assert "drop_sqrt `1 - acp`" in out and "duplicate of ex3" in out
     assert "Wrote: ex5 (exercises/suggested/ex5_bughunt_q_sample_" in out
+    # q_sample is ex3's function: said in the table, the summary and each record
+    assert "overlaps ex3, which already grades it as forward_noise (ranked after" in out
+    assert "Note: ex5 overlaps ex3, which already grades it as forward_noise (only 0 " in out
     files = sorted((repo / "exercises" / "suggested").glob("ex[56]_bughunt_q_sample_*.py"))
     assert len(files) == 2
     for rank, path in enumerate(files, start=1):
         exercise = read_exercise(path, "suggested", repo)
         assert exercise.kind == "bughunt" and exercise.function == "forward_noise"
+        assert exercise.meta["reference"] == "q_sample"
         assert exercise.stub == code_fingerprint(path.read_text(), ["WHY_LOSS_FALLS"])
-        draft = exercise.draft
+        draft = exercise.draft   # read from its record, exercises/drafts/exN.json
+        assert (repo / "exercises" / "drafts" / f"{exercise.id}.json").is_file()
         assert draft["kind"] == "bughunt" and draft["mutation"]["function"] == "q_sample"
         assert draft["grader"]["kind"] == "property"
+        assert draft["overlaps"] == [{"exercise": "ex3", "function": "forward_noise"}]
+        # The exercise file learners get names neither the correct expression nor the change.
+        mutation, text = draft["mutation"], path.read_text()
+        assert "DRAFT" not in read_literals(path, ["DRAFT"])
+        assert f"`{mutation['before']}` -> `{mutation['after']}`" not in text
+        assert mutation["before"] not in text.split("def forward_noise")[1]
         m = draft["measurements"]
         assert m["rank"] == rank and m["seeds"] == [0, 1, 2]
         for seed in ("0", "1", "2"):  # silent and consequential, as measured, at every seed
@@ -228,6 +299,14 @@ def test_a_drafted_candidate_passes_the_gate_and_is_promoted(drafted) -> None:
     name = next((repo / "exercises" / "suggested").glob("ex5_bughunt_q_sample_*.py")).name
     gate = promote_and_check(repo, "ex5", name)
     assert "shipped stub: not attempted, 0/6 (ci profile)" in gate, gate
+    # The gate found the record where it lives and said what the draft overlaps; promotion
+    # left the record there, and the promoted file still holds none of it.
+    assert "its record (what was changed and what qualified it): exercises/drafts/ex5.json" \
+        in gate, gate
+    assert "overlaps ex3: it already grades this function as forward_noise" in gate, gate
+    promoted = repo / "exercises" / "promoted" / name
+    assert "DRAFT" not in read_literals(promoted, ["DRAFT"])
+    assert read_exercise(promoted, "promoted", repo).draft["mutation"]["function"] == "q_sample"
 
 
 def test_a_drafted_stub_left_as_shipped_is_not_attempted(drafted, tmp_path: Path) -> None:

@@ -15,7 +15,9 @@ import pytest
 
 from graders.draft import sweep
 from graders.draft.knobs import KNOBS, METRICS
-from graders.metadata import read_exercise
+from graders.draft.record import write_record
+from graders.instructor.release import leaks, release_content, secrets_of
+from graders.metadata import read_exercise, read_literals
 from graders.predict import load_exercise
 from graders.predict.authoring import explanation, intended_choices
 from tests import ROOT
@@ -80,8 +82,16 @@ def _write(tmp_path: Path, e: sweep.Effect, exercise_id: str = "ex9") -> tuple[P
 def test_a_candidate_file_is_a_sound_predict_exercise_with_its_draft(tmp_path):
     e = effect([0.40, 0.35, 0.56, 0.35, 0.36])
     path, intended = _write(tmp_path, e)
-    found = read_exercise(path, "suggested", tmp_path)     # metadata and DRAFT validated
+    # What qualified it (its measured direction is the answer) is not in the file a learner
+    # gets; it is the record beside it, for the instructor.
+    source = path.read_text()
+    assert "DRAFT" not in read_literals(path, ["DRAFT"]) and "direction" not in source
+    assert e.summary() not in source and "falls at every one of seeds" not in source
+    assert read_exercise(path, "suggested", tmp_path).draft is None
+    write_record(tmp_path, "ex9", path.name, sweep.draft_record(e, []))
+    found = read_exercise(path, "suggested", tmp_path)     # metadata and record validated
     assert found.draft["kind"] == "predict" and found.draft["knob"]["name"] == "narrow"
+    assert found.draft["measurements"]["direction"] == "falls"
     assert found.draft["measurements"]["change"] == [round(c - b, 6) for b, c in
                                                      zip(e.base, e.changed, strict=True)]
     ex = load_exercise(path)
@@ -115,6 +125,23 @@ def test_a_knob_reproducing_ex2_is_its_duplicate_and_a_milder_one_is_not():
     # Another knob altogether, however strong.
     narrow = effect([0.40, 0.35, 0.56, 0.35, 0.36])
     assert sweep.duplicate_of(narrow.knob, runs_of(narrow), ROOT) is None
+
+
+def test_a_knob_turning_a_key_an_exercise_turns_is_said_to_overlap_it():
+    """ex2 compares 50 denoising steps with 2: ten or two hundred steps overlap it (and a
+    record says so); the width, and another `--break` mode, do not."""
+    ex2 = [{"exercise": "ex2", "key": "denoising_steps"}]
+    assert sweep.overlaps_of(KNOBS["fewer_steps"], ROOT) == ex2
+    assert sweep.overlaps_of(KNOBS["more_steps"], ROOT) == ex2
+    assert sweep.overlaps_of(KNOBS["narrow"], ROOT) == []
+    assert sweep.overlaps_of(KNOBS["wrong_schedule"], ROOT) == []
+    record = sweep.draft_record(effect([0.91, 0.90, 0.92, 0.90, 0.93], knob="fewer_steps"), ex2)
+    assert record["overlaps"] == ex2
+    assert record["overlap_note"] == "overlaps ex2, which also turns denoising_steps"
+    row = sweep.Row(KNOBS["fewer_steps"], None, effect([0.5] * 5, knob="fewer_steps"),
+                    "candidate", 1, ex2)
+    assert sweep.table([row]).splitlines()[1].endswith(
+        "candidate (overlaps ex2, which also turns denoising_steps)")
 
 
 def test_an_unknown_knob_is_one_line_and_exit_2(capsys):
@@ -170,12 +197,17 @@ def test_the_candidate_is_written_with_the_smallest_free_id_from_reused_runs(dra
     assert "running" not in real.stderr  # every run was reused from the dry run
     path = repo / "exercises" / "suggested" / "ex5_predict_narrow.py"
     assert "drafted ex5: exercises/suggested/ex5_predict_narrow.py" in real.stdout
+    assert "record (the knob and its measured direction: the answer) is in exercises/drafts/" \
+        in real.stdout
     found = read_exercise(path, "suggested", repo)
     m = found.draft["measurements"]
     assert m["metric"] == RING and m["seeds"] == [0, 1, 2, 3, 4] and m["direction"] == "falls"
     assert all(c < -m["threshold"] for c in m["change"])
     assert m["noise_band"] < m["threshold"]
-    assert git(repo, "status", "--porcelain") == "?? exercises/suggested/ex5_predict_narrow.py\n"
+    assert found.draft["overlaps"] == []
+    assert "DRAFT" not in read_literals(path, ["DRAFT"]) and m["summary"] not in path.read_text()
+    assert git(repo, "status", "--porcelain", "--untracked-files=all") == (
+        "?? exercises/drafts/ex5.json\n?? exercises/suggested/ex5_predict_narrow.py\n")
 
 
 def test_the_candidate_is_promoted_end_to_end_then_redrafting_it_is_a_duplicate(drafted):
@@ -184,8 +216,19 @@ def test_the_candidate_is_promoted_end_to_end_then_redrafting_it_is_a_duplicate(
     assert done.returncode == 0, done.stdout + done.stderr
     for n in range(1, 7):
         assert f"[ok]   {n}." in done.stdout, done.stdout
-    assert (repo / "exercises" / "promoted" / "ex5_predict_narrow.py").is_file()
+    promoted = repo / "exercises" / "promoted" / "ex5_predict_narrow.py"
+    assert promoted.is_file()
     assert "Z2R-Promotion:" in git(repo, "log", "-1", "--format=%B")
+    # The gate found the record where it lives; promotion left it there, out of the file.
+    assert "its record (what was changed and what qualified it): exercises/drafts/ex5.json" \
+        in done.stdout
+    assert "DRAFT" not in read_literals(promoted, ["DRAFT"])
+    assert read_exercise(promoted, "promoted", repo).draft["measurements"]["direction"] == "falls"
+    # The learner release hands the promoted exercise out, and its record stays behind.
+    content = release_content(repo)
+    assert "exercises/promoted/ex5_predict_narrow.py" in content
+    assert not [rel for rel in content if rel.startswith("exercises/drafts/")]
+    assert leaks(content, secrets_of(repo), repo) == []
     again = cli(repo, "draft", "predict", "--knob", "narrow")
     assert again.returncode == 1, again.stdout + again.stderr
     assert "duplicate of ex5: not written" in again.stdout

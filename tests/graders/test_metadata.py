@@ -195,6 +195,40 @@ def test_a_generator_draft_is_read_and_a_malformed_one_named(tmp_path):
                           )[0].draft is None
 
 
+def test_a_draft_record_beside_the_exercise_is_its_draft_and_a_stale_one_is_not(tmp_path):
+    """The generator keeps a draft's record in exercises/drafts/ID.json, not in the file:
+    read back as the exercise's draft when it names that file; one left by another file of
+    the same id (a deleted draft) describes nothing; a malformed one is named."""
+    import json
+    root = make_root(tmp_path, {"suggested/ex3_bughunt_x.py": GOOD})
+    record = {"exercise": "ex3", "file": "ex3_bughunt_x.py", "generator": "graders.draft 1",
+              "kind": "bughunt", "mutation": {"operator": "drop_sqrt"},
+              "measurements": {"ring_hit": 0.4}}
+    drafts = root / "exercises" / "drafts"
+    drafts.mkdir()
+    (drafts / "ex3.json").write_text(json.dumps(record))
+    (exercise,) = find_exercises(root)
+    assert exercise.draft["mutation"] == {"operator": "drop_sqrt"}
+    assert "DRAFT" not in read_literals(exercise.path, ["DRAFT"])
+    (drafts / "ex3.json").write_text(json.dumps({**record, "file": "ex3_bughunt_old.py"}))
+    assert find_exercises(root)[0].draft is None
+    (drafts / "ex3.json").write_text(json.dumps({**record, "measurements": {}}))
+    with pytest.raises(MetadataError, match="ex3.json.*'measurements' must be a non-empty"):
+        find_exercises(root)
+    (drafts / "ex3.json").write_text("{not json")
+    with pytest.raises(MetadataError, match="record of ex3 cannot be read"):
+        find_exercises(root)
+
+
+def test_reference_names_the_function_a_code_exercise_stands_for(tmp_path):
+    good = GOOD.replace('"points": 2,', '"points": 2, "reference": "q_sample",')
+    (exercise,) = find_exercises(make_root(tmp_path, {"suggested/ex3_bughunt_x.py": good}))
+    assert exercise.meta["reference"] == "q_sample"
+    bad = GOOD.replace('"points": 2,', '"points": 2, "reference": "q sample",')
+    with pytest.raises(MetadataError, match="'reference' is for a bughunt or completion"):
+        find_exercises(make_root(tmp_path / "b", {"suggested/ex3_bughunt_x.py": bad}))
+
+
 def test_a_files_fingerprint_is_its_code_not_its_layout_docs_metadata_or_answer():
     base = textwrap.dedent('''\
         """The exercise."""

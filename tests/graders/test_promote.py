@@ -440,3 +440,39 @@ def test_a_killed_promotion_is_put_back_by_the_next_run(tmp_path: Path) -> None:
     promote_module.recover(repo, lines.append)
     assert "was interrupted" in lines[0]
     assert snapshot(repo) == before
+
+
+# ---- a generator draft's record, as the gate finds it ------------------------------------------
+def test_the_gate_finds_a_drafts_record_beside_it_and_refuses_one_inside_the_file(tmp_path):
+    """Item 4 shows where the record lives and what the draft overlaps, and the evidence
+    identity covers it; a DRAFT literal left in the exercise file (learners get that file
+    once it is promoted) fails the item, with what to do."""
+    from graders.draft.record import write_record
+    from graders.metadata import read_exercise
+    suggested = tmp_path / "exercises" / "suggested"
+    suggested.mkdir(parents=True)
+    path = suggested / "ex5_bughunt_x.py"
+    path.write_text('EXERCISE = {"id": "ex5", "title": "t", "kind": "bughunt", "points": 1, '
+                    '"prompt": "p", "hint": "h",\n            "function": "reverse_posterior_'
+                    'mean", "grader": "graders.properties.reverse_step"}\nPROMOTION = None\n')
+    record = {"generator": "graders.draft.bughunt 1", "kind": "bughunt",
+              "mutation": {"operator": "flip_sign"}, "measurements": {"rank": 1},
+              "overlaps": [{"exercise": "ex4", "function": "reverse_posterior_mean"}]}
+    write_record(tmp_path, "ex5", path.name, record)
+    item = evidence.Item(4, "metadata", "metadata")
+    evidence.metadata(read_exercise(path, "suggested", tmp_path), item)
+    assert item.ok, item.lines()
+    shown = "\n".join(item.lines())
+    assert "its record (what was changed and what qualified it): exercises/drafts/ex5.json" \
+        in shown
+    assert "overlaps ex4: it already grades this function as reverse_posterior_mean" in shown
+    assert "draft_record" in evidence.identity(tmp_path, "ex5")
+
+    path.write_text(path.read_text() + "DRAFT = " + repr(record) + "\n")
+    item = evidence.Item(4, "metadata", "metadata")
+    evidence.metadata(read_exercise(path, "suggested", tmp_path), item)
+    assert not item.ok
+    assert item.fixes == ['move the literal\'s value, as JSON with "exercise" and "file" added, '
+                          "to exercises/drafts/ex5.json (where the generator now writes it) and "
+                          "delete it from the exercise file"]
+    assert "holds a DRAFT literal" in "\n".join(item.lines())

@@ -179,6 +179,55 @@ def test_drafts_tests_and_solutions_stay_out(tmp_path: Path) -> None:
         strip_answers('EXERCISE = {"id": "ex9", "answer_salt": "x", "answer_sha256": "y"}\n')
 
 
+def test_a_drafts_record_stays_behind_and_the_search_finds_it_planted(tmp_path: Path) -> None:
+    """A promoted draft is handed out without its record; a draft nobody promoted stays out;
+    exercises/drafts/ never reaches the release. Planted back (the record's text in a page
+    source, the change it names in a stub, a DRAFT literal in the exercise file, the record
+    file itself), each is a leak that refuses the release."""
+    import json
+
+    from graders.instructor.release import leaks, secrets_of
+    repo = tmp_path / "course"
+    head = ('"""A drafted bug hunt."""\n\nEXERCISE = {"id": "ID", "title": "t", "kind": "bughunt",'
+            ' "points": 1, "prompt": "p", "hint": "h", "function": "f",\n            "grader": '
+            '"graders.properties.forward_noise"}\nPROMOTION = PROMO\n\n\ndef f(acp):\n'
+            '    return 1 - acp\n')
+    record = {"generator": "graders.draft.bughunt 1", "kind": "bughunt",
+              "mutation": {"function": "q_sample", "operator": "drop_sqrt",
+                           "before": "(1 - acp) ** 0.5", "after": "1 - acp", "line": 2},
+              "measurements": {"ring_hit": [0.2, 0.3]}, "overlaps": []}
+    files = {"exercises/promoted/ex5_bughunt_x.py": head.replace("ID", "ex5").replace(
+                 "PROMO", '{"date": "2026-12-22"}'),
+             "exercises/suggested/ex6_bughunt_y.py": head.replace("ID", "ex6").replace(
+                 "PROMO", "None"),
+             "README.md": "hello\n"}
+    for exercise_id, name in (("ex5", "ex5_bughunt_x.py"), ("ex6", "ex6_bughunt_y.py")):
+        files[f"exercises/drafts/{exercise_id}.json"] = json.dumps(
+            {"exercise": exercise_id, "file": name, **record}, indent=1) + "\n"
+    for rel, text in files.items():
+        (repo / rel).parent.mkdir(parents=True, exist_ok=True)
+        (repo / rel).write_text(text)
+    subprocess.run(["git", "init", "-q", str(repo)], check=True)
+    subprocess.run(["git", "-C", str(repo), "add", "-A"], check=True)
+    content = release_content(repo)
+    assert sorted(content) == ["README.md", "exercises/promoted/ex5_bughunt_x.py"]
+    secrets = secrets_of(repo)
+    assert leaks(content, secrets, repo) == []
+    planted = {
+        "README.md": files["exercises/drafts/ex5.json"],
+        "chapter/notes.md": "The fix: `(1 - acp) ** 0.5` -> `1 - acp`.\n",
+        "exercises/promoted/ex5_bughunt_x.py": files["exercises/promoted/ex5_bughunt_x.py"]
+        + "\nDRAFT = " + repr(record) + "\n",
+        "exercises/drafts/ex6.json": "{}\n"}
+    for rel, text in planted.items():
+        found = leaks({**content, rel: text.encode()}, secrets, repo)
+        assert found and all(problem.startswith(rel) for problem in found), (rel, found)
+    assert "holds the draft record exercises/drafts/ex5.json" in " ".join(
+        leaks({**content, "README.md": planted["README.md"].encode()}, secrets, repo))
+    assert "it names the fix" in " ".join(leaks(
+        {**content, "chapter/notes.md": planted["chapter/notes.md"].encode()}, secrets, repo))
+
+
 # ---- used as a learner uses it ------------------------------------------------------------
 def test_predict_then_check_settles_without_the_key(release: Path) -> None:
     done = in_release(release, "-m", "graders", "predict", "ex1", "B")

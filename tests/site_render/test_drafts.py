@@ -10,6 +10,7 @@ from pathlib import Path
 
 from graders.draft import sweep
 from graders.draft.knobs import KNOBS, METRICS
+from graders.draft.record import write_record
 from site_render.build import build
 from site_render.check import run_checks
 from tests.site_render.test_page import make_project
@@ -43,6 +44,9 @@ def project_with_drafts(tmp_path: Path) -> Path:
         name, source, _ = sweep.candidate_source(exercise_id, e)
         (root / "exercises" / status).mkdir(exist_ok=True)
         (root / "exercises" / status / name).write_text(source, encoding="utf-8")
+        # what qualified it: the record the generator keeps beside the draft
+        write_record(root, exercise_id, name, sweep.draft_record(e, []))
+    # a draft from before the record moved out of the file: the page reads it all the same
     (root / "exercises" / "suggested" / "ex8_bughunt_mutant.py").write_text(BUGHUNT_DRAFT)
     return root
 
