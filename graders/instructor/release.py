@@ -54,8 +54,9 @@ NOTE = """# The learner release
 
 Written by `python -m graders release` from the course checkout{commit}. It holds the
 exercise stubs, the reference program, the chapter and its page sources and the grading
-runtime; it holds no solutions, no stored variants, no drafts, no answer keys and no sealed
-explanations (the course's own tests, benchmarks and grading key stay with the instructor too).
+runtime; it holds no solutions, no stored variants, no unreviewed drafts or draft records, no
+answer keys and no sealed explanations (the course's own tests, benchmarks and grading key stay
+with the instructor too).
 
 The commands are the course checkout's (README.md, "For learners"): `python -m graders status`,
 `predict`, `check`, `hint`, `run`, `pytest -k ex3`, `python -m site_render build`. A
@@ -376,5 +377,5 @@ def release_command(args: argparse.Namespace) -> int:
     print(f"wrote the learner release into {args.out}: {len(files)} files"
           + (", one git commit" if args.git else "")
           + f"; left out: {', '.join(sorted(LEFT_OUT_TOP))}, {', '.join(LEFT_OUT_UNDER)}, "
-            "drafts, answer keys and sealed explanations")
+            "drafts not yet promoted, answer keys and sealed explanations")
     return 0
