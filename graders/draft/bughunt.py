@@ -167,6 +167,17 @@ def table(outcome: Outcome, ids: dict[str, str] | None = None) -> str:
     return "\n".join(lines)
 
 
+def overlap_notes(outcome: Outcome, chosen: list[Record], ids: dict[str, str]) -> list[str]:
+    """A line for each chosen candidate of a function an exercise already grades, and why it
+    was drafted anyway (rank puts the others first, so every one of those is chosen too)."""
+    fresh = sum(not r.target.overlaps for r in outcome.ranked)
+    why = ("no candidate of a function no exercise grades qualified" if not fresh else
+           f"only {fresh} candidate(s) of functions no exercise grades qualified, each drafted "
+           "first")
+    return [f"Note: {ids[r.key]} {overlap_text(r.target.overlaps)} ({why})."
+            for r in chosen if r.target.overlaps]
+
+
 # ---- the command -----------------------------------------------------------------------------
 def draft_bughunt(args: argparse.Namespace) -> int:
     """The CLI verb: 0 when at least one candidate was drafted (or, with --dry-run, ranked),
@@ -201,11 +212,8 @@ def draft_bughunt(args: argparse.Namespace) -> int:
                              or "nothing") + f" ({outcome.seconds:.0f} s of measuring); each "
               "one's record (the mutation and what qualified it: it names the fix) is in "
               "exercises/drafts/, for you, not the learners.")
-        fresh = sum(not r.target.overlaps for r in outcome.ranked)
-        for record in chosen:
-            if record.target.overlaps:
-                print(f"Note: {ids[record.key]} {overlap_text(record.target.overlaps)} "
-                      f"(only {fresh} candidate(s) of functions no exercise grades qualified).")
+        for note in overlap_notes(outcome, chosen, ids):
+            print(note)
         print("Review each with:  python -m graders promote EX --dry-run")
         return 0 if outcome.written else 1
     except (DraftError, MetadataError, OSError) as err:

@@ -197,7 +197,7 @@ def _record(name: str, graded: str, value: float, overlaps: list[dict], tmp_path
 def test_a_function_no_exercise_grades_ranks_before_a_graded_one(tmp_path: Path) -> None:
     """ex4 asks learners to write posterior_mean: a draft of it ranks after one of
     time_embedding, even one teaching less, and the table says what it overlaps."""
-    from graders.draft.bughunt import table
+    from graders.draft.bughunt import overlap_notes, table
     from graders.draft.measure import Outcome, rank
     ex4 = [{"exercise": "ex4", "function": "reverse_posterior_mean"}]
     graded = _record("posterior_mean", "reverse_posterior_mean", 0.4, ex4, tmp_path)
@@ -206,9 +206,14 @@ def test_a_function_no_exercise_grades_ranks_before_a_graded_one(tmp_path: Path)
     assert rank([graded, fresh]) == [fresh, graded]
     outcome = Outcome("core", [graded, fresh], {}, {}, rank([graded, fresh]), 1.0,
                       ROOT / "reference" / "diffusion.py")
-    shown = table(outcome, {graded.key: "ex6", fresh.key: "ex5"})
+    ids = {graded.key: "ex6", fresh.key: "ex5"}
+    shown = table(outcome, ids)
     assert "overlaps ex4, which already grades it as reverse_posterior_mean" in shown
     assert shown.index("time_embedding") < shown.index("overlaps ex4")
+    assert overlap_notes(outcome, outcome.ranked, ids) == [
+        "Note: ex6 overlaps ex4, which already grades it as reverse_posterior_mean (only 1 "
+        "candidate(s) of functions no exercise grades qualified, each drafted first)."]
+    assert overlap_notes(outcome, outcome.ranked[:1], ids) == []
 
 
 # ---- the generator, end to end in a scratch repository ----------------------------------------
@@ -252,7 +257,8 @@ def test_the_generator_drafts_ranked_measured_candidates(drafted) -> None:
     assert "Wrote: ex5 (exercises/suggested/ex5_bughunt_q_sample_" in out
     # q_sample is ex3's function: said in the table, the summary and each record
     assert "overlaps ex3, which already grades it as forward_noise (ranked after" in out
-    assert "Note: ex5 overlaps ex3, which already grades it as forward_noise (only 0 " in out
+    assert ("Note: ex5 overlaps ex3, which already grades it as forward_noise (no candidate of "
+            "a function no exercise grades qualified).") in out
     files = sorted((repo / "exercises" / "suggested").glob("ex[56]_bughunt_q_sample_*.py"))
     assert len(files) == 2
     for rank, path in enumerate(files, start=1):
