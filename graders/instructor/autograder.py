@@ -18,6 +18,7 @@ import argparse
 import contextlib
 import hashlib
 import os
+import re
 import shutil
 import stat
 import subprocess
@@ -58,29 +59,49 @@ class AutograderError(Exception):
 
 
 # ---- the bundle ------------------------------------------------------------------------------
+# The share of requirements.lock the autograder installs: what grading imports (the trusted
+# grader, the evaluator child, the toy runs of reference/diffusion.py and its pictures), with
+# everything the lock says those need ("# via"), at the lock's pins and hashes. The rest of the
+# lock (lerobot and its tools, the page's and the tests' packages) is never imported when a
+# submission is graded.
+GRADING_ROOTS = ("torch", "numpy", "hypothesis", "tqdm", "markupsafe")
+# Reached from the roots, yet never loaded when grading: triton is torch's compiler backend
+# (torch.compile), about 0.9 GB, and torch imports without it.
+GRADING_LEAVES_OUT = ("triton",)
+GRADING_LOCK = "requirements-autograder.lock"
+# What setup.sh imports to fail the image's build, not the first learner's run, when the
+# environment cannot grade.
+GRADING_IMPORTS = ("torch", "hypothesis", "graders.grading", "graders.instructor.autograder_run",
+                   "reference.diffusion")
+
 SETUP_SH = r"""#!/usr/bin/env bash
-# Gradescope runs this once, as root, while it builds the autograder image (Ubuntu base image;
-# the zip is unpacked in /autograder/source). Written by `python -m graders autograder`.
+# Gradescope runs this once, as root, while it builds the autograder image (an Ubuntu base
+# image; the zip is unpacked in /autograder/source). Written by `python -m graders autograder`.
+# Tried on a clean Debian 12 root filesystem, namespaces refused as in a container (see
+# GRADESCOPE.md: bench/image.py).
 set -euo pipefail
 cd /autograder/source
 export DEBIAN_FRONTEND=noninteractive
 
 apt-get update -qq
-# bubblewrap: the evaluator's sandbox; make: `make setup`; git: pip's VCS pins, if any.
-# build-essential: pynput (a lerobot dependency) builds evdev from source
-apt-get install -y -qq --no-install-recommends bubblewrap make git ca-certificates build-essential
+# bubblewrap: the evaluator's sandbox (where namespaces can be made); ca-certificates: pip's
+# downloads over HTTPS (a minimal base image has none).
+apt-get install -y -qq --no-install-recommends bubblewrap ca-certificates
 
-# The base image has no Python 3.11: Ubuntu 22.04 ships it in universe, other releases get it
-# from the deadsnakes archive.
-if ! apt-get install -y -qq --no-install-recommends python3.11 python3.11-venv python3.11-dev; then
+# Python 3.11: Debian 12 and Ubuntu 22.04 (universe) ship it; other releases get it from the
+# deadsnakes archive.
+if ! apt-get install -y -qq --no-install-recommends python3.11 python3.11-venv; then
     apt-get install -y -qq --no-install-recommends software-properties-common gpg-agent
     add-apt-repository -y ppa:deadsnakes/ppa
     apt-get update -qq
-    apt-get install -y -qq --no-install-recommends python3.11 python3.11-venv python3.11-dev
+    apt-get install -y -qq --no-install-recommends python3.11 python3.11-venv
 fi
 
-# The pinned environment, exactly as `make` builds it on an instructor's machine.
-make setup PYTHON=python3.11
+# The grading share of the pinned environment (__LOCK__: the lock's own pins and hashes for
+# what grading imports; the lerobot tools, the page's and the tests' packages stay out).
+# --no-deps: the share is complete, and pip's resolver would ask for what it leaves out.
+python3.11 -m venv .venv
+.venv/bin/python -m pip install -q --no-cache-dir --require-hashes --no-deps -r __LOCK__
 
 # A user of its own for learner code, used when bubblewrap cannot make namespaces here.
 id -u __LEARNER__ >/dev/null 2>&1 || \
@@ -88,7 +109,7 @@ id -u __LEARNER__ >/dev/null 2>&1 || \
         --shell /usr/sbin/nologin __LEARNER__
 
 # Fail the build now, not the first learner's run, when the environment cannot grade.
-.venv/bin/python -c "import torch, hypothesis, graders.grading" >/dev/null
+.venv/bin/python -c "import __IMPORTS__" >/dev/null
 if .venv/bin/python -c "import sys; from graders.evaluator.sandbox import unavailable as u; \
 p = u(); print(p or 'bubblewrap works'); sys.exit(1 if p else 0)"; then
     echo "setup.sh: the bubblewrap sandbox works in this image"
@@ -100,6 +121,53 @@ choose_isolation as c; i = c('uid', '__LEARNER__'); print('setup.sh:', i.problem
 '__LEARNER__ can run the venv'); sys.exit(1 if i.problem else 0)"
 fi
 """
+
+
+def setup_sh() -> str:
+    """setup.sh's text, its placeholders filled."""
+    return (SETUP_SH.replace("__LEARNER__", LEARNER_USER).replace("__LOCK__", GRADING_LOCK)
+            .replace("__IMPORTS__", ", ".join(GRADING_IMPORTS)))
+
+
+def grading_lock(lock_text: str, roots: tuple[str, ...] = GRADING_ROOTS,
+                 leave_out: tuple[str, ...] = GRADING_LEAVES_OUT) -> str:
+    """The entries of a uv-compiled lock (its text) that `roots` need, copied verbatim (pins,
+    hashes, "# via" lines), in the lock's order. Which package needs which is the lock's own
+    "# via" annotation, so no resolver and no network is involved."""
+    def norm(name: str) -> str:
+        return re.sub(r"[-_.]+", "-", name).lower()
+
+    entries: list[tuple[str, list[str]]] = []
+    for line in lock_text.splitlines(keepends=True):
+        if line[:1].isalnum():
+            entries.append((norm(re.split(r"[=<>~!; \[]", line, maxsplit=1)[0]), [line]))
+        elif entries:
+            entries[-1][1].append(line)
+    needed_by: dict[str, set[str]] = {}
+    for name, lines in entries:
+        via = [ln.strip()[1:].strip() for ln in lines if ln.lstrip().startswith("#")]
+        parents = set()
+        for item in via:
+            item = item.removeprefix("via").strip()
+            if item:
+                parents.add(norm(item.split(" ", 1)[0]))
+        needed_by[name] = parents
+    known = {name for name, _ in entries}
+    missing = [r for r in roots if norm(r) not in known]
+    if missing:
+        raise AutograderError(f"requirements.lock has no {', '.join(missing)}: the autograder "
+                              "needs it to grade")
+    keep = {norm(r) for r in roots}
+    skip = {norm(n) for n in leave_out}
+    grew = True
+    while grew:
+        grew = False
+        for name, parents in needed_by.items():
+            if name not in keep and name not in skip and parents & keep:
+                keep.add(name)
+                grew = True
+    return "".join("".join(lines) for name, lines in entries if name in keep)
+
 
 RUN_AUTOGRADER = r"""#!/usr/bin/env bash
 # Gradescope copies this to /autograder/run_autograder and runs it, as root, for every
@@ -235,7 +303,8 @@ def write_bundle(out: Path, root: Path = ROOT, say: Say = print) -> Path:
     modified = _modified(root)
     points = sum(e.points for e in exercises)
     texts = {
-        "setup.sh": SETUP_SH.replace("__LEARNER__", LEARNER_USER),
+        "setup.sh": setup_sh(),
+        GRADING_LOCK: grading_lock((root / "requirements.lock").read_text(encoding="utf-8")),
         "run_autograder": RUN_AUTOGRADER,
         "GRADESCOPE.md": BUNDLE_README.format(
             zip=ZIP_NAME, points=points,
