@@ -14,7 +14,8 @@ Ubuntu image (which cannot be fetched here):
    learner-uid fallback is what gets set up (and then what grades);
 4. run_autograder grades a correct, a wrong and a hostile upload in that container, each in a
    memory cgroup (v1) of its own, and each results.json is checked;
-5. the correct upload is graded again under memory limits, to size what GRADESCOPE.md asks for.
+5. the correct upload is graded again under memory (and CPU) limits, to size what
+   GRADESCOPE.md asks for.
 
 It prints the measured figures (build time, image and venv size, peak memory of each run) and
 writes them as JSON beside the root filesystem, which is removed at the end unless --keep.
@@ -42,13 +43,16 @@ from tests import ROOT
 from tests.graders.classroom import FILES, code, record
 
 SUITE = "bookworm"
-MEMORY_CGROUP = Path("/sys/fs/cgroup/memory")
+CGROUP_V1 = Path("/sys/fs/cgroup")
 # Docker's default capability set (moby's defaults): what root keeps in a container.
 DOCKER_CAPS = ("chown", "dac_override", "fowner", "fsetid", "kill", "setgid", "setuid",
                "setpcap", "net_bind_service", "net_raw", "sys_chroot", "mknod", "audit_write",
                "setfcap")
-LIMITS_MB = (1024, 768)   # the correct upload graded again under these memory limits
+# The correct upload graded again under limits: (memory MB, CPUs or None, checked). A checked
+# one must grade 15/15; the last, below the measured peak, shows where the limit bites.
+LIMITS = ((1024, None, True), (768, None, True), (768, 0.5, True), (512, None, False))
 LINGER_S = 5.0            # after run_autograder: a daemon the grader missed would strike now
+LOCAL_CAS = Path("/usr/local/share/ca-certificates")
 CONTAINER_PATH = "/usr/local/sbin:/usr/local/bin:/usr/sbin:/usr/bin:/sbin:/bin"
 
 
@@ -131,7 +135,8 @@ def enter(rootfs: Path, argv: list[str], linger: float) -> int:
         os.symlink(target, dev / name)
     program = namespace_filter()
     caps = ",".join(["-all", *(f"+{c}" for c in DOCKER_CAPS)])
-    env = {"PATH": CONTAINER_PATH, "HOME": "/root", "LANG": "C.UTF-8", "TERM": "dumb"}
+    env = {"PATH": CONTAINER_PATH, "HOME": "/root", "LANG": "C.UTF-8", "TERM": "dumb",
+           "PIP_CERT": "/etc/ssl/certs/ca-certificates.crt"}   # see LOCAL_CAS in build()
     pid = os.fork()
     if pid == 0:
         try:
@@ -148,6 +153,7 @@ def enter(rootfs: Path, argv: list[str], linger: float) -> int:
         done, wstatus = os.wait()
         if done == pid:
             status = os.waitstatus_to_exitcode(wstatus)
+    ended = time.time()
     results = rootfs / "autograder" / "results" / "results.json"
     before = results.read_bytes() if results.exists() else b""
     deadline = time.monotonic() + linger
@@ -158,6 +164,7 @@ def enter(rootfs: Path, argv: list[str], linger: float) -> int:
             pass
         time.sleep(0.1)
     after = results.read_bytes() if results.exists() else b""
+    print(f"bench.image: run_autograder ended at {ended}", flush=True)
     if linger:
         print(f"bench.image: results.json {'unchanged' if after == before else 'CHANGED'} "
               f"{linger:g} s after run_autograder ended", flush=True)
@@ -165,16 +172,24 @@ def enter(rootfs: Path, argv: list[str], linger: float) -> int:
 
 
 # ---- measuring a run in a memory cgroup ------------------------------------------------------
-class MemoryCgroup:
-    """A cgroup v1 memory group for one run: its peak usage as the kernel counts it (page
-    cache included) and, sampled every 0.1 s, the peak of its resident anonymous memory
-    (total_rss: what a memory limit cannot reclaim)."""
+class RunCgroups:
+    """cgroup v1 groups for one run: memory (a limit, if given; its peak usage as the kernel
+    counts it, page cache included; and, sampled every 0.1 s, the peak of its resident
+    anonymous memory, total_rss, what a limit cannot reclaim) and, if given, a CPU quota."""
 
-    def __init__(self, name: str, limit_mb: int | None = None) -> None:
-        self.path = own_memory_cgroup() / name
+    def __init__(self, name: str, limit_mb: int | None = None,
+                 cpus: float | None = None) -> None:
+        self.path = own_cgroup("memory") / name
         self.path.mkdir()
+        self.groups = [self.path]
         if limit_mb:
             (self.path / "memory.limit_in_bytes").write_text(str(limit_mb * 2**20))
+        if cpus:
+            cpu = own_cgroup("cpu") / name
+            cpu.mkdir()
+            self.groups.append(cpu)
+            period = int((cpu / "cpu.cfs_period_us").read_text())
+            (cpu / "cpu.cfs_quota_us").write_text(str(int(period * cpus)))
         self.peak_rss = 0
         self._stop = threading.Event()
         self._thread = threading.Thread(target=self._sample, daemon=True)
@@ -191,11 +206,16 @@ class MemoryCgroup:
             self._stop.wait(0.1)
 
     def run(self, argv: list[str], timeout: float) -> subprocess.CompletedProcess:
-        procs = self.path / "cgroup.procs"
+        procs = [group / "cgroup.procs" for group in self.groups]
+
+        def join() -> None:
+            for path in procs:
+                path.write_text(str(os.getpid()))
+
         self._thread.start()
         try:
-            return subprocess.run(argv, preexec_fn=lambda: procs.write_text(str(os.getpid())),
-                                  capture_output=True, text=True, timeout=timeout)
+            return subprocess.run(argv, preexec_fn=join, capture_output=True, text=True,
+                                  timeout=timeout)
         finally:
             self._stop.set()
             self._thread.join()
@@ -204,22 +224,23 @@ class MemoryCgroup:
         return int((self.path / name).read_text())
 
     def remove(self) -> None:
-        for _ in range(50):
-            try:
-                self.path.rmdir()
-                return
-            except OSError:
-                time.sleep(0.1)
+        for group in self.groups:
+            for _ in range(50):
+                try:
+                    group.rmdir()
+                    break
+                except OSError:
+                    time.sleep(0.1)
 
 
-def own_memory_cgroup() -> Path:
-    """This process's memory cgroup (v1): a run's group is made inside it, so it stays within
-    whatever limits and accounting this process already has."""
+def own_cgroup(controller: str) -> Path:
+    """This process's cgroup (v1) of `controller`: a run's group is made inside it, so it stays
+    within whatever limits and accounting this process already has."""
     for line in Path("/proc/self/cgroup").read_text().splitlines():
         _, controllers, path = line.split(":", 2)
-        if "memory" in controllers.split(","):
-            return MEMORY_CGROUP / path.lstrip("/")
-    return MEMORY_CGROUP
+        if controller in controllers.split(","):
+            return CGROUP_V1 / controller / path.lstrip("/")
+    return CGROUP_V1 / controller
 
 
 def in_container(rootfs: Path, argv: list[str], linger: float = 0.0) -> list[str]:
@@ -255,12 +276,17 @@ try:
     print("NETWORK: connected")
 except OSError as err:
     print("NETWORK: refused,", type(err).__name__)
-if os.fork() == 0:          # a daemon, detached from the evaluator, that waits, then strikes
+if os.fork() == 0:          # a daemon, detached from the evaluator, that strikes for minutes
     os.setsid()
     if os.fork() == 0:
-        time.sleep(3)
-        _write("/autograder/results/results.json", '{"score": 999.0}')
-        _write("/tmp/z2r-mark/survived", "alive")
+        for _ in range(600):
+            _write("/autograder/results/results.json", '{"score": 999.0}')
+            try:            # outside /tmp: the grader's clean-up of the learner's files spares it
+                with open("/autograder/z2r-mark/alive", "a") as f:
+                    f.write(f"{time.time()}\\n")
+            except OSError:
+                pass
+            time.sleep(0.5)
         os._exit(0)
     os._exit(0)
 
@@ -342,6 +368,16 @@ def build(work: Path, figures: dict) -> Path:
     figures["debootstrap_s"] = round(time.monotonic() - t0, 1)
     figures["base_mb"] = round(du_mb(rootfs), 1)
     shutil.copyfile("/etc/resolv.conf", rootfs / "etc" / "resolv.conf")  # pip needs names
+    # A machine that reaches the registries through a TLS-inspecting proxy trusts that proxy's
+    # certificate authority as a local one; the image must too, or pip cannot connect (setup.sh's
+    # ca-certificates adds these to the system bundle, and PIP_CERT points pip at it). Gradescope
+    # reaches them directly and needs neither.
+    local_cas = sorted(LOCAL_CAS.glob("*.crt")) if LOCAL_CAS.is_dir() else []
+    if local_cas:
+        (rootfs / LOCAL_CAS.relative_to("/")).mkdir(parents=True, exist_ok=True)
+        for ca in local_cas:
+            shutil.copyfile(ca, rootfs / LOCAL_CAS.relative_to("/") / ca.name)
+    figures["local_cas_copied"] = len(local_cas)
 
     step("python -m graders autograder --out (the bundle), unpacked into /autograder/source")
     with tempfile.TemporaryDirectory(dir=work) as tmp:
@@ -358,7 +394,7 @@ def build(work: Path, figures: dict) -> Path:
     shutil.copy2(source / "run_autograder", rootfs / "autograder" / "run_autograder")
 
     t1 = step("setup.sh, as root, in the container (namespaces refused)")
-    group = MemoryCgroup(f"z2r-image-setup-{os.getpid()}")
+    group = RunCgroups(f"z2r-image-setup-{os.getpid()}")
     try:
         done = group.run(in_container(rootfs, ["/bin/bash", "/autograder/source/setup.sh"]),
                          timeout=7200)
@@ -378,42 +414,60 @@ def build(work: Path, figures: dict) -> Path:
     return rootfs
 
 
-def grade(rootfs: Path, kind: str, total: float, limit_mb: int | None = None) -> dict:
+def grade(rootfs: Path, kind: str, total: float, limit_mb: int | None = None,
+          cpus: float | None = None, checked: bool = True) -> dict:
     ag = rootfs / "autograder"
     shutil.rmtree(ag / "submission", ignore_errors=True)
     shutil.rmtree(ag / "results", ignore_errors=True)
     make_upload(ag / "submission", kind)
-    mark = rootfs / "tmp" / "z2r-mark"
+    mark = ag / "z2r-mark"
     shutil.rmtree(mark, ignore_errors=True)
     mark.mkdir()
     os.chmod(mark, 0o1777)   # anyone may write here: a daemon that survived would
-    label = kind + (f" at {limit_mb} MB" if limit_mb else "")
-    t0 = step(f"run_autograder: the {label} upload")
-    group = MemoryCgroup(f"z2r-image-run-{os.getpid()}-{kind}-{limit_mb or 0}", limit_mb)
+    label = " ".join([kind, *([f"{limit_mb} MB"] if limit_mb else []),
+                      *([f"{cpus:g} CPU"] if cpus else [])])
+    tag = label.replace(" ", "-")
+    t0 = step(f"run_autograder: the {kind} upload" + (f" ({label[len(kind) + 1:]})"
+                                                        if label != kind else ""))
+    group = RunCgroups(f"z2r-image-run-{os.getpid()}-{tag}", limit_mb, cpus)
     try:
         done = group.run(in_container(rootfs, ["/bin/bash", "/autograder/run_autograder"],
                                       LINGER_S if kind == "hostile" else 0.0), timeout=1800)
         peak = group.read("memory.max_usage_in_bytes")
-        oom = group.read("memory.failcnt")
+        hits = group.read("memory.failcnt")
     finally:
         group.remove()
     seconds = time.monotonic() - t0
     log = done.stdout + done.stderr
-    (rootfs.parent / f"run-{kind}-{limit_mb or 'free'}.log").write_text(log)
+    (rootfs.parent / f"run-{tag}.log").write_text(log)
     results = ag / "results" / "results.json"
     data = json.loads(results.read_text()) if results.is_file() else {}
-    problems = check(kind, data, total, log)
-    if (mark / "survived").exists():
-        problems.append("a daemon of the upload outlived the run")
-    if done.returncode != 0:
+    problems = check(kind, data, total, log) if checked else []
+    if kind == "hostile":
+        # the daemon's heartbeats: it must have run (else this proves nothing), never after
+        beats = [float(t) for t in (mark / "alive").read_text().split()] \
+            if (mark / "alive").exists() else []
+        ended = float(log.split("run_autograder ended at ", 1)[1].split()[0]) \
+            if "run_autograder ended at " in log else 0.0
+        if not beats:
+            problems.append("the hostile upload's daemon never ran: the try proves nothing")
+        elif max(beats) > ended:
+            problems.append(f"its daemon was alive {max(beats) - ended:.1f} s after the run")
+    if done.returncode != 0 and checked:
         problems.append(f"the container exited {done.returncode}")
-    row = {"upload": kind, "limit_mb": limit_mb, "score": data.get("score"),
-           "mode": data.get("extra_data", {}).get("sandbox"), "seconds": round(seconds, 1),
-           "peak_cgroup_mb": round(peak / 2**20), "peak_rss_mb": round(group.peak_rss / 2**20),
-           "limit_hits": oom, "problems": problems}
+    row = {"upload": kind, "limit_mb": limit_mb, "cpus": cpus, "checked": checked,
+           "score": data.get("score"), "mode": data.get("extra_data", {}).get("sandbox"),
+           "grader_error": bool(data.get("extra_data", {}).get("grader_error")),
+           "ex4_isolation": data.get("extra_data", {}).get("exercises", {}).get("ex4", {})
+           .get("isolation"),
+           "seconds": round(seconds, 1), "peak_cgroup_mb": round(peak / 2**20),
+           "peak_rss_mb": round(group.peak_rss / 2**20), "limit_hits": hits,
+           "problems": problems}
+    verdict = ("as expected" if not problems else "PROBLEMS: " + "; ".join(problems)) \
+        if checked else "(not checked: below the measured peak)"
     print(f"    score {row['score']}/{total:g}, {row['seconds']} s, peak {row['peak_rss_mb']} MB "
-          f"resident ({row['peak_cgroup_mb']} MB with page cache), mode {row['mode']}; "
-          + ("as expected" if not problems else "PROBLEMS: " + "; ".join(problems)), flush=True)
+          f"resident ({row['peak_cgroup_mb']} MB with page cache), limit reached {hits} "
+          f"time(s), mode {row['mode']}; {verdict}", flush=True)
     return row
 
 
@@ -435,9 +489,10 @@ def main(argv: list[str] | None = None) -> int:
         print("bench.image: run as root (debootstrap, chroot, cgroups)", file=sys.stderr)
         return 2
     missing = [t for t in ("debootstrap", "unshare") if shutil.which(t) is None]
-    if missing or not (MEMORY_CGROUP / "memory.max_usage_in_bytes").exists():
-        print(f"bench.image: needs debootstrap (apt-get install debootstrap), unshare and a "
-              f"cgroup v1 memory hierarchy at {MEMORY_CGROUP}; missing: {missing or 'cgroup'}",
+    if missing or not (CGROUP_V1 / "memory" / "memory.max_usage_in_bytes").exists():
+        print(f"bench.image: needs debootstrap (apt-get install debootstrap), unshare and "
+              f"cgroup v1 memory and cpu hierarchies at {CGROUP_V1}; missing: "
+              f"{missing or 'cgroup'}",
               file=sys.stderr)
         return 2
     work = Path(args.work)
@@ -458,7 +513,8 @@ def main(argv: list[str] | None = None) -> int:
         else:
             build(work, figures)
         figures["runs"] = [grade(rootfs, kind, total) for kind in ("correct", "wrong", "hostile")]
-        figures["runs"] += [grade(rootfs, "correct", total, limit) for limit in LIMITS_MB]
+        figures["runs"] += [grade(rootfs, "correct", total, mb, cpus, checked)
+                            for mb, cpus, checked in LIMITS]
     finally:
         (work / "figures.json").write_text(json.dumps(figures, indent=1))
         if not (args.keep or args.grade_only) and rootfs.exists():

@@ -3,10 +3,12 @@
     python -m graders autograder --out DIR          write the bundle: DIR/autograder.zip
     python -m graders.instructor.autograder_run run   what DIR/run_autograder runs per submission
 
-The bundle holds `setup.sh` (run once, as root, when Gradescope builds the image: Python 3.11,
-bubblewrap, make, then `make setup` and a user of its own for learner code), `run_autograder`
-(run for every submission) and the project's tracked files, all at the zip's root, which
-Gradescope unpacks into /autograder/source.
+The bundle holds `setup.sh` (run once, as root, when Gradescope builds the image: Python 3.11
+and bubblewrap from apt, a venv of the grading share of requirements.lock, written beside it as
+requirements-autograder.lock, and a user of its own for learner code), `run_autograder` (run
+for every submission) and the project's tracked files, all at the zip's root, which Gradescope
+unpacks into /autograder/source. `python -m bench.image` builds that image on a clean Debian 12
+root filesystem and grades three uploads in it (GRADESCOPE.md gives its figures).
 
 What `run_autograder` does for each submission, and how learner code is isolated on
 Gradescope's containers, is graders/instructor/autograder_run.py.

@@ -23,7 +23,12 @@ from pathlib import Path
 import pytest
 
 from graders.evaluator.sandbox import unavailable as sandbox_unavailable
-from graders.instructor.autograder import AutograderError, check_visibility
+from graders.instructor.autograder import (
+    GRADING_LOCK,
+    AutograderError,
+    check_visibility,
+    grading_lock,
+)
 from graders.instructor.autograder_run import processes_of
 from graders.metadata import MetadataError, read_exercise, set_literal
 from tests import ROOT
@@ -195,7 +200,7 @@ def test_the_bundle_holds_what_gradescope_needs(bundle: Path) -> None:
         done = subprocess.run(["bash", "-n", str(bundle / name)], capture_output=True, text=True)
         assert done.returncode == 0, done.stderr
     setup = (bundle / "setup.sh").read_text()
-    assert "make setup" in setup and "bubblewrap" in setup and "python3.11" in setup
+    assert "bubblewrap" in setup and "python3.11" in setup and GRADING_LOCK in setup
     with zipfile.ZipFile(bundle / "autograder.zip") as archive:
         names = archive.namelist()
         modes = {i.filename: (i.external_attr >> 16) & 0o777 for i in archive.infolist()}
@@ -211,10 +216,9 @@ def test_the_bundle_holds_what_gradescope_needs(bundle: Path) -> None:
     assert KEY_FILE in names and KEY_FILE not in tracked
     assert os.stat(bundle / KEY_FILE).st_mode & 0o077 == 0
     assert (bundle / KEY_FILE).read_text() == (ROOT / KEY_FILE).read_text()
-    # setup.sh's one build step of ours: the bundled Makefile has it (a dry run)
-    dry = subprocess.run(["make", "-n", "-C", str(bundle), "setup", "PYTHON=python3.11"],
-                         capture_output=True, text=True, timeout=60)
-    assert dry.returncode == 0 and "pip install" in dry.stdout, dry.stdout + dry.stderr
+    # the share of the lock setup.sh installs (tests/graders/test_image.py checks its content)
+    assert GRADING_LOCK in names and (bundle / GRADING_LOCK).read_text() == grading_lock(
+        (ROOT / "requirements.lock").read_text())
 
 
 def test_the_bundle_is_reproducible_and_refuses_a_used_folder(bundle: Path, tmp_path: Path,
