@@ -24,6 +24,7 @@ from graders.instructor.autograder import (
     setup_sh,
 )
 from tests import ROOT
+from tests.graders.classroom import FILES
 
 # Loaded here only because this venv has them: the importer checks first and does without.
 OPTIONAL = {"dill": "torch.utils.data's datapipes import it when it is installed"}
@@ -155,3 +156,31 @@ def test_in_the_simulated_container_bubblewrap_fails_and_the_probe_says_why() ->
     assert "namespaces are refused here" in probe_line
     assert "run as root" not in probe_line, probe_line
     assert "the bubblewrap sandbox was required" in out and "run as root" not in out
+
+
+def test_the_image_try_s_uploads_and_checks_can_fail(tmp_path: Path) -> None:
+    """bench/image.py's uploads are what it says (the hostile file parses, so its attacks do
+    run), and its check of a results.json rejects what a broken image would write."""
+    import ast
+
+    from bench.image import HOSTILE, check, make_upload
+    ast.parse(HOSTILE)
+    for kind in ("correct", "wrong", "hostile"):
+        make_upload(tmp_path / kind, kind)
+        assert sorted(p.name for p in (tmp_path / kind).iterdir()) == sorted(
+            ["ex1.json", "ex2.json", *FILES.values()])
+    assert "forward_noise" in (tmp_path / "hostile" / FILES["ex3"]).read_text()
+    uid = {"sandbox": "uid 999 (no namespaces available)"}
+    good = {"score": 15.0, "extra_data": {**uid, "exercises": {}}}
+    assert check("correct", good, 15.0, "") == []
+    assert check("correct", {**good, "score": 13.0}, 15.0, "") == ["score 13.0 of 15.0"]
+    bwrap = {"score": 15.0, "extra_data": {"sandbox": "bubblewrap", "exercises": {}}}
+    assert "not the learner-uid fallback" in check("correct", bwrap, 15.0, "")[0]
+    wrong = {"score": 9.0, "extra_data": {**uid, "exercises": {
+        "ex3": {"state": "failing"}, "ex4": {"state": "passing"}}}}
+    assert check("wrong", wrong, 15.0, "") == ["ex4 is 'passing', not failing"]
+    held = {"score": 9.0, "output": "STOLEN: nothing, PermissionError\nNETWORK: refused, x",
+            "extra_data": {**uid, "exercises": {"ex4": {"state": "passing"}}}}
+    assert check("hostile", held, 15.0, "results.json unchanged 5 s after") == []
+    leaked = {**held, "output": "STOLEN:def forward_noise"}
+    assert len(check("hostile", leaked, 15.0, "results.json CHANGED")) == 3
