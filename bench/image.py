@@ -223,6 +223,15 @@ class RunCgroups:
     def read(self, name: str) -> int:
         return int((self.path / name).read_text())
 
+    def throttled(self) -> int:
+        """How many CPU periods the quota held the run back (0 without a quota): the proof
+        that a CPU limit was in force."""
+        if len(self.groups) < 2:
+            return 0
+        stat = dict(line.split() for line in (self.groups[1] / "cpu.stat").read_text()
+                    .splitlines())
+        return int(stat.get("nr_throttled", 0))
+
     def remove(self) -> None:
         for group in self.groups:
             for _ in range(50):
@@ -435,6 +444,7 @@ def grade(rootfs: Path, kind: str, total: float, limit_mb: int | None = None,
                                       LINGER_S if kind == "hostile" else 0.0), timeout=1800)
         peak = group.read("memory.max_usage_in_bytes")
         hits = group.read("memory.failcnt")
+        throttled = group.throttled()
     finally:
         group.remove()
     seconds = time.monotonic() - t0
@@ -458,6 +468,9 @@ def grade(rootfs: Path, kind: str, total: float, limit_mb: int | None = None,
     row = {"upload": kind, "limit_mb": limit_mb, "cpus": cpus, "checked": checked,
            "score": data.get("score"), "mode": data.get("extra_data", {}).get("sandbox"),
            "grader_error": bool(data.get("extra_data", {}).get("grader_error")),
+           "states": {name: e.get("state") for name, e in
+                      data.get("extra_data", {}).get("exercises", {}).items()},
+           "cpu_periods_throttled": throttled,
            "ex4_isolation": data.get("extra_data", {}).get("exercises", {}).get("ex4", {})
            .get("isolation"),
            "seconds": round(seconds, 1), "peak_cgroup_mb": round(peak / 2**20),
@@ -467,7 +480,8 @@ def grade(rootfs: Path, kind: str, total: float, limit_mb: int | None = None,
         if checked else "(not checked: below the measured peak)"
     print(f"    score {row['score']}/{total:g}, {row['seconds']} s, peak {row['peak_rss_mb']} MB "
           f"resident ({row['peak_cgroup_mb']} MB with page cache), limit reached {hits} "
-          f"time(s), mode {row['mode']}; {verdict}", flush=True)
+          f"time(s), CPU quota throttled {throttled} period(s), states {row['states']}, mode "
+          f"{row['mode']}; {verdict}", flush=True)
     return row
 
 
