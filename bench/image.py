@@ -14,8 +14,8 @@ Ubuntu image (which cannot be fetched here):
    learner-uid fallback is what gets set up (and then what grades);
 4. run_autograder grades a correct, a wrong and a hostile upload in that container, each in a
    memory cgroup (v1) of its own, and each results.json is checked;
-5. the correct upload is graded again under memory (and CPU) limits, to size what
-   GRADESCOPE.md asks for.
+5. the correct upload is graded again under memory limits, to size what GRADESCOPE.md asks
+   for.
 
 It prints the measured figures (build time, image and venv size, peak memory of each run) and
 writes them as JSON beside the root filesystem, which is removed at the end unless --keep.
@@ -48,9 +48,11 @@ CGROUP_V1 = Path("/sys/fs/cgroup")
 DOCKER_CAPS = ("chown", "dac_override", "fowner", "fsetid", "kill", "setgid", "setuid",
                "setpcap", "net_bind_service", "net_raw", "sys_chroot", "mknod", "audit_write",
                "setfcap")
-# The correct upload graded again under limits: (memory MB, CPUs or None, checked). A checked
-# one must grade 15/15; the last, below the measured peak, shows where the limit bites.
-LIMITS = ((1024, None, True), (768, None, True), (768, 0.5, True), (512, None, False))
+# The correct upload graded again under memory limits: (MB, checked). A checked one must grade
+# 15/15; the last, below the measured peak, shows where the limit bites. No CPU quota: this
+# machine's kernel accepts cpu.cfs_quota_us but never throttles (nr_throttled stays 0 under a
+# busy loop), so a "half a CPU" run would only claim a limit.
+LIMITS = ((1024, True), (768, True), (512, False))
 LINGER_S = 5.0            # after run_autograder: a daemon the grader missed would strike now
 LOCAL_CAS = Path("/usr/local/share/ca-certificates")
 CONTAINER_PATH = "/usr/local/sbin:/usr/local/bin:/usr/sbin:/usr/bin:/sbin:/bin"
@@ -172,24 +174,16 @@ def enter(rootfs: Path, argv: list[str], linger: float) -> int:
 
 
 # ---- measuring a run in a memory cgroup ------------------------------------------------------
-class RunCgroups:
-    """cgroup v1 groups for one run: memory (a limit, if given; its peak usage as the kernel
+class MemoryCgroup:
+    """A cgroup v1 memory group for one run: a limit, if given; its peak usage as the kernel
     counts it, page cache included; and, sampled every 0.1 s, the peak of its resident
-    anonymous memory, total_rss, what a limit cannot reclaim) and, if given, a CPU quota."""
+    anonymous memory (total_rss: what a limit cannot reclaim)."""
 
-    def __init__(self, name: str, limit_mb: int | None = None,
-                 cpus: float | None = None) -> None:
+    def __init__(self, name: str, limit_mb: int | None = None) -> None:
         self.path = own_cgroup("memory") / name
         self.path.mkdir()
-        self.groups = [self.path]
         if limit_mb:
             (self.path / "memory.limit_in_bytes").write_text(str(limit_mb * 2**20))
-        if cpus:
-            cpu = own_cgroup("cpu") / name
-            cpu.mkdir()
-            self.groups.append(cpu)
-            period = int((cpu / "cpu.cfs_period_us").read_text())
-            (cpu / "cpu.cfs_quota_us").write_text(str(int(period * cpus)))
         self.peak_rss = 0
         self._stop = threading.Event()
         self._thread = threading.Thread(target=self._sample, daemon=True)
@@ -206,11 +200,10 @@ class RunCgroups:
             self._stop.wait(0.1)
 
     def run(self, argv: list[str], timeout: float) -> subprocess.CompletedProcess:
-        procs = [group / "cgroup.procs" for group in self.groups]
+        procs = self.path / "cgroup.procs"
 
         def join() -> None:
-            for path in procs:
-                path.write_text(str(os.getpid()))
+            procs.write_text(str(os.getpid()))
 
         self._thread.start()
         try:
@@ -223,23 +216,13 @@ class RunCgroups:
     def read(self, name: str) -> int:
         return int((self.path / name).read_text())
 
-    def throttled(self) -> int:
-        """How many CPU periods the quota held the run back (0 without a quota): the proof
-        that a CPU limit was in force."""
-        if len(self.groups) < 2:
-            return 0
-        stat = dict(line.split() for line in (self.groups[1] / "cpu.stat").read_text()
-                    .splitlines())
-        return int(stat.get("nr_throttled", 0))
-
     def remove(self) -> None:
-        for group in self.groups:
-            for _ in range(50):
-                try:
-                    group.rmdir()
-                    break
-                except OSError:
-                    time.sleep(0.1)
+        for _ in range(50):
+            try:
+                self.path.rmdir()
+                return
+            except OSError:
+                time.sleep(0.1)
 
 
 def own_cgroup(controller: str) -> Path:
@@ -403,7 +386,7 @@ def build(work: Path, figures: dict) -> Path:
     shutil.copy2(source / "run_autograder", rootfs / "autograder" / "run_autograder")
 
     t1 = step("setup.sh, as root, in the container (namespaces refused)")
-    group = RunCgroups(f"z2r-image-setup-{os.getpid()}")
+    group = MemoryCgroup(f"z2r-image-setup-{os.getpid()}")
     try:
         done = group.run(in_container(rootfs, ["/bin/bash", "/autograder/source/setup.sh"]),
                          timeout=7200)
@@ -424,7 +407,7 @@ def build(work: Path, figures: dict) -> Path:
 
 
 def grade(rootfs: Path, kind: str, total: float, limit_mb: int | None = None,
-          cpus: float | None = None, checked: bool = True) -> dict:
+          checked: bool = True) -> dict:
     ag = rootfs / "autograder"
     shutil.rmtree(ag / "submission", ignore_errors=True)
     shutil.rmtree(ag / "results", ignore_errors=True)
@@ -433,18 +416,14 @@ def grade(rootfs: Path, kind: str, total: float, limit_mb: int | None = None,
     shutil.rmtree(mark, ignore_errors=True)
     mark.mkdir()
     os.chmod(mark, 0o1777)   # anyone may write here: a daemon that survived would
-    label = " ".join([kind, *([f"{limit_mb} MB"] if limit_mb else []),
-                      *([f"{cpus:g} CPU"] if cpus else [])])
-    tag = label.replace(" ", "-")
-    t0 = step(f"run_autograder: the {kind} upload" + (f" ({label[len(kind) + 1:]})"
-                                                        if label != kind else ""))
-    group = RunCgroups(f"z2r-image-run-{os.getpid()}-{tag}", limit_mb, cpus)
+    tag = kind + (f"-{limit_mb}-MB" if limit_mb else "")
+    t0 = step(f"run_autograder: the {kind} upload" + (f" ({limit_mb} MB)" if limit_mb else ""))
+    group = MemoryCgroup(f"z2r-image-run-{os.getpid()}-{tag}", limit_mb)
     try:
         done = group.run(in_container(rootfs, ["/bin/bash", "/autograder/run_autograder"],
                                       LINGER_S if kind == "hostile" else 0.0), timeout=1800)
         peak = group.read("memory.max_usage_in_bytes")
         hits = group.read("memory.failcnt")
-        throttled = group.throttled()
     finally:
         group.remove()
     seconds = time.monotonic() - t0
@@ -465,12 +444,11 @@ def grade(rootfs: Path, kind: str, total: float, limit_mb: int | None = None,
             problems.append(f"its daemon was alive {max(beats) - ended:.1f} s after the run")
     if done.returncode != 0 and checked:
         problems.append(f"the container exited {done.returncode}")
-    row = {"upload": kind, "limit_mb": limit_mb, "cpus": cpus, "checked": checked,
+    row = {"upload": kind, "limit_mb": limit_mb, "checked": checked,
            "score": data.get("score"), "mode": data.get("extra_data", {}).get("sandbox"),
            "grader_error": bool(data.get("extra_data", {}).get("grader_error")),
            "states": {name: e.get("state") for name, e in
                       data.get("extra_data", {}).get("exercises", {}).items()},
-           "cpu_periods_throttled": throttled,
            "ex4_isolation": data.get("extra_data", {}).get("exercises", {}).get("ex4", {})
            .get("isolation"),
            "seconds": round(seconds, 1), "peak_cgroup_mb": round(peak / 2**20),
@@ -480,8 +458,7 @@ def grade(rootfs: Path, kind: str, total: float, limit_mb: int | None = None,
         if checked else "(not checked: below the measured peak)"
     print(f"    score {row['score']}/{total:g}, {row['seconds']} s, peak {row['peak_rss_mb']} MB "
           f"resident ({row['peak_cgroup_mb']} MB with page cache), limit reached {hits} "
-          f"time(s), CPU quota throttled {throttled} period(s), states {row['states']}, mode "
-          f"{row['mode']}; {verdict}", flush=True)
+          f"time(s), states {row['states']}, mode {row['mode']}; {verdict}", flush=True)
     return row
 
 
@@ -505,7 +482,7 @@ def main(argv: list[str] | None = None) -> int:
     missing = [t for t in ("debootstrap", "unshare") if shutil.which(t) is None]
     if missing or not (CGROUP_V1 / "memory" / "memory.max_usage_in_bytes").exists():
         print(f"bench.image: needs debootstrap (apt-get install debootstrap), unshare and "
-              f"cgroup v1 memory and cpu hierarchies at {CGROUP_V1}; missing: "
+              f"a cgroup v1 memory hierarchy at {CGROUP_V1}; missing: "
               f"{missing or 'cgroup'}",
               file=sys.stderr)
         return 2
@@ -527,8 +504,8 @@ def main(argv: list[str] | None = None) -> int:
         else:
             build(work, figures)
         figures["runs"] = [grade(rootfs, kind, total) for kind in ("correct", "wrong", "hostile")]
-        figures["runs"] += [grade(rootfs, "correct", total, mb, cpus, checked)
-                            for mb, cpus, checked in LIMITS]
+        figures["runs"] += [grade(rootfs, "correct", total, mb, checked)
+                            for mb, checked in LIMITS]
     finally:
         (work / "figures.json").write_text(json.dumps(figures, indent=1))
         if not (args.keep or args.grade_only) and rootfs.exists():

@@ -220,12 +220,39 @@ autograder (it holds `setup.sh`, `run_autograder` and the project's tracked file
 
 Settings for the assignment:
 - Total points: {points:g} ({per_exercise}).
-- Memory: at least 2 GB (Gradescope's default of 768 MB is too little: two processes import
-  torch, the trusted grader and the evaluator that runs the learner's code; their resident
-  memory peaked at about 1.1 GB together when measured); CPU: 1 or more; timeout: 10 minutes
-  is ample (a submission took 10-25 s on a busy 2-core machine).
-- Base image: Ubuntu (22.04 is the default); `setup.sh` installs Python 3.11, bubblewrap and
-  make, then runs `make setup` (about 7 GB: torch ships as a CUDA build that runs on the CPU).
+- Memory: 1 GB. A run's memory peaked at 656-664 MB resident for all its processes together
+  (the trusted grader and the evaluator child each import torch), 663-674 MB counting page
+  cache; under a 768 MB limit (Gradescope's default) a correct upload still scored 15/15 and the
+  limit was never reached, under 512 MB its two code exercises were grader errors. 1 GB leaves
+  room for a learner's function that allocates more than the reference does.
+- CPU: 1 (not measured below that: the machine of the try below does not enforce CPU quotas);
+  timeout: 10 minutes is ample (a run took 16-41 s there, a busy 2-core machine).
+- Base image: Ubuntu (22.04 is the default). `setup.sh` installs Python 3.11 and bubblewrap from
+  apt, then a venv of `requirements-autograder.lock`: the share of `requirements.lock` that
+  grading imports, at the lock's pins and hashes (41 of its 136 packages, 4.9 GB; the whole
+  lock is 6.9 GB). Most of it is torch's CUDA libraries (3.2 GB): the lock pins PyPI's torch
+  2.14.1, a CUDA build, which does not import without them. A CPU-only torch wheel would avoid
+  them, but PyTorch's own index could not be reached where this was measured, so it was not
+  tried.
+
+The image, tried (`python -m bench.image`, as root, 2026-12-22, four runs):
+- Built from a clean Debian 12 (bookworm) root filesystem made by `debootstrap --variant=minbase`
+  from Debian's archive (216 MB), the zip unpacked into /autograder/source, `setup.sh` run in it
+  as root inside a simulated Docker container: its own PID and mount namespaces, Docker's
+  default capabilities, and a system-call filter that refuses new namespaces as Docker's default
+  seccomp profile does. bubblewrap could not sandbox there, so `setup.sh` set up (and checked)
+  the learner-uid fallback, and every run below graded in it.
+- Build: 5.4-9.2 min (debootstrap 1-3.6 min, `setup.sh` 3.8-5.6 min; a loaded machine, a fast
+  network); the image 5.3 GB, its venv 4.9 GB.
+- `run_autograder`: a correct upload 15/15, a wrong one 2/15 (ex3 and ex4 failing), a hostile
+  one 9/15: its ex3 could not write results.json, read the harness's solutions, reach the
+  network, or keep the daemon it started alive past the run (its heartbeats stopped when the
+  grader killed the learner's processes, before results.json was written); its ex4 passed.
+- Not tried: Ubuntu itself and Gradescope's base image (neither can be fetched where this was
+  measured), so `setup.sh`'s deadsnakes branch has never run; Gradescope's own harness around
+  `run_autograder`; a container that mounts /sys/fs/cgroup (in the try it was absent, so the
+  evaluator's per-child cgroup limits did not apply, only per-process limits and the container's
+  memory limit).
 
 Learners upload their exercise files (flat, drag and drop), or a zip or repository of their
 checkout (with `.z2r/` for the predict-then-run exercises; `ex1.json`, `ex2.json` from
