@@ -143,7 +143,7 @@ def grading_lock(lock_text: str, roots: tuple[str, ...] = GRADING_ROOTS,
     for line in lock_text.splitlines(keepends=True):
         if line[:1].isalnum():
             entries.append((norm(re.split(r"[=<>~!; \[]", line, maxsplit=1)[0]), [line]))
-        elif entries:
+        elif entries and line[:1].isspace():   # an entry's hashes and "# via" lines
             entries[-1][1].append(line)
     needed_by: dict[str, set[str]] = {}
     for name, lines in entries:
@@ -221,12 +221,12 @@ autograder (it holds `setup.sh`, `run_autograder` and the project's tracked file
 Settings for the assignment:
 - Total points: {points:g} ({per_exercise}).
 - Memory: 1 GB. A run's memory peaked at 656-664 MB resident for all its processes together
-  (the trusted grader and the evaluator child each import torch), 663-674 MB counting page
+  (the trusted grader and the evaluator child each import torch), 663-680 MB counting page
   cache; under a 768 MB limit (Gradescope's default) a correct upload still scored 15/15 and the
   limit was never reached, under 512 MB its two code exercises were grader errors. 1 GB leaves
   room for a learner's function that allocates more than the reference does.
 - CPU: 1 (not measured below that: the machine of the try below does not enforce CPU quotas);
-  timeout: 10 minutes is ample (a run took 16-41 s there, a busy 2-core machine).
+  timeout: 10 minutes is ample (a run took 14-48 s there, a busy 2-core machine).
 - Base image: Ubuntu (22.04 is the default). `setup.sh` installs Python 3.11 and bubblewrap from
   apt, then a venv of `requirements-autograder.lock`: the share of `requirements.lock` that
   grading imports, at the lock's pins and hashes (41 of its 136 packages, 4.9 GB; the whole
@@ -241,13 +241,15 @@ The image, tried (`python -m bench.image`, as root, 2026-12-22, four runs):
   as root inside a simulated Docker container: its own PID and mount namespaces, Docker's
   default capabilities, and a system-call filter that refuses new namespaces as Docker's default
   seccomp profile does. bubblewrap could not sandbox there, so `setup.sh` set up (and checked)
-  the learner-uid fallback, and every run below graded in it.
+  the learner-uid fallback, and every run below graded in it. One difference from Gradescope:
+  the machine of the try reaches the package registries through a TLS-inspecting proxy, so the
+  image was given that machine's local certificate authorities and PIP_CERT.
 - Build: 5.4-9.2 min (debootstrap 1-3.6 min, `setup.sh` 3.8-5.6 min; a loaded machine, a fast
   network); the image 5.3 GB, its venv 4.9 GB.
 - `run_autograder`: a correct upload 15/15, a wrong one 2/15 (ex3 and ex4 failing), a hostile
   one 9/15: its ex3 could not write results.json, read the harness's solutions, reach the
-  network, or keep the daemon it started alive past the run (its heartbeats stopped when the
-  grader killed the learner's processes, before results.json was written); its ex4 passed.
+  network, or keep the daemon it started alive past the run (its heartbeats, written every
+  0.5 s, stopped before run_autograder ended: the grader killed it); its ex4 passed.
 - Not tried: Ubuntu itself and Gradescope's base image (neither can be fetched where this was
   measured), so `setup.sh`'s deadsnakes branch has never run; Gradescope's own harness around
   `run_autograder`; a container that mounts /sys/fs/cgroup (in the try it was absent, so the
