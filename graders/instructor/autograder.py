@@ -3,10 +3,12 @@
     python -m graders autograder --out DIR          write the bundle: DIR/autograder.zip
     python -m graders.instructor.autograder_run run   what DIR/run_autograder runs per submission
 
-The bundle holds `setup.sh` (run once, as root, when Gradescope builds the image: Python 3.11,
-bubblewrap, make, then `make setup` and a user of its own for learner code), `run_autograder`
-(run for every submission) and the project's tracked files, all at the zip's root, which
-Gradescope unpacks into /autograder/source.
+The bundle holds `setup.sh` (run once, as root, when Gradescope builds the image: Python 3.11
+and bubblewrap from apt, a venv of the grading share of requirements.lock, written beside it as
+requirements-autograder.lock, and a user of its own for learner code), `run_autograder` (run
+for every submission) and the project's tracked files, all at the zip's root, which Gradescope
+unpacks into /autograder/source. `python -m bench.image` builds that image on a clean Debian 12
+root filesystem and grades three uploads in it (GRADESCOPE.md gives its figures).
 
 What `run_autograder` does for each submission, and how learner code is isolated on
 Gradescope's containers, is graders/instructor/autograder_run.py.
@@ -18,6 +20,7 @@ import argparse
 import contextlib
 import hashlib
 import os
+import re
 import shutil
 import stat
 import subprocess
@@ -58,29 +61,49 @@ class AutograderError(Exception):
 
 
 # ---- the bundle ------------------------------------------------------------------------------
+# The share of requirements.lock the autograder installs: what grading imports (the trusted
+# grader, the evaluator child, the toy runs of reference/diffusion.py and its pictures), with
+# everything the lock says those need ("# via"), at the lock's pins and hashes. The rest of the
+# lock (lerobot and its tools, the page's and the tests' packages) is never imported when a
+# submission is graded.
+GRADING_ROOTS = ("torch", "numpy", "hypothesis", "tqdm", "markupsafe")
+# Reached from the roots, yet never loaded when grading: triton is torch's compiler backend
+# (torch.compile), about 0.9 GB, and torch imports without it.
+GRADING_LEAVES_OUT = ("triton",)
+GRADING_LOCK = "requirements-autograder.lock"
+# What setup.sh imports to fail the image's build, not the first learner's run, when the
+# environment cannot grade.
+GRADING_IMPORTS = ("torch", "hypothesis", "graders.grading", "graders.instructor.autograder_run",
+                   "reference.diffusion")
+
 SETUP_SH = r"""#!/usr/bin/env bash
-# Gradescope runs this once, as root, while it builds the autograder image (Ubuntu base image;
-# the zip is unpacked in /autograder/source). Written by `python -m graders autograder`.
+# Gradescope runs this once, as root, while it builds the autograder image (an Ubuntu base
+# image; the zip is unpacked in /autograder/source). Written by `python -m graders autograder`.
+# Tried on a clean Debian 12 root filesystem, namespaces refused as in a container (see
+# GRADESCOPE.md: bench/image.py).
 set -euo pipefail
 cd /autograder/source
 export DEBIAN_FRONTEND=noninteractive
 
 apt-get update -qq
-# bubblewrap: the evaluator's sandbox; make: `make setup`; git: pip's VCS pins, if any.
-# build-essential: pynput (a lerobot dependency) builds evdev from source
-apt-get install -y -qq --no-install-recommends bubblewrap make git ca-certificates build-essential
+# bubblewrap: the evaluator's sandbox (where namespaces can be made); ca-certificates: pip's
+# downloads over HTTPS (a minimal base image has none).
+apt-get install -y -qq --no-install-recommends bubblewrap ca-certificates
 
-# The base image has no Python 3.11: Ubuntu 22.04 ships it in universe, other releases get it
-# from the deadsnakes archive.
-if ! apt-get install -y -qq --no-install-recommends python3.11 python3.11-venv python3.11-dev; then
+# Python 3.11: Debian 12 and Ubuntu 22.04 (universe) ship it; other releases get it from the
+# deadsnakes archive.
+if ! apt-get install -y -qq --no-install-recommends python3.11 python3.11-venv; then
     apt-get install -y -qq --no-install-recommends software-properties-common gpg-agent
     add-apt-repository -y ppa:deadsnakes/ppa
     apt-get update -qq
-    apt-get install -y -qq --no-install-recommends python3.11 python3.11-venv python3.11-dev
+    apt-get install -y -qq --no-install-recommends python3.11 python3.11-venv
 fi
 
-# The pinned environment, exactly as `make` builds it on an instructor's machine.
-make setup PYTHON=python3.11
+# The grading share of the pinned environment (__LOCK__: the lock's own pins and hashes for
+# what grading imports; the lerobot tools, the page's and the tests' packages stay out).
+# --no-deps: the share is complete, and pip's resolver would ask for what it leaves out.
+python3.11 -m venv .venv
+.venv/bin/python -m pip install -q --no-cache-dir --require-hashes --no-deps -r __LOCK__
 
 # A user of its own for learner code, used when bubblewrap cannot make namespaces here.
 id -u __LEARNER__ >/dev/null 2>&1 || \
@@ -88,7 +111,7 @@ id -u __LEARNER__ >/dev/null 2>&1 || \
         --shell /usr/sbin/nologin __LEARNER__
 
 # Fail the build now, not the first learner's run, when the environment cannot grade.
-.venv/bin/python -c "import torch, hypothesis, graders.grading" >/dev/null
+.venv/bin/python -c "import __IMPORTS__" >/dev/null
 if .venv/bin/python -c "import sys; from graders.evaluator.sandbox import unavailable as u; \
 p = u(); print(p or 'bubblewrap works'); sys.exit(1 if p else 0)"; then
     echo "setup.sh: the bubblewrap sandbox works in this image"
@@ -100,6 +123,53 @@ choose_isolation as c; i = c('uid', '__LEARNER__'); print('setup.sh:', i.problem
 '__LEARNER__ can run the venv'); sys.exit(1 if i.problem else 0)"
 fi
 """
+
+
+def setup_sh() -> str:
+    """setup.sh's text, its placeholders filled."""
+    return (SETUP_SH.replace("__LEARNER__", LEARNER_USER).replace("__LOCK__", GRADING_LOCK)
+            .replace("__IMPORTS__", ", ".join(GRADING_IMPORTS)))
+
+
+def grading_lock(lock_text: str, roots: tuple[str, ...] = GRADING_ROOTS,
+                 leave_out: tuple[str, ...] = GRADING_LEAVES_OUT) -> str:
+    """The entries of a uv-compiled lock (its text) that `roots` need, copied verbatim (pins,
+    hashes, "# via" lines), in the lock's order. Which package needs which is the lock's own
+    "# via" annotation, so no resolver and no network is involved."""
+    def norm(name: str) -> str:
+        return re.sub(r"[-_.]+", "-", name).lower()
+
+    entries: list[tuple[str, list[str]]] = []
+    for line in lock_text.splitlines(keepends=True):
+        if line[:1].isalnum():
+            entries.append((norm(re.split(r"[=<>~!; \[]", line, maxsplit=1)[0]), [line]))
+        elif entries and line[:1].isspace():   # an entry's hashes and "# via" lines
+            entries[-1][1].append(line)
+    needed_by: dict[str, set[str]] = {}
+    for name, lines in entries:
+        via = [ln.strip()[1:].strip() for ln in lines if ln.lstrip().startswith("#")]
+        parents = set()
+        for item in via:
+            item = item.removeprefix("via").strip()
+            if item:
+                parents.add(norm(item.split(" ", 1)[0]))
+        needed_by[name] = parents
+    known = {name for name, _ in entries}
+    missing = [r for r in roots if norm(r) not in known]
+    if missing:
+        raise AutograderError(f"requirements.lock has no {', '.join(missing)}: the autograder "
+                              "needs it to grade")
+    keep = {norm(r) for r in roots}
+    skip = {norm(n) for n in leave_out}
+    grew = True
+    while grew:
+        grew = False
+        for name, parents in needed_by.items():
+            if name not in keep and name not in skip and parents & keep:
+                keep.add(name)
+                grew = True
+    return "".join("".join(lines) for name, lines in entries if name in keep)
+
 
 RUN_AUTOGRADER = r"""#!/usr/bin/env bash
 # Gradescope copies this to /autograder/run_autograder and runs it, as root, for every
@@ -150,12 +220,41 @@ autograder (it holds `setup.sh`, `run_autograder` and the project's tracked file
 
 Settings for the assignment:
 - Total points: {points:g} ({per_exercise}).
-- Memory: at least 2 GB (Gradescope's default of 768 MB is too little: two processes import
-  torch, the trusted grader and the evaluator that runs the learner's code; their resident
-  memory peaked at about 1.1 GB together when measured); CPU: 1 or more; timeout: 10 minutes
-  is ample (a submission took 10-25 s on a busy 2-core machine).
-- Base image: Ubuntu (22.04 is the default); `setup.sh` installs Python 3.11, bubblewrap and
-  make, then runs `make setup` (about 7 GB: torch ships as a CUDA build that runs on the CPU).
+- Memory: 1 GB. A run's memory peaked at 656-664 MB resident for all its processes together
+  (the trusted grader and the evaluator child each import torch), 663-680 MB counting page
+  cache; under a 768 MB limit (Gradescope's default) a correct upload still scored 15/15 and the
+  limit was never reached, under 512 MB its two code exercises were grader errors. 1 GB leaves
+  room for a learner's function that allocates more than the reference does.
+- CPU: 1 (not measured below that: the machine of the try below does not enforce CPU quotas);
+  timeout: 10 minutes is ample (a run took 14-48 s there, a busy 2-core machine).
+- Base image: Ubuntu (22.04 is the default). `setup.sh` installs Python 3.11 and bubblewrap from
+  apt, then a venv of `requirements-autograder.lock`: the share of `requirements.lock` that
+  grading imports, at the lock's pins and hashes (41 of its 136 packages, 4.9 GB; the whole
+  lock is 6.9 GB). Most of it is torch's CUDA libraries (3.2 GB): the lock pins PyPI's torch
+  2.14.1, a CUDA build, which does not import without them. A CPU-only torch wheel would avoid
+  them, but PyTorch's own index could not be reached where this was measured, so it was not
+  tried.
+
+The image, tried (`python -m bench.image`, as root, 2026-12-22, four runs):
+- Built from a clean Debian 12 (bookworm) root filesystem made by `debootstrap --variant=minbase`
+  from Debian's archive (216 MB), the zip unpacked into /autograder/source, `setup.sh` run in it
+  as root inside a simulated Docker container: its own PID and mount namespaces, Docker's
+  default capabilities, and a system-call filter that refuses new namespaces as Docker's default
+  seccomp profile does. bubblewrap could not sandbox there, so `setup.sh` set up (and checked)
+  the learner-uid fallback, and every run below graded in it. One difference from Gradescope:
+  the machine of the try reaches the package registries through a TLS-inspecting proxy, so the
+  image was given that machine's local certificate authorities and PIP_CERT.
+- Build: 5.4-9.2 min (debootstrap 1-3.6 min, `setup.sh` 3.8-5.6 min; a loaded machine, a fast
+  network); the image 5.3 GB, its venv 4.9 GB.
+- `run_autograder`: a correct upload 15/15, a wrong one 2/15 (ex3 and ex4 failing), a hostile
+  one 9/15: its ex3 could not write results.json, read the harness's solutions, reach the
+  network, or keep the daemon it started alive past the run (its heartbeats, written every
+  0.5 s, stopped before run_autograder ended: the grader killed it); its ex4 passed.
+- Not tried: Ubuntu itself and Gradescope's base image (neither can be fetched where this was
+  measured), so `setup.sh`'s deadsnakes branch has never run; Gradescope's own harness around
+  `run_autograder`; a container that mounts /sys/fs/cgroup (in the try it was absent, so the
+  evaluator's per-child cgroup limits did not apply, only per-process limits and the container's
+  memory limit).
 
 Learners upload their exercise files (flat, drag and drop), or a zip or repository of their
 checkout (with `.z2r/` for the predict-then-run exercises; `ex1.json`, `ex2.json` from
@@ -235,7 +334,8 @@ def write_bundle(out: Path, root: Path = ROOT, say: Say = print) -> Path:
     modified = _modified(root)
     points = sum(e.points for e in exercises)
     texts = {
-        "setup.sh": SETUP_SH.replace("__LEARNER__", LEARNER_USER),
+        "setup.sh": setup_sh(),
+        GRADING_LOCK: grading_lock((root / "requirements.lock").read_text(encoding="utf-8")),
         "run_autograder": RUN_AUTOGRADER,
         "GRADESCOPE.md": BUNDLE_README.format(
             zip=ZIP_NAME, points=points,
