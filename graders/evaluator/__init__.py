@@ -471,15 +471,20 @@ def _hidden(ch: str) -> bool:
     return category[0] == "C" or category in ("Zl", "Zp")
 
 
+WALL_FACTOR = 10.0   # the wall-time cap on a function's calls, as a multiple of its CPU budget
+
+
 class RemoteFunction:
     """The learner's function as the trusted side calls it: real tensors in, rebuilt tensors
-    (or a Returned description) out. Counts calls and time for a per-exercise budget."""
+    (or a Returned description) out. Counts calls and time for a per-exercise budget: CPU
+    seconds, which a busy machine barely changes, so the same file gets the same verdict;
+    the child reports them, so a far larger wall-time cap stops one that lies or sleeps."""
 
     def __init__(self, evaluator: Evaluator, slot: str, name: str, display: str,
                  call_limit: float, budget: float | None):
         self.evaluator, self.slot, self.name, self.path = evaluator, slot, name, display
         self.call_limit, self.budget = call_limit, budget
-        self.calls, self.seconds = 0, 0.0
+        self.calls, self.seconds, self.wall = 0, 0.0, 0.0   # seconds: CPU (the budget's)
         self.printed = ""
         self.printed_total = 0
         # (arguments as sent, what came back) of the first calls, when a caller asks for it:
@@ -496,8 +501,13 @@ class RemoteFunction:
     def __call__(self, *args: Any, describe: Callable[[], str] | None = None) -> Any:
         import torch
         if self.budget is not None and self.seconds > self.budget:
-            raise LearnerStopped(f"{self.name} used up the {self.budget:g} s allowed for all "
-                                 f"its calls ({self.calls} calls so far): it is too slow")
+            raise LearnerStopped(f"{self.name} used up the {self.budget:g} s of CPU time "
+                                 f"allowed for all its calls ({self.calls} calls so far): it is "
+                                 "too slow")
+        if self.budget is not None and self.wall > WALL_FACTOR * self.budget:
+            raise LearnerStopped(f"{self.name}'s calls took over {WALL_FACTOR * self.budget:g} s "
+                                 f"of wall time together ({self.calls} calls so far), though "
+                                 "they used little CPU: it waits or sleeps")
         specs, chunks, offset = [], [], 0
         for arg in args:
             if isinstance(arg, torch.Tensor):
@@ -517,7 +527,11 @@ class RemoteFunction:
                 self.call_limit, what)
         finally:
             self.calls += 1
-            self.seconds += time.perf_counter() - start
+            self.wall += time.perf_counter() - start
+        # the child's CPU seconds in the learner's code (wall time when it sent none usable)
+        cpu = header.get("cpu_s") if isinstance(header, dict) else None
+        self.seconds += cpu if isinstance(cpu, float) and 0.0 <= cpu < 1e6 else \
+            time.perf_counter() - start
         keep = self.log is not None and len(self.log) < self.log_limit
         sent = tuple(a.clone() if isinstance(a, torch.Tensor) else a for a in args) if keep \
             else ()

@@ -23,6 +23,7 @@ import os
 import sys
 import traceback
 import types
+from time import process_time  # bound here: a learner's `time.process_time = ...` misses it
 
 sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
 import wire  # noqa: E402  (beside this file; -I keeps the script's folder off sys.path)
@@ -218,6 +219,7 @@ class Evaluator:
                 for a in req["args"]]
         chunks: list[bytes] = []
         offset = [0]
+        cpu = process_time()
         try:
             out = self.run_learner(lambda: fn(*args))
         except NotImplementedError as err:
@@ -228,7 +230,10 @@ class Evaluator:
             status, text = "raised", describe_error(err, display)
         else:
             status, text = "ok", ""
-        header: dict = {"status": status, "error": text}
+        # this process's CPU seconds in the call: the per-exercise budget counts them (a
+        # loaded machine stretches wall time, not these); self-reported, so the trusted side
+        # also keeps a far larger wall-time cap
+        header: dict = {"status": status, "error": text, "cpu_s": process_time() - cpu}
         if status == "ok":
             header["out"] = self.value_out(out, chunks, offset)
         header["after"] = [self.value_out(a, chunks, offset)

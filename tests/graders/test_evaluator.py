@@ -188,13 +188,26 @@ def test_a_hang_stops_the_child_and_every_later_call(tmp_path):
 
 @pytest.mark.child
 def test_the_budget_stops_a_function_that_is_merely_slow(tmp_path):
-    ev, fn = load(tmp_path, "import time\ndef forward_noise(x0, noise, acp):\n"
-                            "    time.sleep(0.05)\n    return x0\n", budget=0.08)
+    """The budget counts the child's CPU seconds (a loaded machine stretches wall time, not
+    those); a function that sleeps, or lies about its CPU time, meets the wall-time cap."""
+    burn = ("import time\ndef forward_noise(x0, noise, acp):\n    end = time.process_time() + "
+            "0.05\n    while time.process_time() < end:\n        pass\n    return x0\n")
+    ev, fn = load(tmp_path, burn, budget=0.08)
     with ev:
         fn(torch.ones(1), torch.ones(1), 0.5)
         fn(torch.ones(1), torch.ones(1), 0.5)
-        with pytest.raises(LearnerStopped, match="used up the 0.08 s allowed"):
+        with pytest.raises(LearnerStopped, match="used up the 0.08 s of CPU time allowed"):
             fn(torch.ones(1), torch.ones(1), 0.5)
+        assert fn.seconds >= 0.1 and fn.calls == 2
+    sleeper = tmp_path / "sleeper"
+    sleeper.mkdir()
+    ev, fn = load(sleeper, "import time\ndef forward_noise(x0, noise, acp):\n"
+                           "    time.sleep(0.05)\n    return x0\n", budget=0.02)
+    with ev:
+        with pytest.raises(LearnerStopped, match="took over 0.2 s of wall time"):
+            for _ in range(100):
+                fn(torch.ones(1), torch.ones(1), 0.5)
+        assert fn.seconds < 0.02 < 0.2 < fn.wall and 1 <= fn.calls < 100
 
 
 @pytest.mark.child
