@@ -21,11 +21,14 @@ of examples per profile below and quiet output (the graders write their own feed
 from __future__ import annotations
 
 import contextlib
+import functools
 import hashlib
 import math
 import os
 import secrets
+from collections.abc import Callable
 from pathlib import Path
+from typing import Any, TypeVar
 
 from hypothesis import HealthCheck, Phase, Verbosity, settings
 
@@ -47,6 +50,7 @@ settings.register_profile("thorough", max_examples=2000, derandomize=False, dead
 # autograder): learner and ci draw the same examples, so a file cannot pass under one and
 # fail under the other; thorough is an author's search, never a grade.
 GRADING_EXAMPLES = {"learner": 40, "ci": 40, "thorough": 1000}
+T = TypeVar("T")
 KEY_ENV = "Z2R_GRADING_KEY"     # the course's grading key; unset: the public one
 PUBLIC_KEY = "public"
 
@@ -70,6 +74,24 @@ def use_course_key(root: Path) -> str:
         raise ProfileError(f"{path}: the grading key is too short; delete it to make a new one")
     os.environ[KEY_ENV] = key
     return str(path)
+
+
+def keeps_the_key(function: Callable[..., T]) -> Callable[..., T]:
+    """`function` may call use_course_key, and the process's key variable is put back as it
+    was when it returns or raises: a grading command run in-process (a test, a notebook)
+    leaves nothing behind that would make the learner's own later checks draw the course's
+    examples."""
+    @functools.wraps(function)
+    def kept(*args: Any, **kwargs: Any) -> T:
+        before = os.environ.get(KEY_ENV)
+        try:
+            return function(*args, **kwargs)
+        finally:
+            if before is None:
+                os.environ.pop(KEY_ENV, None)
+            else:
+                os.environ[KEY_ENV] = before
+    return kept
 
 
 def grading_key() -> str:

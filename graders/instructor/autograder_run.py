@@ -233,56 +233,16 @@ def harden(source: Path, submission: Path, results: Path) -> None:
 
 
 # ---- one submission --------------------------------------------------------------------------
-def effective_submission(submission: Path) -> Path:
-    """The folder to grade: the submission, or the one folder it holds when it is a zip or a
-    repository of a checkout wrapped in a folder."""
-    from graders.instructor.intake import is_submission
-    if not submission.is_dir() or is_submission(submission):
-        return submission
-    entries = [p for p in submission.iterdir()
-               if not p.name.startswith(".") and p.name != "__MACOSX"]
-    folders = [p for p in entries if p.is_dir() and not p.is_symlink()]
-    if len(folders) == 1 and is_submission(folders[0]):
-        return folders[0]
-    return submission
-
-
-def _flat_records(folder: Path, exercises: list[Exercise],
-                  results: dict[str, ExerciseResult]) -> None:
-    """A prediction record uploaded flat (`ex1.json` beside the code files, as a drag and
-    drop upload leaves it) is graded as if it were `.z2r/predictions/ex1.json`."""
-    from graders.instructor.intake import copy_in, grade_record
-    for exercise in exercises:
-        flat = folder / f"{exercise.id}.json"
-        if exercise.kind != "predict" or results[exercise.id].state != "not_attempted" \
-                or not os.path.lexists(flat):
-            continue
-        with tempfile.TemporaryDirectory(prefix="z2r-flat-") as tmp:
-            staged = Path(tmp) / "submission"
-            (staged / ".z2r" / "predictions").mkdir(parents=True)
-            problem = copy_in(folder, (flat.name,), staged / ".z2r" / "predictions" / flat.name)
-            if problem:
-                from graders.results import no_score
-                results[exercise.id] = no_score(exercise, f"{flat.name} {problem}",
-                                                    state="error")
-                continue
-            result = grade_record(staged, exercise)
-        for test in result.tests:
-            test.output = test.output.replace("submission/.z2r/predictions/", "")
-        result.message = result.message.replace("submission/.z2r/predictions/", "")
-        result.extra_data["file"] = flat.name
-        results[exercise.id] = result
-
-
 def grade_submission(submission: Path, isolation: Isolation, *, root: Path = ROOT,
                      timeout: float | None = None, say: Say = print
                      ) -> tuple[list[Exercise], dict[str, ExerciseResult], str]:
-    """Grade one submission folder: (exercises, {id: result}, the folder's path as shown)."""
+    """Grade one submission folder: (exercises, {id: result}, the folder's path as shown).
+    The upload is read by intake.py exactly as `grade-dir` reads one learner's folder."""
     from graders.instructor.batch import grade_class, submission_line
-    from graders.instructor.intake import grade_record, locate_file, not_submitted
+    from graders.instructor.intake import intake, submission_folder
     from graders.results import no_score
     exercises = find_exercises(root)
-    folder = effective_submission(submission)
+    folder = submission_folder(submission)
     shown = visible(folder.relative_to(submission).as_posix()) if folder != submission else ""
     if not submission.is_dir():
         message = ("No submission folder was found, so there was nothing to grade; submit "
@@ -291,22 +251,17 @@ def grade_submission(submission: Path, isolation: Isolation, *, root: Path = ROO
                            for e in exercises}, shown
     if isolation.mode == "none":
         found: dict[str, ExerciseResult] = {}
-        for exercise in exercises:  # records are plain data: read even without a sandbox
-            if exercise.kind == "predict":
-                found[exercise.id] = grade_record(folder, exercise)
-                continue
-            path, problem = locate_file(folder, exercise)
-            found[exercise.id] = (
-                not_submitted(exercise, folder) if path is None and not problem
-                else no_score(exercise, isolation.learner_text()))
-        _flat_records(folder, exercises, found)
+        with tempfile.TemporaryDirectory(prefix="z2r-intake-") as snapshots:
+            for exercise in exercises:  # records are plain data: read even without a sandbox
+                job = intake(submission, exercise, Path(snapshots))
+                found[exercise.id] = job if isinstance(job, ExerciseResult) \
+                    else no_score(exercise, isolation.learner_text())
         return exercises, found, shown
-    graded = grade_class(folder, root=root, workers=1, timeout=timeout,
+    graded = grade_class(submission, root=root, workers=1, timeout=timeout,
                          sandbox=isolation.mode == "bubblewrap", say=lambda line: None,
                          run_as=isolation.run_as, sandbox_label=isolation.label, single=True)
     name, found = next(iter(graded.by_submission.items()))
-    _flat_records(folder, exercises, found)
-    say(f"[1/1] {submission_line(name, exercises, found)}")  # with the flat records counted
+    say(f"[1/1] {submission_line(name, exercises, found)}")
     return exercises, found, shown
 
 

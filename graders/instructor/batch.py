@@ -50,7 +50,7 @@ from graders.evaluator.sandbox import unavailable as sandbox_unavailable
 from graders.instructor import journal
 from graders.instructor.intake import intake, is_submission
 from graders.metadata import ROOT, Exercise, MetadataError, find_exercises
-from graders.profiles import grading_key, use_course_key
+from graders.profiles import grading_key, keeps_the_key, use_course_key
 from graders.results import (
     COMPLETE_STATES,
     ExerciseResult,
@@ -546,6 +546,7 @@ def _beside_json(json_path: str | None, suffix: str, ext: str = ".csv") -> Path:
     return Path(f"grade-dir-{suffix}{ext}")
 
 
+@keeps_the_key   # it grades with the course's key, and puts the variable back when it returns
 def grade_dir_command(directory: Path, *, root: Path = ROOT, json_path: str | None = None,
                       csv_path: str | None = None, workers: int | None = None,
                       timeout: float | None = None, time_limit: float | None = None,

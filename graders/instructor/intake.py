@@ -39,21 +39,42 @@ METRICS_LIMIT = 5_000_000     # bytes: one metrics.json kept for the hash compar
 WALK_LIMIT = 100_000          # files looked at when searching a submission for a misplaced one
 
 
-RECORD_PLACES = (("predictions",), (".z2r", "predictions"))  # the committed place first
+# Where a record may lie, in the order looked at: committed with the checkout (and in the
+# `submit` zip), the older git-ignored place, and flat beside the code files (a drag and drop
+# upload of `predictions/ex1.json` leaves it at the top)
+RECORD_PLACES = (("predictions",), (".z2r", "predictions"), ())
 RECORD_NAME = re.compile(r"ex\d+\.json")
 
 
 def is_submission(folder: Path) -> bool:
     """True when `folder` is itself one learner's submission: it holds an exercise file
-    (exN_*.py), an `exercises/` folder, a `.z2r/` record folder or a `predictions/` folder of
-    records (exN.json) directly."""
+    (exN_*.py), an `exercises/` folder, a `.z2r/` record folder, a `predictions/` folder of
+    records (exN.json) or a record uploaded flat (exN.json) directly."""
     try:
         entries = list(folder.iterdir())
     except OSError:
         return False
     return any((p.name in ("exercises", ".z2r") and p.is_dir() and not p.is_symlink())
                or (p.name == "predictions" and _holds_records(p))
+               or (RECORD_NAME.fullmatch(p.name) is not None and not p.is_dir())
                or (FILE_PATTERN.match(p.name) is not None) for p in entries)
+
+
+def submission_folder(submission: Path) -> Path:
+    """The folder of `submission` that holds the learner's files: itself, or the one folder
+    it holds when that is a submission and it is not (a checkout zipped in its folder, a
+    repository cloned into one). Hidden entries and a zip tool's `__MACOSX` do not count."""
+    if not submission.is_dir() or is_submission(submission):
+        return submission
+    try:
+        entries = [p for p in submission.iterdir()
+                   if not p.name.startswith(".") and p.name != "__MACOSX"]
+    except OSError:
+        return submission
+    folders = [p for p in entries if p.is_dir() and not p.is_symlink()]
+    if len(folders) == 1 and is_submission(folders[0]):
+        return folders[0]
+    return submission
 
 
 def _holds_records(folder: Path) -> bool:
@@ -73,23 +94,30 @@ def intake(folder: Path, exercise: Exercise, snapshots: Path
     is missing or refused, else the code job (exercise id, the path of its snapshot, hint
     step, path as shown). The snapshot, the file's bytes as read now, is written into a new
     private folder under `snapshots` (which the caller removes when grading is over); it is
-    what is graded."""
+    what is graded. A submission wrapped in one folder is read inside it (submission_folder);
+    paths are shown from `folder`."""
+    inner = submission_folder(folder)
     if exercise.kind == "predict":
-        return grade_record(folder, exercise)
-    path, problem = locate_file(folder, exercise)
+        result = grade_record(inner, exercise)
+        if inner != folder and result.extra_data.get("file"):  # shown from the upload's top
+            result.extra_data["file"] = f"{inner.relative_to(folder).as_posix()}/" \
+                                        f"{result.extra_data['file']}"
+        return result
+    path, problem = locate_file(inner, exercise)
     if problem:
         return no_score(exercise, problem, state="failing")
     if path is None:
-        return not_submitted(exercise, folder)
-    rel = path.relative_to(folder)
+        return not_submitted(exercise, inner)
+    rel = path.relative_to(inner)
     try:
-        data = read_regular(rel, FILE_LIMIT, base=folder)
+        data = read_regular(rel, FILE_LIMIT, base=inner)
     except RefusedFile as err:  # it changed since it was located: the submission's doing
         return no_score(exercise, f"{rel.as_posix()} {err} (it changed while it was being "
                                   "read; submit it again)", state="failing")
     snapshot = Path(tempfile.mkdtemp(prefix=f"{exercise.id}-", dir=snapshots)) / path.name
     snapshot.write_bytes(data)
-    return (exercise.id, str(snapshot), hint_level(folder, exercise.id), rel.as_posix())
+    return (exercise.id, str(snapshot), hint_level(inner, exercise.id),
+            path.relative_to(folder).as_posix())
 
 
 def copy_in(sub: Path, rel: tuple[str, ...], dest: Path, limit: int = FILE_LIMIT) -> str:
@@ -206,9 +234,10 @@ def hint_level(sub_dir: Path, exercise_id: str) -> int:
 
 # ---- prediction records: plain data, read here ----------------------------------------------
 def grade_record(sub_dir: Path, exercise: Exercise) -> ExerciseResult:
-    """A predict-then-run exercise from the submission's record, `predictions/EX.json` or,
-    when that is absent, `.z2r/predictions/EX.json`, copied first (never through a symlink: a
-    record linked to a classmate's is refused)."""
+    """A predict-then-run exercise from the submission's record, the first of RECORD_PLACES
+    that holds one (`predictions/EX.json`, `.z2r/predictions/EX.json`, `EX.json`), copied
+    first (never through a symlink: a record linked to a classmate's is refused), and judged
+    on the grader's own runs of the exercise's configuration (graders.predict.rerun)."""
     ex_id = exercise.id
     places = [(*place, f"{ex_id}.json") for place in RECORD_PLACES]
     rel = next((r for r in places if os.path.lexists(sub_dir.joinpath(*r))), places[0])
@@ -236,12 +265,17 @@ def grade_record(sub_dir: Path, exercise: Exercise) -> ExerciseResult:
                 copy_in(sub_dir, ("outputs", "exercises", ex_id, name, "metrics.json"),
                         dest / "metrics.json", METRICS_LIMIT)
         from graders.predict import recorded_result
+        from graders.predict.rerun import own_runs
         try:
-            result = recorded_result(exercise, state_root=state_root, outputs_root=outputs)
+            result = recorded_result(exercise, state_root=state_root, outputs_root=outputs,
+                                     own_runs=own_runs)
         except Exception as err:  # a record shaped in a way nobody foresaw: a verdict
             return no_score(exercise, f"the prediction record could not be read "
                                 f"({type(err).__name__}: {err})", state="error")
+    if os.path.lexists(record):
+        result.extra_data["file"] = "/".join(rel)
     return _relabel(result, tmp, sub_dir.name)
+
 
 
 def _run_names(exercise: Exercise) -> list[str]:

@@ -5,6 +5,7 @@ and bench/batch.py."""
 
 from __future__ import annotations
 
+import functools
 import json
 from pathlib import Path
 
@@ -73,12 +74,29 @@ def code(exercise: str, kind: str) -> str:
     return variant(exercise, kind)
 
 
-def record(sub: Path, exercise: str, kind: str, choice: str = "B", outcome: str = "B",
+@functools.cache
+def real_outcome(exercise: str) -> str | None:
+    """The outcome of the exercise's own runs, as the grader measures it (graders.predict.
+    rerun: the run store's runs, made once per session and shared with every grader)."""
+    from graders.predict import load_exercise, measured_outcome
+    from graders.predict.rerun import own_runs
+    ex = load_exercise(exercise)
+    return measured_outcome(ex, {n: r.metrics for n, r in own_runs(ex.runs).items()})[0]
+
+
+def wrong_choice(exercise: str) -> str:
+    return next(c for c in "ABC" if c != real_outcome(exercise))
+
+
+def record(sub: Path, exercise: str, kind: str, choice: str = "B", outcome: str | None = None,
            numbers: dict | None = None) -> None:
     """A learner's prediction record: checked (settled by runs after it), predicted (never
-    checked), corrupt (not JSON) or edited (a letter changed by hand). `numbers`: what the
-    check says it measured (none by default)."""
+    checked), corrupt (not JSON) or edited (a letter changed by hand). `outcome`: what the
+    check says it measured (by default what the grader's own run measures: an honest record);
+    `numbers`: the numbers it says it measured (none by default)."""
     from graders.predict.state import new_state, save_state, state_path
+    if kind in ("checked", "edited") and outcome is None:
+        outcome = real_outcome(exercise)
     directory = sub / ".z2r"
     if kind == "corrupt":
         path = state_path(exercise, directory)
@@ -116,8 +134,9 @@ def submission(sub: Path, ex3: str | None, ex4: str | None, ex1: str | None = No
         if kind is not None:
             (folder / FILES[exercise]).write_text(code(exercise, kind), encoding="utf-8")
     for exercise, kind in (("ex1", ex1), ("ex2", ex2)):
-        if kind is not None:
-            choice = "A" if kind == "checked_wrong" else "B"
+        if kind is not None:  # checked: the right prediction; checked_wrong: a wrong one
+            choice = wrong_choice(exercise) if kind == "checked_wrong" else \
+                real_outcome(exercise) if kind == "checked" else "B"
             record(sub, exercise, "checked" if kind == "checked_wrong" else kind, choice)
 
 
