@@ -89,6 +89,9 @@ id -u __LEARNER__ >/dev/null 2>&1 || \
 
 # Fail the build now, not the first learner's run, when the environment cannot grade.
 .venv/bin/python -c "import torch, hypothesis, graders.grading" >/dev/null
+# The grader's own runs of the predict-then-run configurations, made once here (a few seconds
+# each) into outputs/runs/: every submission's records are judged on them.
+.venv/bin/python -c "import sys; from graders.predict.rerun import warm; sys.exit(warm())"
 if .venv/bin/python -c "import sys; from graders.evaluator.sandbox import unavailable as u; \
 p = u(); print(p or 'bubblewrap works'); sys.exit(1 if p else 0)"; then
     echo "setup.sh: the bubblewrap sandbox works in this image"
@@ -157,10 +160,15 @@ Settings for the assignment:
 - Base image: Ubuntu (22.04 is the default); `setup.sh` installs Python 3.11, bubblewrap and
   make, then runs `make setup` (about 7 GB: torch ships as a CUDA build that runs on the CPU).
 
-Learners upload their exercise files (flat, drag and drop), or a zip or repository of their
-checkout (with `.z2r/` for the predict-then-run exercises; `ex1.json`, `ex2.json` from
-`.z2r/predictions/` are accepted flat as well). Which checks a learner sees before the due
-date is each exercise's `EXERCISE["visibility"]` (graders/metadata.py).
+Learners upload any of these, read the same way by `grade-dir` (graders/instructor/intake.py):
+the zip `python -m graders submit` writes; their exercise files and prediction records flat
+(drag and drop: `ex3_....py`, `ex1.json`, ...); or their checkout (a GitHub upload, or a zip
+of it, possibly in one folder), with the records in the committed `predictions/` (the older
+`.z2r/predictions/` is read too). A record is judged on the grader's own run of the
+exercise's configuration (setup.sh makes it once); one whose claimed run disagrees with it
+earns nothing, and what stays self-reported is that the prediction came before the run.
+Which checks a learner sees before the due date is each exercise's `EXERCISE["visibility"]`
+(graders/metadata.py).
 """
 
 

@@ -3,7 +3,8 @@
 
 Every sub-folder of DIR is one learner's submission; a DIR that is itself one submission (it
 holds an exercise file, `exercises/` or `.z2r/` directly) is graded alone, under its own name
-(a regrade of one learner). What a submission holds, and how it is read, is intake.py's. The
+(a regrade of one learner). What a submission holds, and how it is read (every upload shape,
+the same as the Gradescope runner's; a record judged on the grader's own runs), is intake.py's. The
 harness's own exercise metadata and graders decide: the submission's files are only ever the
 implementation or the record being graded.
 

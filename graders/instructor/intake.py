@@ -1,14 +1,20 @@
-"""What one submission folder holds, read without running any of it: used by `grade-dir`
-(batch.py) and by the Gradescope runner (autograder_run.py) alike.
+"""What one submission folder holds, read without running any of it: the one intake of
+`grade-dir` (batch.py) and of the Gradescope runner (autograder_run.py), so a folder gets the
+same grade from both.
 
-A submission may hold the code exercise files (`ex3_bughunt_forward_noise.py`, ...: at its top,
-under `exercises/{promoted,suggested}/`, or once anywhere a few folders down), the records of
-the predict-then-run exercises, `predictions/EX.json` (committed with the learner's work; the
-older `.z2r/predictions/EX.json` is read when it is absent), with `outputs/exercises/` when the
-learner kept the runs, to check the recorded metrics hashes) and `.z2r/hints/EX.json`, the
-feedback-ladder step reached. Nothing is followed through a symbolic link (a linked folder would
-grade a classmate's file as this learner's), and a file that is not what it should be (a folder,
-a FIFO, too large, not JSON) is a verdict naming it.
+The shapes read: the files dropped flat (code files and `EX.json` records side by side), a
+checkout, a checkout wrapped in one folder (a zip or a clone of it: `submission_folder`), and
+the zip `python -m graders submit` writes, which is a checkout's layout. A submission may hold
+the code exercise files (`ex3_bughunt_forward_noise.py`, ...: at its top, under
+`exercises/{promoted,suggested}/`, or once anywhere a few folders down), the records of the
+predict-then-run exercises (RECORD_PLACES: `predictions/EX.json`, committed with the learner's
+work, else the older `.z2r/predictions/EX.json`, else `EX.json` flat), with
+`outputs/exercises/` when the learner kept the runs, and `.z2r/hints/EX.json`, the
+feedback-ladder step reached. A record is judged on the grader's own runs of its exercise's
+configuration (graders/predict/rerun.py); the metrics handed in are compared with them.
+Nothing is followed through a symbolic link (a linked folder would grade a classmate's file
+as this learner's), and a file that is not what it should be (a folder, a FIFO, too large,
+not JSON) is a verdict naming it.
 
 Every file of a submission is read once, here, through `graders.metadata.read_regular` (no
 link followed on the way, never blocking on a FIFO, its size capped), and everything else is

@@ -51,6 +51,27 @@ def own_runs(runs: dict[str, dict]) -> dict[str, RunEvidence]:
     return stored_runs(runs)
 
 
+_OUTCOMES: dict[tuple[str, str], tuple[str | None, list[str]]] = {}
+
+
+def outcome_of(ex: Any, metrics: dict) -> tuple[str | None, list[str]]:
+    """measured_outcome, once per (exercise file, measurement) in this process: a class's
+    records all meet the same grader's run, so its predicates run once per exercise, and
+    their evaluator child is closed right after (grade-dir and the Gradescope runner do not
+    keep a torch-importing child open beside the ones grading code)."""
+    from graders.predict import measured_outcome
+    data = ex.definition.data if ex.definition is not None else b""
+    key = (hashlib.sha256(data).hexdigest(), json.dumps(metrics, sort_keys=True, default=str))
+    if key not in _OUTCOMES:
+        try:
+            _OUTCOMES[key] = measured_outcome(ex, metrics)
+        finally:
+            if ex.definition is not None:
+                ex.definition.close()
+    outcome, holding = _OUTCOMES[key]
+    return outcome, list(holding)
+
+
 def _close(a: Any, b: Any) -> bool:
     """Two measured values are the same number (a float written and read back, an int)."""
     if isinstance(a, bool) or isinstance(b, bool):
@@ -87,10 +108,9 @@ def compare(ex: Any, record: dict, own: dict[str, RunEvidence],
             submitted: dict[str, bytes | None], shown: str = "outputs/exercises") -> Comparison:
     """The record's check `record` and the metrics files handed in (`submitted`: run name ->
     the file's bytes, None when absent) against the grader's runs `own`. `ex` is the loaded
-    PredictExercise; its predicates decide outcomes (graders.predict.measured_outcome)."""
-    from graders.predict import measured_outcome
+    PredictExercise; its predicates decide outcomes (outcome_of)."""
     metrics = {name: ev.metrics for name, ev in own.items()}
-    outcome, holding = measured_outcome(ex, metrics)
+    outcome, holding = outcome_of(ex, metrics)
     disagreements, notes = [], []
     claimed = record.get("outcome")
     if claimed != outcome:
@@ -127,7 +147,7 @@ def compare(ex: Any, record: dict, own: dict[str, RunEvidence],
             same_numbers(handed[n], own[n].metrics) for n in own):
         # numbers other than the grader's: what do the exercise's own rules make of them?
         try:
-            theirs, _ = measured_outcome(ex, handed)
+            theirs, _ = outcome_of(ex, handed)
         except Exception as err:  # a hand-made file the rules cannot read: a verdict
             disagreements.append(f"the exercise's predicates cannot read the handed-in metrics "
                                  f"({type(err).__name__}: {err})")
@@ -158,3 +178,22 @@ def submitted_metrics(outputs_root: Path | None, exercise_id: str,
         found[name] = path.read_bytes()[:METRICS_LIMIT] \
             if path is not None and path.is_file() and not path.is_symlink() else None
     return found
+
+
+def warm(root: Path | None = None, say: Any = print) -> int:
+    """Make the grader's own run of every predict exercise's configuration now (what the
+    Gradescope bundle's setup.sh runs once, while the image is built: each submission then
+    finds them in the run store instead of making them). 0 made or found, 1 on failure."""
+    from graders.metadata import ROOT, find_exercises
+    from graders.predict import load_exercise
+    from graders.predict.runs import RunProblem, store_dir
+    for exercise in find_exercises(root or ROOT):
+        if exercise.kind != "predict":
+            continue
+        try:
+            runs = own_runs(load_exercise(exercise).runs)
+        except RunProblem as err:
+            say(f"{exercise.id}: the grader's own run failed: {err}")
+            return 1
+        say(f"{exercise.id}: the grader's own runs ({', '.join(runs)}) are in {store_dir()}")
+    return 0

@@ -122,6 +122,10 @@ def bundle(tmp_path_factory: pytest.TempPathFactory) -> Path:
                           cwd=ROOT, capture_output=True, text=True, timeout=300)
     assert done.returncode == 0, done.stdout + done.stderr
     assert "wrote" in done.stdout and "autograder.zip" in done.stdout
+    # the grader's own runs of the predict configurations, as setup.sh makes them (here into
+    # the session's run store, copied into each tree below)
+    from graders.predict.rerun import warm
+    assert warm(say=lambda line: None) == 0
     return out
 
 
@@ -163,6 +167,8 @@ def tree(bundle: Path) -> Iterator[Path]:
         for info in archive.infolist():  # zipfile keeps no modes: set them as unzip does
             os.chmod(root / "source" / info.filename, (info.external_attr >> 16) & 0o777)
     (root / "source" / ".venv").symlink_to(sys.prefix, target_is_directory=True)
+    from graders.predict.runs import store_dir
+    shutil.copytree(store_dir(), root / "source" / "outputs" / "runs")   # setup.sh's warm step
     shutil.copy2(root / "source" / "run_autograder", root / "run_autograder")
     (root / "submission").mkdir()
     yield root
@@ -196,6 +202,7 @@ def test_the_bundle_holds_what_gradescope_needs(bundle: Path) -> None:
         assert done.returncode == 0, done.stderr
     setup = (bundle / "setup.sh").read_text()
     assert "make setup" in setup and "bubblewrap" in setup and "python3.11" in setup
+    assert "from graders.predict.rerun import warm" in setup   # the grader's own runs, made once
     with zipfile.ZipFile(bundle / "autograder.zip") as archive:
         names = archive.namelist()
         modes = {i.filename: (i.external_attr >> 16) & 0o777 for i in archive.infolist()}
@@ -278,8 +285,10 @@ def test_a_correct_checkout(tree: Path) -> None:
                                     "unit_power", "linear"]
     assert tests["1.1"]["tags"][:2] == ["ex1", "predict"]
     assert "Graded the folder chapter-repo/ of your upload." in data["output"]
-    assert "Graded file: chapter-repo/exercises/suggested/ex3_bughunt_forward_noise.py" in \
-        data["output"]
+    assert "Graded file: submission/chapter-repo/exercises/suggested/" \
+        "ex3_bughunt_forward_noise.py" in data["output"]
+    # the record is judged on the grader's own run (setup.sh's), which its claim agrees with
+    assert data["extra_data"]["exercises"]["ex1"]["run_verdict"] == "claimed run agrees"
     assert "Traceback" not in done.stdout + done.stderr
 
 

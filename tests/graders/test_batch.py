@@ -26,7 +26,7 @@ from graders.instructor.intake import locate_file
 from graders.metadata import get_exercise
 from graders.results import ExerciseResult, TestResult, json_safe
 from tests import ROOT
-from tests.graders.classroom import FILES, code, record, submission
+from tests.graders.classroom import FILES, code, real_outcome, record, submission
 
 TAMPER = '''
 import graders.results as _results
@@ -231,8 +231,10 @@ def test_a_submission_cannot_break_the_class_output(graded: dict) -> None:
     assert ex3["state"] == "passing" and ex3["hint_level"] == 0  # its hint record is unreadable
     assert ex3["reflection"]["answer"] == "because \\ud800 \\x1b[2J"
     ex1 = extra(graded, name, "ex1")
-    assert ex1["state"] == "checked" and ex1["numbers"] == {"toy.ring_hit": "nan",
-                                                            "toy.radius": "inf"}
+    # what the record claims it measured is kept as it is; the numbers are the grader's run's
+    assert ex1["state"] == "checked" and ex1["claimed"]["numbers"] == {
+        "toy.ring_hit": "nan", "toy.radius": "inf"}
+    assert ex1["numbers"]["toy.toy_diffusion_modes_covered"] >= 7
     ex2 = graded_tests(graded, name, "ex2")[0]
     assert extra(graded, name, "ex2")["state"] == "error"
     assert "ex2.json is not a regular file" in ex2["output"]
@@ -268,8 +270,9 @@ def test_the_summary_csv(graded: dict) -> None:
     # checked: good (B), wrong (A), the breaker (B)
     assert ex1["predictions"] == "A 1; B 2" and ex1["predictions_checked"] == "3"
     assert ex1["predictions_right"] == "2" and int(ex1["error"]) == 1
-    ex2 = rows["ex2"]
-    assert ex2["predictions"] == "B 2" and ex2["predictions_right"] == "1"
+    ex2 = rows["ex2"]   # checked: good (the grader's run's outcome); predicted: wrong (B)
+    assert ex2["predictions"] == f"{real_outcome('ex2')} 1; B 1"
+    assert ex2["predictions_right"] == "1"
 
 
 def test_the_gradebook_has_one_row_per_learner(graded: dict) -> None:
