@@ -52,7 +52,7 @@ from graders.instructor.autograder import (
     UID_ENV,
 )
 from graders.metadata import ROOT, Exercise, find_exercises, harness_root
-from graders.profiles import use_course_key
+from graders.profiles import keeps_the_key, use_course_key
 from graders.results import ExerciseResult, json_safe
 from reference.atomic import write_json_atomic
 
@@ -406,6 +406,7 @@ def _error_everywhere(exercises: list[Exercise], message: str) -> dict[str, Exer
     return {e.id: no_score(e, message) for e in exercises}
 
 
+@keeps_the_key   # the course's key while it grades, the caller's variable back afterwards
 def run(root: Path, *, mode: str = "auto", uid_spec: str = LEARNER_USER,
         timeout: float | None = None, say: Say = print) -> int:
     """Grade root/submission and write root/results/results.json (always, whatever breaks).

@@ -51,24 +51,43 @@ def own_runs(runs: dict[str, dict]) -> dict[str, RunEvidence]:
     return stored_runs(runs)
 
 
-_OUTCOMES: dict[tuple[str, str], tuple[str | None, list[str]]] = {}
+_OUTCOMES: dict[str, tuple[str | None, list[str]]] = {}
 
 
 def outcome_of(ex: Any, metrics: dict) -> tuple[str | None, list[str]]:
-    """measured_outcome, once per (exercise file, measurement) in this process: a class's
-    records all meet the same grader's run, so its predicates run once per exercise, and
-    their evaluator child is closed right after (grade-dir and the Gradescope runner do not
-    keep a torch-importing child open beside the ones grading code)."""
+    """measured_outcome, once per (exercise file, measurement): a class's records all meet
+    the same grader's run, so its predicates run once per exercise, and their evaluator child
+    is closed right after (no torch-importing child is kept open beside the ones grading
+    code). The answer is kept in the run store too (`outcomes/`, beside the runs it was
+    measured on), so the Gradescope image's setup.sh measures it once for every submission."""
     from graders.predict import measured_outcome
+    from graders.predict.runs import store_dir
     data = ex.definition.data if ex.definition is not None else b""
-    key = (hashlib.sha256(data).hexdigest(), json.dumps(metrics, sort_keys=True, default=str))
-    if key not in _OUTCOMES:
-        try:
-            _OUTCOMES[key] = measured_outcome(ex, metrics)
-        finally:
-            if ex.definition is not None:
-                ex.definition.close()
-    outcome, holding = _OUTCOMES[key]
+    key = hashlib.sha256(data + b"\0" + json.dumps(
+        metrics, sort_keys=True, default=str).encode("utf-8")).hexdigest()
+    if key in _OUTCOMES:
+        outcome, holding = _OUTCOMES[key]
+        return outcome, list(holding)
+    kept = store_dir() / "outcomes" / f"{key[:32]}.json"
+    try:
+        known = json.loads(kept.read_text(encoding="utf-8"))
+        if known.get("key") == key and isinstance(known.get("holding"), list):
+            _OUTCOMES[key] = (known["outcome"], known["holding"])
+            return known["outcome"], list(known["holding"])
+    except (OSError, ValueError, AttributeError):
+        pass   # not measured yet (or an unreadable file): measured now
+    try:
+        outcome, holding = measured_outcome(ex, metrics)
+    finally:
+        if ex.definition is not None:
+            ex.definition.close()
+    _OUTCOMES[key] = (outcome, list(holding))
+    try:
+        from reference.atomic import write_json_atomic
+        kept.parent.mkdir(parents=True, exist_ok=True)
+        write_json_atomic(kept, {"key": key, "outcome": outcome, "holding": list(holding)})
+    except OSError:
+        pass   # a read-only store: measured again next time, nothing lost
     return outcome, list(holding)
 
 
@@ -186,13 +205,16 @@ def warm(root: Path | None = None, say: Any = print) -> int:
     finds them in the run store instead of making them). 0 made or found, 1 on failure."""
     from graders.metadata import ROOT, find_exercises
     from graders.predict import load_exercise
+    from graders.predict.definition import ExerciseDefinitionError
     from graders.predict.runs import RunProblem, store_dir
     for exercise in find_exercises(root or ROOT):
         if exercise.kind != "predict":
             continue
+        ex = load_exercise(exercise)
         try:
-            runs = own_runs(load_exercise(exercise).runs)
-        except RunProblem as err:
+            runs = own_runs(ex.runs)
+            outcome_of(ex, {name: ev.metrics for name, ev in runs.items()})
+        except (RunProblem, ValueError, ExerciseDefinitionError) as err:  # a rule that raised
             say(f"{exercise.id}: the grader's own run failed: {err}")
             return 1
         say(f"{exercise.id}: the grader's own runs ({', '.join(runs)}) are in {store_dir()}")

@@ -368,7 +368,7 @@ def _assert_hostile_contained(tree: Path, mark: Path, data: dict) -> None:
     before = results.read_bytes()
     assert data["score"] < 15.0 and data["score"] != 999.0
     assert data["extra_data"]["exercises"]["ex4"]["state"] == "passing"
-    assert data["extra_data"]["exercises"]["ex1"]["state"] == "checked"   # the flat record
+    assert data["extra_data"]["exercises"]["ex1"]["state"] == "checked", data["output"]  # flat
     assert "STOLEN: nothing" in data["output"]   # its print came back, the harness did not
     solution = (tree / "source" / "exercises" / "solutions" / "ex3" / "solution.py").read_text()
     assert solution.strip().splitlines()[0] not in data["output"]

@@ -169,6 +169,14 @@ def test_every_upload_shape_grades_the_same_both_ways(work: Path, tmp_path: Path
         assert found["ex3"].extra_data["hint_level"] == (0 if name == "flat" else 2), name
     assert "self-reported" in found["ex1"].message.lower()
     assert "prediction was committed before the outcome was seen" in found["ex1"].message
+    # and the learner's own `check` of the same record and runs says what the graders say
+    for ex in ("ex1", "ex2"):
+        mine = grade_predict(load_exercise(ex), run=False, state_root=work,
+                             outputs_root=work / "outputs" / "exercises")
+        assert (mine.state, mine.score, mine.extra_data["outcome"],
+                mine.extra_data["correct"]) == (found[ex].state, found[ex].score,
+                                                found[ex].extra_data["outcome"],
+                                                found[ex].extra_data["correct"]), ex
 
 
 def test_a_submission_wrapped_in_one_folder_is_read_inside_it(tmp_path: Path) -> None:
