@@ -626,7 +626,8 @@ def _settled_on_own_runs(ex: PredictExercise, state: PredictionState, latest: di
             "outcome_is_intended": ex.intended(seen.outcome), "numbers": numbers,
             "runs": {name: ev.record() for name, ev in own.items()}}
     extra = _extra(state, latest, mine) | {
-        "metrics_verified": seen.verified, "self_reported": "prediction time",
+        "metrics_verified": seen.verified, "self_reported": True,
+        "self_reported_part": "that the prediction was committed before the run was seen",
         "run_verdict": seen.verdict, "claimed_run_disagrees": bool(seen.disagreements),
         "disagreements": seen.disagreements, "claimed": claimed,
         "graded_on": "the grader's own run"}
