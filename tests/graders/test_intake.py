@@ -163,6 +163,7 @@ def test_every_upload_shape_grades_the_same_both_ways(work: Path, tmp_path: Path
         ex1, ex2 = found["ex1"].extra_data, found["ex2"].extra_data
         assert (ex1["correct"], ex2["correct"]) == (True, False), name
         assert ex1["run_verdict"] == ex2["run_verdict"] == "claimed run agrees", name
+        assert ex1["self_reported"] is True and "before the run" in ex1["self_reported_part"]
         # the runs travel in a checkout and the zip, not in a drag and drop of records
         assert ex1["metrics_verified"] is (None if name == "flat" else True), name
         # the hint step is read wherever the upload holds .z2r/hints/
