@@ -6,7 +6,8 @@ shards.py (merge.py joins the shards).
 
 Every sub-folder of DIR is one learner's submission; a DIR that is itself one submission (it
 holds an exercise file, `exercises/` or `.z2r/` directly) is graded alone, under its own name
-(a regrade of one learner). What a submission holds, and how it is read, is intake.py's. The
+(a regrade of one learner). What a submission holds, and how it is read (every upload shape,
+the same as the Gradescope runner's; a record judged on the grader's own runs), is intake.py's. The
 harness's own exercise metadata and graders decide: the submission's files are only ever the
 implementation or the record being graded.
 
@@ -54,7 +55,7 @@ from graders.instructor.intake import intake, is_submission
 from graders.instructor.roster import RosterCheck, RosterError, check_roster, read_roster
 from graders.instructor.shards import ShardError, parse_shard, shard_entry, shard_of
 from graders.metadata import ROOT, Exercise, MetadataError, find_exercises
-from graders.profiles import grading_key, use_course_key
+from graders.profiles import grading_key, keeps_the_key, use_course_key
 from graders.results import (
     COMPLETE_STATES,
     ExerciseResult,
@@ -523,6 +524,7 @@ def _beside_json(json_path: str | None, suffix: str, ext: str = ".csv") -> Path:
     return Path(f"grade-dir-{suffix}{ext}")
 
 
+@keeps_the_key   # it grades with the course's key, and puts the variable back when it returns
 def grade_dir_command(directory: Path, *, root: Path = ROOT, json_path: str | None = None,
                       csv_path: str | None = None, workers: int | None = None,
                       timeout: float | None = None, time_limit: float | None = None,
