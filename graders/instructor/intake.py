@@ -10,8 +10,9 @@ the code exercise files (`ex3_bughunt_forward_noise.py`, ...: at its top, under
 predict-then-run exercises (RECORD_PLACES: `predictions/EX.json`, committed with the learner's
 work, else the older `.z2r/predictions/EX.json`, else `EX.json` flat), with
 `outputs/exercises/` when the learner kept the runs, and `hints/EX.json` (or the older
-`.z2r/hints/EX.json`), the feedback-ladder step reached. A record is judged on the grader's own runs of its exercise's
-configuration (graders/predict/rerun.py); the metrics handed in are compared with them.
+`.z2r/hints/EX.json`), the feedback-ladder step reached. A record is judged on the grader's
+own runs of its exercise's configuration (graders/predict/rerun.py); the metrics handed in are
+compared with them.
 Nothing is followed through a symbolic link (a linked folder would grade a classmate's file
 as this learner's), and a file that is not what it should be (a folder, a FIFO, too large,
 not JSON) is a verdict naming it.
