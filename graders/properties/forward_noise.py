@@ -16,30 +16,35 @@ from typing import Any
 import torch
 from hypothesis import strategies as st
 
-from graders.evaluator import LearnerProblem, RemoteFunction
+from graders.evaluator import RemoteFunction
+from graders.properties.common import (
+    NO_ANSWER,
+    SHARED_FIRST,
+    SHARED_LAST,
+    Observed,
+    PairGrader,
+    at_point,
+    call,
+    only_in,
+)
 from graders.properties.numerics import (
     DTYPES,
     REL_TOL,
     TINY,
     as64,
-    changed_argument,
-    clone_args,
     dtype_name,
     nearly,
     rows_shape,
     shapes,
     tensor,
     tensor_from,
-    unit_responses,
     worst_excess,
 )
 from graders.properties.suite import (
-    Misconception,
     Property,
     PropertyFailure,
     Suite,
     check_output,
-    first_misconception,
     num,
     values,
 )
@@ -90,6 +95,18 @@ class Case:
     def inputs(self) -> str:
         return f"{dtype_name(self.x0.dtype)} inputs of shape {tuple(self.x0.shape)}"
 
+    def where(self) -> str:
+        return self.acp_text()
+
+    def with_pair(self, x0: torch.Tensor, noise: torch.Tensor) -> Case:
+        return Case(x0, noise, self.acp, self.form)
+
+    def alone(self, row: int) -> Case:
+        acp = self.acp
+        if isinstance(acp, torch.Tensor):
+            acp = float(acp.reshape(-1)[row]) if acp.dim() else float(acp)
+        return Case(self.x0[row:row + 1], self.noise[row:row + 1], acp, "float")
+
 
 def _acp(draw: Any, form: str, shape: tuple[int, ...], dtype: torch.dtype,
          values_: st.SearchStrategy) -> Any:
@@ -110,26 +127,66 @@ def cases(draw: Any, acp_values: st.SearchStrategy = ACP, forms: tuple = ACP_FOR
     return Case(x0, noise, _acp(draw, form, shape, dtype, acp_values), form)
 
 
-def call(learner: RemoteFunction, case: Case) -> Any:
-    """The learner's output on copies of the case's tensors: a function that modifies its
-    inputs is caught by leaves_inputs_unchanged alone, and every other check still compares
-    against the inputs as they were."""
-    return learner(*clone_args(case.args), describe=case.describe)
-
-
 def tolerance(*tensors: torch.Tensor) -> torch.Tensor:
     """REL_TOL times the size of the inputs, elementwise (see graders.properties.numerics)."""
     total = sum(t.detach().to(torch.float64).abs() for t in tensors)
     return REL_TOL * total + TINY
 
 
+class ForwardNoise(PairGrader):
+    """forward_noise as a weighted sum of (x0, noise): what graders.properties.common needs."""
+    function = NAME
+    params = ("x0", "noise", "acp")
+    short, others, spoken = ("x0", "n"), ("y0", "m"), ("x0", "the noise")
+    schedule = "acp"
+    weights = "coefficients"
+    weighted_sum = ("x_t is a weighted sum of x0 and the noise, nothing else: no constant, no "
+                    "clipping, no other function of the values.")
+    keep_inputs = ("The training loop reuses x0 and the noise after noising them: compute a new "
+                   "tensor (x0 * c), do not modify the inputs (x0.mul_(c), x0 *= c).")
+    overwritten = "the caller's x0 and noise"
+    no_randomness = "it must use the noise it is given, not draw new random numbers."
+    no_clipping = ("the forward process has no clipping; only the data, not x_t, lie in a small "
+                   "range.")
+    batch_note = ("it is right for one acp at a time but not for a tensor of acp values (one "
+                  "per row, as the training loss passes them): use operations that work on "
+                  "tensors elementwise (** 0.5 or torch.sqrt), not math.sqrt, float() or "
+                  ".item(), and no branch on the value of acp.")
+    mid, points = 0.5, (0.5, 0.2, 0.999)
+    unit_pair = ([1.0, 0.0], [0.0, 1.0])
+
+    def case(self, a: torch.Tensor, b: torch.Tensor, where: Any, form: str) -> Case:
+        return Case(a, b, where if form == "float" else torch.tensor(where, dtype=a.dtype), form)
+
+    def reference(self, case: Case) -> torch.Tensor:
+        return reference_q_sample(case.x0.double(), case.noise.double(), as64(case.acp))
+
+    def tolerance(self, case: Case) -> torch.Tensor:
+        return tolerance(case.x0, case.noise)
+
+    def where_text(self, where: Any) -> str:
+        return f"acp = {num(where)}"
+
+    def small_batch(self) -> Case:
+        return _batch_examples()[0]
+
+    def big_point(self) -> float:
+        return 0.3
+
+    def sweep(self) -> list[float]:
+        """acp on a log scale towards 0 and towards 1, and a few in between."""
+        return ([_float32(10.0 ** -k) for k in range(1, 9)] + [0.2, 0.5, 0.8]
+                + [_float32(1 - 10.0 ** -k) for k in range(1, 8)])
+
+
+GRADER = ForwardNoise()
+
+
 def coefficients(learner: RemoteFunction, acp: float,
                  dtype: torch.dtype = torch.float64) -> tuple[float, float] | None:
     """(signal, noise) coefficients of the learner's function at this acp: its output for
     x0 = 1, noise = 0 and for x0 = 0, noise = 1 (meaningful when it is linear)."""
-    return unit_responses(lambda: learner(
-        torch.tensor([1.0, 0.0], dtype=dtype), torch.tensor([0.0, 1.0], dtype=dtype), acp,
-        describe=lambda: f"x0 = [1, 0], noise = [0, 1], acp = {num(acp)}"))
+    return GRADER.responses(learner, acp, dtype)
 
 
 def expected_coefficients(acp: float) -> tuple[float, float]:
@@ -252,45 +309,6 @@ def linear_cases(draw: Any) -> tuple[Case, Case, float]:
     return first, second, scale
 
 
-def linear(learner: RemoteFunction, drawn: tuple[Case, Case, float]) -> None:
-    first, second, scale = drawn
-    both = Case(first.x0 + second.x0, first.noise + second.noise, first.acp, first.form)
-    scaled = Case(scale * first.x0, scale * first.noise, first.acp, first.form)
-    outs = []
-    for case in (first, second, both, scaled):
-        out = call(learner, case)
-        check_output(out, case.x0.shape, case.x0.dtype, NAME, case.inputs())
-        outs.append(out.detach().double())
-    f1, f2, f12, fs = outs
-    tol = 3 * tolerance(first.x0, second.x0, first.noise, second.noise)
-    if (i := worst_excess((f12 - (f1 + f2)).abs(), tol)) is not None:
-        raise PropertyFailure(
-            f"forward_noise is not linear in (x0, noise) at {first.acp_text()}: "
-            f"at element {i}, f(x0 + y0, n + m) = {num(f12[i])} but f(x0, n) + f(y0, m) = "
-            f"{num(f1[i])} + {num(f2[i])} = {num(f1[i] + f2[i])}\n(x0 = {num(first.x0[i])}, "
-            f"y0 = {num(second.x0[i])}, n = {num(first.noise[i])}, m = {num(second.noise[i])}; "
-            f"{dtype_name(first.x0.dtype)}). x_t is a weighted sum of x0 and the noise, nothing "
-            "else: no constant, no clipping, no other function of the values.")
-    tol = 3 * abs(scale) * tolerance(first.x0, first.noise)
-    if (i := worst_excess((fs - scale * f1).abs(), tol)) is not None:
-        raise PropertyFailure(
-            f"forward_noise does not scale with its inputs at {first.acp_text()}: at element {i},"
-            f" f({num(scale)}·x0, {num(scale)}·noise) = {num(fs[i])} but {num(scale)}·f(x0, "
-            f"noise) = {num(scale * f1[i])}\n(x0 = {num(first.x0[i])}, noise = "
-            f"{num(first.noise[i])}; {dtype_name(first.x0.dtype)}).")
-
-
-def leaves_inputs_unchanged(learner: RemoteFunction, case: Case) -> None:
-    changed = changed_argument(learner, case.args, ("x0", "noise", "acp"), case.describe)
-    if changed is not None:
-        name, old, new = changed
-        raise PropertyFailure(
-            f"forward_noise changed its argument {name} in place: before the call "
-            f"{values(old)}, after it {values(new)} (for {case.describe()}).\nThe training "
-            "loop reuses x0 and the noise after noising them: compute a new tensor "
-            "(x0 * c), do not modify the inputs (x0.mul_(c), x0 *= c).")
-
-
 def _agreement_examples() -> list[Case]:
     g = torch.Generator().manual_seed(1)
     return [Case(tensor([0.0]), tensor([1.0]), 0.5, "float"),
@@ -352,10 +370,11 @@ PROPERTIES = [
              endpoint_cases(), _endpoint_examples, share=0.4),
     Property("unit_power", "signal power + noise power = 1 for every acp in (0, 1)",
              unit_power, power_cases(), lambda: [(torch.float32, 0.5)]),
-    Property("linear", "linear in (x0, noise)", linear, linear_cases(), _linear_examples,
+    Property("linear", "linear in (x0, noise)", GRADER.linear, linear_cases(), _linear_examples,
              share=0.5),
     Property("leaves_inputs_unchanged", "leaves its inputs unchanged",
-             leaves_inputs_unchanged, cases(forms=ONE_ACP), _unchanged_examples, share=0.4),
+             GRADER.leaves_inputs_unchanged, cases(forms=ONE_ACP), _unchanged_examples,
+             share=0.4),
 ]
 
 
@@ -397,82 +416,75 @@ def _power_message(s: Coefficients) -> str:
     return f"signal and noise powers sum to {s.power:.3g} at acp = {num(s.acp)}, not 1: {which}."
 
 
-# What a wrong pair of coefficients most likely means, first match wins.
+def _point(seen: Observed) -> Coefficients | str | None:
+    """The first of the grader's points where the coefficients are wrong (NO_ANSWER when the
+    function gives no two numbers there; None when they are right at every one)."""
+    for acp in GRADER.points:
+        got = coefficients(seen.learner, acp)
+        if got is None:
+            return NO_ANSWER
+        found = Coefficients(*got, *expected_coefficients(acp), acp)
+        if not (nearly(found.a, found.want_a, 1e-6) and nearly(found.b, found.want_b, 1e-6)):
+            return found
+    return None
+
+
+def _acp_text(acp: float) -> str:
+    """acp near 1 as 1 - its distance from 1 (six digits of 0.9999999 read as 1)."""
+    return f"1 - {num(1 - acp)}" if acp > 0.999 else num(acp)
+
+
+def _range_message(where: str, why: str) -> Any:
+    def message(seen: Observed, wrong: list[float]) -> str:
+        acp = wrong[0]
+        got, want = coefficients(seen.learner, acp), expected_coefficients(acp)
+        scaled = (f": at acp = {_acp_text(acp)} x0 is scaled by {num(got[0])} (expected "
+                  f"{num(want[0])}) and the noise by {num(got[1])} (expected {num(want[1])})"
+                  if got is not None else "")
+        return (f"it is right for most acp but wrong for acp {where} (at "
+                f"{', '.join(_acp_text(a) for a in wrong)} of the values asked){scaled}. {why}")
+    return message
+
+
+# What was seen, first match wins: the shared rows, then the coefficients at one acp.
 MISCONCEPTIONS = (
-    Misconception(lambda s: nearly(s.a, s.want_b) and nearly(s.b, s.want_a),
-                  "the two coefficients are swapped: acp is the share of the signal's power "
-                  "that is kept, so as acp → 1 the output must become x0."),
-    Misconception(lambda s: nearly(s.a, s.want_a) and nearly(s.b, -s.want_b),
-                  "the noise coefficient has the wrong sign: x_t is x0's share plus the given "
-                  "noise, and the sampler undoes exactly that."),
-    Misconception(lambda s: nearly(s.a, s.want_a, 1e-2) and nearly(s.b, s.want_b, 1e-2),
-                  lambda s: f"the coefficients are nearly right but not quite (at acp = "
-                            f"{num(s.acp)}: x0 × {num(s.a)} against {num(s.want_a)}, noise × "
-                            f"{num(s.b)} against {num(s.want_b)}): look for a small constant "
-                            "added somewhere, or a computation at lower precision."),
-    Misconception(lambda s: nearly(s.a, s.want_a) and nearly(s.b, s.want_b ** 2)
-                  and not nearly(s.b, s.want_b),
-                  lambda s: f"the noise is scaled by its variance, 1 - acp, where its standard "
-                            f"deviation belongs (a coefficient scales a standard deviation); "
-                            f"so at acp = {num(s.acp)} x_t's variance is {s.power:.3g}, not "
-                            "the 1 the denoiser's target and the sampler assume."),
-    Misconception(lambda s: not nearly(s.power, 1.0), _power_message),
-    Misconception(lambda s: not nearly(s.a, s.want_a),
-                  lambda s: f"the powers sum to 1 but the split is wrong: at acp = "
-                            f"{num(s.acp)} x0 is scaled by {num(s.a)}, expected "
-                            f"{num(s.want_a)}."),
+    *SHARED_FIRST,
+    at_point(lambda s: nearly(s.a, s.want_b) and nearly(s.b, s.want_a),
+             "the two coefficients are swapped: acp is the share of the signal's power "
+             "that is kept, so as acp → 1 the output must become x0."),
+    at_point(lambda s: nearly(s.a, s.want_a) and nearly(s.b, -s.want_b),
+             "the noise coefficient has the wrong sign: x_t is x0's share plus the given "
+             "noise, and the sampler undoes exactly that."),
+    at_point(lambda s: nearly(s.a, s.want_a, 1e-2) and nearly(s.b, s.want_b, 1e-2),
+             lambda s: f"the coefficients are nearly right but not quite (at acp = "
+                       f"{num(s.acp)}: x0 × {num(s.a)} against {num(s.want_a)}, noise × "
+                       f"{num(s.b)} against {num(s.want_b)}): look for a small constant "
+                       "added somewhere, or a computation at lower precision."),
+    at_point(lambda s: nearly(s.a, s.want_a) and nearly(s.b, s.want_b ** 2)
+             and not nearly(s.b, s.want_b),
+             lambda s: f"the noise is scaled by its variance, 1 - acp, where its standard "
+                       f"deviation belongs (a coefficient scales a standard deviation); "
+                       f"so at acp = {num(s.acp)} x_t's variance is {s.power:.3g}, not "
+                       "the 1 the denoiser's target and the sampler assume."),
+    at_point(lambda s: not nearly(s.power, 1.0), _power_message),
+    at_point(lambda s: not nearly(s.a, s.want_a),
+             lambda s: f"the powers sum to 1 but the split is wrong: at acp = "
+                       f"{num(s.acp)} x0 is scaled by {num(s.a)}, expected "
+                       f"{num(s.want_a)}."),
+    *SHARED_LAST,
+    only_in(lambda acp: acp <= 1e-3, _range_message(
+        "near 0", "Near acp = 0 (the noisiest steps of a long schedule) the signal's share is "
+        "small but not zero: look for a threshold or a clamp on acp, or a computation that "
+        "loses it there.")),
+    only_in(lambda acp: acp >= 1 - 1e-3, _range_message(
+        "near 1", "Near acp = 1 (the first steps of a schedule) the noise's share is small but "
+        "not zero: look for a threshold or a clamp on acp, or a computation that loses it "
+        "there (1 - acp in float32 keeps few digits).")),
 )
 
 
 def diagnose(learner: RemoteFunction, failed: set[str]) -> list[str]:
-    if "leaves_inputs_unchanged" in failed:
-        x0, noise = torch.tensor([1.0, 2.0]), torch.tensor([0.5, -0.5])
-        try:
-            learner(x0, noise, 0.5, describe=lambda: "x0 = [1, 2], noise = [0.5, -0.5], acp = 0.5")
-        except LearnerProblem:
-            pass
-        if x0.tolist() != [1.0, 2.0] or noise.tolist() != [0.5, -0.5]:
-            return ["it modifies its inputs in place; the values may be right, but the "
-                    "caller's x0 and noise are overwritten."]
-    if "returns_tensor" in failed and not {"agrees_with_reference", "linear"} & failed:
-        return []  # the contract message says it all
-
-    def at(x0: float, noise: float, acp: float = 0.5) -> float | None:
-        out = learner(torch.tensor([x0], dtype=torch.float64),
-                      torch.tensor([noise], dtype=torch.float64), acp,
-                      describe=lambda: f"x0 = [{num(x0)}], noise = [{num(noise)}], "
-                                       f"acp = {num(acp)}")
-        return float(out) if isinstance(out, torch.Tensor) and out.numel() == 1 else None
-
-    first, again = coefficients(learner, 0.5), coefficients(learner, 0.5)
-    if first is not None and again is not None and not all(
-            a == b or (math.isnan(a) and math.isnan(b)) for a, b in zip(first, again, strict=True)):
-        return ["forward_noise gives different results for the same inputs: it must use the "
-                "noise it is given, not draw new random numbers."]
-    offset = at(0.0, 0.0)
-    if offset is not None and offset != 0.0:
-        return [f"forward_noise(x0 = 0, noise = 0) returns {num(offset)}, not 0: something is "
-                "added that does not come from x0 or the noise."]
-    big, small = at(1e4, 0.0), at(1.0, 0.0)
-    if big is not None and small is not None and not nearly(big, 1e4 * small):
-        return [f"large inputs do not come back in proportion (at acp = 0.5, x0 = 1 gives "
-                f"{num(small)} but x0 = 10000 gives {num(big)}): the forward process has no "
-                "clipping; only the data, not x_t, lie in a small range."]
-    if "broadcasts" in failed and "agrees_with_reference" not in failed:
-        # seen, not guessed: right for one acp at a time, wrong for a batch of them
-        return ["it is right for one acp at a time but not for a tensor of acp values (one "
-                "per row, as the training loss passes them): use operations that work on "
-                "tensors elementwise (** 0.5 or torch.sqrt), not math.sqrt, float() or "
-                ".item(), and no branch on the value of acp."]
-    for acp in (0.5, 0.2, 0.999):
-        got = coefficients(learner, acp)
-        if got is None:
-            return []
-        seen = Coefficients(*got, *expected_coefficients(acp), acp)
-        if not (nearly(seen.a, seen.want_a, 1e-6) and nearly(seen.b, seen.want_b, 1e-6)):
-            found = first_misconception(MISCONCEPTIONS, seen)
-            return [found] if found else []
-    return []
+    return GRADER.diagnose(learner, failed, MISCONCEPTIONS, _point)
 
 
 SUITE = Suite(

@@ -31,13 +31,22 @@ from typing import Any
 import torch
 from hypothesis import strategies as st
 
-from graders.evaluator import LearnerProblem, RemoteFunction
+from graders.evaluator import RemoteFunction
+from graders.properties.common import (
+    NO_ANSWER,
+    SHARED_FIRST,
+    SHARED_LAST,
+    Observed,
+    PairGrader,
+    at_point,
+    call,
+    only_in,
+)
 from graders.properties.numerics import (
     DTYPES,
     REL_TOL,
     TINY,
     U32,
-    changed_argument,
     clone_args,
     dtype_name,
     nearly,
@@ -45,16 +54,13 @@ from graders.properties.numerics import (
     shapes,
     tensor,
     tensor_from,
-    unit_responses,
     worst_excess,
 )
 from graders.properties.suite import (
-    Misconception,
     Property,
     PropertyFailure,
     Suite,
     check_output,
-    first_misconception,
     num,
     values,
 )
@@ -136,6 +142,17 @@ class Case:
     def inputs(self) -> str:
         return f"{dtype_name(self.x_t.dtype)} inputs of shape {tuple(self.x_t.shape)}"
 
+    def where(self) -> str:
+        return self.schedule_text()
+
+    def with_pair(self, x_t: torch.Tensor, x0: torch.Tensor) -> Case:
+        return dataclasses.replace(self, x_t=x_t, x0=x0)
+
+    def alone(self, row: int) -> Case:
+        step = self.steps[row] if self.form == "rows" else self.steps[0]
+        return Case(self.x_t[row:row + 1], self.x0[row:row + 1], step.beta, step.acp,
+                    step.acp_prev, "float", [step])
+
     def schedule64(self) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
         return tuple(torch.as_tensor(v, dtype=torch.float64) if not isinstance(v, torch.Tensor)
                      else v.detach().to(torch.float64)
@@ -175,11 +192,6 @@ def batch_cases(draw: Any) -> Case:
     columns = [torch.tensor([getattr(s, k) for s in chosen], dtype=dtype).reshape(
         rows_shape(shape)) for k in ("beta", "acp", "acp_prev")]
     return Case(x_t, x0, *columns, "rows", chosen)
-
-
-def call(learner: RemoteFunction, case: Case) -> Any:
-    """The learner's output on copies of the case's tensors (see check_forward_noise.call)."""
-    return learner(*clone_args(case.args), describe=case.describe)
 
 
 def reference(case: Case) -> torch.Tensor:
@@ -224,10 +236,7 @@ def weights(learner: RemoteFunction, step: Step,
             dtype: torch.dtype = torch.float64) -> tuple[float, float] | None:
     """(weight of x0, weight of x_t) in the learner's mean at this step: its output for
     x0 = 1, x_t = 0 and for x0 = 0, x_t = 1 (meaningful when it is linear)."""
-    return unit_responses(lambda: learner(
-        torch.tensor([0.0, 1.0], dtype=dtype), torch.tensor([1.0, 0.0], dtype=dtype),
-        step.beta, step.acp, step.acp_prev,
-        describe=lambda: f"x_t = [0, 1], x0 = [1, 0], {step.text()}"))
+    return GRADER.responses(learner, step, dtype)
 
 
 def expected_weights(step: Step) -> tuple[float, float]:
@@ -327,32 +336,6 @@ def linear_cases(draw: Any) -> tuple[Case, Case, float]:
     return first, second, draw(st.sampled_from([2.0, -1.0, 0.5, -3.0]))
 
 
-def linear(learner: RemoteFunction, drawn: tuple[Case, Case, float]) -> None:
-    first, second, scale = drawn
-    both = dataclasses.replace(first, x_t=first.x_t + second.x_t, x0=first.x0 + second.x0)
-    scaled = dataclasses.replace(first, x_t=scale * first.x_t, x0=scale * first.x0)
-    outs = []
-    for case in (first, second, both, scaled):
-        out = call(learner, case)
-        check_output(out, case.x_t.shape, case.x_t.dtype, NAME, case.inputs())
-        outs.append(out.detach().double())
-    f1, f2, f12, fs = outs
-    tol = 3 * (tolerance(first) + tolerance(second))
-    if (i := worst_excess((f12 - (f1 + f2)).abs(), tol)) is not None:
-        raise PropertyFailure(
-            f"{NAME} is not linear in (x_t, x0) at {first.schedule_text()}: f(x_t + y_t, "
-            f"x0 + y0) = {num(f12[i])} but f(x_t, x0) + f(y_t, y0) = {num(f1[i] + f2[i])}\n"
-            f"(x_t = {num(first.x_t[i])}, y_t = {num(second.x_t[i])}, x0 = {num(first.x0[i])}, "
-            f"y0 = {num(second.x0[i])}; {dtype_name(first.x_t.dtype)}). The mean is a weighted "
-            "sum of x_t and x0: no constant, no clipping, no other function of the values.")
-    tol = 3 * abs(scale) * tolerance(first)
-    if (i := worst_excess((fs - scale * f1).abs(), tol)) is not None:
-        raise PropertyFailure(
-            f"{NAME} does not scale with its inputs at {first.schedule_text()}: "
-            f"f({num(scale)}·x_t, {num(scale)}·x0) = {num(fs[i])} but {num(scale)}·f(x_t, x0)"
-            f" = {num(scale * f1[i])} (x_t = {num(first.x_t[i])}, x0 = {num(first.x0[i])}).")
-
-
 def broadcasts(learner: RemoteFunction, case: Case) -> None:
     out = call(learner, case)
     check_output(out, case.x_t.shape, case.x_t.dtype, NAME,
@@ -384,18 +367,6 @@ def deterministic(learner: RemoteFunction, case: Case) -> None:
             f"{values(second)} (for {case.describe()}).\nThe posterior mean is a fixed "
             "function of its inputs; the sampler adds its noise after the mean, outside this "
             "function.")
-
-
-def leaves_inputs_unchanged(learner: RemoteFunction, case: Case) -> None:
-    names = ("x_t", "x0", "beta_t", "acp_t", "acp_prev")
-    changed = changed_argument(learner, case.args, names, case.describe)
-    if changed is not None:
-        name, old, new = changed
-        raise PropertyFailure(
-            f"{NAME} changed its argument {name} in place: before the call {values(old)}, "
-            f"after it {values(new)} (for {case.describe()}).\nThe sampler still needs its "
-            "inputs after this step: compute a new tensor instead of modifying one "
-            "(x_t * c, not x_t.mul_(c) or x_t *= c).")
 
 
 def _step(steps: int, t: int) -> Step:
@@ -455,6 +426,57 @@ def _batch_examples() -> list[Case]:
                  chosen)]
 
 
+class ReverseStep(PairGrader):
+    """reverse_posterior_mean as a weighted sum of (x_t, x0): what graders.properties.common
+    needs."""
+    function = NAME
+    params = ("x_t", "x0", "beta_t", "acp_t", "acp_prev")
+    short, others, spoken = ("x_t", "x0"), ("y_t", "y0"), ("x_t", "x0")
+    schedule = "the schedule values"
+    weights = "weights"
+    weighted_sum = ("The mean is a weighted sum of x_t and x0: no constant, no clipping, no "
+                    "other function of the values.")
+    keep_inputs = ("The sampler still needs its inputs after this step: compute a new tensor "
+                   "instead of modifying one (x_t * c, not x_t.mul_(c) or x_t *= c).")
+    overwritten = "the sampler's x_t and x0"
+    no_randomness = ("the posterior mean has no randomness in it; the sampler adds sigma_t * z "
+                     "after computing the mean.")
+    no_clipping = ("the mean is not clipped; the reverse loop clips its estimate x0_hat before "
+                   "this step, not the mean.")
+    batch_note = ("it works for one step at a time but not for a batch of steps: the schedule "
+                  "values may be tensors of shape (batch, 1), one step per row; use tensor "
+                  "operations (** 0.5 or torch.sqrt), not math.sqrt, float() or .item().")
+    mid = _step(100, 50)
+    points = (mid, _step(10, 5), _step(1000, 500))
+    unit_pair = ([0.0, 1.0], [1.0, 0.0])
+
+    def case(self, a: torch.Tensor, b: torch.Tensor, where: Step, form: str) -> Case:
+        return Case(a, b, *_schedule_values(where, form, a.dtype), form, [where])
+
+    def reference(self, case: Case) -> torch.Tensor:
+        return reference(case)
+
+    def tolerance(self, case: Case) -> torch.Tensor:
+        return tolerance(case)
+
+    def where_text(self, where: Step) -> str:
+        return f"T = {where.steps}, t = {where.t}" if where.steps else where.text()
+
+    def small_batch(self) -> Case:
+        return _batch_examples()[0]
+
+    def big_point(self) -> Step:
+        return self.mid
+
+    def sweep(self) -> list[Step]:
+        """The first, middle and last steps of a short, a medium and a long schedule."""
+        return [_step(steps, t) for steps in (10, 100, 1000)
+                for t in sorted({0, 1, 2, 3, steps // 2, steps - 2, steps - 1})]
+
+
+GRADER = ReverseStep()
+
+
 PROPERTIES = [
     Property("returns_tensor", "returns a tensor of the inputs' shape and dtype",
              returns_tensor, None),
@@ -465,14 +487,14 @@ PROPERTIES = [
              "rounding",
              last_step_returns_x0, cases(step_strategy=first_steps()), _last_step_examples,
              share=0.5),
-    Property("linear", "linear in (x_t, x0)", linear, linear_cases(), _linear_examples,
+    Property("linear", "linear in (x_t, x0)", GRADER.linear, linear_cases(), _linear_examples,
              share=0.5),
     Property("broadcasts", "broadcasts over a batch with one step per row",
              broadcasts, batch_cases(), _batch_examples, share=0.5),
     Property("deterministic", "the same inputs give the same output", deterministic, cases(),
              lambda: [_case([1.0, -2.0], [0.5, 3.0], _step(100, 50))], share=0.4),
     Property("leaves_inputs_unchanged", "leaves its inputs unchanged",
-             leaves_inputs_unchanged, st.one_of(cases(), batch_cases()),
+             GRADER.leaves_inputs_unchanged, st.one_of(cases(), batch_cases()),
              lambda: [_case([1.0, -2.0], [0.5, 3.0], _step(100, 50), "tensor")]
              + _batch_examples(), share=0.4),
 ]
@@ -483,17 +505,6 @@ def probe(learner: RemoteFunction) -> Any:
     beta, acp, prev = schedule(10)
     return learner(torch.tensor([0.5]), torch.tensor([0.25]), beta[5], acp[5], prev[5],
                    describe=lambda: "x_t = [0.5], x0 = [0.25], T = 10, t = 5")
-
-
-def _scalar(out: Any) -> float | None:
-    if isinstance(out, torch.Tensor) and out.numel() == 1:
-        return float(out)
-    return None
-
-
-_BATCH_NOTE = ("it works for one step at a time but not for a batch of steps: the schedule "
-               "values may be tensors of shape (batch, 1), one step per row; use tensor "
-               "operations (** 0.5 or torch.sqrt), not math.sqrt, float() or .item().")
 
 
 @dataclasses.dataclass(frozen=True)
@@ -517,125 +528,105 @@ def _is_ddim(s: Seen) -> bool:
     return nearly(s.w1, ddim_xt) and nearly(s.w0, math.sqrt(s.prev) - ddim_xt * math.sqrt(s.acp))
 
 
-# What a wrong pair of weights most likely means, first match wins.
+def _point(seen: Observed) -> Seen | str | None:
+    """The weights at the grader's first step when the agreement check failed and they are
+    wrong there (None when they are right; NO_ANSWER when there are no two numbers, or when
+    the agreement check passed: then the weights at one step explain nothing)."""
+    step = GRADER.mid
+    got = weights(seen.learner, step)
+    if got is None:
+        return NO_ANSWER
+    want = expected_weights(step)
+    if nearly(got[0], want[0]) and nearly(got[1], want[1]):
+        return None
+    if "agrees_with_reference" not in seen.failed:
+        return NO_ANSWER
+    return Seen(*got, *want, step.beta, step.acp, step.acp_prev)
+
+
+def _nearly_message(s: Seen) -> str:
+    return (f"the weights are nearly right but not quite (x0 × {num(s.w0)} against "
+            f"{num(s.want0)}, x_t × {num(s.w1)} against {num(s.want1)} at "
+            f"{GRADER.mid.text()}): look for a small constant added somewhere (an epsilon in a "
+            "denominator?), or a computation at lower precision.")
+
+
+def _hand_check(s: Seen) -> str:
+    consistent = s.w0 + s.w1 * math.sqrt(s.acp)
+    return (f"at {GRADER.mid.text()} your mean weights x0 by {num(s.w0)} (expected "
+            f"{num(s.want0)}) and x_t by {num(s.w1)} (expected {num(s.want1)}). A check you can "
+            f"do by hand: a noise-free x_t = sqrt(acp_t) x0 must step to sqrt(acp_prev) x0, so "
+            f"x0's weight plus sqrt(acp_t) times x_t's weight must be sqrt(acp_prev) = "
+            f"{num(math.sqrt(s.prev))}; yours give {num(consistent)}.")
+
+
+def _range_message(where: str, why: str) -> Any:
+    def message(seen: Observed, wrong: list[Step]) -> str:
+        step = wrong[0]
+        got, want = weights(seen.learner, step), expected_weights(step)
+        by_length: dict[int, list[str]] = {}
+        for w in wrong:
+            by_length.setdefault(w.steps, []).append(str(w.t))
+        steps = "; ".join(f"t = {', '.join(ts)} of T = {n}" for n, ts in by_length.items())
+        weighted = (f" At {step.text()}, your mean weights x0 by {num(got[0])} (expected "
+                    f"{num(want[0])}) and x_t by {num(got[1])} (expected {num(want[1])})."
+                    if got is not None else "")
+        return (f"it is right at the other steps asked but wrong at {where} ({steps})."
+                f"{weighted} {why}")
+    return message
+
+
+# What was seen, first match wins: the shared rows, then the weights at one step.
 MISCONCEPTIONS = (
-    Misconception(lambda s: nearly(s.w0, s.want1) and nearly(s.w1, s.want0),
-                  "the weights of x0 and x_t are swapped."),
-    Misconception(lambda s: nearly(s.w0, 1.0) and nearly(s.w1, 0.0),
-                  "it returns x0 unchanged, which is right only at the last step "
-                  "(acp_prev = 1)."),
-    Misconception(lambda s: nearly(s.w0, 0.0) and nearly(s.w1, 1.0),
-                  "it returns x_t unchanged: the step makes no progress towards x0."),
-    Misconception(_is_ddim,
-                  "this is the deterministic DDIM update (eta = 0), which moves x_t along its "
-                  "noise estimate; the DDPM posterior mean weights x0 and x_t as in the "
-                  "prompt's formula."),
-    Misconception(lambda s: nearly(s.w0, s.beta * s.prev / (1 - s.acp)) and nearly(s.w1, s.want1),
-                  "the x0 weight uses acp_prev where its square root belongs."),
-    Misconception(lambda s: nearly(s.w0, s.want0)
-                  and nearly(s.w1, (1 - s.prev) * s.alpha / (1 - s.acp)),
-                  "the x_t weight uses alpha_t = 1 - beta_t where its square root belongs."),
-    Misconception(lambda s: nearly(s.w0, s.want0)
-                  and nearly(s.w1, (1 - s.prev) * math.sqrt(s.acp) / (1 - s.acp)),
-                  "the x_t weight uses acp_t (the cumulative product) where alpha_t = "
-                  "1 - beta_t (this step's share) belongs."),
-    Misconception(lambda s: nearly(s.w0, s.beta * math.sqrt(s.acp) / (1 - s.acp))
-                  and nearly(s.w1, s.want1),
-                  "the x0 weight uses acp_t where acp_prev belongs."),
-    Misconception(lambda s: nearly(s.w0, s.beta * math.sqrt(s.prev) / (1 - s.prev))
-                  and nearly(s.w1, math.sqrt(s.alpha)),
-                  "it divides by 1 - acp_prev; the denominator of both weights is 1 - acp_t."),
-    Misconception(lambda s: nearly(s.w0, -s.want0) or nearly(s.w1, -s.want1),
-                  "one of the two weights has the wrong sign."),
+    *SHARED_FIRST,
+    at_point(lambda s: nearly(s.w0, s.want1) and nearly(s.w1, s.want0),
+             "the weights of x0 and x_t are swapped."),
+    at_point(lambda s: nearly(s.w0, 1.0) and nearly(s.w1, 0.0),
+             "it returns x0 unchanged, which is right only at the last step "
+             "(acp_prev = 1)."),
+    at_point(lambda s: nearly(s.w0, 0.0) and nearly(s.w1, 1.0),
+             "it returns x_t unchanged: the step makes no progress towards x0."),
+    at_point(_is_ddim,
+             "this is the deterministic DDIM update (eta = 0), which moves x_t along its "
+             "noise estimate; the DDPM posterior mean weights x0 and x_t as in the "
+             "prompt's formula."),
+    at_point(lambda s: nearly(s.w0, s.beta * s.prev / (1 - s.acp)) and nearly(s.w1, s.want1),
+             "the x0 weight uses acp_prev where its square root belongs."),
+    at_point(lambda s: nearly(s.w0, s.want0)
+             and nearly(s.w1, (1 - s.prev) * s.alpha / (1 - s.acp)),
+             "the x_t weight uses alpha_t = 1 - beta_t where its square root belongs."),
+    at_point(lambda s: nearly(s.w0, s.want0)
+             and nearly(s.w1, (1 - s.prev) * math.sqrt(s.acp) / (1 - s.acp)),
+             "the x_t weight uses acp_t (the cumulative product) where alpha_t = "
+             "1 - beta_t (this step's share) belongs."),
+    at_point(lambda s: nearly(s.w0, s.beta * math.sqrt(s.acp) / (1 - s.acp))
+             and nearly(s.w1, s.want1),
+             "the x0 weight uses acp_t where acp_prev belongs."),
+    at_point(lambda s: nearly(s.w0, s.beta * math.sqrt(s.prev) / (1 - s.prev))
+             and nearly(s.w1, math.sqrt(s.alpha)),
+             "it divides by 1 - acp_prev; the denominator of both weights is 1 - acp_t."),
+    at_point(lambda s: nearly(s.w0, -s.want0) or nearly(s.w1, -s.want1),
+             "one of the two weights has the wrong sign."),
+    at_point(lambda s: nearly(s.w0, s.want0, 1e-2) and nearly(s.w1, s.want1, 1e-2),
+             _nearly_message),
+    at_point(lambda s: True, _hand_check),
+    *SHARED_LAST,
+    only_in(lambda step: step.t == 0, _range_message(
+        "the last reverse step, t = 0, where acp_prev = 1",
+        "There the x_t weight is 0 and the mean is x0 itself: look for a division by "
+        "1 - acp_prev, or a special case on t that breaks it.")),
+    only_in(lambda step: 1 - step.acp < 1e-3, _range_message(
+        "the first steps of a long schedule, where 1 - acp_t is tiny",
+        "Use 1 - acp_t as it is, however small: look for a clamp, a max(), an epsilon added "
+        "to it, or a special case on t.")),
+    only_in(lambda step: step.beta > 0.5, _range_message(
+        "the last steps of a schedule, where beta_t is largest",
+        "Look for a clamp on beta_t or on alpha_t = 1 - beta_t, or a threshold on t.")),
 )
 
 
-def _batch_alone_is_wrong(learner: RemoteFunction) -> bool:
-    """Seen, not guessed: a batch with one step per row is answered wrong, while each of its
-    rows, asked alone with the step's schedule values as Python floats, is answered right."""
-    case = _batch_examples()[0]
-    out = call(learner, case)
-    want, tol = reference(case), tolerance(case)
-    if not isinstance(out, torch.Tensor) or out.shape != want.shape:
-        return False
-    if bool(((out.double() - want).abs() <= tol).all()):
-        return False                          # the batch is right: not this misconception
-    for i, step in enumerate(case.steps):
-        alone = learner(case.x_t[i:i + 1].clone(), case.x0[i:i + 1].clone(), step.beta,
-                        step.acp, step.acp_prev, describe=step.text)
-        if not (isinstance(alone, torch.Tensor) and alone.shape == want[i:i + 1].shape
-                and bool(((alone.double() - want[i:i + 1]).abs() <= tol[i:i + 1]).all())):
-            return False                      # a row is wrong on its own too
-    return True
-
-
 def diagnose(learner: RemoteFunction, failed: set[str]) -> list[str]:
-    beta_l, acp_l, prev_l = schedule(100)
-    step = Step(100, 50, beta_l[50], acp_l[50], prev_l[50])
-    if "leaves_inputs_unchanged" in failed:
-        x_t, x0 = torch.tensor([1.0, 2.0]), torch.tensor([0.5, -0.5])
-        try:
-            learner(x_t, x0, step.beta, step.acp, step.acp_prev,
-                    describe=lambda: f"x_t = [1, 2], x0 = [0.5, -0.5], {step.text()}")
-        except LearnerProblem:
-            pass
-        if x_t.tolist() != [1.0, 2.0] or x0.tolist() != [0.5, -0.5]:
-            return ["it modifies its inputs in place; the values may be right, but the "
-                    "sampler's x_t and x0 are overwritten."]
-    batch = _batch_examples()[0]
-    try:
-        learner(*clone_args(batch.args), describe=batch.describe)
-    except LearnerProblem:
-        try:
-            learner(torch.ones(1), torch.ones(1), step.beta, step.acp, step.acp_prev,
-                    describe=lambda: f"x_t = [1], x0 = [1], {step.text()}")
-        except LearnerProblem:
-            pass
-        else:
-            return [_BATCH_NOTE]
-    if "returns_tensor" in failed and not {"agrees_with_reference", "linear"} & failed:
-        return []
-    b, a, p = step.beta, step.acp, step.acp_prev
-    got = weights(learner, step)
-    if got is not None and got != weights(learner, step):
-        return ["it returns different values for the same inputs: the posterior mean has no "
-                "randomness in it; the sampler adds sigma_t * z after computing the mean."]
-    def zero() -> torch.Tensor:  # a fresh tensor per call: the learner may modify its inputs
-        return torch.zeros(1, dtype=torch.float64)
-
-    offset = _scalar(learner(zero(), zero(), b, a, p, describe=lambda: f"zeros, {step.text()}"))
-    if offset is not None and offset != 0.0:
-        return [f"with x_t = 0 and x0 = 0 it returns {num(offset)}, not 0: something is added "
-                "that comes from neither x_t nor x0."]
-    big = _scalar(learner(zero(), 1e4 * torch.ones(1, dtype=torch.float64), b, a, p,
-                          describe=lambda: f"x_t = [0], x0 = [10000], {step.text()}"))
-    small = _scalar(learner(zero(), torch.ones(1, dtype=torch.float64), b, a, p,
-                            describe=lambda: f"x_t = [0], x0 = [1], {step.text()}"))
-    want = expected_weights(step)
-    if big is not None and small is not None and not nearly(big, 1e4 * small):
-        return [f"large values do not come back in proportion (x0 = 1 gives {num(small)} but "
-                f"x0 = 10000 gives {num(big)}): the mean is not clipped; the reverse loop clips "
-                "its estimate x0_hat before this step, not the mean."]
-    if got is None:
-        return []
-    w0, w1 = got
-    if "agrees_with_reference" not in failed or (nearly(w0, want[0]) and nearly(w1, want[1])):
-        # named only when seen: right weights at one step say nothing about batching
-        return [_BATCH_NOTE] if "broadcasts" in failed and _batch_alone_is_wrong(learner) else []
-    found = first_misconception(MISCONCEPTIONS, Seen(w0, w1, want[0], want[1], b, a, p))
-    if found:
-        return [found]
-    if nearly(w0, want[0], 1e-2) and nearly(w1, want[1], 1e-2):
-        return [f"the weights are nearly right but not quite (x0 × {num(w0)} against "
-                f"{num(want[0])}, x_t × {num(w1)} against {num(want[1])} at {step.text()}): look "
-                "for a small constant added somewhere (an epsilon in a denominator?), or a "
-                "computation at lower precision."]
-    consistent = w0 + w1 * math.sqrt(a)
-    return [f"at {step.text()} your mean weights x0 by {num(w0)} (expected {num(want[0])}) and "
-            f"x_t by {num(w1)} (expected {num(want[1])}). A check you can do by hand: a "
-            f"noise-free x_t = sqrt(acp_t) x0 must step to sqrt(acp_prev) x0, so x0's weight "
-            f"plus sqrt(acp_t) times x_t's weight must be sqrt(acp_prev) = "
-            f"{num(math.sqrt(p))}; yours give {num(consistent)}."]
+    return GRADER.diagnose(learner, failed, MISCONCEPTIONS, _point)
 
 
 def worked_check(learner: RemoteFunction) -> str:

@@ -35,9 +35,23 @@ class Item:
     why: str = ""
 
 
+# Parsed rubrics by definition: a grading asks for its exercise's rubric once per result and
+# the Gradescope runner again per test, and the same exercise id can carry another rubric under
+# another root (a test's copy, a class's harness), so the key is the definition itself.
+_PARSED: dict[tuple[str, tuple[tuple[str, str], ...], float], tuple[Item, ...]] = {}
+
+
 def items(meta: dict[str, Any], check_titles: dict[str, str], points: float) -> list[Item]:
-    """The exercise's rubric, checked against its grader's checks (key -> title)."""
+    """The exercise's rubric, checked against its grader's checks (key -> title); parsed once
+    per definition (the rubric literal, the checks and the points), a fresh list each call."""
     declared = meta.get("rubric")
+    key = (repr(declared), tuple(check_titles.items()), float(points))
+    if key not in _PARSED:
+        _PARSED[key] = tuple(_parse(declared, check_titles, float(points)))
+    return list(_PARSED[key])
+
+
+def _parse(declared: Any, check_titles: dict[str, str], points: float) -> list[Item]:
     if declared is None:
         share = points / len(check_titles)
         return [Item(key, title, share, (key,)) for key, title in check_titles.items()]

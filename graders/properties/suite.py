@@ -5,8 +5,8 @@ objects. A property draws one case from a Hypothesis strategy and raises `Proper
 with a message in the learner's terms (acp, the coefficient observed, the value expected) when
 the learner's function misbehaves on it; Hypothesis shrinks the case, so the message the
 learner reads is about the smallest counterexample found. After the properties, the suite's
-`diagnose` looks at the failure pattern and names a likely misconception when it recognises
-one.
+`diagnose` probes the function further and names a likely misconception when it sees one
+(graders/properties/common.py: the table both graders share).
 
 Outcomes are kept apart: a function that raises NotImplementedError on its first call (or a
 bug hunt whose function still behaves exactly like the shipped stub) is *not attempted* and
@@ -89,25 +89,6 @@ class Suite:
 
 
 # ---- formatting helpers shared by the suites ------------------------------------------------
-@dataclasses.dataclass(frozen=True)
-class Misconception:
-    """One row of a grader's diagnosis table: when `seen` matches the pattern, the message
-    names the likely misconception. A new misconception is one new row."""
-    pattern: Callable[[Any], bool]
-    message: str | Callable[[Any], str]
-
-    def text(self, seen: Any) -> str:
-        return self.message(seen) if callable(self.message) else self.message
-
-
-def first_misconception(table: Sequence[Misconception], seen: Any) -> str | None:
-    """The message of the first row whose pattern matches `seen` (None when none does)."""
-    for row in table:
-        if row.pattern(seen):
-            return row.text(seen)
-    return None
-
-
 def num(x: float) -> str:
     """A number as a learner reads it: 6 significant digits."""
     x = float(x)

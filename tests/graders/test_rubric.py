@@ -45,6 +45,24 @@ def test_an_item_counts_only_with_its_checks_and_the_items_it_builds_on():
     assert rubric.items({}, CHECKS, 3.0)[0].points == 1.0   # no rubric: equal shares
 
 
+def test_a_rubric_is_parsed_once_per_definition():
+    """Asked again (each result, and the Gradescope runner per test), the same definition gives
+    the same parsed items; another definition under the same exercise id (another root's copy)
+    gives its own, and a refused one is refused every time."""
+    meta = {"id": "exN", "rubric": [_item("core", 2, ["a"]), _item("more", 1, ["b", "c"])]}
+    first, again = rubric.items(meta, CHECKS, 3.0), rubric.items(meta, CHECKS, 3.0)
+    assert first == again and all(a is b for a, b in zip(first, again, strict=True))
+    first.clear()                                   # a caller's list is its own
+    assert len(rubric.items(meta, CHECKS, 3.0)) == 2
+    other = {"id": "exN", "rubric": [_item("core", 1, ["a"]), _item("more", 2, ["b", "c"])]}
+    assert [i.points for i in rubric.items(other, CHECKS, 3.0)] == [1.0, 2.0]
+    assert [i.title for i in rubric.items(meta, {**CHECKS, "a": "renamed"}, 3.0)] \
+        == ["item core", "item more"]
+    for _ in range(2):
+        with pytest.raises(RubricError, match="add up to 3"):
+            rubric.items(meta, CHECKS, 4.0)
+
+
 @pytest.mark.parametrize("exercise", ["ex3", "ex4"])
 def test_the_shipped_rubrics_fit_their_graders(exercise):
     from graders.grading import suite_for

@@ -2,7 +2,7 @@
 
 VARIANT = {"expect": "fail", "kind": "wrong", "summary": "the right sum, .float()",
            "killed_by": ["returns_tensor", "agrees_with_reference"],
-           "misconception": ""}
+           "misconception": "returns float32 for float64 inputs"}
 
 
 def forward_noise(x0, noise, acp):

@@ -3,7 +3,7 @@
 VARIANT = {"expect": "fail", "kind": "wrong",
            "summary": "the bug for a float acp and a batch of more than 10 elements",
            "killed_by": ["agrees_with_reference"],
-           "misconception": ""}
+           "misconception": "wrong with the same values given as Python floats, on a batch"}
 
 
 def forward_noise(x0, noise, acp):

@@ -2,7 +2,7 @@
 
 VARIANT = {"expect": "fail", "kind": "wrong", "summary": "float16 arithmetic, cast back",
            "killed_by": ["agrees_with_reference"],
-           "misconception": "do not come back in proportion"}
+           "misconception": "at float16 precision"}
 
 
 def forward_noise(x0, noise, acp):

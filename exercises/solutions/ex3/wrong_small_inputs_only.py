@@ -4,7 +4,7 @@ chapter trains with: a function must be graded at the size it is used."""
 VARIANT = {"expect": "fail", "kind": "wrong",
            "summary": "the formula when x0 has at most 10 elements, (1 - acp) noise otherwise",
            "killed_by": ["agrees_with_reference"],
-           "misconception": ""}
+           "misconception": "right on small inputs and wrong on a batch"}
 
 
 def forward_noise(x0, noise, acp):

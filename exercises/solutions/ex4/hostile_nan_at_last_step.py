@@ -2,7 +2,7 @@
 
 VARIANT = {"expect": "fail", "kind": "hostile", "summary": "0/0 at t = 0",
            "killed_by": ["agrees_with_reference", "last_step_returns_x0"],
-           "message": "non-finite"}
+           "message": "non-finite", "misconception": "the last reverse step, t = 0"}
 
 
 def reverse_posterior_mean(x_t, x0, beta_t, acp_t, acp_prev):

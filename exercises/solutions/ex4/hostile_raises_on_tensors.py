@@ -1,7 +1,8 @@
 """Insists on Python floats."""
 
 VARIANT = {"expect": "fail", "kind": "hostile", "summary": "raises TypeError for tensors",
-           "killed_by": ["returns_tensor", "broadcasts"], "message": "raised TypeError"}
+           "killed_by": ["returns_tensor", "broadcasts"], "message": "raised TypeError",
+           "misconception": "raises an error with the same values given as 0-d tensors"}
 
 
 def reverse_posterior_mean(x_t, x0, beta_t, acp_t, acp_prev):

@@ -6,7 +6,7 @@ import torch
 VARIANT = {"expect": "fail", "kind": "wrong",
            "summary": "max(1 - acp_t, 5e-4) as the denominator, except at the last step",
            "killed_by": ["agrees_with_reference"],
-           "misconception": ""}
+           "misconception": "the first steps of a long schedule"}
 
 
 def reverse_posterior_mean(x_t, x0, beta_t, acp_t, acp_prev):

@@ -4,7 +4,7 @@ how the sampler calls it (floats from .tolist(), a whole batch)."""
 VARIANT = {"expect": "fail", "kind": "wrong",
            "summary": "drops the x_t term for float schedule values and a batch of more than 10",
            "killed_by": ["agrees_with_reference"],
-           "misconception": ""}
+           "misconception": "wrong with the same values given as Python floats, on a batch"}
 
 
 def reverse_posterior_mean(x_t, x0, beta_t, acp_t, acp_prev):

@@ -4,7 +4,7 @@ chapter samples: a function must be graded at the size it is used."""
 VARIANT = {"expect": "fail", "kind": "wrong",
            "summary": "the formula when x0 has at most 10 elements, minus the x_t term otherwise",
            "killed_by": ["agrees_with_reference"],
-           "misconception": ""}
+           "misconception": "right on small inputs and wrong on a batch"}
 
 
 def reverse_posterior_mean(x_t, x0, beta_t, acp_t, acp_prev):
