@@ -489,7 +489,7 @@ def diagnose(learner: RemoteFunction, failed: set[str]) -> list[str]:
 
 SUITE = Suite(
     function=NAME,
-    params=("x0", "noise", "acp"),
+    params=GRADER.params,
     properties=PROPERTIES,
     probe=probe,
     diagnose=diagnose,

@@ -643,7 +643,7 @@ def worked_check(learner: RemoteFunction) -> str:
 
 SUITE = Suite(
     function=NAME,
-    params=("x_t", "x0", "beta_t", "acp_t", "acp_prev"),
+    params=GRADER.params,
     properties=PROPERTIES,
     probe=probe,
     diagnose=diagnose,

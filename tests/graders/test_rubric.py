@@ -77,8 +77,10 @@ def test_the_shipped_rubrics_fit_their_graders(exercise):
 NOTHING = ["wrong_constant", "wrong_returns_x0", "wrong_reference_import", "wrong_swapped",
            "wrong_sign", "wrong_first_call", "wrong_after_1000_calls", "wrong_float_big_batch",
            "wrong_small_inputs_only"]
-EX3_ONLY = ["wrong_stub_at_a_point", "wrong_early_noise", "wrong_one_minus_root"]
-EX4_ONLY = ["wrong_clamped_long_schedule", "wrong_ddim", "wrong_adds_noise"]
+EX3_ONLY = ["wrong_stub_at_a_point", "wrong_early_noise", "wrong_late_noise",
+            "wrong_one_minus_root"]
+EX4_ONLY = ["wrong_clamped_long_schedule", "wrong_large_beta_capped", "wrong_ddim",
+            "wrong_adds_noise"]
 
 
 @pytest.mark.parametrize("case", [f"ex3/{v}" for v in NOTHING if v != "wrong_returns_x0"]
