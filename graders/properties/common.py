@@ -24,7 +24,7 @@ import dataclasses
 import functools
 import math
 from collections.abc import Callable, Sequence
-from typing import Any, Protocol
+from typing import Any
 
 import torch
 
@@ -45,21 +45,38 @@ ROWS_ASKED_ALONE = 8   # rows of a wrong big batch asked again one at a time
 CLIPPED = 1e-2         # x0 = 10000 off proportion by more than this share: not rounding
 
 
-class PairCase(Protocol):
-    """One call of a graded function: its pair of tensors first, then its schedule numbers."""
+class PairCase(abc.ABC):
+    """One call of a graded function: its pair of tensors first, then its schedule numbers.
+    A grader's case class names the pair (`names`) and says how its schedule is given."""
+    names: tuple[str, str]
 
     @property
-    def args(self) -> tuple: ...
+    @abc.abstractmethod
+    def args(self) -> tuple:
+        """Every argument, in the function's order."""
 
-    def describe(self) -> str: ...       # every argument, for a counterexample
+    @abc.abstractmethod
+    def where(self) -> str:
+        """The schedule numbers as given (a float, a 0-d tensor, one per row)."""
 
-    def inputs(self) -> str: ...         # dtype and shape, for the contract's message
+    @abc.abstractmethod
+    def with_pair(self, a: torch.Tensor, b: torch.Tensor) -> PairCase:
+        """The same schedule numbers with another pair."""
 
-    def where(self) -> str: ...          # the schedule numbers as given (float, tensor, rows)
+    @abc.abstractmethod
+    def alone(self, row: int) -> PairCase:
+        """Row `row` by itself, its schedule numbers as Python floats."""
 
-    def with_pair(self, a: torch.Tensor, b: torch.Tensor) -> PairCase: ...
+    def describe(self) -> str:
+        """Every argument, for a counterexample."""
+        (a, b), (p, q) = self.args[:2], self.names
+        return (f"{p} = {values(a)}, {q} = {values(b)}, {self.where()}; "
+                f"{dtype_name(a.dtype)}, shape {tuple(a.shape)}")
 
-    def alone(self, row: int) -> PairCase: ...   # row `row` by itself, schedule as floats
+    def inputs(self) -> str:
+        """Dtype and shape, for the contract's message."""
+        a = self.args[0]
+        return f"{dtype_name(a.dtype)} inputs of shape {tuple(a.shape)}"
 
 
 def call(learner: RemoteFunction, case: PairCase) -> Any:
@@ -121,6 +138,7 @@ class PairGrader(abc.ABC):
     no_randomness: str               # why the same inputs give the same output
     no_clipping: str                 # why large values come back in proportion
     batch_note: str                  # right one step at a time, wrong for a batch
+    sweep_word: str                  # what the sweep's points are: "steps"
     mid: Any                         # where the diagnosis probes first
     points: tuple                    # where a float and a tensor schedule are compared
     unit_pair: tuple[list[float], list[float]]   # the pair for the unit probe
@@ -154,6 +172,14 @@ class PairGrader(abc.ABC):
     @abc.abstractmethod
     def sweep(self) -> list[Any]:
         """Where the unit probe is asked to find a range the function is wrong in."""
+
+    @abc.abstractmethod
+    def points_text(self, points: list[Any]) -> str:
+        """Points of the sweep in a message."""
+
+    @abc.abstractmethod
+    def line_at(self, learner: RemoteFunction, where: Any) -> str:
+        """The learner's two weights at `where` beside the right ones ("" without them)."""
 
     # ---- the shared properties
     def linear(self, learner: RemoteFunction, drawn: tuple[Any, Any, float]) -> None:
@@ -395,15 +421,21 @@ class Observed:
         return wrong if len(wrong) < len(g.sweep()) else None
 
 
-def only_in(region: Callable[[Any], bool],
-            message: Callable[[Observed, list[Any]], str]) -> Misconception:
-    """A row for answers wrong at some points of the sweep, every one of them in `region`, and
-    right at every point outside it (so the region is where the mistake is)."""
+def only_in(region: Callable[[Any], bool], where: str, why: str) -> Misconception:
+    """A row for answers wrong at some points of the sweep, every one of them in `region`
+    (described as `where`), and right at every point outside it: the region is where the
+    mistake is, and `why` says what to look for there."""
     def fits(seen: Observed) -> bool:
         wrong = seen.wrong_points
         return bool(wrong) and all(region(p) for p in wrong)
 
-    return Misconception(fits, lambda s: message(s, s.wrong_points))
+    def message(seen: Observed) -> str:
+        g, wrong = seen.grader, seen.wrong_points
+        line = g.line_at(seen.learner, wrong[0])
+        return (f"it is right at the other {g.sweep_word} asked but wrong at {where} "
+                f"({g.points_text(wrong)}).{' ' + line if line else ''} {why}")
+
+    return Misconception(fits, message)
 
 
 def _forms_message(s: Observed) -> str:

@@ -22,6 +22,7 @@ from graders.properties.common import (
     SHARED_FIRST,
     SHARED_LAST,
     Observed,
+    PairCase,
     PairGrader,
     at_point,
     call,
@@ -71,7 +72,8 @@ def _float32(value: float) -> float:
 
 
 @dataclasses.dataclass
-class Case:
+class Case(PairCase):
+    names = ("x0", "noise")
     x0: torch.Tensor
     noise: torch.Tensor
     acp: Any              # Python float or tensor (0-d, or one value per row)
@@ -81,22 +83,12 @@ class Case:
     def args(self) -> tuple:
         return (self.x0, self.noise, self.acp)
 
-    def acp_text(self) -> str:
+    def where(self) -> str:
         if self.form == "float":
             return f"acp = {num(self.acp)} (a Python float)"
         if self.form == "tensor":
             return f"acp = {num(self.acp)} (a 0-d {dtype_name(self.acp.dtype)} tensor)"
         return f"acp = {values(self.acp)} (a tensor of shape {tuple(self.acp.shape)}, one per row)"
-
-    def describe(self) -> str:
-        return (f"x0 = {values(self.x0)}, noise = {values(self.noise)}, {self.acp_text()}; "
-                f"{dtype_name(self.x0.dtype)}, shape {tuple(self.x0.shape)}")
-
-    def inputs(self) -> str:
-        return f"{dtype_name(self.x0.dtype)} inputs of shape {tuple(self.x0.shape)}"
-
-    def where(self) -> str:
-        return self.acp_text()
 
     def with_pair(self, x0: torch.Tensor, noise: torch.Tensor) -> Case:
         return Case(x0, noise, self.acp, self.form)
@@ -152,6 +144,7 @@ class ForwardNoise(PairGrader):
                   "per row, as the training loss passes them): use operations that work on "
                   "tensors elementwise (** 0.5 or torch.sqrt), not math.sqrt, float() or "
                   ".item(), and no branch on the value of acp.")
+    sweep_word = "values of acp"
     mid, points = 0.5, (0.5, 0.2, 0.999)
     unit_pair = ([1.0, 0.0], [0.0, 1.0])
 
@@ -178,6 +171,12 @@ class ForwardNoise(PairGrader):
         return ([_float32(10.0 ** -k) for k in range(1, 9)] + [0.2, 0.5, 0.8]
                 + [_float32(1 - 10.0 ** -k) for k in range(1, 8)])
 
+    def points_text(self, points: list[float]) -> str:
+        return "acp = " + ", ".join(_acp_text(a) for a in points)
+
+    def line_at(self, learner: RemoteFunction, where: float) -> str:
+        return coefficient_line(learner, where, expected=True)
+
 
 GRADER = ForwardNoise()
 
@@ -195,6 +194,11 @@ def expected_coefficients(acp: float) -> tuple[float, float]:
     return float(out[0]), float(out[1])
 
 
+def _acp_text(acp: float) -> str:
+    """acp near 1 as 1 - its distance from 1 (six digits of 0.9999999 read as 1)."""
+    return f"1 - {num(1 - acp)}" if acp > 0.999 else num(acp)
+
+
 def coefficient_line(learner: RemoteFunction, acp: float, expected: bool = False) -> str:
     """The learner's two coefficients at this acp; with `expected`, the right ones beside them
     (the ladder's worked check only: a bug hunt's first report never gives the answer)."""
@@ -202,10 +206,10 @@ def coefficient_line(learner: RemoteFunction, acp: float, expected: bool = False
     if got is None:
         return ""
     if not expected:
-        return (f"At acp = {num(acp)} your function scales x0 by {num(got[0])} and the noise "
+        return (f"At acp = {_acp_text(acp)} your function scales x0 by {num(got[0])} and the noise "
                 f"by {num(got[1])}.")
     want = expected_coefficients(acp)
-    return (f"At acp = {num(acp)} your coefficients are: x0 × {num(got[0])} (expected "
+    return (f"At acp = {_acp_text(acp)} your coefficients are: x0 × {num(got[0])} (expected "
             f"{num(want[0])}), noise × {num(got[1])} (expected {num(want[1])}).")
 
 
@@ -231,7 +235,7 @@ def returns_tensor(learner: RemoteFunction) -> None:
     for case in fixed:
         out = call(learner, case)
         check_output(out, case.x0.shape, case.x0.dtype, NAME,
-                     f"{case.inputs()} and {case.acp_text()}")
+                     f"{case.inputs()} and {case.where()}")
 
 
 def agrees_with_reference(learner: RemoteFunction, case: Case) -> None:
@@ -429,23 +433,6 @@ def _point(seen: Observed) -> Coefficients | str | None:
     return None
 
 
-def _acp_text(acp: float) -> str:
-    """acp near 1 as 1 - its distance from 1 (six digits of 0.9999999 read as 1)."""
-    return f"1 - {num(1 - acp)}" if acp > 0.999 else num(acp)
-
-
-def _range_message(where: str, why: str) -> Any:
-    def message(seen: Observed, wrong: list[float]) -> str:
-        acp = wrong[0]
-        got, want = coefficients(seen.learner, acp), expected_coefficients(acp)
-        scaled = (f": at acp = {_acp_text(acp)} x0 is scaled by {num(got[0])} (expected "
-                  f"{num(want[0])}) and the noise by {num(got[1])} (expected {num(want[1])})"
-                  if got is not None else "")
-        return (f"it is right for most acp but wrong for acp {where} (at "
-                f"{', '.join(_acp_text(a) for a in wrong)} of the values asked){scaled}. {why}")
-    return message
-
-
 # What was seen, first match wins: the shared rows, then the coefficients at one acp.
 MISCONCEPTIONS = (
     *SHARED_FIRST,
@@ -472,14 +459,14 @@ MISCONCEPTIONS = (
                        f"{num(s.acp)} x0 is scaled by {num(s.a)}, expected "
                        f"{num(s.want_a)}."),
     *SHARED_LAST,
-    only_in(lambda acp: acp <= 1e-3, _range_message(
-        "near 0", "Near acp = 0 (the noisiest steps of a long schedule) the signal's share is "
-        "small but not zero: look for a threshold or a clamp on acp, or a computation that "
-        "loses it there.")),
-    only_in(lambda acp: acp >= 1 - 1e-3, _range_message(
-        "near 1", "Near acp = 1 (the first steps of a schedule) the noise's share is small but "
-        "not zero: look for a threshold or a clamp on acp, or a computation that loses it "
-        "there (1 - acp in float32 keeps few digits).")),
+    only_in(lambda acp: acp <= 1e-3, "acp near 0",
+            "Near acp = 0 (the noisiest steps of a long schedule) the signal's share is small "
+            "but not zero: look for a threshold or a clamp on acp, or a computation that loses "
+            "it there."),
+    only_in(lambda acp: acp >= 1 - 1e-3, "acp near 1",
+            "Near acp = 1 (the first steps of a schedule) the noise's share is small but not "
+            "zero: look for a threshold or a clamp on acp, or a computation that loses it "
+            "there (1 - acp in float32 keeps few digits)."),
 )
 
 

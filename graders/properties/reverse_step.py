@@ -37,6 +37,7 @@ from graders.properties.common import (
     SHARED_FIRST,
     SHARED_LAST,
     Observed,
+    PairCase,
     PairGrader,
     at_point,
     call,
@@ -110,7 +111,8 @@ def real_steps(draw: Any, steps: int | None = None) -> Step:
 
 
 @dataclasses.dataclass
-class Case:
+class Case(PairCase):
+    names = ("x_t", "x0")
     x_t: torch.Tensor
     x0: torch.Tensor
     beta: Any
@@ -123,7 +125,7 @@ class Case:
     def args(self) -> tuple:
         return (self.x_t, self.x0, self.beta, self.acp, self.acp_prev)
 
-    def schedule_text(self) -> str:
+    def where(self) -> str:
         if self.form == "rows":
             shown = SHOWN_ROWS if len(self.steps) > SHOWN_ROWS + 1 else len(self.steps)
             rows = "; ".join(f"row {i}: {s.text()}" for i, s in enumerate(self.steps[:shown]))
@@ -134,16 +136,6 @@ class Case:
         how = "Python floats" if self.form == "float" else \
             f"0-d {dtype_name(self.x_t.dtype)} tensors"
         return f"{self.steps[0].text()} (as {how})"
-
-    def describe(self) -> str:
-        return (f"x_t = {values(self.x_t)}, x0 = {values(self.x0)}, {self.schedule_text()}; "
-                f"{dtype_name(self.x_t.dtype)}, shape {tuple(self.x_t.shape)}")
-
-    def inputs(self) -> str:
-        return f"{dtype_name(self.x_t.dtype)} inputs of shape {tuple(self.x_t.shape)}"
-
-    def where(self) -> str:
-        return self.schedule_text()
 
     def with_pair(self, x_t: torch.Tensor, x0: torch.Tensor) -> Case:
         return dataclasses.replace(self, x_t=x_t, x0=x0)
@@ -247,16 +239,16 @@ def expected_weights(step: Step) -> tuple[float, float]:
 
 
 def weights_line(learner: RemoteFunction, step: Step, expected: bool = False) -> str:
-    """The learner's two weights at this step; with `expected`, the right ones beside them
-    (the ladder's worked check only)."""
+    """The learner's two weights at this step; with `expected`, the right ones beside them and
+    the step spelled out (the ladder's worked check, a diagnosis)."""
     got = weights(learner, step)
     if got is None:
         return ""
     if not expected:
         return f"At this step your mean weights x0 by {num(got[0])} and x_t by {num(got[1])}."
     want = expected_weights(step)
-    return (f"At this step your mean weights x0 by {num(got[0])} (expected {num(want[0])}) and "
-            f"x_t by {num(got[1])} (expected {num(want[1])}).")
+    return (f"At {step.text()}, your mean weights x0 by {num(got[0])} (expected "
+            f"{num(want[0])}) and x_t by {num(got[1])} (expected {num(want[1])}).")
 
 
 # ---- the properties --------------------------------------------------------------------------
@@ -281,7 +273,7 @@ def returns_tensor(learner: RemoteFunction) -> None:
     for case in _fixed_cases():
         out = call(learner, case)
         check_output(out, case.x_t.shape, case.x_t.dtype, NAME,
-                     f"{case.inputs()} and {case.schedule_text()}")
+                     f"{case.inputs()} and {case.where()}")
 
 
 def _compare(learner: RemoteFunction, case: Case, out: Any, intro: str) -> None:
@@ -339,7 +331,7 @@ def linear_cases(draw: Any) -> tuple[Case, Case, float]:
 def broadcasts(learner: RemoteFunction, case: Case) -> None:
     out = call(learner, case)
     check_output(out, case.x_t.shape, case.x_t.dtype, NAME,
-                 f"{case.inputs()} with {case.schedule_text()}")
+                 f"{case.inputs()} with {case.where()}")
     for i, step in enumerate(case.steps):
         alone = Case(case.x_t[i], case.x0[i], step.beta, step.acp, step.acp_prev, "float",
                      [step])
@@ -350,7 +342,7 @@ def broadcasts(learner: RemoteFunction, case: Case) -> None:
         if not bool((err <= tol).all()):
             raise PropertyFailure(
                 f"With a batch of {len(case.steps)} rows, each at its own step, and "
-                f"{case.schedule_text()}:\nrow {i} of the batched output is {values(out[i])}, "
+                f"{case.where()}:\nrow {i} of the batched output is {values(out[i])}, "
                 f"but calling with row {i} alone (schedule values as floats) gives "
                 f"{values(single)}. Each row must use its own row of the schedule tensors.")
     _compare(learner, case, out, "In a batch, one step per row: ")
@@ -446,6 +438,7 @@ class ReverseStep(PairGrader):
     batch_note = ("it works for one step at a time but not for a batch of steps: the schedule "
                   "values may be tensors of shape (batch, 1), one step per row; use tensor "
                   "operations (** 0.5 or torch.sqrt), not math.sqrt, float() or .item().")
+    sweep_word = "steps"
     mid = _step(100, 50)
     points = (mid, _step(10, 5), _step(1000, 500))
     unit_pair = ([0.0, 1.0], [1.0, 0.0])
@@ -472,6 +465,15 @@ class ReverseStep(PairGrader):
         """The first, middle and last steps of a short, a medium and a long schedule."""
         return [_step(steps, t) for steps in (10, 100, 1000)
                 for t in sorted({0, 1, 2, 3, steps // 2, steps - 2, steps - 1})]
+
+    def points_text(self, points: list[Step]) -> str:
+        by_length: dict[int, list[str]] = {}
+        for step in points:
+            by_length.setdefault(step.steps, []).append(str(step.t))
+        return "; ".join(f"t = {', '.join(ts)} of T = {n}" for n, ts in by_length.items())
+
+    def line_at(self, learner: RemoteFunction, where: Step) -> str:
+        return weights_line(learner, where, expected=True)
 
 
 GRADER = ReverseStep()
@@ -560,22 +562,6 @@ def _hand_check(s: Seen) -> str:
             f"{num(math.sqrt(s.prev))}; yours give {num(consistent)}.")
 
 
-def _range_message(where: str, why: str) -> Any:
-    def message(seen: Observed, wrong: list[Step]) -> str:
-        step = wrong[0]
-        got, want = weights(seen.learner, step), expected_weights(step)
-        by_length: dict[int, list[str]] = {}
-        for w in wrong:
-            by_length.setdefault(w.steps, []).append(str(w.t))
-        steps = "; ".join(f"t = {', '.join(ts)} of T = {n}" for n, ts in by_length.items())
-        weighted = (f" At {step.text()}, your mean weights x0 by {num(got[0])} (expected "
-                    f"{num(want[0])}) and x_t by {num(got[1])} (expected {num(want[1])})."
-                    if got is not None else "")
-        return (f"it is right at the other steps asked but wrong at {where} ({steps})."
-                f"{weighted} {why}")
-    return message
-
-
 # What was seen, first match wins: the shared rows, then the weights at one step.
 MISCONCEPTIONS = (
     *SHARED_FIRST,
@@ -611,17 +597,16 @@ MISCONCEPTIONS = (
              _nearly_message),
     at_point(lambda s: True, _hand_check),
     *SHARED_LAST,
-    only_in(lambda step: step.t == 0, _range_message(
-        "the last reverse step, t = 0, where acp_prev = 1",
-        "There the x_t weight is 0 and the mean is x0 itself: look for a division by "
-        "1 - acp_prev, or a special case on t that breaks it.")),
-    only_in(lambda step: 1 - step.acp < 1e-3, _range_message(
-        "the first steps of a long schedule, where 1 - acp_t is tiny",
-        "Use 1 - acp_t as it is, however small: look for a clamp, a max(), an epsilon added "
-        "to it, or a special case on t.")),
-    only_in(lambda step: step.beta > 0.5, _range_message(
-        "the last steps of a schedule, where beta_t is largest",
-        "Look for a clamp on beta_t or on alpha_t = 1 - beta_t, or a threshold on t.")),
+    only_in(lambda step: step.t == 0, "the last reverse step, t = 0, where acp_prev = 1",
+            "There the x_t weight is 0 and the mean is x0 itself: look for a division by "
+            "1 - acp_prev, or a special case on t that breaks it."),
+    only_in(lambda step: 1 - step.acp < 1e-3,
+            "the first steps of a long schedule, where 1 - acp_t is tiny",
+            "Use 1 - acp_t as it is, however small: look for a clamp, a max(), an epsilon "
+            "added to it, or a special case on t."),
+    only_in(lambda step: step.beta > 0.5,
+            "the last steps of a schedule, where beta_t is largest",
+            "Look for a clamp on beta_t or on alpha_t = 1 - beta_t, or a threshold on t."),
 )
 
 
@@ -637,8 +622,8 @@ def worked_check(learner: RemoteFunction) -> str:
     if not line:
         return (f"{NAME} did not return two numbers for x_t = [0, 1], x0 = [1, 0] at "
                 f"{step.text()}: make it return a tensor shaped like x_t first.")
-    return (f"Worked check at {step.text()}: with x_t = [0, 1] and x0 = [1, 0] the output "
-            "holds the two weights of the mean. " + line)
+    return ("Worked check: with x_t = [0, 1] and x0 = [1, 0] the output holds the two weights "
+            "of the mean. " + line)
 
 
 SUITE = Suite(

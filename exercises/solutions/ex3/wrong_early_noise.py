@@ -5,7 +5,7 @@ import torch
 
 VARIANT = {"expect": "fail", "kind": "wrong", "summary": "no signal term for acp < 1e-4",
            "killed_by": ["agrees_with_reference"],
-           "misconception": "wrong for acp near 0"}
+           "misconception": "wrong at acp near 0"}
 
 
 def forward_noise(x0, noise, acp):

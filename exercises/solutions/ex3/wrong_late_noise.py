@@ -5,7 +5,7 @@ import torch
 
 VARIANT = {"expect": "fail", "kind": "wrong", "summary": "no noise term for acp > 1 - 1e-4",
            "killed_by": ["agrees_with_reference"],
-           "misconception": "wrong for acp near 1"}
+           "misconception": "wrong at acp near 1"}
 
 
 def forward_noise(x0, noise, acp):
