@@ -233,6 +233,11 @@ class PairGrader(abc.ABC):
         case = self.unit(where, dtype=dtype)
         return unit_responses(lambda: call(learner, case))
 
+    def expected(self, where: Any) -> tuple[float, float]:
+        """The right two numbers for the unit pair at `where` (the reference's weights)."""
+        first, second = self.reference(self.unit(where)).tolist()
+        return first, second
+
     def answer(self, learner: RemoteFunction, case: PairCase) -> torch.Tensor | None:
         """The learner's output as a float64 tensor of the right shape and dtype, else None."""
         try:
@@ -377,8 +382,7 @@ class Observed:
         got = g.responses(self.learner, g.mid)
         if got is None:
             return None
-        want = g.reference(g.unit(g.mid)).tolist()
-        return got, (want[0], want[1])
+        return got, g.expected(g.mid)
 
     @functools.cached_property
     def low_precision(self) -> str:

@@ -189,9 +189,7 @@ def coefficients(learner: RemoteFunction, acp: float,
 
 
 def expected_coefficients(acp: float) -> tuple[float, float]:
-    out = reference_q_sample(torch.tensor([1.0, 0.0], dtype=torch.float64),
-                             torch.tensor([0.0, 1.0], dtype=torch.float64), float(acp))
-    return float(out[0]), float(out[1])
+    return GRADER.expected(float(acp))
 
 
 def _acp_text(acp: float) -> str:

@@ -232,10 +232,7 @@ def weights(learner: RemoteFunction, step: Step,
 
 
 def expected_weights(step: Step) -> tuple[float, float]:
-    out = reference_posterior_mean(torch.tensor([0.0, 1.0], dtype=torch.float64),
-                                   torch.tensor([1.0, 0.0], dtype=torch.float64),
-                                   step.beta, step.acp, step.acp_prev)
-    return float(out[0]), float(out[1])
+    return GRADER.expected(step)
 
 
 def weights_line(learner: RemoteFunction, step: Step, expected: bool = False) -> str:
