@@ -37,6 +37,7 @@ def test_a_row_on_the_weights_at_a_point_needs_weights_that_are_wrong_there():
     assert row.pattern(Seen) and row.text(Seen) == "named"
 
 
+@pytest.mark.child
 @pytest.mark.parametrize("exercise_id", ["ex3", "ex4"])
 def test_a_right_function_is_named_nothing_whatever_the_checks_say(exercise_id):
     """Told that every check failed (the most a failure pattern could suggest), the diagnosis
