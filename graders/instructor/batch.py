@@ -525,6 +525,26 @@ def _beside_json(json_path: str | None, suffix: str, ext: str = ".csv") -> Path:
 
 
 @keeps_the_key   # it grades with the course's key, and puts the variable back when it returns
+def output_files(json_path: str | None, csv_path: str | None, gradebook_path: str | None,
+                 journal_path: str | None, lms: str | None, lms_path: str | None
+                 ) -> tuple[Path, Path, Path, Path | None, list[Path]]:
+    """Where a class's files go (summary, gradebook, journal, LMS gradebook: beside --json
+    unless named), and all of them; BatchError when two are the same file."""
+    csv_target = Path(csv_path) if csv_path else _beside_json(json_path, "summary")
+    book_target = Path(gradebook_path) if gradebook_path else _beside_json(json_path,
+                                                                            "gradebook")
+    journal_target = Path(journal_path) if journal_path else _beside_json(json_path, "journal",
+                                                                          ".jsonl")
+    lms_target = (Path(lms_path) if lms_path else _beside_json(json_path, lms)) if lms else None
+    targets = ([Path(json_path)] if json_path else []) + [csv_target, book_target,
+                                                           journal_target] + \
+        ([lms_target] if lms_target else [])
+    if len({t.resolve() for t in targets}) < len(targets):
+        raise BatchError("--json, --csv, --gradebook, --journal and --lms-csv must be "
+                         "different files")
+    return csv_target, book_target, journal_target, lms_target, targets
+
+
 def grade_dir_command(directory: Path, *, root: Path = ROOT, json_path: str | None = None,
                       csv_path: str | None = None, workers: int | None = None,
                       timeout: float | None = None, time_limit: float | None = None,
@@ -541,18 +561,8 @@ def grade_dir_command(directory: Path, *, root: Path = ROOT, json_path: str | No
     (roster.py) the folders are matched to; `lms` ("canvas"): also write that LMS's gradebook
     (at `lms_path`). `only`: regrade these folders of a class graded before and rewrite its
     files; `shard` ("K/N"): grade that share of the class (shards.py)."""
-    csv_target = Path(csv_path) if csv_path else _beside_json(json_path, "summary")
-    book_target = Path(gradebook_path) if gradebook_path else _beside_json(json_path,
-                                                                            "gradebook")
-    journal_target = Path(journal_path) if journal_path else _beside_json(json_path, "journal",
-                                                                          ".jsonl")
-    lms_target = (Path(lms_path) if lms_path else _beside_json(json_path, lms)) if lms else None
-    targets = ([Path(json_path)] if json_path else []) + [csv_target, book_target,
-                                                           journal_target] + \
-        ([lms_target] if lms_target else [])
-    if len({t.resolve() for t in targets}) < len(targets):
-        raise BatchError("--json, --csv, --gradebook, --journal and --lms-csv must be "
-                         "different files")
+    csv_target, book_target, journal_target, lms_target, targets = output_files(
+        json_path, csv_path, gradebook_path, journal_path, lms, lms_path)
     for target in targets:
         problem = _writable(target)
         if problem:

@@ -25,10 +25,10 @@ from graders.instructor.batch import (
     CSV_COLUMNS,
     BatchError,
     ClassResults,
-    _beside_json,
     _record,
     _writable,
     class_exercises,
+    output_files,
     summary_rows,
     summary_text,
 )
@@ -159,19 +159,10 @@ def merge_command(paths: list[Path], *, root: Path = ROOT, json_path: str,
                   lms_path: str | None = None, say: Any = print) -> int:
     """The CLI command. Exit 0 when every item of every submission is complete, 1 otherwise,
     2 (BatchError) when the shards do not join."""
-    csv_target = Path(csv_path) if csv_path else _beside_json(json_path, "summary")
-    book_target = Path(gradebook_path) if gradebook_path else _beside_json(json_path,
-                                                                            "gradebook")
-    journal_target = Path(journal_path) if journal_path else _beside_json(json_path, "journal",
-                                                                          ".jsonl")
-    lms_target = (Path(lms_path) if lms_path else _beside_json(json_path, lms)) if lms else None
     if lms_path and not lms:
         raise BatchError("--lms-csv needs --lms canvas")
-    targets = [Path(json_path), csv_target, book_target, journal_target] + \
-        ([lms_target] if lms_target else [])
-    if len({t.resolve() for t in targets}) < len(targets):
-        raise BatchError("--json, --csv, --gradebook, --journal and --lms-csv must be "
-                         "different files")
+    csv_target, book_target, journal_target, lms_target, targets = output_files(
+        json_path, csv_path, gradebook_path, journal_path, lms, lms_path)
     inputs = {p.resolve() for p in paths}
     for target in targets:
         if target.resolve() in inputs:
