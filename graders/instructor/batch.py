@@ -524,7 +524,6 @@ def _beside_json(json_path: str | None, suffix: str, ext: str = ".csv") -> Path:
     return Path(f"grade-dir-{suffix}{ext}")
 
 
-@keeps_the_key   # it grades with the course's key, and puts the variable back when it returns
 def output_files(json_path: str | None, csv_path: str | None, gradebook_path: str | None,
                  journal_path: str | None, lms: str | None, lms_path: str | None
                  ) -> tuple[Path, Path, Path, Path | None, list[Path]]:
@@ -545,6 +544,7 @@ def output_files(json_path: str | None, csv_path: str | None, gradebook_path: st
     return csv_target, book_target, journal_target, lms_target, targets
 
 
+@keeps_the_key   # it grades with the course's key, and puts the variable back when it returns
 def grade_dir_command(directory: Path, *, root: Path = ROOT, json_path: str | None = None,
                       csv_path: str | None = None, workers: int | None = None,
                       timeout: float | None = None, time_limit: float | None = None,
