@@ -75,7 +75,7 @@ def grade(exercise: Exercise | str, impl_path: str | Path | None = None, *,
 
     A code exercise is graded through an evaluator child (graders.evaluator): the learner's
     file is imported there and nowhere else. `evaluator`: one already started for this file
-    (`start_evaluator`), so that its torch import overlaps this process's work.
+    (`prepare_evaluator`), so that its torch import overlaps this process's work.
 
     Raises ExerciseNotFound / MetadataError (unknown id, broken metadata), UsageError and
     GraderUnavailable; everything the learner's code does wrong is a result, not an

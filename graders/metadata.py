@@ -102,10 +102,39 @@ def root_problem(root: Path, needs: str = "exercises") -> str:
 # checkout it falls back to CODE_ROOT so that importing never fails (e.g. in a sandbox).
 ROOT = find_root() or CODE_ROOT
 STATUSES = ("suggested", "promoted")
+# The exercise configuration, toy only: the runs of the predict exercises, `graders run` and
+# the generator's sweeps (seconds, not minutes). Defined here once; a predict exercise's RUNS
+# holds a literal copy (its file is read, never imported), which tests/graders/test_metadata.py
+# checks against this.
+TOY_ARGV = ("--toy-only", "--seed", "0", "--denoising_steps", "50", "--model_dim", "64",
+            "--device", "cpu")
+TOY_CONFIG = {"toy_only": True, "seed": 0, "denoising_steps": 50, "model_dim": 64,
+              "break_mode": ""}
+TOY_TEXT = "50 denoising steps, a denoiser 64 units wide, seed 0, toy only"
 KINDS = ("predict", "bughunt", "completion")
 FILE_PATTERN = re.compile(r"^(ex[0-9]+)_[a-z0-9_]+\.py$")
 MODULE_PATTERN = re.compile(r"^[a-z_][a-z0-9_]*(\.[a-z_][a-z0-9_]*)+$")
 _REQUIRED = {"id": str, "title": str, "kind": str, "prompt": str, "hint": str}
+# Every other key an EXERCISE literal may hold, and who reads it. A key outside this table is
+# refused (a misspelt "hnit" or "time_limt_s" would otherwise be ignored without a word).
+_OPTIONAL = {
+    "points": "the exercise's points (required; checked below)",
+    "version": "bumped when the exercise changes meaning: results and journals name it",
+    "choices": "predict: {LETTER: text}",
+    "answer_salt": "predict: the salt of answer_sha256",
+    "answer_sha256": "predict: the salted digest of the intended letter",
+    "explanation_sealed": "predict: the explanation, sealed until a run shows the outcome",
+    "function": "bughunt/completion: the name the learner writes",
+    "grader": "bughunt/completion: the module whose SUITE grades it, or an agreement grader",
+    "reference": "bughunt/completion: the reference function the graded one stands for",
+    "rubric": "bughunt/completion: the weighted items of understanding (properties/rubric.py)",
+    "stub": "bughunt: the shipped file's fingerprint",
+    "reflection": "the written answer: {variable, question, model_answer}",
+    "effort": "the page's estimate: {reading_minutes, runs}",
+    "visibility": "when Gradescope shows a check",
+    "time_limit_s": "seconds one call of the learner's function may take (default: the suite's)",
+    "check_budget_s": "the promotion gate's CPU budget for one check (default: per kind)",
+}
 # Gradescope's visibility values (its autograder specification): when a learner sees a check.
 # EXERCISE["visibility"] is one of them for every check of the exercise, or
 # {"default": V, "checks": {CHECK_KEY: V, ...}}; absent, every check is "visible" (a learner
@@ -424,6 +453,21 @@ def validate(path: Path, meta: Any, line: int = 1) -> dict:
     if not isinstance(meta, dict):
         raise MetadataError(f"{where}: EXERCISE must be a dict, not {type(meta).__name__}")
     problems = []
+    for key in meta:
+        if key not in _REQUIRED and key not in _OPTIONAL:
+            import difflib
+            near = difflib.get_close_matches(str(key), [*_REQUIRED, *_OPTIONAL], n=1)
+            problems.append(f"unknown key {key!r}" + (f" (did you mean {near[0]!r}?)"
+                                                       if near else ""))
+    for key in ("time_limit_s", "check_budget_s"):
+        value = meta.get(key)
+        if value is not None and (isinstance(value, bool) or not isinstance(value, (int, float))
+                                  or not 0 < value <= 3600):
+            problems.append(f"{key!r} must be a number of seconds in (0, 3600], not {value!r}")
+    version = meta.get("version")
+    if version is not None and (isinstance(version, bool) or not isinstance(version, int)
+                                or version < 1):
+        problems.append(f"'version' must be a whole number >= 1, not {version!r}")
     for key, kind in _REQUIRED.items():
         if key not in meta:
             problems.append(f"missing {key!r}")

@@ -13,12 +13,12 @@ import math
 from pathlib import Path
 from typing import Any
 
-from graders.metadata import ROOT, Exercise
+from graders.metadata import ROOT, TOY_ARGV, Exercise
 from reference.atomic import write_text_atomic
 
 TARGETS = {"forward_noise": ("q_sample", "training"),
            "reverse_posterior_mean": ("posterior_mean", "sampling")}
-ARGV = ["--toy-only", "--seed", "0", "--denoising_steps", "50", "--model_dim", "64"]
+ARGV = list(TOY_ARGV)   # the exercise configuration (graders.metadata)
 SHOWN = 600          # points per cloud in the picture
 RUN_LIMIT_S = 90.0   # both runs take ~6 s; a hang is stopped after this
 SIZE, EXTENT = 300, 1.6

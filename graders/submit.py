@@ -139,5 +139,5 @@ def submit_command(args: argparse.Namespace) -> int:
         raise CliError(f"--out {out}: cannot write ({err})") from None
     print("\n".join(lines))
     print(f"wrote {out} ({len(files)} files): upload it as your submission. Handing in your "
-          "repository instead? Commit predictions/ with your exercise files.")
+          "repository instead? Commit predictions/ and hints/ with your exercise files.")
     return 0

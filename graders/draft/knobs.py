@@ -12,12 +12,11 @@ from __future__ import annotations
 
 import dataclasses
 
-# The exercise configuration (SPEC §4), toy only: the base run of every sweep.
-BASE_ARGV = ("--toy-only", "--seed", "0", "--denoising_steps", "50", "--model_dim", "64",
-             "--device", "cpu")
-BASE_CONFIG = {"toy_only": True, "seed": 0, "denoising_steps": 50, "model_dim": 64,
-               "break_mode": ""}
-BASE_TEXT = "50 denoising steps, a denoiser 64 units wide, seed 0, toy only"
+from graders.metadata import TOY_ARGV, TOY_CONFIG, TOY_TEXT
+
+# The exercise configuration, toy only (graders.metadata, its one definition): the base run of
+# every sweep.
+BASE_ARGV, BASE_CONFIG, BASE_TEXT = TOY_ARGV, TOY_CONFIG, TOY_TEXT
 
 
 @dataclasses.dataclass(frozen=True)

@@ -47,7 +47,6 @@ from graders.properties.ladder import next_help
 from graders.results import ExerciseResult, TestResult, bounded, quote_learner_output
 
 _STOP_FLAGS = {"timeout": "timed_out", "crashed": "crashed", "protocol": "protocol_error"}
-CALL_LIMIT_S = 2.0        # one call of a learner function (a correct one takes microseconds)
 BUDGET_S = 10.0           # all calls of one exercise together
 ANSWER_LIMIT = 2000       # characters of the written answer kept for the instructor
 REPLAY_NOTE = ("its answers change with how often or in what order it is called: a graded "
@@ -196,6 +195,7 @@ class _Report:
     reflection: str = ""
     learner: RemoteFunction | None = None
     shipped: bool = False          # the file's code is still the shipped stub's
+    untouched: str = ""            # the not-attempted text when it is still the shipped bug
 
     def scored(self, outputs: dict[str, str | None]) -> list[TestResult]:
         """One test per rubric item (graders/properties/rubric.py), from each check's outcome
@@ -269,8 +269,10 @@ def run_suite(suite: Suite, exercise: Exercise, path: Path, evaluator: Evaluator
               budget: float | None = None, ladder: int = 0) -> ExerciseResult:
     """Grade the file `path`, given to `evaluator` as `name`, with `suite`. The learner's
     code runs only in the evaluator's child; every verdict is decided here."""
-    call_limit = call_limit if call_limit is not None else float(
-        exercise.meta.get("time_limit_s", CALL_LIMIT_S))
+    # one call's limit: the caller's (grade-dir --time-limit), else the exercise's, else the
+    # evaluator's own (evaluator.Limits.call_s, its one definition)
+    if call_limit is None and exercise.meta.get("time_limit_s") is not None:
+        call_limit = float(exercise.meta["time_limit_s"])
     extra: dict[str, Any] = {"kind": exercise.kind, "file": shown, "profile": profile_name(),
                              "sandbox": "bubblewrap" if evaluator.sandboxed else "none",
                              "isolation": evaluator.isolation,
@@ -301,7 +303,9 @@ def run_suite(suite: Suite, exercise: Exercise, path: Path, evaluator: Evaluator
 
     seed_key = _seed_key(exercise, evaluator, name)
     checked = _run_properties(report, seed_key)
-    if checked.stopped is None:
+    # the shipped bug earns nothing whatever its answers later: asking it again proves nothing
+    report.untouched = _still_shipped(report) if checked.stopped is None else ""
+    if checked.stopped is None and not report.untouched:
         _replay(report, checked, seed_key)
     extra["failed_checks"] = checked.failed
     extra["calls"] = report.learner.calls
@@ -430,9 +434,7 @@ def _failing(report: _Report, checked: _Checked) -> ExerciseResult:
                      f"python -m graders hint {report.exercise.id} names it once you ask.")
     message = "\n".join(lines)
     tests = report.scored(checked.outputs)
-    # an answer that changed with the call count says nothing of the stub, however it ends
-    untouched = _still_shipped(report) \
-        if checked.stopped is None and not extra.get("replay_differs") else ""
+    untouched = report.untouched
     if untouched:
         for test in tests:
             test.score = 0.0

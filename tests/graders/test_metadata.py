@@ -141,6 +141,11 @@ def test_a_syntax_error_in_the_learners_code_does_not_hide_the_metadata(tmp_path
     (('"points": 2', '"points": 2, "stub": "abc"'), "'stub' is for a bughunt exercise"),
     (('"kind": "bughunt"', '"kind": "completion", "stub": "' + "0" * 64 + '"'),
      "'stub' is for a bughunt exercise"),
+    (('"points": 2', '"points": 2, "hnit": "x"'), "unknown key 'hnit' \\(did you mean 'hint'"),
+    (('"points": 2', '"points": 2, "time_limt_s": 1'), "did you mean 'time_limit_s'"),
+    (('"points": 2', '"points": 2, "time_limit_s": 0'), "'time_limit_s' must be a number"),
+    (('"points": 2', '"points": 2, "check_budget_s": "5"'), "'check_budget_s' must be"),
+    (('"points": 2', '"points": 2, "version": 1.5'), "'version' must be a whole number"),
 ])
 def test_malformed_metadata_is_rejected_with_the_file_and_what_to_fix(tmp_path, change, message):
     root = make_root(tmp_path, {"suggested/ex3_bughunt_x.py": GOOD.replace(*change)})
@@ -262,3 +267,26 @@ def test_a_files_fingerprint_is_its_code_not_its_layout_docs_metadata_or_answer(
     assert [code_fingerprint(text, ["WHY"]) != want for text in other] == [True] * len(other)
     assert code_fingerprint(base) != want   # the answer counts unless it is named
     assert code_fingerprint("def f(x:\n") is None
+
+
+def test_the_predict_exercises_runs_copy_the_one_toy_configuration():
+    """RUNS in a predict exercise is a literal (the file is read, never imported): each run is
+    the exercise configuration of graders.metadata, plus at most a --break that changes it."""
+    from graders.metadata import TOY_ARGV, TOY_CONFIG
+    from graders.run_toy import ARGV
+    from graders.draft.knobs import BASE_ARGV
+    assert tuple(ARGV) == BASE_ARGV == TOY_ARGV
+    seen = 0
+    for exercise in find_exercises(ROOT):
+        if exercise.kind != "predict":
+            continue
+        from graders.predict import load_exercise
+        for name, run in load_exercise(exercise).runs.items():
+            argv, extra = run["argv"], run["argv"][len(TOY_ARGV):]
+            assert tuple(argv[:len(TOY_ARGV)]) == TOY_ARGV, (exercise.id, name)
+            assert extra in ([], ["--break", run["config"]["break_mode"]]), (exercise.id, name)
+            if not extra:
+                assert run["config"] == TOY_CONFIG, (exercise.id, name)
+            assert set(run["config"]) == set(TOY_CONFIG), (exercise.id, name)
+            seen += 1
+    assert seen >= 3   # ex1's toy, ex2's full and few_steps
