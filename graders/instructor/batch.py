@@ -70,7 +70,7 @@ CSV_COLUMNS = ("exercise", "kind", "title", "submissions", "complete", "complete
                "not_attempted", "failing", "passing", "predicted", "checked", "error",
                "timed_out", "mean_score", "max_score", "check_pass_rates",
                "top_misconceptions", "hint_levels", "predictions", "predictions_checked",
-               "predictions_right", "first_predictions_right")
+               "predictions_right", "first_predictions_right", "claimed_runs_disagree")
 
 Say = Callable[[str], None]
 
@@ -475,6 +475,9 @@ def summary_rows(results: ClassResults) -> list[dict]:
             row["predictions_right"] = sum(r.extra_data.get("correct") is True for r in checked)
             row["first_predictions_right"] = sum(r.extra_data.get("first_correct") is True
                                                  for r in checked)
+            # records whose claimed outcome the grader's own run did not reproduce
+            row["claimed_runs_disagree"] = sum(
+                r.extra_data.get("claimed_run_disagrees") is True for r in graded)
         rows.append({c: row.get(c, "") for c in CSV_COLUMNS})
     return rows
 
@@ -494,6 +497,9 @@ def summary_text(rows: list[dict]) -> str:
             line += (f"predicted but not checked {row['predicted']}, error {row['error']}; "
                      f"predictions {row['predictions'] or 'none'}, right "
                      f"{row['predictions_right']} of {row['predictions_checked']} checked")
+            if row["claimed_runs_disagree"]:
+                line += (f"; claimed run disagrees {row['claimed_runs_disagree']} (the "
+                         "gradebook's review column names them)")
         else:
             line += (f"failing {row['failing']} (timed out {row['timed_out']}), "
                      f"error {row['error']}")

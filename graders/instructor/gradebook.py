@@ -4,7 +4,8 @@ gradebook and, with `--lms canvas`, a gradebook Canvas imports as it is. grade-d
 ways of getting a class's results write the same bytes.
 
 The plain gradebook's columns are `key,student,[sis_id,login,name,section,roster,]ex1,...,
-total`. `key` is the learner's key in the class JSON, exactly (a program joins on it; read it
+total,review`; `review` names what to look at by hand (a prediction record whose claimed run
+disagrees with the grader's own run, as "ex1: claimed run disagrees"). `key` is the learner's key in the class JSON, exactly (a program joins on it; read it
 with a CSV reader, not a spreadsheet, since a key may look like a formula). `student` is the
 same name for people: control characters written out and, when it starts with =, +, -, @, a
 tab or a carriage return, a leading apostrophe, so a spreadsheet never runs it as a formula.
@@ -30,7 +31,7 @@ from typing import TYPE_CHECKING, Any
 from graders.evaluator import visible
 from graders.instructor.roster import RosterCheck
 from graders.metadata import Exercise
-from graders.results import result_key
+from graders.results import ExerciseResult, result_key
 from reference.atomic import write_json_atomic, write_text_atomic
 
 if TYPE_CHECKING:
@@ -57,9 +58,20 @@ def display(text: str) -> str:
     return f"'{shown}" if shown[:1] in FORMULA_STARTS else shown
 
 
+# The last column: what an instructor should look at by hand, e.g. "ex1: claimed run disagrees"
+# (a prediction record whose claimed outcome the grader's own run of its configuration did not
+# reproduce: graders/predict/rerun.py). Empty for most learners.
+REVIEW = "review"
+
+
 def gradebook_columns(exercises: list[Exercise], roster: bool = False) -> tuple[str, ...]:
     return (KEY, STUDENT, *(ROSTER_COLUMNS if roster else ()), *(e.id for e in exercises),
-            "total")
+            "total", REVIEW)
+
+
+def review_text(found: dict[str, ExerciseResult], exercises: list[Exercise]) -> str:
+    return "; ".join(f"{e.id}: {found[e.id].extra_data.get('run_verdict')}" for e in exercises
+                     if found[e.id].extra_data.get("claimed_run_disagrees") is True)
 
 
 def _points(value: float) -> str:
@@ -84,6 +96,7 @@ def gradebook_rows(results: ClassResults, check: RosterCheck | None = None) -> l
         for exercise in results.exercises:
             row[exercise.id] = _points(found[exercise.id].score)
         row["total"] = _points(sum(found[e.id].score for e in results.exercises))
+        row[REVIEW] = review_text(found, results.exercises)
         rows.append(row)
     return rows
 

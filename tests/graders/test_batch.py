@@ -286,7 +286,7 @@ def test_the_summary_csv(graded: dict) -> None:
 def test_the_gradebook_has_one_row_per_learner(graded: dict) -> None:
     reader = csv.reader(graded["gradebook"].splitlines())
     header, *rows = list(reader)
-    assert header == ["key", "student", "ex1", "ex2", "ex3", "ex4", "total"]
+    assert header == ["key", "student", "ex1", "ex2", "ex3", "ex4", "total", "review"]
     names = sorted(graded["results"], key=str.lower)
     assert [r[0] for r in rows] == sorted((r[0] for r in rows), key=str.lower)
     assert sorted(r[0] for r in rows) == sorted(names)  # the key: the JSON's, exactly
@@ -329,7 +329,7 @@ def test_a_gradebook_cell_is_never_a_formula() -> None:
     by = {"=HYPERLINK(1)": {"ex3": _result("ex3", "passing", [True] * 6)},
           "alice": {"ex3": _result("ex3", "failing", [True, False])}}
     rows = gradebook_rows(ClassResults([ex3], by, 0.0))
-    assert gradebook_columns([ex3]) == ("key", "student", "ex3", "total")
+    assert gradebook_columns([ex3]) == ("key", "student", "ex3", "total", "review")
     # the key stays the JSON's (a program joins on it); the name shown is defused
     assert rows == [{"key": "=HYPERLINK(1)", "student": "'=HYPERLINK(1)", "ex3": "6",
                      "total": "6"},

@@ -227,6 +227,33 @@ def test_a_forged_record_with_matching_hashes_is_judged_on_the_graders_run(
         assert f"measured outcome {forged}" in result.message
 
 
+def test_the_summary_and_the_gradebook_show_a_claim_that_disagrees(work: Path,
+                                                                   tmp_path: Path) -> None:
+    """A forger beside an honest learner (records only, so no code runs): the class's summary
+    counts the disagreeing claim and the gradebook's review column names it, for the forger
+    alone."""
+    import csv
+    truth = real_outcome("ex1")
+    forger = tmp_path / "forger-work"
+    forger.mkdir()
+    _settle(forger, "ex1", "C" if truth != "C" else "A",
+            metrics={"toy": {"toy_regress_modes_covered": 8, "toy_diffusion_modes_covered": 3}})
+    _only_records(forger, tmp_path / "class" / "forger")
+    _only_records(work, tmp_path / "class" / "honest")
+    out = tmp_path / "class.json"
+    lines: list[str] = []
+    grade_dir_command(tmp_path / "class", json_path=str(out), no_sandbox=True, say=lines.append)
+    summary = {r["exercise"]: r for r in csv.DictReader(
+        (tmp_path / "class-summary.csv").open(newline="", encoding="utf-8"))}
+    assert summary["ex1"]["claimed_runs_disagree"] == "1"
+    assert summary["ex2"]["claimed_runs_disagree"] == "0"
+    book = {r["key"]: r for r in csv.DictReader(
+        (tmp_path / "class-gradebook.csv").open(newline="", encoding="utf-8"))}
+    assert book["forger"]["review"] == f"ex1: {DISAGREES}" and book["forger"]["ex1"] == "0"
+    assert book["honest"]["review"] == "" and book["honest"]["ex1"] == "1"
+    assert any("claimed run disagrees 1" in line for line in lines), lines
+
+
 def test_a_claim_of_the_true_outcome_over_hand_made_metrics_disagrees() -> None:
     """The record's outcome is the grader's, and the metrics file it vouches for (its hash is
     the record's) is hand-made: the exercise's predicates on that file give another outcome."""
