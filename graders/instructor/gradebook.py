@@ -5,8 +5,9 @@ ways of getting a class's results write the same bytes.
 
 The plain gradebook's columns are `key,student,[sis_id,login,name,section,roster,]ex1,...,
 total,review`; `review` names what to look at by hand (a prediction record whose claimed run
-disagrees with the grader's own run, as "ex1: claimed run disagrees"). `key` is the learner's key in the class JSON, exactly (a program joins on it; read it
-with a CSV reader, not a spreadsheet, since a key may look like a formula). `student` is the
+disagrees with the grader's own run, as "ex1: claimed run disagrees"). `key` is the
+learner's key in the class JSON, exactly (a program joins on it; read it with a CSV reader,
+not a spreadsheet, since a key may look like a formula). `student` is the
 same name for people: control characters written out and, when it starts with =, +, -, @, a
 tab or a carriage return, a leading apostrophe, so a spreadsheet never runs it as a formula.
 The roster columns appear with `--roster`; `roster` is `ok`, `unknown` or `duplicate`.
