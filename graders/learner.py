@@ -386,12 +386,12 @@ def model_answer_text(exercise: Exercise, path: Path | None = None) -> str:
     model = spec.get("model_answer")
     if not isinstance(model, str) or not model.strip():
         return ""
-    from graders.evaluator import visible
+    from graders.evaluator import escaped
     try:  # read from the file's syntax tree, never run; shown as text
         answer = read_literal(Path(path) if path else exercise.path, spec["variable"], "")
     except Exception:
         answer = ""
-    answer = visible(answer.strip()) if isinstance(answer, str) else ""
+    answer = escaped(answer.strip()) if isinstance(answer, str) else ""
     mine = f"Your answer: {answer}" if answer else \
         f"Your answer: (none written in {spec['variable']}; it is not graded)"
     return f"{spec['question']}\n  {mine}\n  A model answer: {' '.join(model.split())}"

@@ -97,6 +97,53 @@ def test_the_checker_sees_a_forbidden_arrow(tmp_path):
                                           "reads files; it never imports torch or the program)"]
 
 
+# ---- import cycles among the graders' modules ---------------------------------------------
+
+# Cycles left to untangle (issue 30); a new one fails the test, and so does one that is gone
+# but still listed here.
+KNOWN_CYCLES = {
+    ("graders.evaluator", "graders.evaluator.sandbox"),
+    ("graders.predict", "graders.predict.rerun"),
+    ("graders.instructor.batch", "graders.instructor.gradebook"),
+    ("graders.cli", "graders.instructor.release", "graders.submit"),
+}
+
+
+def import_cycles(root: Path = ROOT, package: str = "graders") -> set[tuple[str, ...]]:
+    """The groups of the package's modules that import each other in a circle (every import,
+    lazy ones included), each as a sorted tuple of module names."""
+    modules = {}
+    for path in _python_files(root / package):
+        name = ".".join(path.relative_to(root).with_suffix("").parts).removesuffix(".__init__")
+        modules[name] = path
+    graph = {m: {n for _, n in _imports(p) if n in modules and n != m}
+             for m, p in modules.items()}
+    reach = {m: set() for m in graph}
+    for start in graph:   # small graph: a search from each module
+        todo = list(graph[start])
+        while todo:
+            m = todo.pop()
+            if m not in reach[start]:
+                reach[start].add(m)
+                todo += graph[m]
+    return {tuple(sorted({m} | {n for n in reach[m] if m in reach[n]}))
+            for m in graph if m in reach[m]}
+
+
+def test_no_new_import_cycle_and_the_evidence_circle_is_gone():
+    cycles = import_cycles()
+    assert cycles == KNOWN_CYCLES, (cycles - KNOWN_CYCLES, KNOWN_CYCLES - cycles)
+    assert not any(m.startswith("graders.instructor.evidence") for c in cycles for m in c)
+
+
+def test_the_cycle_check_sees_a_circle(tmp_path):
+    (tmp_path / "graders").mkdir()
+    (tmp_path / "graders" / "a.py").write_text("def f():\n    from graders.b import g\n")
+    (tmp_path / "graders" / "b.py").write_text("from graders.a import f\n")
+    (tmp_path / "graders" / "c.py").write_text("from graders.a import f\n")
+    assert import_cycles(tmp_path) == {("graders.a", "graders.b")}
+
+
 # ---- adding an exercise touches its own files only (ARCHITECTURE.md, "Adding an exercise") -----
 THROWAWAY = '''"""A throwaway bug hunt: the noise term has the wrong sign."""
 

@@ -12,7 +12,7 @@ Every way the child can misbehave ends as an exception with a learner-facing mes
 LearnerProblem (the function raised, the file does not load), NotAttempted (it raises
 NotImplementedError), LearnerStopped (no reply in time, the child died, or it sent a frame
 that is malformed or oversized; the child is then killed, with anything it started).
-Every text that comes from the child reaches a report through `visible`: a learner's print or
+Every text that comes from the child reaches a report through `escaped`: a learner's print or
 error message cannot clear a terminal, move its cursor or reorder what an instructor reads.
 """
 
@@ -259,7 +259,7 @@ class Evaluator:
             self._stderr.flush()
             size = os.fstat(self._stderr.fileno()).st_size
             self._stderr.seek(max(0, size - STDERR_TAIL))
-            return visible(self._stderr.read().decode("utf-8", "replace").strip()
+            return escaped(self._stderr.read().decode("utf-8", "replace").strip()
                            )[-STDERR_TAIL:]
         except (OSError, ValueError):
             return ""
@@ -451,10 +451,10 @@ def _quoted_after_first(text: str) -> str:
 
 
 def _text(value: Any, limit: int) -> str:
-    return visible(value[:limit])[:limit] if isinstance(value, str) else ""  # still bounded
+    return escaped(value[:limit])[:limit] if isinstance(value, str) else ""  # still bounded
 
 
-def visible(text: str) -> str:
+def escaped(text: str) -> str:
     """`text` with each control, format or line-separator character other than a newline or
     a tab written out as its escape (ESC as \\x1b, a right-to-left override as \\u202e; a
     CRLF line end is a newline)."""

@@ -89,7 +89,9 @@ def describe_error(err: BaseException, display: str) -> str:
     return f"{text} ({spot})" if spot else text
 
 
-class Evaluator:
+class ChildServer:
+    """The child's side of the channel: loads the learner's file and answers the trusted
+    Evaluator's requests (graders/evaluator/__init__.py) in plain frames (wire.py)."""
     def __init__(self, inbox: int, outbox: int, torch: types.ModuleType):
         self.inbox, self.outbox, self.torch = inbox, outbox, torch
         self.functions: dict[str, tuple[object, str]] = {}
@@ -319,7 +321,7 @@ def main() -> int:
     numpy.random.seed(0)
     torch.manual_seed(0)
     wire.write_frame(outbox, {"op": "ready", "torch": torch.__version__, "pid": os.getpid()})
-    return Evaluator(inbox, outbox, torch).serve()
+    return ChildServer(inbox, outbox, torch).serve()
 
 
 if __name__ == "__main__":

@@ -40,7 +40,7 @@ import traceback
 from collections.abc import Callable
 from pathlib import Path
 
-from graders.evaluator import visible
+from graders.evaluator import escaped
 from graders.instructor.autograder import (
     DEFAULT_ROOT,
     LEARNER_USER,
@@ -243,7 +243,7 @@ def grade_submission(submission: Path, isolation: Isolation, *, root: Path = ROO
     from graders.results import no_score
     exercises = find_exercises(root)
     folder = submission_folder(submission)
-    shown = visible(folder.relative_to(submission).as_posix()) if folder != submission else ""
+    shown = escaped(folder.relative_to(submission).as_posix()) if folder != submission else ""
     if not submission.is_dir():
         message = ("No submission folder was found, so there was nothing to grade; submit "
                    "your exercise files again.")

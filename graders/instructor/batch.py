@@ -47,7 +47,7 @@ from collections.abc import Callable, Iterator
 from pathlib import Path
 from typing import Any
 
-from graders.evaluator import Limits, visible
+from graders.evaluator import Limits, escaped
 from graders.evaluator.sandbox import unavailable as sandbox_unavailable
 from graders.instructor import gradebook, journal
 from graders.instructor.gradebook import gradebook_columns, gradebook_rows  # noqa: F401
@@ -93,7 +93,7 @@ def submissions(directory: Path) -> list[Path]:
         # otherwise be graded as one learner, with every learner's files found inside it
         learners = [p.name for p in found if p.name != "exercises" and is_submission(p)]
         if learners:
-            shown = ", ".join(visible(n) for n in learners[:3]) + (", ..." if len(learners) > 3
+            shown = ", ".join(escaped(n) for n in learners[:3]) + (", ..." if len(learners) > 3
                                                                    else "")
             raise BatchError(f"{directory} holds both one learner's files (an exercise file, "
                              f"exercises/ or .z2r/) and submission folders ({shown}); move "
@@ -122,7 +122,7 @@ def grade_code(submission: str, files: list[tuple[str, str, int, str]], root: st
     graders/instructor/autograder_run.py)."""
     from graders.grading import Job, grade_files
     exercises = {e.id: e for e in find_exercises(Path(root))}
-    jobs = [Job(exercises[ex_id], Path(path), visible(f"{submission}/{shown}"), "", ladder)
+    jobs = [Job(exercises[ex_id], Path(path), escaped(f"{submission}/{shown}"), "", ladder)
             for ex_id, path, ladder, shown in files]
     limits = Limits(call_s=time_limit or Limits.call_s, exercise_s=timeout,
                     run_as=None if sandbox else run_as)
@@ -253,7 +253,7 @@ def grade_class(directory: Path, *, root: Path = ROOT, workers: int | None = Non
                 job = intake(folder, exercise, Path(snapshots.name))
             except Exception as err:  # a submission shaped in a way nobody foresaw: its verdict
                 job = no_score(exercise, f"reading this submission broke ({type(err).__name__}:"
-                                   f" {visible(str(err))}); graded 0, review it by hand")
+                                   f" {escaped(str(err))}); graded 0, review it by hand")
             if isinstance(job, ExerciseResult):
                 found[exercise.id] = job
             else:
@@ -423,7 +423,7 @@ def submission_line(name: str, exercises: list[Exercise],
         note = " (timed out)" if r.extra_data.get("timed_out") else \
             " (crashed)" if r.extra_data.get("crashed") else ""
         parts.append(f"{e.id} {r.state_label}{note}")
-    return f"{visible(result_key(name))}: {score:g}/{total:g} — " + ", ".join(parts)
+    return f"{escaped(result_key(name))}: {score:g}/{total:g} — " + ", ".join(parts)
 
 
 # ---- the summary -----------------------------------------------------------------------------
@@ -635,7 +635,7 @@ def grade_dir_command(directory: Path, *, root: Path = ROOT, json_path: str | No
     graded = sum(result_key(f.name) in records for f in plan.written)
     if only:
         say(f"\nRegraded {len(plan.only)} submission(s) ("
-            + ", ".join(visible(k) for k in sorted(plan.only)) + "); the class's files now hold "
+            + ", ".join(escaped(k) for k in sorted(plan.only)) + "); the class's files now hold "
             f"{graded} of {len(plan.written)} submission(s) graded")
     elif plan.shard:
         say(f"\nShard {shard_text(plan.shard)}: {len(plan.written)} of the class's "
@@ -700,13 +700,13 @@ def _plan(folders: list[Path], *, roster_path: str | None, lms: str | None,
         by_name.update({k: k for k in keys})   # a key as the JSON writes it names it too
         unknown = [n for n in only if n.rstrip("/") not in by_name]
         if unknown:
-            shown = ", ".join(repr(visible(n)) for n in unknown)
+            shown = ", ".join(repr(escaped(n)) for n in unknown)
             raise BatchError(f"--only: {shown} is not a submission folder of "
                              f"{folders[0].parent if folders else 'the class'}; nothing was "
                              "graded (the names are the folders' names)")
         recorded = gradebook.recorded_roster(Path(json_path)) if json_path else None
         if recorded is not None and not roster_path:
-            raise BatchError(f"--only: {json_path} was made with --roster {visible(recorded)}; "
+            raise BatchError(f"--only: {json_path} was made with --roster {escaped(recorded)}; "
                              "give --roster (and --lms) again, or the class's roster entry and "
                              "LMS gradebook would be dropped or left stale")
         wanted = {by_name[n.rstrip("/")] for n in only}

@@ -23,7 +23,6 @@ import hashlib
 import json
 import os
 import resource
-import tempfile
 from collections.abc import Callable, Iterator
 from pathlib import Path
 from typing import Any
@@ -263,22 +262,3 @@ def check_seeds(count: int) -> None:
     if count < MIN_SEEDS:
         raise PromoteError(f"--seeds must be at least {MIN_SEEDS} (several seeds, or "
                            "stability is not shown)")
-
-
-def gather_evidence(exercise: Exercise, root: Path, seeds: int | None = None) -> Evidence:
-    """Items 1-5 of the gate, on the exercise file as it is (changes nothing in the tree)."""
-    from graders.instructor.evidence_code import code_evidence
-    from graders.instructor.evidence_predict import predict_evidence, predict_seeds
-    count = seeds if seeds is not None else DEFAULT_SEEDS[exercise.kind]
-    check_seeds(count)
-    source = read_regular(exercise.path)  # RefusedFile (an OSError): not a regular file
-    ident = identity(root, exercise.id)
-    with tempfile.TemporaryDirectory(prefix="z2r-promote-") as tmp:
-        if exercise.kind == "predict":
-            seed_list = predict_seeds(exercise, count)
-            items = predict_evidence(exercise, seed_list, Path(tmp))
-        else:
-            seed_list = list(range(1, count + 1))
-            items = code_evidence(exercise, root, seed_list)
-    return Evidence(exercise, exercise.relpath(root), sha256_bytes(source), ident, seed_list,
-                    items)

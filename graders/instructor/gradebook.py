@@ -27,7 +27,7 @@ import json
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
-from graders.evaluator import visible
+from graders.evaluator import escaped
 from graders.instructor.roster import RosterCheck
 from graders.metadata import Exercise
 from graders.results import result_key
@@ -53,7 +53,7 @@ def display(text: str) -> str:
     """A name as a spreadsheet may show it: control characters written out, and one that a
     spreadsheet would read as a formula with a leading apostrophe (what spreadsheets take as
     "text")."""
-    shown = visible(text)
+    shown = escaped(text)
     return f"'{shown}" if shown[:1] in FORMULA_STARTS else shown
 
 
@@ -101,8 +101,8 @@ def canvas_rows(results: ClassResults, check: RosterCheck) -> list[list[str]]:
         if key not in by_key:
             continue
         found = by_key[key]
-        rows.append([display(learner.name or learner.login), "", visible(learner.sis_id),
-                     visible(learner.login), visible(learner.section),
+        rows.append([display(learner.name or learner.login), "", escaped(learner.sis_id),
+                     escaped(learner.login), escaped(learner.section),
                      *(_points(found[e.id].score) for e in results.exercises)])
     return rows
 

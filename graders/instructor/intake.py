@@ -35,7 +35,7 @@ import tempfile
 from collections.abc import Iterator
 from pathlib import Path
 
-from graders.evaluator import FILE_LIMIT, visible
+from graders.evaluator import FILE_LIMIT, escaped
 from graders.metadata import FILE_PATTERN, Exercise, RefusedFile, read_regular
 from graders.results import ExerciseResult, no_score
 
@@ -219,7 +219,7 @@ def _look_alikes(sub: Path, name: str, limit: int = 3) -> list[str]:
     stem, found = Path(name).stem.lower(), []
     for seen, path in enumerate(_walk(sub, 2 * SEARCH_DEPTH, hidden=True)):
         if path.name.lower().startswith(stem):
-            found.append(visible(path.relative_to(sub).as_posix()))
+            found.append(escaped(path.relative_to(sub).as_posix()))
         if len(found) >= limit or seen >= 10_000:
             break
     return found
@@ -301,7 +301,7 @@ def _relabel(result: ExerciseResult, scratch: str, submission: str) -> ExerciseR
     """Scratch paths in the texts become the submission's name (what an instructor knows),
     and what the record itself put in them (its times, its choices) is shown as text."""
     def fix(text: str) -> str:
-        text = visible(text.replace(scratch + os.sep, f"{submission}/")
+        text = escaped(text.replace(scratch + os.sep, f"{submission}/")
                        .replace(scratch, submission))
         # A broken record's backup copy was made in the scratch folder, not the submission.
         return "\n".join(line for line in text.split("\n")

@@ -19,7 +19,7 @@ import json
 from pathlib import Path
 from typing import Any
 
-from graders.evaluator import visible
+from graders.evaluator import escaped
 from graders.instructor import gradebook, journal
 from graders.instructor.batch import (
     CSV_COLUMNS,
@@ -112,7 +112,7 @@ def joined(paths: list[Path], root: Path = ROOT) -> tuple[ClassResults, RosterCh
             theirs, mine = set(s["shard"]["class"]), set(first["shard"]["class"])
             odd = sorted((theirs - mine) | (mine - theirs))[:3]
             raise BatchError(f"merge: {s['path']} and {first['path']} saw different class "
-                             f"folders (e.g. {', '.join(repr(visible(k)) for k in odd)}): "
+                             f"folders (e.g. {', '.join(repr(escaped(k)) for k in odd)}): "
                              "grade every shard from the same class folder")
         if _roster_check(s["roster"]) != _roster_check(first["roster"]):
             raise BatchError(f"merge: {s['path']} and {first['path']} were graded with "
@@ -130,7 +130,7 @@ def joined(paths: list[Path], root: Path = ROOT) -> tuple[ClassResults, RosterCh
         share = [k for k in class_keys if shard_of(k, count) == shard["index"]]
         for key in shard["graded"]:
             if key in owner:
-                raise BatchError(f"merge: {visible(key)!r} is in {owner[key]} and {path}: "
+                raise BatchError(f"merge: {escaped(key)!r} is in {owner[key]} and {path}: "
                                  "overlapping shards")
             owner[key] = path
         if shard.get("complete") is not True:

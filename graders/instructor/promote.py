@@ -17,7 +17,15 @@ from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
-from graders.instructor.evidence import check_seeds, gather_evidence
+from graders.instructor.evidence import (
+    DEFAULT_SEEDS,
+    Evidence,
+    check_seeds,
+    identity,
+    sha256_bytes,
+)
+from graders.instructor.evidence_code import code_evidence
+from graders.instructor.evidence_predict import predict_evidence, predict_seeds
 from graders.instructor.page_check import overlay, page_item
 from graders.instructor.transaction import (
     JOURNAL,
@@ -38,6 +46,7 @@ from graders.metadata import (
     MetadataError,
     get_exercise,
     read_literal,
+    read_regular,
     set_literal,
 )
 
@@ -47,6 +56,24 @@ Say = Callable[[str], None]
 
 
 # ---- the commands ----------------------------------------------------------------------------
+
+def gather_evidence(exercise: Exercise, root: Path, seeds: int | None = None) -> Evidence:
+    """Items 1-5 of the gate (evidence_code.py, evidence_predict.py) on the exercise file as
+    it is (changes nothing in the tree)."""
+    count = seeds if seeds is not None else DEFAULT_SEEDS[exercise.kind]
+    check_seeds(count)
+    source = read_regular(exercise.path)  # RefusedFile (an OSError): not a regular file
+    ident = identity(root, exercise.id)
+    with tempfile.TemporaryDirectory(prefix="z2r-promote-") as tmp:
+        if exercise.kind == "predict":
+            seed_list = predict_seeds(exercise, count)
+            items = predict_evidence(exercise, seed_list, Path(tmp))
+        else:
+            seed_list = list(range(1, count + 1))
+            items = code_evidence(exercise, root, seed_list)
+    return Evidence(exercise, exercise.relpath(root), sha256_bytes(source), ident, seed_list,
+                    items)
+
 def _with_record(path: Path, record: Any) -> bytes:
     """The file's bytes with its PROMOTION literal set to `record` (the file is not touched)."""
     with tempfile.TemporaryDirectory(prefix="z2r-record-") as tmp:

@@ -22,7 +22,7 @@ import io
 from pathlib import Path
 from typing import Any
 
-from graders.evaluator import visible
+from graders.evaluator import escaped
 
 REQUIRED = ("folder", "sis_id", "login")
 OPTIONAL = ("name", "section")
@@ -98,13 +98,13 @@ def read_roster(path: Path) -> Roster:
 
 
 def _check_header(path: Path, header: list[str]) -> None:
-    shown = ",".join(visible(h) for h in header)
+    shown = ",".join(escaped(h) for h in header)
     wanted = (f"the header must be {','.join(REQUIRED)}, optionally with "
               f"{' and '.join(OPTIONAL)} (any order)")
     unknown = [h for h in header if h not in REQUIRED + OPTIONAL]
     if unknown:
         raise RosterError(f"--roster {path}: unknown column(s) "
-                          f"{', '.join(repr(visible(h)) for h in unknown)} in its header "
+                          f"{', '.join(repr(escaped(h)) for h in unknown)} in its header "
                           f"({shown}); {wanted}")
     twice = sorted(h for h, n in collections.Counter(header).items() if n > 1)
     if twice:
@@ -145,9 +145,9 @@ class RosterCheck:
         """What the printed summary says about the roster: one line, and one per kind of
         problem, each naming every entry."""
         def names(keys: list[str]) -> str:
-            return ", ".join(repr(visible(k)) for k in keys)
+            return ", ".join(repr(escaped(k)) for k in keys)
 
-        out = [f"Roster {visible(self.roster.file)}: {len(self.learners)} folder(s) matched to "
+        out = [f"Roster {escaped(self.roster.file)}: {len(self.learners)} folder(s) matched to "
                f"a learner, {len(self.unknown)} unknown, {len(self.missing)} missing, "
                f"{len(self.duplicates)} duplicate(s)"]
         if self.unknown:
@@ -155,11 +155,11 @@ class RosterCheck:
                        f"{names(self.unknown)}")
         if self.missing:
             out.append("  missing (a roster row with no folder): " + "; ".join(
-                f"line {r.line} folder {visible(r.folder)!r} sis_id {visible(r.sis_id)!r}"
+                f"line {r.line} folder {escaped(r.folder)!r} sis_id {escaped(r.sis_id)!r}"
                 for r in self.missing))
         if self.duplicates:
             out.append("  duplicate (left out of the LMS file until the roster is fixed): "
-                       + "; ".join(f"{d['column']} {visible(d['value'])!r} on lines "
+                       + "; ".join(f"{d['column']} {escaped(d['value'])!r} on lines "
                                    f"{', '.join(map(str, d['lines']))}"
                                    for d in self.duplicates))
         return out

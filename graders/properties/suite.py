@@ -38,7 +38,7 @@ from graders.evaluator import (
     NotAttempted,
     RemoteFunction,
     Returned,
-    visible,
+    escaped,
 )
 from graders.metadata import Exercise, read_literal
 from graders.profiles import grading_key, grading_settings, profile_name, stable_seed
@@ -488,7 +488,7 @@ def _reflection(exercise: Exercise, path: Path, extra: dict) -> str:
     except Exception:  # an unreadable answer is reported as empty, never as a crash
         answer = ""
     # the instructor reads it in a terminal or a spreadsheet: shown as text, and bounded
-    answer = bounded(visible(answer.strip()), ANSWER_LIMIT) if isinstance(answer, str) else ""
+    answer = bounded(escaped(answer.strip()), ANSWER_LIMIT) if isinstance(answer, str) else ""
     extra["reflection"] = {"variable": spec["variable"], "question": spec["question"],
                            "answer": answer}
     if answer:
