@@ -132,7 +132,7 @@ _OPTIONAL = {
     "reflection": "the written answer: {variable, question, model_answer}",
     "effort": "the page's estimate: {reading_minutes, runs}",
     "visibility": "when Gradescope shows a check",
-    "time_limit_s": "seconds one call of the learner's function may take (default: the suite's)",
+    "time_limit_s": "seconds one call of the learner's function may take (default: Limits.call_s)",
     "check_budget_s": "the promotion gate's CPU budget for one check (default: per kind)",
 }
 # Gradescope's visibility values (its autograder specification): when a learner sees a check.
