@@ -4,7 +4,7 @@ gradebook and, with `--lms canvas`, a gradebook Canvas imports as it is. grade-d
 ways of getting a class's results write the same bytes.
 
 The plain gradebook's columns are `key,student,[sis_id,login,name,section,roster,]ex1,...,
-total,review`; `review` names what to look at by hand (a prediction record whose claimed run
+review,total`; `review` names what to look at by hand (a prediction record whose claimed run
 disagrees with the grader's own run, as "ex1: claimed run disagrees"). `key` is the
 learner's key in the class JSON, exactly (a program joins on it; read it with a CSV reader,
 not a spreadsheet, since a key may look like a formula). `student` is the
@@ -59,15 +59,15 @@ def display(text: str) -> str:
     return f"'{shown}" if shown[:1] in FORMULA_STARTS else shown
 
 
-# The last column: what an instructor should look at by hand, e.g. "ex1: claimed run disagrees"
-# (a prediction record whose claimed outcome the grader's own run of its configuration did not
-# reproduce: graders/predict/rerun.py). Empty for most learners.
+# The column before the total: what an instructor should look at by hand, e.g. "ex1: claimed
+# run disagrees" (a prediction record whose claimed outcome the grader's own run of its
+# configuration did not reproduce: graders/predict/rerun.py). Empty for most learners.
 REVIEW = "review"
 
 
 def gradebook_columns(exercises: list[Exercise], roster: bool = False) -> tuple[str, ...]:
     return (KEY, STUDENT, *(ROSTER_COLUMNS if roster else ()), *(e.id for e in exercises),
-            "total", REVIEW)
+            REVIEW, "total")
 
 
 def review_text(found: dict[str, ExerciseResult], exercises: list[Exercise]) -> str:

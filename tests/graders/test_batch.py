@@ -286,7 +286,7 @@ def test_the_summary_csv(graded: dict) -> None:
 def test_the_gradebook_has_one_row_per_learner(graded: dict) -> None:
     reader = csv.reader(graded["gradebook"].splitlines())
     header, *rows = list(reader)
-    assert header == ["key", "student", "ex1", "ex2", "ex3", "ex4", "total", "review"]
+    assert header == ["key", "student", "ex1", "ex2", "ex3", "ex4", "review", "total"]
     names = sorted(graded["results"], key=str.lower)
     assert [r[0] for r in rows] == sorted((r[0] for r in rows), key=str.lower)
     assert sorted(r[0] for r in rows) == sorted(names)  # the key: the JSON's, exactly
@@ -295,9 +295,10 @@ def test_the_gradebook_has_one_row_per_learner(graded: dict) -> None:
         per = {e: sum(t["score"] for t in result["tests"] if t["name"].startswith(e + ":"))
                for e in ("ex1", "ex2", "ex3", "ex4")}
         assert [float(v) for v in row[2:6]] == [per[e] for e in ("ex1", "ex2", "ex3", "ex4")]
-        assert float(row[6]) == result["score"] == sum(per.values())
+        assert row[6] == ""   # review: nothing to look at by hand in this class
+        assert float(row[7]) == result["score"] == sum(per.values())
     good = next(r for r in rows if r[0] == "good")
-    assert good[1:] == ["good", "1", "1", "6", "7", "15"]
+    assert good[1:] == ["good", "1", "1", "6", "7", "", "15"]
     assert "gradebook: " in graded["done"].stdout
 
 
@@ -329,11 +330,12 @@ def test_a_gradebook_cell_is_never_a_formula() -> None:
     by = {"=HYPERLINK(1)": {"ex3": _result("ex3", "passing", [True] * 6)},
           "alice": {"ex3": _result("ex3", "failing", [True, False])}}
     rows = gradebook_rows(ClassResults([ex3], by, 0.0))
-    assert gradebook_columns([ex3]) == ("key", "student", "ex3", "total", "review")
+    assert gradebook_columns([ex3]) == ("key", "student", "ex3", "review", "total")
     # the key stays the JSON's (a program joins on it); the name shown is defused
     assert rows == [{"key": "=HYPERLINK(1)", "student": "'=HYPERLINK(1)", "ex3": "6",
-                     "total": "6"},
-                    {"key": "alice", "student": "alice", "ex3": "1", "total": "1"}]
+                     "review": "", "total": "6"},
+                    {"key": "alice", "student": "alice", "ex3": "1", "review": "",
+                     "total": "1"}]
 
 
 def test_a_folder_name_cannot_forge_a_gradebook_row(tmp_path: Path) -> None:

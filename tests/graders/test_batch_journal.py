@@ -191,7 +191,7 @@ def test_a_class_stopped_part_way_loses_nothing_and_resumes(clean: dict, tmp_pat
     assert list(final) == list(clean["results"])  # folder order, not grading order
     assert _grades(final) == _grades(clean["results"])
     book = (tmp_path / "results-gradebook.csv").read_text(encoding="utf-8").splitlines()
-    assert book[0] == "key,student,ex1,ex2,ex3,ex4,total,review" and len(book) == 6
+    assert book[0] == "key,student,ex1,ex2,ex3,ex4,review,total" and len(book) == 6
     for line in book[1:]:
         name, *_, total = line.split(",")   # key: the class JSON's, exactly
         assert float(total) == clean["results"][name]["score"]

@@ -118,7 +118,7 @@ def test_the_plain_gradebook_keeps_each_json_key(graded: dict) -> None:
     rows = list(csv.DictReader(io.StringIO((graded["base"] / "one-gradebook.csv")
                                            .read_text(encoding="utf-8"), newline="")))
     assert list(rows[0]) == ["key", "student", "sis_id", "login", "name", "section", "roster",
-                             "ex1", "ex2", "ex3", "ex4", "total"]
+                             "ex1", "ex2", "ex3", "ex4", "review", "total"]
     assert [r["key"] for r in rows] == list(learners_of(graded["results"]))
     formula = next(r for r in rows if r["key"] == "=1+1")
     assert formula["student"] == "'=1+1" and formula["roster"] == "ok"

@@ -110,7 +110,8 @@ def test_the_project_tests_do_not_collect_the_learner_files(repo):
 def test_the_repository_configuration_points_bare_pytest_at_the_exercises():
     config = tomllib.loads((ROOT / "pyproject.toml").read_text())["tool"]["pytest"]["ini_options"]
     assert config["testpaths"] == ["exercises"]
-    assert config["pythonpath"] == ["."] and config["addopts"] == "-p no:cacheprovider"
+    assert config["pythonpath"] == ["."]
+    assert config["addopts"] == "-p no:cacheprovider -p no:anyio"   # neither is used here
     assert "graders.pytest_plugin" in (ROOT / "conftest.py").read_text()
 
 
