@@ -23,6 +23,7 @@ import dataclasses
 import math
 import os
 import resource
+import select
 import shutil
 import signal
 import stat
@@ -301,7 +302,7 @@ class Evaluator:
                        "timeout")
         except wire.WireError as err:
             with contextlib.suppress(subprocess.TimeoutExpired):
-                self.proc.wait(timeout=1.0)
+                wait_for_exit(self.proc, 1.0)
             if "closed" in str(err):
                 tail = self.stderr_tail()
                 self._stop(f"the process running your code {self._exit_text()} during "
@@ -341,7 +342,7 @@ class Evaluator:
             return
         try:
             wire.write_frame(self._out, {"op": "bye"}, b"", time.monotonic() + LEAVE_S)
-            self.proc.wait(timeout=LEAVE_S)
+            wait_for_exit(self.proc, LEAVE_S)
         except (wire.WireError, OSError, subprocess.TimeoutExpired):
             pass
 
@@ -353,7 +354,7 @@ class Evaluator:
         with contextlib.suppress(ProcessLookupError, PermissionError):
             self.proc.kill()
         with contextlib.suppress(subprocess.TimeoutExpired, OSError):
-            self.proc.wait(timeout=10)
+            wait_for_exit(self.proc, 10)
 
     def close(self) -> None:
         if self.closed:
@@ -398,6 +399,25 @@ class Evaluator:
                             call_limit if call_limit is not None else self.limits.call_s, budget)
         fn._printed(printed, header.get("printed_total"))
         return fn
+
+
+def wait_for_exit(proc: subprocess.Popen, timeout: float) -> None:
+    """proc.wait(timeout) without Popen's polling (its sleeps cost each grading ~60 ms): a
+    pidfd becomes readable when the process ends (Linux 5.3+; elsewhere Popen's own wait).
+    Raises subprocess.TimeoutExpired."""
+    if proc.poll() is not None:
+        return
+    try:
+        fd = os.pidfd_open(proc.pid)
+    except (AttributeError, OSError):   # no pidfd here, or the process is already gone
+        proc.wait(timeout=timeout)
+        return
+    try:
+        if not select.select([fd], [], [], timeout)[0]:
+            raise subprocess.TimeoutExpired(proc.args, timeout)
+    finally:
+        os.close(fd)
+    proc.wait(timeout=timeout)   # it has ended: this reaps it at once
 
 
 def run_toy(evaluator: Evaluator, fn: RemoteFunction, target: str, argv: list[str],

@@ -546,3 +546,26 @@ def test_a_grading_child_has_no_reference_to_import(tmp_path):
     with ev:
         with pytest.raises(LearnerProblem, match="imports the chapter's reference program"):
             fn(torch.ones(1), torch.ones(1), 0.5)
+
+
+def test_waiting_for_a_process_to_end_needs_no_polling():
+    """wait_for_exit returns as soon as the process ends (a pidfd, no sleep loop), reaps it,
+    and raises TimeoutExpired for one that does not end in time."""
+    import subprocess
+    import sys
+
+    from graders.evaluator import wait_for_exit
+    quick = subprocess.Popen([sys.executable, "-c", "import time; time.sleep(0.2)"])
+    start = time.monotonic()
+    wait_for_exit(quick, 30)
+    assert quick.returncode == 0 and time.monotonic() - start < 25
+    wait_for_exit(quick, 1)   # already ended and reaped: returns at once
+    slow = subprocess.Popen([sys.executable, "-c", "import time; time.sleep(60)"])
+    try:
+        with pytest.raises(subprocess.TimeoutExpired):
+            wait_for_exit(slow, 0.3)
+        assert slow.poll() is None
+    finally:
+        slow.kill()
+        wait_for_exit(slow, 30)
+    assert slow.returncode == -9
