@@ -739,7 +739,7 @@ def _open_for_only(path: Path, header: dict, exercises: list[Exercise], keys: se
         mine = {k: v for k, v in header.items() if k != "directory"}
         theirs = {k: v for k, v in found.items() if k != "directory"}
         if mine != theirs:
-            raise BatchError(f"--only: {path} was written by a run with other "
+            raise BatchError(f"--only: {path} was written by a run that differs in "
                              f"{journal._differences(theirs, mine)}; regrading some learners "
                              "now would mix two gradings: grade the whole class again")
         book, state = journal.Journal.resume(path, found)

@@ -133,7 +133,7 @@ class Journal:
             found = state.header.get("course") or {}
             if found != header:
                 raise JournalError(
-                    f"{path} was written by a run with other {_differences(found, header)}; "
+                    f"{path} was written by a run that differs in {_differences(found, header)}; "
                     "its results would not be this run's: delete it (or give another "
                     "--journal) and run without --resume to grade everything again")
             journal._file.truncate(state.size)
