@@ -492,6 +492,7 @@ def test_bad_usage_exits_2(tmp_path: Path, capsys, monkeypatch, argv: list[str],
     assert message in err and "Traceback" not in err
 
 
+@pytest.mark.training   # the grader's own toy runs settle the records
 def test_a_record_helper_makes_records_the_graders_accept(tmp_path: Path) -> None:
     """The synthetic records of this file and the benchmark are what recorded_result reads."""
     from graders.predict import recorded_result

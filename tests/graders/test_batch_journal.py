@@ -253,7 +253,7 @@ def test_another_course_version_or_a_second_writer_is_refused(tmp_path: Path) ->
                                       "the exercises"),
                           (dict(header, directory="/d"), "the class folder"),
                           (dict(header, timeout=5.0), "timeout (30.0 then, 5.0 now)")):
-        with pytest.raises(journal.JournalError, match=r"other " + said.replace("(", r"\(")
+        with pytest.raises(journal.JournalError, match=r"differs in " + said.replace("(", r"\(")
                            .replace(")", r"\)")):
             journal.Journal.resume(path, changed)
     assert set(journal.read(path).records) == {"alice"}

@@ -27,6 +27,9 @@ from graders.results import result_key
 from tests import ROOT
 from tests.graders.classroom import LMS_ROSTER, code, lms_class
 
+# grade-dir in a subprocess, and the grader's own toy runs that settle the records
+pytestmark = [pytest.mark.child, pytest.mark.training]
+
 CLUSTER = ROOT / "graders" / "instructor" / "cluster"
 SBATCH = CLUSTER / "grade-shards.sbatch"
 JOB = CLUSTER / "grade-shards-job.yaml"

@@ -158,6 +158,7 @@ def test_in_the_simulated_container_bubblewrap_fails_and_the_probe_says_why() ->
     assert "the bubblewrap sandbox was required" in out and "run as root" not in out
 
 
+@pytest.mark.training   # the grader's own toy runs settle the records
 def test_the_image_try_s_uploads_and_checks_can_fail(tmp_path: Path) -> None:
     """bench/image.py's uploads are what it says (the hostile file parses, so its attacks do
     run), and its check of a results.json rejects what a broken image would write."""

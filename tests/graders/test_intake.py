@@ -35,6 +35,9 @@ from graders.profiles import KEY_ENV
 from tests import ROOT
 from tests.graders.classroom import FILES, code, real_outcome, wrong_choice
 
+# the graders' sandboxed children, and their own toy runs that settle the records
+pytestmark = [pytest.mark.child, pytest.mark.training]
+
 NEEDS_BWRAP = pytest.mark.skipif(bool(sandbox_unavailable()), reason="bubblewrap cannot make "
                                  "a sandbox here")
 CODE = {ex: f"exercises/suggested/{name}" for ex, name in FILES.items()}

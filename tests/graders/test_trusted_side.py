@@ -222,6 +222,7 @@ def test_a_file_swapped_before_intake_reads_it_is_the_submissions_error(tmp_path
     assert not any(snaps.iterdir())
 
 
+@pytest.mark.training   # the grader's own toy runs settle the records
 def test_a_record_beside_thousands_of_run_folders_reads_only_the_exercises_runs(
         tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
     from graders.instructor import intake as module
