@@ -303,8 +303,10 @@ def run_suite(suite: Suite, exercise: Exercise, path: Path, evaluator: Evaluator
 
     seed_key = _seed_key(exercise, evaluator, name)
     checked = _run_properties(report, seed_key)
-    # the shipped bug earns nothing whatever its answers later: asking it again proves nothing
-    report.untouched = _still_shipped(report) if checked.stopped is None else ""
+    # the shipped bug (it always fails a check) earns nothing whatever its answers later:
+    # asking it again proves nothing
+    report.untouched = _still_shipped(report) \
+        if checked.stopped is None and checked.failed else ""
     if checked.stopped is None and not report.untouched:
         _replay(report, checked, seed_key)
     extra["failed_checks"] = checked.failed
