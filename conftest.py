@@ -10,6 +10,7 @@ from graders.pytest_plugin import (  # noqa: F401  (pytest finds hooks by name)
     pytest_collect_file,
     pytest_collection_modifyitems,
     pytest_configure,
+    pytest_sessionfinish,
     pytest_terminal_summary,
     pytest_unconfigure,
 )

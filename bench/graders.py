@@ -10,6 +10,9 @@ reference machine, of which `import torch` alone is ~1.6-1.9 s.
 PYTHONDONTWRITEBYTECODE is removed from the children's environment: with it set, pytest
 re-rewrites Hypothesis's modules (registered as a pytest plugin) on every run, ~0.6 s that a
 learner's normal Python never pays. One unmeasured warm-up run per situation fills the caches.
+Each run is paired with a bare `python -c "import torch"` taken just before it, and the ratio
+quoted is the median of the pairs' ratios: the machine is shared, and a slow spell that falls
+on one block of runs and not on another would otherwise move the ratio by 0.1x or more.
 
 Not a test (no timing assertion): run with `python -m bench --only graders` or
 `python -m bench.graders [--repeats N]`.
@@ -57,54 +60,58 @@ def _scratch_root(tmp: Path) -> Path:
     return root
 
 
-def time_runs(cwd: Path, exercise: str, repeats: int) -> tuple[list[float], int]:
+def _timed(cmd: list[str], cwd: Path) -> tuple[float, int]:
+    start = time.perf_counter()
+    code = subprocess.run(cmd, cwd=cwd, env=_env(), stdout=subprocess.DEVNULL,
+                          stderr=subprocess.DEVNULL).returncode
+    return time.perf_counter() - start, code
+
+
+TORCH = [sys.executable, "-c", "import torch"]
+
+
+def paired_runs(cwd: Path, exercise: str, repeats: int) -> tuple[list[float], list[float], int]:
+    """`pytest -k EXERCISE` in `cwd` and a bare torch import, taken in turns (a busy spell of
+    the shared machine slows both of a pair): (pytest times, torch times, last exit code).
+    The first pair warms the bytecode caches and is not counted."""
     cmd = [sys.executable, "-m", "pytest", "-k", exercise]
-    times, code = [], 0
+    times, floors, code = [], [], 0
     for i in range(repeats + 1):
-        start = time.perf_counter()
-        code = subprocess.run(cmd, cwd=cwd, env=_env(), stdout=subprocess.DEVNULL,
-                              stderr=subprocess.DEVNULL).returncode
-        if i:  # the first run warms the bytecode caches
-            times.append(time.perf_counter() - start)
-    return times, code
-
-
-def torch_import(repeats: int) -> list[float]:
-    """Wall times of a bare `python -c "import torch"`: the floor every learner run pays."""
-    times = []
-    for i in range(repeats + 1):
-        start = time.perf_counter()
-        subprocess.run([sys.executable, "-c", "import torch"], cwd=ROOT, env=_env(), check=True)
+        floor, _ = _timed(TORCH, ROOT)
+        took, code = _timed(cmd, cwd)
         if i:
-            times.append(time.perf_counter() - start)
-    return times
+            times.append(took)
+            floors.append(floor)
+    return times, floors, code
 
 
 def bench(repeats: int = 5) -> list[tuple[str, float]]:
-    """Print one row per situation; return (label, median seconds). Beside each stub row, its
-    ratio to a bare torch import measured in the same run (goal: <= RATIO_GOAL), which a
-    busy or slow machine changes far less than the seconds."""
+    """Print one row per situation; return (label, median seconds). Beside each row, the
+    median over its pairs of (its time / the bare torch import taken just before it); goal
+    for the stubs: <= RATIO_GOAL. A busy or slow machine changes the ratio far less than
+    the seconds."""
     repeats = max(repeats, 5)
-    rows = []
-    floor = statistics.median(torch_import(repeats))
-    label = 'python -c "import torch"'
-    print(f"{label:<34} median {floor:7.2f} s", flush=True)
+    rows, all_floors = [], []
     with tempfile.TemporaryDirectory(prefix="z2r-bench-graders-") as tmp:
         solved = _scratch_root(Path(tmp))
         for exercise in ("ex3", "ex4"):
             for label, cwd, want in (("stub", ROOT, 1), ("solved", solved, 0)):
-                times, code = time_runs(cwd, exercise, repeats)
+                times, floors, code = paired_runs(cwd, exercise, repeats)
+                all_floors += floors
                 med = statistics.median(times)
+                ratio = statistics.median(t / f for t, f in zip(times, floors))
                 verdict = "ok" if med <= GOAL_S else "OVER"
                 note = "" if code == want else f"  (exit {code}, expected {want}!)"
-                name = f"pytest -k {exercise} ({label})"
-                ratio = med / floor
+                note += f"  {ratio:.2f}x torch import"
                 if label == "stub":
-                    note += (f"  {ratio:.2f}x torch import (goal <= {RATIO_GOAL:g}x: "
-                             f"{'ok' if ratio <= RATIO_GOAL else 'OVER'})")
+                    note += f" (goal <= {RATIO_GOAL:g}x: {'ok' if ratio <= RATIO_GOAL else 'OVER'})"
+                name = f"pytest -k {exercise} ({label})"
                 print(f"{name:<34} median {med:7.2f} s  (n={len(times)}, min {min(times):.2f}, "
                       f"max {max(times):.2f})  <= {GOAL_S:g} s  {verdict}{note}", flush=True)
                 rows.append((name, med))
+    label = 'python -c "import torch"'
+    print(f"{label:<34} median {statistics.median(all_floors):7.2f} s  (n={len(all_floors)}, "
+          "one before each run above)", flush=True)
     return rows
 
 

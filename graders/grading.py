@@ -8,7 +8,9 @@ names (EXERCISE["grader"], a module with a SUITE), run against an evaluator chil
 from __future__ import annotations
 
 import dataclasses
+import gc
 import importlib
+import sys
 from pathlib import Path
 from typing import Any
 
@@ -57,11 +59,17 @@ def suite_for(exercise: Exercise) -> Any:
         raise GraderUnavailable(f"{exercise.id}: EXERCISE['grader'] is {grader!r}, which is not "
                                 f"one of the harness's graders ({', '.join(GRADER_MODULES)}, "
                                 "or {'kind': 'agreement', ...}); it was not imported")
+    first = grader not in sys.modules
     try:
         suite = getattr(importlib.import_module(grader), "SUITE", None) if grader else None
     except Exception as err:  # a broken grader module is the harness's problem
         raise GraderUnavailable(f"{exercise.id}: its grader {grader} does not import "
                                 f"({type(err).__name__}: {err})") from err
+    if first:
+        # What the import made (torch's ~2 million objects) lives as long as the process: a
+        # garbage collection no longer walks it. Hypothesis collects once on its first test
+        # (entropy.register_random), 0.1 s with torch walked, a learner's every `pytest -k`.
+        gc.freeze()
     if suite is None or getattr(suite, "function", None) != exercise.function:
         raise GraderUnavailable(f"{exercise.id}: {grader or 'no grader'} has no SUITE for "
                                 f"{exercise.function!r} (EXERCISE['grader'] names the module)")

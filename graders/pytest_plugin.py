@@ -12,7 +12,11 @@ Collection reads metadata only (no torch): deselected exercises cost nothing.
 
 from __future__ import annotations
 
+import atexit
+import logging
+import os
 import re
+import sys
 from pathlib import Path
 from typing import Any
 
@@ -47,6 +51,8 @@ def pytest_collect_file(file_path: Path, parent: pytest.Collector) -> pytest.Col
 
 _FOUND = pytest.StashKey[tuple]()
 _GRADED = pytest.StashKey[list]()
+_STATUS = pytest.StashKey[int]()
+_ENDS_NOW = pytest.StashKey[int]()
 _UNMATCHED = pytest.StashKey[str]()
 _STARTED = pytest.StashKey[dict]()
 _SPARE = pytest.StashKey[object]()
@@ -117,16 +123,43 @@ def _say_when_nothing_matched(config: pytest.Config, items: list[pytest.Item]) -
     config.stash[_UNMATCHED] = "\n".join(lines)
 
 
+def pytest_sessionfinish(session: pytest.Session, exitstatus: int) -> None:
+    session.config.stash[_STATUS] = int(exitstatus)
+
+
+@pytest.hookimpl(trylast=True)
 def pytest_unconfigure(config: pytest.Config) -> None:
     for evaluator in config.stash.get(_STARTED, {}).values():  # never run (-x, Ctrl-C)
         evaluator.close()
     if config.stash.get(_SPARE, None) is not None:
         config.stash[_SPARE].close()
-    if config.stash.get(_GRADED, None):
-        # torch's objects need no collecting at exit: freezing them saves ~0.3 s of the
-        # learner's wait (the collector would walk every one of them once more)
-        import gc
-        gc.freeze()
+    if "graders.predict.definition" in sys.modules:   # the children that judged a run
+        sys.modules["graders.predict.definition"].close_all()
+    if config.stash.get(_GRADED, None) and _STATUS in config.stash:
+        config.stash[_ENDS_NOW] = config.stash[_STATUS]   # every session hook has run
+
+
+def _end_now(config: pytest.Config) -> None:
+    """The end of a learner's run without the interpreter's teardown: once every session
+    hook has run without raising, what is left is Python tearing torch down, ~0.15 s of the
+    learner's wait after the verdict is on the screen (its objects frozen, graders.grading).
+
+    Registered at configure, so that the atexit handlers registered later (torch's own) run
+    before it; of those registered earlier it does what matters (the log handlers' and the
+    streams' flush); the rest are the standard library's teardown (weakref finalizers:
+    torch's operator libraries); every evaluator child has been closed by then
+    (pytest_unconfigure). Only for the process's own command line, never a pytest run inside
+    another (pytester), whose status is not the process's."""
+    status = config.stash.get(_ENDS_NOW, None)
+    if status is None:
+        return   # a hook raised, or nothing was graded: Python ends as usual
+    logging.shutdown()
+    for stream in (sys.stdout, sys.stderr):
+        try:
+            stream.flush()
+        except (OSError, ValueError):
+            pass
+    os._exit(status)
 
 
 def _discovered(config: pytest.Config) -> tuple[list[Exercise], str]:
@@ -285,6 +318,9 @@ def pytest_configure(config: pytest.Config) -> None:
     problem = environment_problem()
     if problem:
         raise pytest.UsageError(problem)
+    if _grades_exercises(config) and tuple(config.invocation_params.args) == \
+            tuple(sys.argv[1:]):
+        atexit.register(_end_now, config)
     if _grades_exercises(config):  # the child imports torch while pytest collects
         from graders.evaluator import Evaluator
         try:

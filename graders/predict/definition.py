@@ -249,7 +249,8 @@ _READ: dict[str, Definition] = {}
 
 
 @atexit.register
-def _close_all() -> None:
+def close_all() -> None:
+    """Stop every definition's child (at exit, and at the end of a pytest session)."""
     for definition in list(_OPEN):
         definition.close()
 

@@ -6,6 +6,7 @@ plain-text math, one reason said once, an empty `-k` selection, and a closed pip
 from __future__ import annotations
 
 import os
+import re
 import shutil
 import signal
 import subprocess
@@ -332,3 +333,37 @@ def test_a_closed_pipe_ends_quietly(course, private_state):
         err = proc.stderr.read().decode()
         code = proc.wait(timeout=300)
         assert code == 141 and err == "", (argv, code, err)
+
+
+@pytest.mark.child
+def test_a_pytest_run_ends_with_its_status_its_whole_report_and_nothing_left(
+        course, private_state, tmp_path):
+    """`pytest -k EX` ends without Python's teardown once its hooks have run
+    (graders/pytest_plugin.py, _end_now): the exit status, the last line of the report, the
+    evaluator's temporary folder and cgroups, and the predict definition's child (ex1) are
+    what a normal exit would have given."""
+    tmp = tmp_path / "tmp"
+    tmp.mkdir()
+    env = {**env_for(course, private_state), "TMPDIR": str(tmp)}
+    predicted = subprocess.run([sys.executable, "-m", "graders", "predict", "ex1", "B"],
+                               cwd=course, env=env, capture_output=True, text=True, timeout=300)
+    assert predicted.returncode == 0, predicted.stdout + predicted.stderr
+
+    def run(exercise: str) -> tuple[int, str]:
+        proc = subprocess.Popen([sys.executable, "-m", "pytest", "-k", exercise], cwd=course,
+                                env=env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
+                                text=True)
+        out, _ = proc.communicate(timeout=600)
+        made = [p for p in Path("/sys/fs/cgroup").glob(f"*/z2r-{proc.pid}-*")] + \
+            [p for p in Path("/sys/fs/cgroup").glob(f"z2r-{proc.pid}-*")]
+        assert made == [], made
+        assert list(tmp.iterdir()) == [], list(tmp.iterdir())
+        return proc.returncode, out.rstrip().splitlines()[-1]
+
+    code, last = run("ex3")
+    assert code == 1 and re.search(r"=+ 1 failed, 3 deselected in [\d.]+s =+$", last), last
+    fix_ex3(course)
+    code, last = run("ex3")
+    assert code == 0 and re.search(r"=+ 1 passed, 3 deselected in [\d.]+s =+$", last), last
+    code, last = run("ex1")   # the prediction stands; its run is not there: not complete
+    assert code == 1 and "1 failed" in last, last
