@@ -26,7 +26,7 @@ import hashlib
 import math
 import os
 import secrets
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
 from pathlib import Path
 from typing import Any, TypeVar
 
@@ -109,7 +109,10 @@ def _draw_only_from_the_strategies() -> None:
     `pytest -k ex3`, `python -m graders check` and the promotion gate, so the same file at the
     same seed could be given different cases, hence a different verdict (seen: ex4's
     wrong_prev_denominator failed `linear` at seed 2 only when forward_noise was not imported).
-    The graders' cases come from their strategies and explicit examples alone."""
+    The graders' cases come from their strategies and explicit examples alone. Hypothesis
+    has no public switch for it (6.173: providers.py reads the loaded modules on every draw
+    that may take a constant), so its private hook is replaced here, the harness's one use of
+    a library's private name; test_profiles fails if the hook goes away."""
     from hypothesis.internal.conjecture import providers
     empty = providers.Constants()
     providers._get_local_constants = lambda: empty
@@ -143,15 +146,30 @@ def activate_from_env() -> str | None:
     return name
 
 
+_SEEDS: list[int] = []   # the seeds of the enclosing seeded() blocks, innermost last
+
+
+@contextlib.contextmanager
+def seeded(seed: int | None) -> Iterator[None]:
+    """Within the block, every graded property draws from `seed` too (the promotion gate
+    grades each variant at several seeds); None: the usual draws."""
+    if seed is None:
+        yield
+        return
+    _SEEDS.append(int(seed))
+    try:
+        yield
+    finally:
+        _SEEDS.pop()
+
+
 def stable_seed(key: str) -> int | None:
     """The seed of one graded property (`key` names the exercise version and the property),
     or None under a profile that draws fresh examples every run (thorough)."""
     if profile_name() == "thorough":
         return None
-    import hypothesis.core
-    forced = hypothesis.core.global_force_seed  # --hypothesis-seed, the promotion gate's seeds
-    if forced is not None:
-        key = f"{key}:seed={forced}"
+    if _SEEDS:
+        key = f"{key}:seed={_SEEDS[-1]}"
     return int.from_bytes(hashlib.sha256(key.encode("utf-8")).digest()[:8], "little")
 
 

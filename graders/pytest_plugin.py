@@ -236,9 +236,9 @@ class ExerciseItem(pytest.Item):
         if isinstance(excinfo.value, ExerciseNotComplete):
             from graders.terminal import report_text
             result = excinfo.value.result
-            return _report_repr(report_text(result), result.summary())
+            return _ExerciseReport(report_text(result), result.summary())
         if isinstance(excinfo.value, ExerciseCannotRun):
-            return _report_repr(f"{excinfo.value}\n", str(excinfo.value).splitlines()[0])
+            return _ExerciseReport(f"{excinfo.value}\n", str(excinfo.value).splitlines()[0])
         return super().repr_failure(excinfo)
 
     def reportinfo(self) -> tuple[Path, int, str]:
@@ -246,25 +246,21 @@ class ExerciseItem(pytest.Item):
         return self.path, 0, f"{self.name}{title}"
 
 
-def _report_repr(text: str, summary: str) -> Any:
-    """The report as pytest prints it, with `summary` on the short "FAILED ... - " line."""
-    try:
-        from _pytest._code.code import TerminalRepr
-    except ImportError:  # pytest moved it: the plain text still reads well
-        return text
+class _ExerciseReport:
+    """The report as pytest prints it, with `summary` on the short "FAILED ... - " line: a
+    failure's long representation as pytest's reports use one (`toterminal` writes it,
+    `reprcrash.message` is the short line's text, str() is the text: junit XML, xdist)."""
 
-    class ExerciseReport(TerminalRepr):
-        def __init__(self) -> None:
-            self.reprcrash = _Crash(summary)
+    def __init__(self, text: str, summary: str):
+        self.text = text
+        self.reprcrash = _Crash(summary)
 
-        def toterminal(self, tw: Any) -> None:
-            for line in text.rstrip().splitlines():
-                tw.line(line)
+    def toterminal(self, tw: Any) -> None:
+        for line in self.text.rstrip().splitlines():
+            tw.line(line)
 
-        def __str__(self) -> str:
-            return text
-
-    return ExerciseReport()
+    def __str__(self) -> str:
+        return self.text
 
 
 class _Crash:

@@ -113,21 +113,22 @@ class ChildServer:
             return {"kind": "other", "type": type(value).__name__, "repr": short_repr(value)}
         spec: dict = {"kind": "tensor", "type": type(value).__name__}
         try:
-            with torch._C.DisableTorchFunctionSubclass():
-                base = value.as_subclass(torch.Tensor).detach()
-                spec.update(layout=str(base.layout).replace("torch.", ""),
-                            device=str(base.device), dtype=str(base.dtype).replace("torch.", ""),
-                            shape=list(base.shape))
-                if base.numel() > SEND_LIMIT:  # described, not sent: the shape says enough
-                    spec.update(offset=0, count=0, omitted=True)
-                    return spec
-                if base.layout != torch.strided:
-                    base = base.to_dense()
-                if base.is_complex():
-                    spec["complex"] = True
-                    base = base.real
-                flat = base.cpu().to(torch.float64).contiguous().reshape(-1)
-                data = flat.numpy().tobytes()
+            # A subclass's own __torch_function__ answers for it here as it does for anything
+            # else the learner computes: either way the trusted side receives only numbers.
+            base = value.as_subclass(torch.Tensor).detach()
+            spec.update(layout=str(base.layout).replace("torch.", ""),
+                        device=str(base.device), dtype=str(base.dtype).replace("torch.", ""),
+                        shape=list(base.shape))
+            if base.numel() > SEND_LIMIT:  # described, not sent: the shape says enough
+                spec.update(offset=0, count=0, omitted=True)
+                return spec
+            if base.layout != torch.strided:
+                base = base.to_dense()
+            if base.is_complex():
+                spec["complex"] = True
+                base = base.real
+            flat = base.cpu().to(torch.float64).contiguous().reshape(-1)
+            data = flat.numpy().tobytes()
         except BaseException as err:  # a tensor that cannot be read back is the learner's
             return {"kind": "other", "type": type(value).__name__,
                     "repr": f"unreadable tensor ({describe_error(err, '')})"}

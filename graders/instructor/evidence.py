@@ -168,18 +168,15 @@ def identity(root: Path, exercise_id: str) -> dict:
 
 @contextlib.contextmanager
 def hypothesis_run(profile: str, seed: int | None = None) -> Iterator[None]:
-    """Grade under a Hypothesis profile; with `seed`, every property draws from that seed (the
-    mechanism behind pytest's --hypothesis-seed; derandomized profiles ignore it)."""
-    import hypothesis.core
-
-    from graders.profiles import ENV_VAR
-    old_env, old_seed = os.environ.get(ENV_VAR), hypothesis.core.global_force_seed
+    """Grade under a Hypothesis profile; with `seed`, every property draws from that seed
+    (graders.profiles.seeded; the thorough profile draws fresh examples whatever the seed)."""
+    from graders.profiles import ENV_VAR, seeded
+    old_env = os.environ.get(ENV_VAR)
     os.environ[ENV_VAR] = profile
-    hypothesis.core.global_force_seed = seed
     try:
-        yield
+        with seeded(seed):
+            yield
     finally:
-        hypothesis.core.global_force_seed = old_seed
         if old_env is None:
             os.environ.pop(ENV_VAR, None)
         else:

@@ -36,15 +36,20 @@ def test_grading_settings_follow_the_chosen_profile(monkeypatch):
 
 
 def test_grading_is_seeded_by_exercise_version_except_when_thorough(monkeypatch):
-    import hypothesis.core
+    from graders.profiles import seeded
     for name in ("learner", "ci"):
         monkeypatch.setenv("HYPOTHESIS_PROFILE", name)
         assert stable_seed("ex3:v1:linear") == stable_seed("ex3:v1:linear") is not None
         assert stable_seed("ex3:v1:linear") != stable_seed("ex3:v2:linear")
-        monkeypatch.setattr(hypothesis.core, "global_force_seed", 7)  # the gate's seeds
-        seeded = stable_seed("ex3:v1:linear")
-        monkeypatch.setattr(hypothesis.core, "global_force_seed", None)
-        assert seeded != stable_seed("ex3:v1:linear")
+        with seeded(7):  # the promotion gate's seeds
+            at_seven = stable_seed("ex3:v1:linear")
+            with seeded(8):
+                assert stable_seed("ex3:v1:linear") not in (at_seven, None)
+            assert stable_seed("ex3:v1:linear") == at_seven
+        assert at_seven != stable_seed("ex3:v1:linear")
+        plain = stable_seed("ex3:v1:linear")
+        with seeded(None):
+            assert stable_seed("ex3:v1:linear") == plain
     monkeypatch.setenv("HYPOTHESIS_PROFILE", "thorough")
     assert stable_seed("ex3:v1:linear") is None
 
