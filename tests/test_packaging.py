@@ -126,6 +126,7 @@ def test_wheel_holds_the_code_and_its_data_and_nothing_of_the_course(wheel):
                    "graders/instructor/batch.py", "graders/properties/suite.py",
                    "graders/predict/state.py", "graders/variants/__init__.py",
                    "reference/atomic.py", "graders/instructor/autograder_run.py",
+                   "graders/instructor/templates/setup.sh.j2",
                    "site_render/templates/page.html.j2", "site_render/templates/page.css"):
         assert needed in names, needed
     for name in names:  # the course's own files stay in the checkout

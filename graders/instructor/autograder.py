@@ -76,62 +76,29 @@ GRADING_LOCK = "requirements-autograder.lock"
 GRADING_IMPORTS = ("torch", "hypothesis", "graders.grading", "graders.instructor.autograder_run",
                    "reference.diffusion")
 
-SETUP_SH = r"""#!/usr/bin/env bash
-# Gradescope runs this once, as root, while it builds the autograder image (an Ubuntu base
-# image; the zip is unpacked in /autograder/source). Written by `python -m graders autograder`.
-# Tried on a clean Debian 12 root filesystem, namespaces refused as in a container (see
-# GRADESCOPE.md: bench/image.py).
-set -euo pipefail
-cd /autograder/source
-export DEBIAN_FRONTEND=noninteractive
+TEMPLATES = Path(__file__).resolve().parent / "templates"   # the bundle's generated files
 
-apt-get update -qq
-# bubblewrap: the evaluator's sandbox (where namespaces can be made); ca-certificates: pip's
-# downloads over HTTPS (a minimal base image has none).
-apt-get install -y -qq --no-install-recommends bubblewrap ca-certificates
 
-# Python 3.11: Debian 12 and Ubuntu 22.04 (universe) ship it; other releases get it from the
-# deadsnakes archive.
-if ! apt-get install -y -qq --no-install-recommends python3.11 python3.11-venv; then
-    apt-get install -y -qq --no-install-recommends software-properties-common gpg-agent
-    add-apt-repository -y ppa:deadsnakes/ppa
-    apt-get update -qq
-    apt-get install -y -qq --no-install-recommends python3.11 python3.11-venv
-fi
-
-# The grading share of the pinned environment (__LOCK__: the lock's own pins and hashes for
-# what grading imports; the lerobot tools, the page's and the tests' packages stay out).
-# --no-deps: the share is complete, and pip's resolver would ask for what it leaves out.
-python3.11 -m venv .venv
-.venv/bin/python -m pip install -q --no-cache-dir --require-hashes --no-deps -r __LOCK__
-
-# A user of its own for learner code, used when bubblewrap cannot make namespaces here.
-id -u __LEARNER__ >/dev/null 2>&1 || \
-    useradd --system --user-group --no-create-home --home-dir /nonexistent \
-        --shell /usr/sbin/nologin __LEARNER__
-
-# Fail the build now, not the first learner's run, when the environment cannot grade.
-.venv/bin/python -c "import __IMPORTS__" >/dev/null
-# The grader's own runs of the predict-then-run configurations, made once here (a few seconds
-# each) into outputs/runs/: every submission's records are judged on them.
-.venv/bin/python -c "import sys; from graders.predict.rerun import warm; sys.exit(warm())"
-if .venv/bin/python -c "import sys; from graders.evaluator.sandbox import unavailable as u; \
-p = u(); print(p or 'bubblewrap works'); sys.exit(1 if p else 0)"; then
-    echo "setup.sh: the bubblewrap sandbox works in this image"
-else
-    echo "setup.sh: no bubblewrap sandbox here; learner code will run as __LEARNER__"
-    # ... who must be able to run the venv's Python (the check every run makes, made now)
-    .venv/bin/python -c "import sys; from graders.instructor.autograder_run import \
-choose_isolation as c; i = c('uid', '__LEARNER__'); print('setup.sh:', i.problem or \
-'__LEARNER__ can run the venv'); sys.exit(1 if i.problem else 0)"
-fi
-"""
+def render(template: str, **values: object) -> str:
+    """A file of the bundle from its jinja2 template in TEMPLATES; a name the template uses
+    and `values` lacks is an error, never an empty string."""
+    import jinja2   # the instructor's writer only: the autograder image grades without it
+    env = jinja2.Environment(loader=jinja2.FileSystemLoader(TEMPLATES),
+                             undefined=jinja2.StrictUndefined, keep_trailing_newline=True,
+                             autoescape=False)
+    return env.get_template(template).render(**values)
 
 
 def setup_sh() -> str:
-    """setup.sh's text, its placeholders filled."""
-    return (SETUP_SH.replace("__LEARNER__", LEARNER_USER).replace("__LOCK__", GRADING_LOCK)
-            .replace("__IMPORTS__", ", ".join(GRADING_IMPORTS)))
+    """setup.sh: what Gradescope runs once to build the image."""
+    return render("setup.sh.j2", learner=LEARNER_USER, lock=GRADING_LOCK,
+                  imports=", ".join(GRADING_IMPORTS))
+
+
+def run_autograder() -> str:
+    """run_autograder: what Gradescope runs for every submission."""
+    return render("run_autograder.j2", root=f"${{{ROOT_ENV}:-{DEFAULT_ROOT}}}",
+                  root_env=ROOT_ENV, default_root=DEFAULT_ROOT)
 
 
 def grading_lock(lock_text: str, roots: tuple[str, ...] = GRADING_ROOTS,
@@ -174,101 +141,7 @@ def grading_lock(lock_text: str, roots: tuple[str, ...] = GRADING_ROOTS,
     return "".join("".join(lines) for name, lines in entries if name in keep)
 
 
-RUN_AUTOGRADER = r"""#!/usr/bin/env bash
-# Gradescope copies this to /autograder/run_autograder and runs it, as root, for every
-# submission. Written by `python -m graders autograder`. $Z2R_AUTOGRADER_ROOT replaces
-# /autograder (the harness's own test runs it against a temporary tree).
-set -u
-STARTED=$(date +%s)
-ROOT="${Z2R_AUTOGRADER_ROOT:-/autograder}"
-SOURCE="$ROOT/source"
-RESULTS="$ROOT/results"
-mkdir -p "$RESULTS"
-rm -f "$RESULTS/results.json"   # only this run's verdict may be uploaded
 
-cd "$SOURCE" && "$SOURCE/.venv/bin/python" -m graders.instructor.autograder_run run --root "$ROOT"
-status=$?
-
-if [ ! -s "$RESULTS/results.json" ]; then
-    # The grader itself could not run: a result that says so, never silence. (Fixed text:
-    # this must work when Python does not.)
-    tmp="$RESULTS/.results.json.fallback.$$"
-    msg="The autograder itself failed (exit status $status) before it could grade your"
-    msg="$msg submission. This is a problem of the grading setup, not a verdict on your work:"
-    msg="$msg tell your instructor, who can see what happened in this run's log and regrade"
-    msg="$msg it once it is fixed."
-    seconds=$(( $(date +%s) - STARTED ))
-    [ "$seconds" -ge 1 ] || seconds=1
-    cat > "$tmp" <<EOF
-{"score": 0.0,
- "execution_time": $seconds,
- "output": "$msg",
- "output_format": "text",
- "visibility": "visible",
- "stdout_visibility": "hidden",
- "tests": [{"name": "autograder: the grader ran", "status": "failed", "number": "0.1",
-            "tags": ["grader-error"], "visibility": "visible",
-            "output": "The grading program stopped with exit status $status; see the log."}],
- "extra_data": {"grader_error": true, "exit_status": $status}}
-EOF
-    mv -f "$tmp" "$RESULTS/results.json"
-fi
-exit 0
-"""
-
-BUNDLE_README = """# Gradescope autograder: Chapter 1.4 (Generative Policies I: Diffusion)
-
-Written by `python -m graders autograder --out DIR`. Upload `{zip}` as a "Zip file upload"
-autograder (it holds `setup.sh`, `run_autograder` and the project's tracked files at its root).
-
-Settings for the assignment:
-- Total points: {points:g} ({per_exercise}).
-- Memory: 1 GB. A run's memory peaked at 656-664 MB resident for all its processes together
-  (the trusted grader and the evaluator child each import torch), 663-680 MB counting page
-  cache; under a 768 MB limit (Gradescope's default) a correct upload still scored 15/15 and the
-  limit was never reached, under 512 MB its two code exercises were grader errors. 1 GB leaves
-  room for a learner's function that allocates more than the reference does.
-- CPU: 1 (not measured below that: the machine of the try below does not enforce CPU quotas);
-  timeout: 10 minutes is ample (a run took 14-48 s there, a busy 2-core machine).
-- Base image: Ubuntu (22.04 is the default). `setup.sh` installs Python 3.11 and bubblewrap from
-  apt, then a venv of `requirements-autograder.lock`: the share of `requirements.lock` that
-  grading imports, at the lock's pins and hashes (41 of its 136 packages, 4.9 GB; the whole
-  lock is 6.9 GB). Most of it is torch's CUDA libraries (3.2 GB): the lock pins PyPI's torch
-  2.14.1, a CUDA build, which does not import without them. A CPU-only torch wheel would avoid
-  them, but PyTorch's own index could not be reached where this was measured, so it was not
-  tried.
-
-The image, tried (`python -m bench.image`, as root, 2026-12-22, four runs):
-- Built from a clean Debian 12 (bookworm) root filesystem made by `debootstrap --variant=minbase`
-  from Debian's archive (216 MB), the zip unpacked into /autograder/source, `setup.sh` run in it
-  as root inside a simulated Docker container: its own PID and mount namespaces, Docker's
-  default capabilities, and a system-call filter that refuses new namespaces as Docker's default
-  seccomp profile does. bubblewrap could not sandbox there, so `setup.sh` set up (and checked)
-  the learner-uid fallback, and every run below graded in it. One difference from Gradescope:
-  the machine of the try reaches the package registries through a TLS-inspecting proxy, so the
-  image was given that machine's local certificate authorities and PIP_CERT.
-- Build: 5.4-9.2 min (debootstrap 1-3.6 min, `setup.sh` 3.8-5.6 min; a loaded machine, a fast
-  network); the image 5.3 GB, its venv 4.9 GB.
-- `run_autograder`: a correct upload 15/15, a wrong one 2/15 (ex3 and ex4 failing), a hostile
-  one 9/15: its ex3 could not write results.json, read the harness's solutions, reach the
-  network, or keep the daemon it started alive past the run (its heartbeats, written every
-  0.5 s, stopped before run_autograder ended: the grader killed it); its ex4 passed.
-- Not tried: Ubuntu itself and Gradescope's base image (neither can be fetched where this was
-  measured), so `setup.sh`'s deadsnakes branch has never run; Gradescope's own harness around
-  `run_autograder`; a container that mounts /sys/fs/cgroup (in the try it was absent, so the
-  evaluator's per-child cgroup limits did not apply, only per-process limits and the container's
-  memory limit).
-
-Learners upload any of these, read the same way by `grade-dir` (graders/instructor/intake.py):
-the zip `python -m graders submit` writes; their exercise files and prediction records flat
-(drag and drop: `ex3_....py`, `ex1.json`, ...); or their checkout (a GitHub upload, or a zip
-of it, possibly in one folder), with the records in the committed `predictions/` (the older
-`.z2r/predictions/` is read too). A record is judged on the grader's own run of the
-exercise's configuration (setup.sh makes it once); one whose claimed run disagrees with it
-earns nothing, and what stays self-reported is that the prediction came before the run.
-Which checks a learner sees before the due date is each exercise's `EXERCISE["visibility"]`
-(graders/metadata.py).
-"""
 
 
 def tracked_files(root: Path) -> list[str]:
@@ -344,9 +217,9 @@ def write_bundle(out: Path, root: Path = ROOT, say: Say = print) -> Path:
     texts = {
         "setup.sh": setup_sh(),
         GRADING_LOCK: grading_lock((root / "requirements.lock").read_text(encoding="utf-8")),
-        "run_autograder": RUN_AUTOGRADER,
-        "GRADESCOPE.md": BUNDLE_README.format(
-            zip=ZIP_NAME, points=points,
+        "run_autograder": run_autograder(),
+        "GRADESCOPE.md": render(
+            "GRADESCOPE.md.j2", zip=ZIP_NAME, points=f"{points:g}",
             per_exercise=", ".join(f"{e.id} {e.points:g}" for e in exercises)),
     }
     files = [f for f in files if f not in texts]

@@ -200,6 +200,24 @@ def _mode(data: dict) -> str:
 
 
 # ---- the bundle ---------------------------------------------------------------------------------
+def test_the_generated_scripts_come_from_templates_that_name_every_value() -> None:
+    """setup.sh and run_autograder are rendered from graders/instructor/templates/: the shell
+    parses, the values are filled in, and a template given too little fails to render."""
+    import jinja2
+
+    from graders.instructor.autograder import DEFAULT_ROOT, ROOT_ENV, render, run_autograder, \
+        setup_sh
+    for text in (setup_sh(), run_autograder()):
+        done = subprocess.run(["bash", "-n"], input=text, capture_output=True, text=True)
+        assert done.returncode == 0, done.stderr
+        assert "{{" not in text and "{%" not in text   # nothing left unrendered
+    assert f'ROOT="${{{ROOT_ENV}:-{DEFAULT_ROOT}}}"' in run_autograder()
+    assert f"-r {GRADING_LOCK}" in setup_sh()
+    for template in ("setup.sh.j2", "run_autograder.j2", "GRADESCOPE.md.j2"):
+        with pytest.raises(jinja2.UndefinedError):
+            render(template)
+
+
 @pytest.mark.child
 def test_the_bundle_holds_what_gradescope_needs(bundle: Path) -> None:
     for name in ("setup.sh", "run_autograder"):
