@@ -127,6 +127,7 @@ def test_wheel_holds_the_code_and_its_data_and_nothing_of_the_course(wheel):
                    "graders/predict/state.py", "graders/variants/__init__.py",
                    "reference/atomic.py", "graders/instructor/autograder_run.py",
                    "graders/instructor/templates/setup.sh.j2",
+                   "graders/draft/templates/predict_candidate.py.j2",
                    "site_render/templates/page.html.j2", "site_render/templates/page.css"):
         assert needed in names, needed
     for name in names:  # the course's own files stay in the checkout

@@ -33,12 +33,14 @@ from graders.draft.mutate import (
 )
 from graders.draft.record import overlap_text, write_record
 from graders.metadata import ROOT, Exercise, code_fingerprint
+from graders.templating import render
 from graders.variants import solutions_folder
 from reference.atomic import write_text_atomic
 
 VERSION = "1"
 GENERATOR = f"graders.draft.bughunt {VERSION}"
 REFLECTION = "WHY_LOSS_FALLS"   # the written answer's variable in a drafted file
+TEMPLATES = Path(__file__).resolve().parent / "templates"   # the exercise files it writes
 
 
 def short_text(text: str, width: int) -> str:
@@ -298,20 +300,10 @@ def exercise_source(outcome: Outcome, record: Record, exercise_id: str) -> str:
         "it runs, the loss falls, the samples come out wrong, and the checks catch it.", 96)
 
     def text() -> str:
-        return (f'"""{exercise_id} — bug hunt (a drafted candidate): {target.graded}.\n\n'
-                f"{intro}\n\n"
-                f"    pytest -k {exercise_id}                      (checks this file)\n"
-                f"    python -m graders check {exercise_id}        (the same, as a report)\n\n"
-                f'{origin}\n"""\n\n'
-                f"{body[0].strip()}\n\n"
-                "# Metadata, read by the graders and the page without running this file (keep "
-                "it a literal).\n"
-                f"EXERCISE = {_literal(exercise)}\n\n"
-                "# Written by `python -m graders promote`; leave it as it is.\n"
-                "PROMOTION = None\n\n"
-                "# Your one sentence, before you fix anything (not graded; your instructor reads "
-                f'it):\n{REFLECTION} = ""\n\n\n'
-                f"{body[2].strip()}\n")
+        return render(TEMPLATES / "bughunt_candidate.py.j2", exercise_id=exercise_id,
+                      graded=target.graded, intro=intro, origin=origin,
+                      imports=body[0].strip(), exercise=_literal(exercise),
+                      reflection=REFLECTION, function=body[2].strip())
 
     # A file whose code is still the stub's is not attempted, whatever checks its bug passes
     # (the fingerprint reads neither the metadata nor the answer, so it can be in EXERCISE).

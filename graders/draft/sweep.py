@@ -50,12 +50,14 @@ from pathlib import Path
 
 from graders.draft.knobs import BASE_ARGV, BASE_CONFIG, BASE_TEXT, KNOBS, METRICS, Knob, Metric
 from graders.draft.record import free_ids, overlap_text, write_record
+from graders.templating import render
 from graders.metadata import MetadataError, find_exercises
 from graders.predict.keys import answer_digest, seal
 from graders.predict.runs import RunProblem, store_dir, stored_runs
 from reference.atomic import create_atomic
 
 GENERATOR = "graders.draft.sweep 1"
+TEMPLATES = Path(__file__).resolve().parent / "templates"   # the exercise files it writes
 SEEDS = (0, 1, 2, 3, 4)
 NOISE_SIGMAS = 3.0   # the noise band, in sigma_pair
 MARGIN = 1.5         # the smallest change must be this many noise bands
@@ -442,68 +444,16 @@ def candidate_source(exercise_id: str, effect: Effect) -> tuple[str, str, str]:
     numbers = _numbers(effect, changed)
     predicates = ", ".join(f"{json.dumps(letter)}: {fn}" for letter, fn in sorted(
         [(falls_letter, "falls"), (rises_letter, "rises"), (letters["none"], "no_real_change")]))
+    claimed = "falls" if effect.sign < 0 else "rises"
     file_name = f"{exercise_id}_predict_{knob.name}.py"
-    key = metric.key
-    source = f'''"""{exercise_id} — predict, then run: {knob.title}.
-
-A candidate drafted by the exercise generator ({GENERATOR}: python -m graders draft
-predict) from measured runs of the reference. It stays a candidate until an instructor
-reviews its evidence and promotes it (python -m graders promote {exercise_id}). You do not
-edit this file. Commit a prediction, then let the measurement decide:
-
-    python -m graders predict {exercise_id} A      (or B, or C)
-    python -m graders check {exercise_id}          (runs the toy twice and reports what happened)
-
-A wrong prediction does not lose points: the exercise is complete once you have committed a
-prediction before a real run.
-
-Spoilers, honestly: the intended answer is stored only as a salted hash and its explanation is
-sealed; hashing each letter would reveal it. Predict first.
-"""
-
-# Metadata, read by the graders without running this file (keep it a plain literal).
-EXERCISE = {_literal(meta)}
-
-# The two runs that settle it: the exercise configuration, toy only, and the knob turned.
-RUNS = {_literal(runs)}
-
-# The numbers shown after the check: (label, run, metrics key).
-NUMBERS = {_literal([list(n) for n in numbers])}
-
-CHANGED, METRIC = {json.dumps(changed)}, {json.dumps(key)}
-THRESHOLD = {t!r}  # the effect: a change of at least this
-NO_CHANGE_LIMIT = {limit!r}  # no real change: less than this either way (the noise band)
-
-
-def change(m: dict) -> float:
-    """{metric.name} with {knob.flag_text} minus {metric.name} at the exercise configuration"""
-    return m[CHANGED][METRIC] - m[{json.dumps(BASE)}][METRIC]
-
-
-# One predicate per choice over the measured metrics ({{run name: metrics.json}}): a fall of at
-# least THRESHOLD, a rise of at least THRESHOLD, or a change under NO_CHANGE_LIMIT. They are
-# disjoint (NO_CHANGE_LIMIT < THRESHOLD); a change between the two matches no choice, and the
-# check then says so rather than forcing a letter.
-def falls(m: dict) -> bool:
-    """{metric.name} {metric.falls} by at least {t:g}"""
-    return change(m) <= -THRESHOLD
-
-
-def rises(m: dict) -> bool:
-    """{metric.name} {metric.rises} by at least {t:g}"""
-    return change(m) >= THRESHOLD
-
-
-def no_real_change(m: dict) -> bool:
-    """{metric.name} changes by less than {limit:g} either way"""
-    return abs(change(m)) < NO_CHANGE_LIMIT
-
-
-PREDICATES = {{{predicates}}}
-
-# The number the intended choice's text states, held at seeds 0-4 by the authoring check.
-CLAIMS = {{{json.dumps(intended)}: [{"falls" if effect.sign < 0 else "rises"}]}}
-'''
+    source = render(TEMPLATES / "predict_candidate.py.j2", exercise_id=exercise_id, knob=knob,
+                    metric=metric, generator=GENERATOR, exercise=_literal(meta),
+                    runs=_literal(runs), numbers=_literal([list(n) for n in numbers]),
+                    changed=json.dumps(changed), metric_key=json.dumps(metric.key),
+                    base=json.dumps(BASE), threshold=repr(t), limit=repr(limit),
+                    threshold_text=f"{t:g}", limit_text=f"{limit:g}",
+                    predicates=f"{{{predicates}}}",
+                    claims=f"{{{json.dumps(intended)}: [{claimed}]}}")
     return file_name, source, intended
 
 

@@ -30,6 +30,7 @@ import zipfile
 from collections.abc import Callable
 from pathlib import Path
 
+from graders import templating
 from graders.metadata import (
     ROOT,
     Exercise,
@@ -80,13 +81,8 @@ TEMPLATES = Path(__file__).resolve().parent / "templates"   # the bundle's gener
 
 
 def render(template: str, **values: object) -> str:
-    """A file of the bundle from its jinja2 template in TEMPLATES; a name the template uses
-    and `values` lacks is an error, never an empty string."""
-    import jinja2   # the instructor's writer only: the autograder image grades without it
-    env = jinja2.Environment(loader=jinja2.FileSystemLoader(TEMPLATES),
-                             undefined=jinja2.StrictUndefined, keep_trailing_newline=True,
-                             autoescape=False)
-    return env.get_template(template).render(**values)
+    """A file of the bundle from its template in TEMPLATES (graders.templating)."""
+    return templating.render(TEMPLATES / template, **values)
 
 
 def setup_sh() -> str:

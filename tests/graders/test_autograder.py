@@ -425,7 +425,7 @@ def test_a_hostile_submission_under_the_learner_uid(tree: Path, mark: Path) -> N
     _hostile(tree, mark)
     uid = _free_uid()
     done, data = run_autograder(tree, Z2R_AUTOGRADER_SANDBOX="uid", Z2R_AUTOGRADER_UID=str(uid))
-    assert _mode(data).startswith(f"uid {uid}")
+    assert _mode(data).startswith(f"uid {uid}"), done.stdout + done.stderr
     assert "unprivileged user of its own" in data["output"] and "kept it off the network" in \
         data["output"]
     assert "seccomp filter" in data["extra_data"]["exercises"]["ex4"]["isolation"]
