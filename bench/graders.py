@@ -99,7 +99,7 @@ def bench(repeats: int = 5) -> list[tuple[str, float]]:
                 times, floors, code = paired_runs(cwd, exercise, repeats)
                 all_floors += floors
                 med = statistics.median(times)
-                ratio = statistics.median(t / f for t, f in zip(times, floors))
+                ratio = statistics.median(t / f for t, f in zip(times, floors, strict=True))
                 verdict = "ok" if med <= GOAL_S else "OVER"
                 note = "" if code == want else f"  (exit {code}, expected {want}!)"
                 note += f"  {ratio:.2f}x torch import"

@@ -218,14 +218,14 @@ def cmd_predict(args: argparse.Namespace) -> int:
 def cmd_hint(args: argparse.Namespace) -> int:
     """The next step of the feedback ladder (graders/properties/ladder.py), recorded."""
     from graders import learner
-    from graders.properties.ladder import TOP, advance, level
+    from graders.properties.ladder import TOP, advance, step_reached
     exercise = _one_exercise(args.exercise, args.root)
     if exercise.kind == "predict":
         _say(f"Hint for {exercise.id}: {exercise.hint}")
         _say("That is the only hint of a predict-then-run exercise: commit a prediction, then "
              "run the check; the explanation comes with the outcome.")
         return EXIT_OK
-    before = level(exercise.id)
+    before = step_reached(exercise.id)
     reached = advance(exercise.id)
     _say(f"{exercise.id}, hint step {reached} of {TOP}"
          + (" (the last one, shown again)" if reached == before else "") + ":")
@@ -256,7 +256,7 @@ def cmd_hint(args: argparse.Namespace) -> int:
 
 def cmd_run(args: argparse.Namespace) -> int:
     from graders import learner
-    from graders.run_toy import TARGETS, run_with_your_code
+    from graders.experiment import TARGETS, run_with_your_code
     exercise = _one_exercise(args.exercise, args.root)
     if exercise.function not in TARGETS:
         raise CliError(f"{exercise.id} has no toy run: `run` is for the code exercises "

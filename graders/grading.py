@@ -101,8 +101,8 @@ def grade(exercise: Exercise | str, impl_path: str | Path | None = None, *,
     shown = exercise.relpath() if impl_path is None else str(path)
     next_step = f"edit {shown}, then run:  pytest -k {exercise.id}" if impl_path is None \
         else f"edit {shown}, then run:  python -m graders check {exercise.id} --impl {shown}"
-    from graders.properties.ladder import level
-    return grade_files([Job(exercise, path, shown, next_step, level(exercise.id))],
+    from graders.properties.ladder import step_reached
+    return grade_files([Job(exercise, path, shown, next_step, step_reached(exercise.id))],
                        time_limit=time_limit, evaluator=evaluator)[0]
 
 
@@ -121,7 +121,7 @@ class Job:
     path: Path
     shown: str              # the file's name in messages
     next_step: str = ""
-    ladder: int = 0         # the feedback ladder's step reached (graders.properties.ladder)
+    hint_step: int = 0      # the feedback ladder's step reached (graders.properties.ladder)
 
 
 def grade_files(jobs: list[Job], *, time_limit: float | None = None,
@@ -164,7 +164,7 @@ def _grade_one(job: Job, name: str, evaluator: Evaluator,
     from graders.properties.suite import GraderBug, run_suite
     try:
         return run_suite(suite, job.exercise, job.path, evaluator, name=name, shown=job.shown,
-                         next_step=job.next_step, call_limit=time_limit, ladder=job.ladder)
+                         next_step=job.next_step, call_limit=time_limit, hint_step=job.hint_step)
     except GraderBug as err:
         return no_score(job.exercise, f"{err}\nThis is a problem of the grader, not of "
                             "your code: tell your instructor.")

@@ -6,7 +6,7 @@ the evaluator, the only place generated code runs, and kept only when all of thi
 - **silent**: it runs on the inputs the region really passes the function, returns the
   reference's shape and dtype with finite values, and the short toy training run with it in
   place still shows a falling loss (last 100 iterations at most LOSS_FALL of the first 100);
-- **consequential**: at the exercise configuration (graders/run_toy.py's flags) and at every
+- **consequential**: at the exercise configuration (graders/experiment.py's flags) and at every
   seed of SEEDS, the sampled ring is clearly worse than the reference's at the same seed (see
   `consequential` for what "clearly" is, and why ring_hit alone is not enough);
 - **gradable**: a grader kills it: the function's property grader when it has one (the one an

@@ -360,7 +360,7 @@ def kill_stage(records: list[Record], root: Path, say: Callable[[str], None]) ->
 
 # ---- stage 3: the toy runs -------------------------------------------------------------------
 def toy_argv(seed: int) -> list[str]:
-    from graders.run_toy import ARGV
+    from graders.experiment import ARGV
     argv = list(ARGV)
     if "--seed" in argv:
         i = argv.index("--seed")
@@ -403,14 +403,14 @@ def toy_stage(records: list[Record], say: Callable[[str], None], needed: int | N
               workers: int = WORKERS) -> dict[int, dict]:
     """Seed 0 for every live mutant; then the other seeds, best first by seed 0's ranking,
     until `needed` candidates hold at every seed (None: all of them)."""
-    from graders.evaluator import LearnerProblem, LearnerStopped, run_toy
+    from graders.evaluator import LearnerProblem, LearnerStopped, toy_runs_with
     references: dict[int, dict] = {}
 
     def one(record: Record, seed: int, evaluator: Any) -> None:
         fn = evaluator.load(record.path.name, record.target.graded, record.target.params,
                             display=record.path.name)
         first = seed not in references  # the reference's toy at a seed is trained once
-        runs = run_toy(evaluator, fn, record.target.toy_target, toy_argv(seed),
+        runs = toy_runs_with(evaluator, fn, record.target.toy_target, toy_argv(seed),
                        seconds=RUN_LIMIT_S, with_reference=first)
         if first:
             ref = runs["reference"]

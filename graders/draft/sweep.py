@@ -50,10 +50,10 @@ from pathlib import Path
 
 from graders.draft.knobs import BASE_ARGV, BASE_CONFIG, BASE_TEXT, KNOBS, METRICS, Knob, Metric
 from graders.draft.record import free_ids, overlap_text, write_record
-from graders.templating import render
 from graders.metadata import MetadataError, find_exercises
 from graders.predict.keys import answer_digest, seal
 from graders.predict.runs import RunProblem, store_dir, stored_runs
+from graders.templating import render
 from reference.atomic import create_atomic
 
 GENERATOR = "graders.draft.sweep 1"

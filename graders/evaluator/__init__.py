@@ -420,8 +420,8 @@ def wait_for_exit(proc: subprocess.Popen, timeout: float) -> None:
     proc.wait(timeout=timeout)   # it has ended: this reaps it at once
 
 
-def run_toy(evaluator: Evaluator, fn: RemoteFunction, target: str, argv: list[str],
-            seconds: float = 300.0, with_reference: bool = True) -> dict[str, Any]:
+def toy_runs_with(evaluator: Evaluator, fn: RemoteFunction, target: str, argv: list[str],
+                  seconds: float = 300.0, with_reference: bool = True) -> dict[str, Any]:
     """The ring toy trained and sampled with the reference's `target` and with the learner's
     function in its place, in the evaluator child: {"reference"|"yours": {"samples": tensor
     (n, 2), "loss_first", "loss_last"} or {"error": text}} ("yours" alone when not

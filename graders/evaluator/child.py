@@ -243,7 +243,7 @@ class ChildServer:
                            if isinstance(a, self.torch.Tensor) else None for a in args]
         self.reply(header, b"".join(chunks))
 
-    def run_toy(self, req: dict) -> None:
+    def serve_toy(self, req: dict) -> None:
         """Train and sample the ring toy twice, with the reference's function and with the
         learner's in its place (`target`: q_sample or posterior_mean), or only with the
         learner's when `reference` is false. Not a grade: the trusted side only shows what
@@ -287,7 +287,7 @@ class ChildServer:
             elif op == "call":
                 self.call(req, payload)
             elif op == "run_toy":
-                self.run_toy(req)
+                self.serve_toy(req)
             elif op == "bye":
                 os._exit(0)  # no interpreter shutdown: ~0.4 s for one that imported torch
             else:

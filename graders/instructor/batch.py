@@ -122,8 +122,8 @@ def grade_code(submission: str, files: list[tuple[str, str, int, str]], root: st
     graders/instructor/autograder_run.py)."""
     from graders.grading import Job, grade_files
     exercises = {e.id: e for e in find_exercises(Path(root))}
-    jobs = [Job(exercises[ex_id], Path(path), escaped(f"{submission}/{shown}"), "", ladder)
-            for ex_id, path, ladder, shown in files]
+    jobs = [Job(exercises[ex_id], Path(path), escaped(f"{submission}/{shown}"), "", step)
+            for ex_id, path, step, shown in files]
     limits = Limits(call_s=time_limit or Limits.call_s, exercise_s=timeout,
                     run_as=None if sandbox else run_as)
     try:

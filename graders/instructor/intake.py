@@ -123,7 +123,7 @@ def intake(folder: Path, exercise: Exercise, snapshots: Path
                                   "read; submit it again)", state="failing")
     snapshot = Path(tempfile.mkdtemp(prefix=f"{exercise.id}-", dir=snapshots)) / path.name
     snapshot.write_bytes(data)
-    return (exercise.id, str(snapshot), hint_level(inner, exercise.id),
+    return (exercise.id, str(snapshot), hint_step(inner, exercise.id),
             path.relative_to(folder).as_posix())
 
 
@@ -225,10 +225,10 @@ def _look_alikes(sub: Path, name: str, limit: int = 3) -> list[str]:
     return found
 
 
-def hint_level(sub_dir: Path, exercise_id: str) -> int:
+def hint_step(sub_dir: Path, exercise_id: str) -> int:
     """The feedback-ladder step a submission records, `hints/EX.json` or, when that is absent,
     the older `.z2r/hints/EX.json` (self-reported; 0 when absent, linked or unreadable)."""
-    from graders.properties.ladder import level
+    from graders.properties.ladder import step_reached
     for rel in (("hints", f"{exercise_id}.json"), (".z2r", "hints", f"{exercise_id}.json")):
         if _symlink_on_the_way(sub_dir, rel) or not sub_dir.joinpath(*rel).is_file():
             continue
@@ -236,7 +236,7 @@ def hint_level(sub_dir: Path, exercise_id: str) -> int:
             (Path(tmp) / "hints").mkdir()
             if copy_in(sub_dir, rel, Path(tmp) / "hints" / f"{exercise_id}.json"):
                 return 0
-            return level(exercise_id, tmp)
+            return step_reached(exercise_id, tmp)
     return 0
 
 

@@ -72,7 +72,7 @@ def _float32(value: float) -> float:
 
 
 @dataclasses.dataclass
-class Case(PairCase):
+class NoiseCase(PairCase):
     names = ("x0", "noise")
     x0: torch.Tensor
     noise: torch.Tensor
@@ -90,14 +90,14 @@ class Case(PairCase):
             return f"acp = {num(self.acp)} (a 0-d {dtype_name(self.acp.dtype)} tensor)"
         return f"acp = {values(self.acp)} (a tensor of shape {tuple(self.acp.shape)}, one per row)"
 
-    def with_pair(self, x0: torch.Tensor, noise: torch.Tensor) -> Case:
-        return Case(x0, noise, self.acp, self.form)
+    def with_pair(self, x0: torch.Tensor, noise: torch.Tensor) -> NoiseCase:
+        return NoiseCase(x0, noise, self.acp, self.form)
 
-    def alone(self, row: int) -> Case:
+    def alone(self, row: int) -> NoiseCase:
         acp = self.acp
         if isinstance(acp, torch.Tensor):
             acp = float(acp.reshape(-1)[row]) if acp.dim() else float(acp)
-        return Case(self.x0[row:row + 1], self.noise[row:row + 1], acp, "float")
+        return NoiseCase(self.x0[row:row + 1], self.noise[row:row + 1], acp, "float")
 
 
 def _acp(draw: Any, form: str, shape: tuple[int, ...], dtype: torch.dtype,
@@ -110,13 +110,13 @@ def _acp(draw: Any, form: str, shape: tuple[int, ...], dtype: torch.dtype,
 
 
 @st.composite
-def cases(draw: Any, acp_values: st.SearchStrategy = ACP, forms: tuple = ACP_FORMS) -> Case:
+def cases(draw: Any, acp_values: st.SearchStrategy = ACP, forms: tuple = ACP_FORMS) -> NoiseCase:
     dtype = draw(st.sampled_from(DTYPES))
     form = draw(st.sampled_from(forms))
     shape = draw(shapes())
     x0 = tensor_from(draw, shape, dtype)
     noise = tensor_from(draw, shape, dtype)
-    return Case(x0, noise, _acp(draw, form, shape, dtype, acp_values), form)
+    return NoiseCase(x0, noise, _acp(draw, form, shape, dtype, acp_values), form)
 
 
 def tolerance(*tensors: torch.Tensor) -> torch.Tensor:
@@ -148,19 +148,20 @@ class ForwardNoise(PairGrader):
     mid, points = 0.5, (0.5, 0.2, 0.999)
     unit_pair = ([1.0, 0.0], [0.0, 1.0])
 
-    def case(self, a: torch.Tensor, b: torch.Tensor, where: Any, form: str) -> Case:
-        return Case(a, b, where if form == "float" else torch.tensor(where, dtype=a.dtype), form)
+    def case(self, a: torch.Tensor, b: torch.Tensor, where: Any, form: str) -> NoiseCase:
+        acp = where if form == "float" else torch.tensor(where, dtype=a.dtype)
+        return NoiseCase(a, b, acp, form)
 
-    def reference(self, case: Case) -> torch.Tensor:
+    def reference(self, case: NoiseCase) -> torch.Tensor:
         return reference_q_sample(case.x0.double(), case.noise.double(), as64(case.acp))
 
-    def tolerance(self, case: Case) -> torch.Tensor:
+    def tolerance(self, case: NoiseCase) -> torch.Tensor:
         return tolerance(case.x0, case.noise)
 
     def where_text(self, where: Any) -> str:
         return f"acp = {num(where)}"
 
-    def small_batch(self) -> Case:
+    def small_batch(self) -> NoiseCase:
         return _batch_examples()[0]
 
     def big_point(self) -> float:
@@ -224,9 +225,9 @@ def worked_check(learner: RemoteFunction) -> str:
 # ---- the properties --------------------------------------------------------------------------
 def returns_tensor(learner: RemoteFunction) -> None:
     fixed = [
-        Case(torch.linspace(-1, 1, 10).reshape(5, 2), torch.linspace(2, -2, 10).reshape(5, 2),
+        NoiseCase(torch.linspace(-1, 1, 10).reshape(5, 2), torch.linspace(2, -2, 10).reshape(5, 2),
              0.3, "float"),
-        Case(torch.tensor([0.5, -1.5, 2.0], dtype=torch.float64),
+        NoiseCase(torch.tensor([0.5, -1.5, 2.0], dtype=torch.float64),
              torch.tensor([1.0, 0.25, -0.5], dtype=torch.float64),
              torch.tensor(0.6, dtype=torch.float64), "tensor"),
     ]  # acp per row: the broadcasts check, which checks the output's shape and dtype too
@@ -236,7 +237,7 @@ def returns_tensor(learner: RemoteFunction) -> None:
                      f"{case.inputs()} and {case.where()}")
 
 
-def agrees_with_reference(learner: RemoteFunction, case: Case) -> None:
+def agrees_with_reference(learner: RemoteFunction, case: NoiseCase) -> None:
     out = call(learner, case)
     ref = reference_q_sample(case.x0.double(), case.noise.double(), as64(case.acp))
     check_output(out, ref.shape, case.x0.dtype, NAME, case.inputs())
@@ -256,12 +257,12 @@ def agrees_with_reference(learner: RemoteFunction, case: Case) -> None:
 
 
 @st.composite
-def endpoint_cases(draw: Any) -> Case:
+def endpoint_cases(draw: Any) -> NoiseCase:
     case = draw(cases(acp_values=st.sampled_from([1.0, 0.0]), forms=("float", "tensor")))
     return case
 
 
-def endpoints(learner: RemoteFunction, case: Case) -> None:
+def endpoints(learner: RemoteFunction, case: NoiseCase) -> None:
     out = call(learner, case)
     acp = float(case.acp)
     want, what = (case.x0, "x0 itself (no noise added yet)") if acp == 1.0 else \
@@ -302,59 +303,59 @@ def unit_power(learner: RemoteFunction, case: tuple[torch.dtype, Any]) -> None:
 
 
 @st.composite
-def linear_cases(draw: Any) -> tuple[Case, Case, float]:
+def linear_cases(draw: Any) -> tuple[NoiseCase, NoiseCase, float]:
     first = draw(cases(forms=ONE_ACP))
     shape, dtype = tuple(first.x0.shape), first.x0.dtype
-    second = Case(tensor_from(draw, shape, dtype), tensor_from(draw, shape, dtype), first.acp,
+    second = NoiseCase(tensor_from(draw, shape, dtype), tensor_from(draw, shape, dtype), first.acp,
                   first.form)
     scale = draw(st.sampled_from([2.0, -1.0, 0.5, -3.0]))
     return first, second, scale
 
 
-def _agreement_examples() -> list[Case]:
+def _agreement_examples() -> list[NoiseCase]:
     g = torch.Generator().manual_seed(1)
-    return [Case(tensor([0.0]), tensor([1.0]), 0.5, "float"),
-            Case(tensor([1.0]), tensor([0.0]), 0.25, "float"),
-            Case(tensor([1.0]), tensor([0.5]), 0.5, "float"),     # the probe's, asked again
-            Case(tensor([1.0, -2.0]), tensor([0.5, 3.0]), tensor(0.64), "tensor"),
-            Case(tensor([1.0, -2.0], torch.float64), tensor([0.5, 3.0], torch.float64), 1e-6,
+    return [NoiseCase(tensor([0.0]), tensor([1.0]), 0.5, "float"),
+            NoiseCase(tensor([1.0]), tensor([0.0]), 0.25, "float"),
+            NoiseCase(tensor([1.0]), tensor([0.5]), 0.5, "float"),     # the probe's, asked again
+            NoiseCase(tensor([1.0, -2.0]), tensor([0.5, 3.0]), tensor(0.64), "tensor"),
+            NoiseCase(tensor([1.0, -2.0], torch.float64), tensor([0.5, 3.0], torch.float64), 1e-6,
                  "float"),
-            Case(tensor([1.0, -2.0], torch.float64), tensor([0.5, 3.0], torch.float64),
+            NoiseCase(tensor([1.0, -2.0], torch.float64), tensor([0.5, 3.0], torch.float64),
                  1.0 - 1e-6, "float"),
             # the size the chapter samples at (2,000 ring points): drawn cases stay small
-            Case(torch.randn(2000, 2, generator=g), torch.randn(2000, 2, generator=g), 0.3,
+            NoiseCase(torch.randn(2000, 2, generator=g), torch.randn(2000, 2, generator=g), 0.3,
                  "float")]
 
 
-def _batch_examples() -> list[Case]:
+def _batch_examples() -> list[NoiseCase]:
     f64 = torch.float64
-    return [Case(tensor([[1.0], [2.0]], f64), tensor([[0.5], [-1.0]], f64),
+    return [NoiseCase(tensor([[1.0], [2.0]], f64), tensor([[0.5], [-1.0]], f64),
                  tensor([[0.25], [0.64]], f64), "rows"),
             _training_batch()]
 
 
-def _training_batch() -> Case:
+def _training_batch() -> NoiseCase:
     """A batch the size the chapter trains with (256 ring points, one acp per row): the drawn
     cases stay small for speed, and a function must not be right on small inputs only."""
     g = torch.Generator().manual_seed(0)
-    return Case(torch.randn(256, 2, generator=g), torch.randn(256, 2, generator=g),
+    return NoiseCase(torch.randn(256, 2, generator=g), torch.randn(256, 2, generator=g),
                 torch.rand(256, 1, generator=g), "rows")
 
 
-def _endpoint_examples() -> list[Case]:
-    return [Case(tensor([2.0]), tensor([3.0]), 1.0, "float"),
-            Case(tensor([2.0]), tensor([3.0]), 0.0, "float")]
+def _endpoint_examples() -> list[NoiseCase]:
+    return [NoiseCase(tensor([2.0]), tensor([3.0]), 1.0, "float"),
+            NoiseCase(tensor([2.0]), tensor([3.0]), 0.0, "float")]
 
 
-def _linear_examples() -> list[tuple[Case, Case, float]]:
-    zero = Case(tensor([0.0]), tensor([0.0]), 0.5, "float")
-    big = Case(tensor([1e4]), tensor([-1e4]), 0.5, "float")
+def _linear_examples() -> list[tuple[NoiseCase, NoiseCase, float]]:
+    zero = NoiseCase(tensor([0.0]), tensor([0.0]), 0.5, "float")
+    big = NoiseCase(tensor([1e4]), tensor([-1e4]), 0.5, "float")
     return [(zero, zero, 2.0), (big, big, 2.0)]
 
 
-def _unchanged_examples() -> list[Case]:
-    return [Case(tensor([1.0, 2.0]), tensor([0.5, -0.5]), 0.5, "float"),
-            Case(tensor([[1.0], [2.0]]), tensor([[0.5], [-0.5]]), tensor(0.3), "tensor")]
+def _unchanged_examples() -> list[NoiseCase]:
+    return [NoiseCase(tensor([1.0, 2.0]), tensor([0.5, -0.5]), 0.5, "float"),
+            NoiseCase(tensor([[1.0], [2.0]]), tensor([[0.5], [-0.5]]), tensor(0.3), "tensor")]
 
 
 PROPERTIES = [

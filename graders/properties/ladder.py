@@ -10,6 +10,10 @@ The step reached is kept in `hints/EX.json` at the repository root, committed wi
 learner's work as `predictions/` is (so a repository hand-in carries it; a step recorded at the
 older place, `.z2r/hints/EX.json`, is still read). It is shown by `pytest -k EX` and `check`
 from then on, and passed to the instructor in extra_data. It costs no points.
+
+In the code a position on the ladder is a hint step (`step_reached`, `Job.hint_step`); the
+records keep the keys already out in learners' checkouts and instructors' gradebooks: the
+hint file's `"level"` and extra_data's `"hint_level"`.
 """
 
 from __future__ import annotations
@@ -40,7 +44,7 @@ def _read(path: Path) -> int | None:
     return value if isinstance(value, int) and 0 <= value <= TOP else None
 
 
-def level(exercise_id: str, root: str | os.PathLike | None = None) -> int:
+def step_reached(exercise_id: str, root: str | os.PathLike | None = None) -> int:
     """The step reached (0 when none was asked for, or the file is unreadable): the committed
     record, else one left at the older place."""
     found = _read(_path(exercise_id, root))
@@ -52,7 +56,7 @@ def level(exercise_id: str, root: str | os.PathLike | None = None) -> int:
 
 def advance(exercise_id: str, root: str | os.PathLike | None = None) -> int:
     """One step up (at most TOP), written atomically; the new step."""
-    new = min(level(exercise_id, root) + 1, TOP)
+    new = min(step_reached(exercise_id, root) + 1, TOP)
     path = _path(exercise_id, root)
     write_json_atomic(path, {"level": new, "time": time.strftime("%Y-%m-%d %H:%M:%S UTC",
                                                                    time.gmtime())}, indent=None)

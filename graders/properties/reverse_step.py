@@ -111,7 +111,7 @@ def real_steps(draw: Any, steps: int | None = None) -> Step:
 
 
 @dataclasses.dataclass
-class Case(PairCase):
+class StepCase(PairCase):
     names = ("x_t", "x0")
     x_t: torch.Tensor
     x0: torch.Tensor
@@ -137,12 +137,12 @@ class Case(PairCase):
             f"0-d {dtype_name(self.x_t.dtype)} tensors"
         return f"{self.steps[0].text()} (as {how})"
 
-    def with_pair(self, x_t: torch.Tensor, x0: torch.Tensor) -> Case:
+    def with_pair(self, x_t: torch.Tensor, x0: torch.Tensor) -> StepCase:
         return dataclasses.replace(self, x_t=x_t, x0=x0)
 
-    def alone(self, row: int) -> Case:
+    def alone(self, row: int) -> StepCase:
         step = self.steps[row] if self.form == "rows" else self.steps[0]
-        return Case(self.x_t[row:row + 1], self.x0[row:row + 1], step.beta, step.acp,
+        return StepCase(self.x_t[row:row + 1], self.x0[row:row + 1], step.beta, step.acp,
                     step.acp_prev, "float", [step])
 
     def schedule64(self) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
@@ -160,18 +160,18 @@ def _schedule_values(step: Step, form: str, dtype: torch.dtype) -> tuple:
 
 @st.composite
 def cases(draw: Any, step_strategy: st.SearchStrategy | None = None,
-          forms: tuple = ("float", "tensor")) -> Case:
+          forms: tuple = ("float", "tensor")) -> StepCase:
     dtype = draw(st.sampled_from(DTYPES))
     form = draw(st.sampled_from(forms))
     step = draw(step_strategy if step_strategy is not None else real_steps())
     shape = draw(shapes())
     x_t = tensor_from(draw, shape, dtype)
     x0 = tensor_from(draw, shape, dtype)
-    return Case(x_t, x0, *_schedule_values(step, form, dtype), form, [step])
+    return StepCase(x_t, x0, *_schedule_values(step, form, dtype), form, [step])
 
 
 @st.composite
-def batch_cases(draw: Any) -> Case:
+def batch_cases(draw: Any) -> StepCase:
     """A batch of rows, each at its own step t of one schedule, with the schedule numbers as
     tensors of shape (rows, 1[, 1]): how the training loss and a batched sampler call it."""
     dtype = draw(st.sampled_from(DTYPES))
@@ -183,14 +183,14 @@ def batch_cases(draw: Any) -> Case:
     x0 = tensor_from(draw, shape, dtype)
     columns = [torch.tensor([getattr(s, k) for s in chosen], dtype=dtype).reshape(
         rows_shape(shape)) for k in ("beta", "acp", "acp_prev")]
-    return Case(x_t, x0, *columns, "rows", chosen)
+    return StepCase(x_t, x0, *columns, "rows", chosen)
 
 
-def reference(case: Case) -> torch.Tensor:
+def reference(case: StepCase) -> torch.Tensor:
     return reference_posterior_mean(case.x_t.double(), case.x0.double(), *case.schedule64())
 
 
-def tolerance(case: Case, schedule_slack: bool = True) -> torch.Tensor:
+def tolerance(case: StepCase, schedule_slack: bool = True) -> torch.Tensor:
     """Float32 rounding (graders.properties.numerics), amplified by 1 / sqrt(alpha_t), plus
     twice the first-order effect of the schedule's residual r on each occurrence of a schedule
     number (module docstring).
@@ -249,19 +249,19 @@ def weights_line(learner: RemoteFunction, step: Step, expected: bool = False) ->
 
 
 # ---- the properties --------------------------------------------------------------------------
-def _fixed_cases() -> list[Case]:
+def _fixed_cases() -> list[StepCase]:
     beta, acp, prev = schedule(100)
     step = Step(100, 50, beta[50], acp[50], prev[50])
     rows = [Step(100, t, beta[t], acp[t], prev[t]) for t in (0, 10, 60, 99)]
     columns = [torch.tensor([getattr(s, k) for s in rows]).reshape(4, 1)
                for k in ("beta", "acp", "acp_prev")]
     return [
-        Case(torch.linspace(-1, 1, 10).reshape(5, 2), torch.linspace(2, -2, 10).reshape(5, 2),
+        StepCase(torch.linspace(-1, 1, 10).reshape(5, 2), torch.linspace(2, -2, 10).reshape(5, 2),
              step.beta, step.acp, step.acp_prev, "float", [step]),
-        Case(torch.tensor([0.5, -1.5, 2.0], dtype=torch.float64),
+        StepCase(torch.tensor([0.5, -1.5, 2.0], dtype=torch.float64),
              torch.tensor([1.0, 0.25, -0.5], dtype=torch.float64),
              *_schedule_values(step, "tensor", torch.float64), "tensor", [step]),
-        Case(torch.arange(8.0).reshape(4, 2), -torch.arange(8.0).reshape(4, 2), *columns,
+        StepCase(torch.arange(8.0).reshape(4, 2), -torch.arange(8.0).reshape(4, 2), *columns,
              "rows", rows),
     ]
 
@@ -273,7 +273,7 @@ def returns_tensor(learner: RemoteFunction) -> None:
                      f"{case.inputs()} and {case.where()}")
 
 
-def _compare(learner: RemoteFunction, case: Case, out: Any, intro: str) -> None:
+def _compare(learner: RemoteFunction, case: StepCase, out: Any, intro: str) -> None:
     ref = reference(case)
     check_output(out, ref.shape, case.x_t.dtype, NAME, case.inputs())
     tol = tolerance(case)
@@ -290,7 +290,7 @@ def _compare(learner: RemoteFunction, case: Case, out: Any, intro: str) -> None:
         + (f"\n{line}" if line else ""))
 
 
-def agrees_with_reference(learner: RemoteFunction, case: Case) -> None:
+def agrees_with_reference(learner: RemoteFunction, case: StepCase) -> None:
     _compare(learner, case, call(learner, case), "Smallest failing case found: ")
 
 
@@ -304,7 +304,7 @@ def first_steps(draw: Any) -> Step:
     return Step(steps, 0, beta, 1.0 - beta, 1.0)
 
 
-def last_step_returns_x0(learner: RemoteFunction, case: Case) -> None:
+def last_step_returns_x0(learner: RemoteFunction, case: StepCase) -> None:
     out = call(learner, case)
     check_output(out, case.x0.shape, case.x0.dtype, NAME, case.inputs())
     err = (out.detach().double() - case.x0.double()).abs()
@@ -317,7 +317,7 @@ def last_step_returns_x0(learner: RemoteFunction, case: Case) -> None:
 
 
 @st.composite
-def linear_cases(draw: Any) -> tuple[Case, Case, float]:
+def linear_cases(draw: Any) -> tuple[StepCase, StepCase, float]:
     first = draw(cases())
     shape, dtype = tuple(first.x_t.shape), first.x_t.dtype
     second = dataclasses.replace(first, x_t=tensor_from(draw, shape, dtype),
@@ -325,12 +325,12 @@ def linear_cases(draw: Any) -> tuple[Case, Case, float]:
     return first, second, draw(st.sampled_from([2.0, -1.0, 0.5, -3.0]))
 
 
-def broadcasts(learner: RemoteFunction, case: Case) -> None:
+def broadcasts(learner: RemoteFunction, case: StepCase) -> None:
     out = call(learner, case)
     check_output(out, case.x_t.shape, case.x_t.dtype, NAME,
                  f"{case.inputs()} with {case.where()}")
     for i, step in enumerate(case.steps):
-        alone = Case(case.x_t[i], case.x0[i], step.beta, step.acp, step.acp_prev, "float",
+        alone = StepCase(case.x_t[i], case.x0[i], step.beta, step.acp, step.acp_prev, "float",
                      [step])
         single = call(learner, alone)
         check_output(single, alone.x_t.shape, alone.x_t.dtype, NAME, alone.inputs())
@@ -345,7 +345,7 @@ def broadcasts(learner: RemoteFunction, case: Case) -> None:
     _compare(learner, case, out, "In a batch, one step per row: ")
 
 
-def deterministic(learner: RemoteFunction, case: Case) -> None:
+def deterministic(learner: RemoteFunction, case: StepCase) -> None:
     first = learner(*clone_args(case.args), describe=case.describe)
     second = learner(*clone_args(case.args), describe=case.describe)
     check_output(first, case.x_t.shape, case.x_t.dtype, NAME, case.inputs())
@@ -364,12 +364,12 @@ def _step(steps: int, t: int) -> Step:
 
 
 def _case(x_t: list, x0: list, step: Step, form: str = "float",
-          dtype: torch.dtype = torch.float32) -> Case:
-    return Case(tensor(x_t, dtype), tensor(x0, dtype), *_schedule_values(step, form, dtype), form,
-                [step])
+          dtype: torch.dtype = torch.float32) -> StepCase:
+    return StepCase(tensor(x_t, dtype), tensor(x0, dtype), *_schedule_values(step, form, dtype),
+                    form, [step])
 
 
-def _agreement_examples() -> list[Case]:
+def _agreement_examples() -> list[StepCase]:
     mid = _step(100, 50)
     g = torch.Generator().manual_seed(1)
     early = _step(1000, 1)   # T = 1000's second-to-last reverse step: 1 - acp_t is tiny
@@ -379,12 +379,12 @@ def _agreement_examples() -> list[Case]:
             _case([1.0], [0.0], _step(1000, 500), "tensor", torch.float64),
             _case([1.0, -2.0], [0.5, 3.0], early), _case([1.0, -2.0], [0.5, 3.0], _step(1000, 2)),
             _case([1.0, -2.0], [0.5, 3.0], _step(1000, 999), "tensor"),
-            Case(ring[0], ring[1], *_schedule_values(early, "float", torch.float32), "float",
+            StepCase(ring[0], ring[1], *_schedule_values(early, "float", torch.float32), "float",
                  [early]),
             _sampler_batch()]
 
 
-def _sampler_batch() -> Case:
+def _sampler_batch() -> StepCase:
     """A batch the size the chapter samples (256 ring points), each row at its own step of
     T = 100: the drawn cases stay small for speed, and a function must not be right on small
     inputs only."""
@@ -392,26 +392,26 @@ def _sampler_batch() -> Case:
     chosen = [_step(100, int(t)) for t in torch.randint(0, 100, (256,), generator=g)]
     columns = [tensor([getattr(s, k) for s in chosen]).reshape(256, 1)
                for k in ("beta", "acp", "acp_prev")]
-    return Case(torch.randn(256, 2, generator=g), torch.randn(256, 2, generator=g), *columns,
+    return StepCase(torch.randn(256, 2, generator=g), torch.randn(256, 2, generator=g), *columns,
                 "rows", chosen)
 
 
-def _last_step_examples() -> list[Case]:
+def _last_step_examples() -> list[StepCase]:
     step = Step(100, 0, 10591 / 2 ** 24, 1 - 10591 / 2 ** 24, 1.0)  # T = 100's beta_0, rounded
     return [_case([5.0], [1.0], step)]
 
 
-def _linear_examples() -> list[tuple[Case, Case, float]]:
+def _linear_examples() -> list[tuple[StepCase, StepCase, float]]:
     zero = _case([0.0], [0.0], _step(100, 50))
     big = _case([1e4], [-1e4], _step(100, 50))
     return [(zero, zero, 2.0), (big, big, 2.0)]
 
 
-def _batch_examples() -> list[Case]:
+def _batch_examples() -> list[StepCase]:
     chosen = [_step(100, t) for t in (0, 50, 99)]
     columns = [tensor([getattr(s, k) for s in chosen]).reshape(3, 1)
                for k in ("beta", "acp", "acp_prev")]
-    return [Case(tensor([[1.0], [1.0], [1.0]]), tensor([[0.5], [0.5], [0.5]]), *columns, "rows",
+    return [StepCase(tensor([[1.0], [1.0], [1.0]]), tensor([[0.5], [0.5], [0.5]]), *columns, "rows",
                  chosen)]
 
 
@@ -440,19 +440,19 @@ class ReverseStep(PairGrader):
     points = (mid, _step(10, 5), _step(1000, 500))
     unit_pair = ([0.0, 1.0], [1.0, 0.0])
 
-    def case(self, a: torch.Tensor, b: torch.Tensor, where: Step, form: str) -> Case:
-        return Case(a, b, *_schedule_values(where, form, a.dtype), form, [where])
+    def case(self, a: torch.Tensor, b: torch.Tensor, where: Step, form: str) -> StepCase:
+        return StepCase(a, b, *_schedule_values(where, form, a.dtype), form, [where])
 
-    def reference(self, case: Case) -> torch.Tensor:
+    def reference(self, case: StepCase) -> torch.Tensor:
         return reference(case)
 
-    def tolerance(self, case: Case) -> torch.Tensor:
+    def tolerance(self, case: StepCase) -> torch.Tensor:
         return tolerance(case)
 
     def where_text(self, where: Step) -> str:
         return f"T = {where.steps}, t = {where.t}" if where.steps else where.text()
 
-    def small_batch(self) -> Case:
+    def small_batch(self) -> StepCase:
         return _batch_examples()[0]
 
     def big_point(self) -> Step:

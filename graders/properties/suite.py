@@ -190,7 +190,7 @@ class _Report:
     evaluator: Evaluator
     shown: str
     next_step: str
-    ladder: int
+    hint_step: int
     extra: dict[str, Any]
     reflection: str = ""
     learner: RemoteFunction | None = None
@@ -230,15 +230,15 @@ class _Report:
     def _help(self) -> list[str]:
         """The ladder's help for a result that does not pass (graders.properties.ladder)."""
         notes = []
-        if self.ladder >= 1 and self.exercise.hint:
+        if self.hint_step >= 1 and self.exercise.hint:
             notes.append(f"Hint: {self.exercise.hint}")
-        if self.ladder >= 3 and self.suite.worked is not None and self.learner is not None \
+        if self.hint_step >= 3 and self.suite.worked is not None and self.learner is not None \
                 and not self.evaluator.dead:
             try:
                 notes.append(self.suite.worked(self.learner))
             except (LearnerProblem, LearnerStopped):
                 pass
-        more = next_help(self.exercise.id, self.ladder)
+        more = next_help(self.exercise.id, self.hint_step)
         return notes + ([more] if more else [])
 
     def all_failed(self, state: str, note: str, message: str, **flags: Any) -> ExerciseResult:
@@ -266,7 +266,7 @@ class _Checked:
 
 def run_suite(suite: Suite, exercise: Exercise, path: Path, evaluator: Evaluator, *,
               name: str, shown: str, next_step: str, call_limit: float | None = None,
-              budget: float | None = None, ladder: int = 0) -> ExerciseResult:
+              budget: float | None = None, hint_step: int = 0) -> ExerciseResult:
     """Grade the file `path`, given to `evaluator` as `name`, with `suite`. The learner's
     code runs only in the evaluator's child; every verdict is decided here."""
     # one call's limit: the caller's (grade-dir --time-limit), else the exercise's, else the
@@ -276,8 +276,8 @@ def run_suite(suite: Suite, exercise: Exercise, path: Path, evaluator: Evaluator
     extra: dict[str, Any] = {"kind": exercise.kind, "file": shown, "profile": profile_name(),
                              "sandbox": "bubblewrap" if evaluator.sandboxed else "none",
                              "isolation": evaluator.isolation,
-                             "hint_level": ladder}
-    report = _Report(suite, exercise, evaluator, shown, next_step, ladder, extra)
+                             "hint_level": hint_step}
+    report = _Report(suite, exercise, evaluator, shown, next_step, hint_step, extra)
     report.reflection = _reflection(exercise, path, extra)
     report.shipped = _code_is_shipped(exercise, path)
     started = time.perf_counter()
@@ -428,7 +428,7 @@ def _failing(report: _Report, checked: _Checked) -> ExerciseResult:
         return report.all_failed("failing", f"not counted: {checked.stopped.message}",
                                  f"Your code broke the grading channel: "
                                  f"{checked.stopped.message}")
-    shown = misconceptions if report.ladder >= 2 else []   # the ladder's step 2
+    shown = misconceptions if report.hint_step >= 2 else []   # the ladder's step 2
     lines = [f"{len(checked.failed)} of {len(checked.outputs)} checks fail."]
     lines += [f"Likely misconception: {m}" for m in shown]
     if misconceptions and not shown:

@@ -205,8 +205,13 @@ def test_the_generated_scripts_come_from_templates_that_name_every_value() -> No
     parses, the values are filled in, and a template given too little fails to render."""
     import jinja2
 
-    from graders.instructor.autograder import DEFAULT_ROOT, ROOT_ENV, render, run_autograder, \
-        setup_sh
+    from graders.instructor.autograder import (
+        DEFAULT_ROOT,
+        ROOT_ENV,
+        render,
+        run_autograder,
+        setup_sh,
+    )
     for text in (setup_sh(), run_autograder()):
         done = subprocess.run(["bash", "-n"], input=text, capture_output=True, text=True)
         assert done.returncode == 0, done.stderr

@@ -164,8 +164,8 @@ def test_outside_the_venv_a_learner_command_says_what_to_type(tmp_path):
 def test_run_puts_the_learners_function_in_the_toy(tmp_path):
     """`run`: a right file gives the reference's numbers, a file that raises is reported,
     and the samples are drawn; the learner's code runs in the evaluator child."""
+    from graders.experiment import run_with_your_code
     from graders.metadata import get_exercise
-    from graders.run_toy import run_with_your_code
     lines: list[str] = []
     code = run_with_your_code(get_exercise("ex3"), SOLUTION3, tmp_path / "right", lines.append)
     text = "\n".join(lines)

@@ -515,12 +515,12 @@ def test_a_huge_returned_tensor_is_described_not_sent(tmp_path):
 def test_the_toy_without_the_reference_trains_the_learners_function_alone(child):
     """The bug-hunt generator trains the reference's toy once per seed and asks only for the
     mutant's after that: the mutant's run is the same whether the reference's ran first."""
-    from graders.evaluator import run_toy
-    from graders.run_toy import ARGV
+    from graders.evaluator import toy_runs_with
+    from graders.experiment import ARGV
     child.add("solution3.py", ROOT / "exercises/solutions/ex3/solution.py")
     fn = child.load("solution3.py", "forward_noise", PARAMS, display="solution.py")
-    both = run_toy(child, fn, "q_sample", ARGV)
-    alone = run_toy(child, fn, "q_sample", ARGV, with_reference=False)
+    both = toy_runs_with(child, fn, "q_sample", ARGV)
+    alone = toy_runs_with(child, fn, "q_sample", ARGV, with_reference=False)
     assert set(both) == {"reference", "yours"} and set(alone) == {"yours"}
     assert torch.equal(alone["yours"]["samples"], both["yours"]["samples"])
     assert alone["yours"]["loss_last"] == both["yours"]["loss_last"]

@@ -66,13 +66,13 @@ def test_the_bug_hunt_feedback_never_prints_the_fix():
     exercise = get_exercise("ex3")
     files = [exercise.path, V3 / "wrong_no_roots.py", V3 / "wrong_signal_no_root.py",
              V3 / "wrong_swapped.py"]
-    jobs = [Job(exercise, path, path.name, "", ladder) for path in files for ladder in (0, 3)]
+    jobs = [Job(exercise, path, path.name, "", step) for path in files for step in (0, 3)]
     for job, result in zip(jobs, grade_files(jobs), strict=True):
         assert not result.passed
         text = result.report().lower()
-        assert job.ladder < 3 or "worked check" in text  # the most help there is
+        assert job.hint_step < 3 or "worked check" in text  # the most help there is
         for fix in ("(1 - acp) ** 0.5", "sqrt(1 - acp)", "sqrt(1-acp)", "square root"):
-            assert fix not in text, (job.path.name, job.ladder, fix)
+            assert fix not in text, (job.path.name, job.hint_step, fix)
 
 
 EX3_MISCONCEPTIONS = {

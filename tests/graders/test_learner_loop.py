@@ -219,7 +219,7 @@ def test_run_says_the_toy_cannot_see_a_bug_the_checks_see(course, capsys):
     code, out, _ = main(["--root", str(course), "run", "ex3"], capsys)
     assert code == 0, out
     assert "The toy cannot see this bug" in out and "The checks can" in out
-    from graders.run_toy import toy_is_blind
+    from graders.experiment import toy_is_blind
     ring = {"ring_hit": 0.96, "modes_covered": 8}
     assert toy_is_blind({"state": "passing"}, {"reference": ring, "yours": ring}) == ""
     assert toy_is_blind({"state": "failing"}, {"reference": ring,

@@ -273,8 +273,8 @@ def test_the_predict_exercises_runs_copy_the_one_toy_configuration():
     """RUNS in a predict exercise is a literal (the file is read, never imported): each run is
     the exercise configuration of graders.metadata, plus at most a --break that changes it."""
     from graders.draft.knobs import BASE_ARGV
+    from graders.experiment import ARGV
     from graders.metadata import TOY_ARGV, TOY_CONFIG
-    from graders.run_toy import ARGV
     assert tuple(ARGV) == BASE_ARGV == TOY_ARGV
     seen = 0
     for exercise in find_exercises(ROOT):

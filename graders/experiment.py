@@ -56,7 +56,7 @@ def run_with_your_code(exercise: Exercise, impl: Path | None = None,
     numbers), 1 when the learner's code broke it, 2 when the exercise has no toy run.
     `checks`: the checks' verdict of the same file ({"state", "summary"}, graders.learner),
     set beside what the toy shows."""
-    from graders.evaluator import Evaluator, LearnerProblem, LearnerStopped, run_toy
+    from graders.evaluator import Evaluator, LearnerProblem, LearnerStopped, toy_runs_with
     from reference.diffusion import ring_stats
     if exercise.function not in TARGETS:
         say(f"error: {exercise.id} has no toy run (only the code exercises do: "
@@ -72,7 +72,7 @@ def run_with_your_code(exercise: Exercise, impl: Path | None = None,
     with Evaluator({path.name: path}, reference=True) as evaluator:
         try:
             fn = evaluator.load(path.name, exercise.function, params, display=shown)
-            runs = run_toy(evaluator, fn, target, ARGV, seconds=RUN_LIMIT_S)
+            runs = toy_runs_with(evaluator, fn, target, ARGV, seconds=RUN_LIMIT_S)
         except (LearnerProblem, LearnerStopped) as err:
             say(f"Your code could not run the toy: {getattr(err, 'message', err)}")
             return 1
