@@ -452,6 +452,15 @@ def validate(path: Path, meta: Any, line: int = 1) -> dict:
     where = f"{path}:{line}"
     if not isinstance(meta, dict):
         raise MetadataError(f"{where}: EXERCISE must be a dict, not {type(meta).__name__}")
+    problems = [*_key_problems(meta), *_kind_problems(meta), *_option_problems(meta),
+                *_visibility_problems(meta.get("visibility", DEFAULT_VISIBILITY))]
+    if problems:
+        raise MetadataError(f"{where}: EXERCISE: " + "; ".join(problems))
+    return meta
+
+
+def _key_problems(meta: dict) -> list[str]:
+    """Unknown keys, missing ones, and the numbers every exercise has."""
     problems = []
     for key in meta:
         if key not in _REQUIRED and key not in _OPTIONAL:
@@ -479,6 +488,12 @@ def validate(path: Path, meta: Any, line: int = 1) -> dict:
         problems.append("missing 'points'")
     elif isinstance(points, bool) or not isinstance(points, (int, float)) or not points > 0:
         problems.append(f"'points' must be a positive number, not {points!r}")
+    return problems
+
+
+def _kind_problems(meta: dict) -> list[str]:
+    """What the exercise's kind asks for: choices, or a function and its grader."""
+    problems = []
     kind = meta.get("kind")
     if isinstance(kind, str) and kind not in KINDS:
         problems.append(f"'kind' must be one of {', '.join(KINDS)}, not {kind!r}")
@@ -510,6 +525,12 @@ def validate(path: Path, meta: Any, line: int = 1) -> dict:
                                  and FINGERPRINT.fullmatch(stub)):
         problems.append("'stub' is for a bughunt exercise: the shipped file's fingerprint, "
                         "64 hex digits (graders.metadata.code_fingerprint)")
+    return problems
+
+
+def _option_problems(meta: dict) -> list[str]:
+    """The optional structured keys: effort and reflection."""
+    problems = []
     effort = meta.get("effort")
     if effort is not None and not (
             isinstance(effort, dict) and set(effort) <= {"reading_minutes", "runs"}
@@ -522,10 +543,7 @@ def validate(path: Path, meta: Any, line: int = 1) -> dict:
             and reflection["variable"].isidentifier()
             and isinstance(reflection.get("question"), str)):
         problems.append("'reflection' must be {\"variable\": NAME, \"question\": text}")
-    problems += _visibility_problems(meta.get("visibility", DEFAULT_VISIBILITY))
-    if problems:
-        raise MetadataError(f"{where}: EXERCISE: " + "; ".join(problems))
-    return meta
+    return problems
 
 
 def _visibility_problems(value: Any) -> list[str]:

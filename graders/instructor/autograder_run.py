@@ -312,56 +312,99 @@ def gradescope_autograder_results(exercises: list[Exercise], found: dict[str, Ex
         result = found[exercise.id]
         keys = check_keys(exercise, result)
         seen = [_visibility(exercise, k) for k in keys]
-        all_visible = all(v == "visible" for v in seen)
-        deferred |= not all_visible
-        for index, (test, key, visibility) in enumerate(zip(result.tests, keys, seen,
-                                                            strict=True), start=1):
-            name = test.name if test.name.startswith(exercise.id) \
-                else f"{exercise.id}: {test.name}"
-            # Gradescope's status follows the points (a check that held in a not-attempted
-            # exercise earned nothing, so it is not "passed").
-            status = "passed" if test.passed and test.score >= test.max_score else "failed"
-            tags = [exercise.id, exercise.kind, *(key or ["grading"])]
-            if result.state == "error":
-                tags.append("grader-error")
-            if result.extra_data.get("timed_out"):
-                tags.append("timed-out")
-            tests.append({"name": name, "number": f"{exercise.number}.{index}",
-                          "score": test.score, "max_score": test.max_score, "status": status,
-                          "output": test.output, "tags": tags, "visibility": visibility,
-                          "extra_data": {"exercise": exercise.id, "check": key,
-                                         "state": result.state}})
-            if visibility == "visible":
-                visible_points[0] += test.score
-                visible_points[1] += test.max_score
-        lines += ["", _exercise_line(result)]
-        if all_visible:
-            lines.append(f"  {result.summary()}")
-            # The message once: an exercise graded as one test already shows it there.
-            if result.message and not (len(result.tests) == 1 and result.tests[0].output.strip()
-                                       == result.message.strip()):
-                lines += ["  " + line if line else "" for line in result.message.splitlines()]
-            elif result.message:
-                lines.append(f"  {result.message.strip().splitlines()[0]} (details in its test "
-                             "below)")
-        else:
-            later = sum(v != "visible" for v in seen)
-            lines.append(f"  {len(seen) - later} of its {len(seen)} checks are shown now; the "
-                         "others, and this exercise's report, when your instructor releases "
-                         "them.")
-            # Its report goes into an entry of its own, shown when its strictest check is.
-            tests.append({"name": f"{exercise.id}: report", "number": f"{exercise.number}.0",
-                          "status": "passed" if result.passed else "failed",
-                          "output": f"{result.summary()}\n\n{result.message}".rstrip(),
-                          "tags": [exercise.id, exercise.kind, "report"],
-                          "visibility": _strictest(seen),
-                          "extra_data": {"exercise": exercise.id, "state": result.state}})
-        if result.extra_data.get("file"):
-            lines.append(f"  Graded file: {result.extra_data['file']}")
-        if result.next_step and not result.passed:
-            lines.append(f"  Next, on your machine: {result.next_step}")
+        deferred |= not all(v == "visible" for v in seen)
+        for entry in _check_entries(exercise, result, keys, seen):
+            tests.append(entry)
+            if entry["visibility"] == "visible":
+                visible_points[0] += entry["score"]
+                visible_points[1] += entry["max_score"]
+        report, text = _exercise_report(exercise, result, seen)
+        tests += report
+        lines += text
         if result.state == "error":
             errors.append(exercise.id)
+    head = _head(exercises, found, errors, deferred, visible_points) + \
+        [isolation.learner_text(), *([f"Graded the folder {shown}/ of your upload."] if shown
+                                     else []), *(notes or [])]
+    score = round(sum(found[e.id].score for e in exercises), 6)
+    total = round(sum(found[e.id].max_score for e in exercises), 6)
+    stdout_visibility = _strictest([t["visibility"] for t in tests])
+    extra = {e.id: {"state": found[e.id].state, "kind": e.kind, **found[e.id].extra_data,
+                    "max_score": found[e.id].max_score} for e in exercises}
+    return json_safe({  # names and records are the submission's: strict JSON whatever they hold
+        "score": score,
+        "execution_time": max(1, math.ceil(seconds)),
+        "output": "\n".join(head + lines).strip() + "\n",
+        "output_format": "text",
+        "test_output_format": "text",
+        "test_name_format": "text",
+        "visibility": "visible",
+        # The log names every check, so it is shown no sooner than the most hidden one.
+        "stdout_visibility": stdout_visibility,
+        "extra_data": {"max_score": total, "sandbox": isolation.label, "exercises": extra},
+        "tests": tests,
+    })
+
+
+def _check_entries(exercise: Exercise, result: ExerciseResult, keys: list, seen: list[str]
+                   ) -> list[dict]:
+    """The exercise's tests in results.json, one per rubric item or check."""
+    entries = []
+    for index, (test, key, visibility) in enumerate(zip(result.tests, keys, seen, strict=True),
+                                                    start=1):
+        name = test.name if test.name.startswith(exercise.id) else f"{exercise.id}: {test.name}"
+        # Gradescope's status follows the points (a check that held in a not-attempted
+        # exercise earned nothing, so it is not "passed").
+        status = "passed" if test.passed and test.score >= test.max_score else "failed"
+        tags = [exercise.id, exercise.kind, *(key or ["grading"])]
+        if result.state == "error":
+            tags.append("grader-error")
+        if result.extra_data.get("timed_out"):
+            tags.append("timed-out")
+        entries.append({"name": name, "number": f"{exercise.number}.{index}",
+                        "score": test.score, "max_score": test.max_score, "status": status,
+                        "output": test.output, "tags": tags, "visibility": visibility,
+                        "extra_data": {"exercise": exercise.id, "check": key,
+                                       "state": result.state}})
+    return entries
+
+
+def _exercise_report(exercise: Exercise, result: ExerciseResult, seen: list[str]
+                     ) -> tuple[list[dict], list[str]]:
+    """(the report's own test entry when some checks are shown later, the exercise's lines in
+    the output)."""
+    lines = ["", _exercise_line(result)]
+    entries = []
+    if all(v == "visible" for v in seen):
+        lines.append(f"  {result.summary()}")
+        # The message once: an exercise graded as one test already shows it there.
+        if result.message and not (len(result.tests) == 1 and result.tests[0].output.strip()
+                                   == result.message.strip()):
+            lines += ["  " + line if line else "" for line in result.message.splitlines()]
+        elif result.message:
+            lines.append(f"  {result.message.strip().splitlines()[0]} (details in its test "
+                         "below)")
+    else:
+        later = sum(v != "visible" for v in seen)
+        lines.append(f"  {len(seen) - later} of its {len(seen)} checks are shown now; the "
+                     "others, and this exercise's report, when your instructor releases them.")
+        # Its report goes into an entry of its own, shown when its strictest check is.
+        entries.append({"name": f"{exercise.id}: report", "number": f"{exercise.number}.0",
+                        "status": "passed" if result.passed else "failed",
+                        "output": f"{result.summary()}\n\n{result.message}".rstrip(),
+                        "tags": [exercise.id, exercise.kind, "report"],
+                        "visibility": _strictest(seen),
+                        "extra_data": {"exercise": exercise.id, "state": result.state}})
+    if result.extra_data.get("file"):
+        lines.append(f"  Graded file: {result.extra_data['file']}")
+    if result.next_step and not result.passed:
+        lines.append(f"  Next, on your machine: {result.next_step}")
+    return entries, lines
+
+
+def _head(exercises: list[Exercise], found: dict[str, ExerciseResult], errors: list[str],
+          deferred: bool, visible_points: list[float]) -> list[str]:
+    """The output's first lines: the chapter, grader errors, the score so far or in full."""
     done = sum(found[e.id].passed for e in exercises)
     score = round(sum(found[e.id].score for e in exercises), 6)
     total = round(sum(found[e.id].max_score for e in exercises), 6)
@@ -379,26 +422,7 @@ def gradescope_autograder_results(exercises: list[Exercise], found: dict[str, Ex
     else:
         head.append(f"{done} of {len(exercises)} exercises complete: {score:g} of {total:g} "
                     "points.")
-    head.append(isolation.learner_text())
-    if shown:
-        head.append(f"Graded the folder {shown}/ of your upload.")
-    head += notes or []
-    stdout_visibility = _strictest([t["visibility"] for t in tests])
-    extra = {e.id: {"state": found[e.id].state, "kind": e.kind, **found[e.id].extra_data,
-                    "max_score": found[e.id].max_score} for e in exercises}
-    return json_safe({  # names and records are the submission's: strict JSON whatever they hold
-        "score": score,
-        "execution_time": max(1, math.ceil(seconds)),
-        "output": "\n".join(head + lines).strip() + "\n",
-        "output_format": "text",
-        "test_output_format": "text",
-        "test_name_format": "text",
-        "visibility": "visible",
-        # The log names every check, so it is shown no sooner than the most hidden one.
-        "stdout_visibility": stdout_visibility,
-        "extra_data": {"max_score": total, "sandbox": isolation.label, "exercises": extra},
-        "tests": tests,
-    })
+    return head
 
 
 def _error_everywhere(exercises: list[Exercise], message: str) -> dict[str, ExerciseResult]:

@@ -205,6 +205,10 @@ class ClassResults:
     by_submission: dict[str, dict[str, ExerciseResult]]
     seconds: float
 
+    def complete(self) -> bool:
+        """Every item of every submission complete (grade-dir's exit 0)."""
+        return all(r.passed for found in self.by_submission.values() for r in found.values())
+
     def gradescope(self) -> dict:
         # distinct folders, distinct keys: a name that is not UTF-8 is written out
         return {result_key(name): gradescope_results([found[e.id] for e in self.exercises])
@@ -569,27 +573,16 @@ def grade_dir_command(directory: Path, *, root: Path = ROOT, json_path: str | No
     files; `shard` ("K/N"): grade that share of the class (shards.py)."""
     csv_target, book_target, journal_target, lms_target, targets = output_files(
         json_path, csv_path, gradebook_path, journal_path, lms, lms_path)
-    for target in targets:
-        problem = _writable(target)
-        if problem:
-            raise BatchError(problem)
+    for problem in filter(None, map(_writable, targets)):
+        raise BatchError(problem)
     # a wrong argument is said before a missing sandbox
     folders, _, timeout = _arguments(directory, workers, timeout)
     plan = _plan(folders, roster_path=roster_path, lms=lms, lms_path=lms_path, only=only,
                  shard=shard, resume=resume, json_path=json_path)
-    missing = sandbox_unavailable()
-    if missing and not no_sandbox:
-        raise BatchError(f"grade-dir runs every submission in a sandbox, and {missing}; "
-                         "or pass --no-sandbox to grade without one (said in every result)")
+    _sandbox_or_refuse(no_sandbox)
     exercises = class_exercises(root)
-    # examples drawn from the course's key, which learners' checkouts do not hold; a journal
-    # written under another key is another grading
-    use_course_key(root)
-    header = journal.course(root, exercises, Path(directory).resolve(), {
-        "profile": os.environ.get("HYPOTHESIS_PROFILE", "learner"), "sandbox": not no_sandbox,
-        "timeout": timeout, "time_limit": time_limit,
-        "key": hashlib.sha256(grading_key().encode("utf-8")).hexdigest()[:16],
-        **({"shard": shard_text(plan.shard)} if plan.shard else {})})
+    header = _course_header(root, exercises, directory, plan, sandbox=not no_sandbox,
+                            timeout=timeout, time_limit=time_limit)
     if only:
         book, previous = _open_for_only(journal_target, header, exercises, plan.only, say)
     else:
@@ -612,25 +605,21 @@ def grade_dir_command(directory: Path, *, root: Path = ROOT, json_path: str | No
             signals.armed = False
             book.close()
             # the files are built from the journal alone, whatever happened above
-            results = from_journal(journal_target, plan.written, exercises, stopped,
-                                   time.monotonic() - start)
-            rows = summary_rows(results)
-            entry = None
-            if plan.shard:
-                # what the journal holds (a stopped run's "not graded" placeholders are no
-                # results: merge refuses the shard until --resume has graded them)
-                done = journal.read(journal_target).records
-                entry = shard_entry(*plan.shard, [result_key(f.name) for f in folders], header,
-                                    {result_key(f.name): done[result_key(f.name)]
-                                     for f in plan.written if result_key(f.name) in done})
-            try:
-                gradebook.write_class_files(
-                    results, json_path=Path(json_path) if json_path else None,
-                    summary_path=csv_target, gradebook_path=book_target, summary_rows=rows,
-                    summary_columns=CSV_COLUMNS, check=plan.check, canvas_path=lms_target,
-                    shard=entry)
-            except OSError as err:
-                raise BatchError(f"cannot write the results: {err}") from None
+            results, rows = _write_class_files(
+                plan, folders, exercises, header, stopped, time.monotonic() - start,
+                journal_target=journal_target, json_path=json_path, csv_target=csv_target,
+                book_target=book_target, lms_target=lms_target)
+    files = "; ".join([f"summary: {csv_target}", f"gradebook: {book_target}",
+                       *([f"{lms} gradebook: {lms_target}"] if lms_target else []),
+                       *([f"Gradescope results: {json_path}"] if json_path else []),
+                       f"journal: {journal_target}"])
+    return _say_outcome(say, plan, results, rows, len(folders), stopped, no_sandbox,
+                        journal_target, files)
+
+
+def _say_outcome(say: Say, plan: _Plan, results: ClassResults, rows: list[dict], total: int,
+                 stopped: str, no_sandbox: bool, journal_target: Path, files: str) -> int:
+    """The summary grade-dir prints at the end, and its exit status."""
     say("")
     say(summary_text(rows))
     for line in plan.check.lines() if plan.check else []:
@@ -639,26 +628,71 @@ def grade_dir_command(directory: Path, *, root: Path = ROOT, json_path: str | No
         say("Graded WITHOUT a sandbox (--no-sandbox).")
     records = journal.read(journal_target).records
     graded = sum(result_key(f.name) in records for f in plan.written)
-    if only:
-        say(f"\nRegraded {len(plan.only)} submission(s) ("
-            + ", ".join(escaped(k) for k in sorted(plan.only)) + "); the class's files now hold "
-            f"{graded} of {len(plan.written)} submission(s) graded")
-    elif plan.shard:
-        say(f"\nShard {shard_text(plan.shard)}: {len(plan.written)} of the class's "
-            f"{len(folders)} submission folder(s); graded {graded} in {results.seconds:.1f} s; "
-            "join the shards' JSON files with python -m graders merge")
-    else:
-        say(f"\nGraded {graded} of {len(folders)} submission(s) in {results.seconds:.1f} s")
-    say(f"summary: {csv_target}; gradebook: {book_target}"
-        + (f"; {lms} gradebook: {lms_target}" if lms_target else "")
-        + (f"; Gradescope results: {json_path}" if json_path else "")
-        + f"; journal: {journal_target}")
+    say(_what_was_graded(plan, graded, total, results.seconds))
+    say(files)
     if stopped:
         say(f"Stopped by {stopped}: the {len(plan.written) - graded} submission(s) not graded "
             "are marked so in the results; the same command with --resume grades only those.")
         return 2
-    complete = all(r.passed for found in results.by_submission.values() for r in found.values())
-    return 0 if complete else 1
+    return 0 if results.complete() else 1
+
+
+def _sandbox_or_refuse(no_sandbox: bool) -> None:
+    missing = sandbox_unavailable()
+    if missing and not no_sandbox:
+        raise BatchError(f"grade-dir runs every submission in a sandbox, and {missing}; "
+                         "or pass --no-sandbox to grade without one (said in every result)")
+
+
+def _course_header(root: Path, exercises: list[Exercise], directory: Path, plan: _Plan, *,
+                   sandbox: bool, timeout: float, time_limit: float | None) -> dict:
+    """The journal's header: what makes two runs the same grading. The examples are drawn
+    from the course's key (set here), which learners' checkouts do not hold; a journal written
+    under another key is another grading."""
+    use_course_key(root)
+    return journal.course(root, exercises, Path(directory).resolve(), {
+        "profile": os.environ.get("HYPOTHESIS_PROFILE", "learner"), "sandbox": sandbox,
+        "timeout": timeout, "time_limit": time_limit,
+        "key": hashlib.sha256(grading_key().encode("utf-8")).hexdigest()[:16],
+        **({"shard": shard_text(plan.shard)} if plan.shard else {})})
+
+
+def _write_class_files(plan: _Plan, folders: list[Path], exercises: list[Exercise],
+                       header: dict, stopped: str, seconds: float, *, journal_target: Path,
+                       json_path: str | None, csv_target: Path, book_target: Path,
+                       lms_target: Path | None) -> tuple[ClassResults, list[dict]]:
+    """The class's files, built from the journal alone: (the results, the summary's rows)."""
+    results = from_journal(journal_target, plan.written, exercises, stopped, seconds)
+    rows = summary_rows(results)
+    entry = None
+    if plan.shard:
+        # what the journal holds (a stopped run's "not graded" placeholders are no results:
+        # merge refuses the shard until --resume has graded them)
+        done = journal.read(journal_target).records
+        entry = shard_entry(*plan.shard, [result_key(f.name) for f in folders], header,
+                            {result_key(f.name): done[result_key(f.name)]
+                             for f in plan.written if result_key(f.name) in done})
+    try:
+        gradebook.write_class_files(
+            results, json_path=Path(json_path) if json_path else None, summary_path=csv_target,
+            gradebook_path=book_target, summary_rows=rows, summary_columns=CSV_COLUMNS,
+            check=plan.check, canvas_path=lms_target, shard=entry)
+    except OSError as err:
+        raise BatchError(f"cannot write the results: {err}") from None
+    return results, rows
+
+
+def _what_was_graded(plan: _Plan, graded: int, total: int, seconds: float) -> str:
+    """The summary's line saying how much of the class this run graded."""
+    if plan.only:
+        return (f"\nRegraded {len(plan.only)} submission(s) ("
+                + ", ".join(escaped(k) for k in sorted(plan.only)) + "); the class's files now "
+                f"hold {graded} of {len(plan.written)} submission(s) graded")
+    if plan.shard:
+        return (f"\nShard {shard_text(plan.shard)}: {len(plan.written)} of the class's "
+                f"{total} submission folder(s); graded {graded} in {seconds:.1f} s; join the "
+                "shards' JSON files with python -m graders merge")
+    return f"\nGraded {graded} of {total} submission(s) in {seconds:.1f} s"
 
 
 @dataclasses.dataclass
