@@ -443,8 +443,6 @@ def _report(ex: PredictExercise, state: PredictionState, latest: dict,
                        {"error": "predicate failed"})
     numbers = measured_numbers(ex, metrics)
     intended = ex.intended(outcome)
-    predictions = state.predictions
-    first = predictions[0]
     target = target or latest   # the prediction these runs settle
     record = {
         "prediction_hash": target["hash"], "prediction": target["choice"],
@@ -461,6 +459,18 @@ def _report(ex: PredictExercise, state: PredictionState, latest: dict,
             return _result(ex, "error", f"cannot record the check in {state.path}: {err}",
                            {"error": "state not writable"})
 
+    lines = _runs_lines(ex, state, latest, evidence, ran_now, metrics)
+    lines += _outcome_lines(ex, state, latest, outcome, holding, intended)
+    lines.append("Complete: a prediction was committed before a real run.")
+    return _result(ex, "checked", "\n".join(lines), _extra(state, latest, record))
+
+
+def _runs_lines(ex: PredictExercise, state: PredictionState, latest: dict,
+                evidence: dict[str, RunEvidence], ran_now: dict[str, str],
+                metrics: dict[str, dict]) -> list[str]:
+    """The report's first lines: the prediction, the runs it is judged on, their numbers."""
+    predictions = state.predictions
+    first = predictions[0]
     lines = [f"Your prediction: {latest['choice']} (committed {latest['time']}"
              + (f"; {len(predictions)} predictions on record, the first was {first['choice']})"
                 if len(predictions) > 1 else ")")]
@@ -472,41 +482,44 @@ def _report(ex: PredictExercise, state: PredictionState, latest: dict,
     width = max(len(label) for label, _, _ in ex.numbers)
     lines += [f"  {label:<{width}}  {_number_text(metrics[run][key])}"
               for label, run, key in ex.numbers]
+    return lines
+
+
+def _outcome_lines(ex: PredictExercise, state: PredictionState, latest: dict,
+                   outcome: str | None, holding: list[str], intended: bool | None) -> list[str]:
+    """The outcome, whether the prediction that counts matched it, and why it happened."""
     if outcome is None:
         which = ", ".join(holding) if holding else "none"
-        lines.append(_wrap(f"Outcome: the measurement matches no single choice (holding: "
-                           f"{which}). That is the harness's problem, not yours: tell your "
-                           "instructor.", ""))
+        return [_wrap(f"Outcome: the measurement matches no single choice (holding: {which}). "
+                      "That is the harness's problem, not yours: tell your instructor.", "")]
+    lines = [_wrap(f"Outcome: {outcome} — {ex.choices[outcome]}", "", "  ")]
+    rule = (ex.predicates[outcome].__doc__ or "").strip()
+    if rule:
+        lines.append(_wrap(f"(it held because {rule})", "  "))
+    counted = counted_prediction(state)
+    if counted["hash"] != latest["hash"]:
+        lines.append(_wrap(f"Your prediction {latest['choice']} was made after an outcome had "
+                           f"been shown, so it is recorded but does not count; the one that "
+                           f"counts is {counted['choice']}, committed before.", ""))
+    if outcome == counted["choice"]:
+        lines.append(f"Your prediction ({counted['choice']}) matched the measurement.")
     else:
-        rule = (ex.predicates[outcome].__doc__ or "").strip()
-        lines.append(_wrap(f"Outcome: {outcome} — {ex.choices[outcome]}", "", "  "))
-        if rule:
-            lines.append(_wrap(f"(it held because {rule})", "  "))
-        counted = counted_prediction(state)
-        if counted["hash"] != latest["hash"]:
-            lines.append(_wrap(f"Your prediction {latest['choice']} was made after an outcome "
-                               f"had been shown, so it is recorded but does not count; the one "
-                               f"that counts is {counted['choice']}, committed before.", ""))
-        if outcome == counted["choice"]:
-            lines.append(f"Your prediction ({counted['choice']}) matched the measurement.")
-        else:
-            lines.append(_wrap(f"Your prediction ({counted['choice']}) did not match. That "
-                               "costs no points: the point was to commit first and let the run "
-                               "decide.", ""))
-        text = unseal(ex.meta["explanation_sealed"], ex.id, ex.meta["answer_salt"], outcome) \
-            if intended else None
-        if text:
-            lines += ["Why:", _wrap(text, "  ")]
-        elif intended is None:  # a release: no sealed text, the chapter explains it
-            lines.append(_wrap(f"Why: the chapter page explains this outcome in the folds "
-                               f"marked {ex.id}, after the question (python -m site_render "
-                               "build, then open build/site/index.html); open them now.", ""))
-        else:
-            lines.append(_wrap("This is not the outcome the exercise was written for, so its "
-                               "explanation is withheld; tell your instructor (with the numbers "
-                               "above).", ""))
-    lines.append("Complete: a prediction was committed before a real run.")
-    return _result(ex, "checked", "\n".join(lines), _extra(state, latest, record))
+        lines.append(_wrap(f"Your prediction ({counted['choice']}) did not match. That costs "
+                           "no points: the point was to commit first and let the run decide.",
+                           ""))
+    text = unseal(ex.meta["explanation_sealed"], ex.id, ex.meta["answer_salt"], outcome) \
+        if intended else None
+    if text:
+        lines += ["Why:", _wrap(text, "  ")]
+    elif intended is None:  # a release: no sealed text, the chapter explains it
+        lines.append(_wrap(f"Why: the chapter page explains this outcome in the folds marked "
+                           f"{ex.id}, after the question (python -m site_render build, then "
+                           "open build/site/index.html); open them now.", ""))
+    else:
+        lines.append(_wrap("This is not the outcome the exercise was written for, so its "
+                           "explanation is withheld; tell your instructor (with the numbers "
+                           "above).", ""))
+    return lines
 
 
 def counted_prediction(state: PredictionState) -> dict:

@@ -153,15 +153,45 @@ def agreement_suite(reference: str, graded: str, region: str = "core") -> Suite:
     problem = gradable(reference, region)
     if problem:
         raise NoRealInputs(problem)
-    count = len(calls[0].args)
+    checks = _Agreement(oracle, calls, graded)
+    props = [
+        Property("returns_tensor", "returns a tensor of the reference's shape and dtype",
+                 checks.returns_tensor, None),
+        Property("agrees_on_real_inputs", f"agrees with the reference {reference} on the "
+                 f"inputs the {region} region really passes it", checks.agrees_on_real_inputs,
+                 None),
+        Property("agrees_on_similar_inputs", "agrees on row subsets of those inputs",
+                 checks.compare, similar_calls(calls), share=0.5),
+        Property("leaves_inputs_unchanged", "leaves its inputs unchanged",
+                 checks.leaves_inputs_unchanged, None),
+        Property("deterministic", "the same input gives the same output", checks.deterministic,
+                 None),
+    ]
+    params = tuple(_parameters(oracle)[:len(calls[0].args)])
 
-    def expected(args: tuple) -> torch.Tensor:
+    def probe(learner: RemoteFunction) -> Any:
+        return learner(*clone_args(calls[0].args), describe=calls[0].describe)
+
+    return Suite(function=graded, params=params, properties=props, probe=probe,
+                 diagnose=lambda learner, failed: [],
+                 not_attempted_text=f"Not attempted yet: {graded} raises NotImplementedError.")
+
+
+class _Agreement:
+    """The checks of one agreement grader: the learner's `graded` against the reference's
+    `oracle` on the region's real calls."""
+
+    def __init__(self, oracle: Callable, calls: list[Call], graded: str):
+        self.oracle, self.calls, self.graded = oracle, calls, graded
+
+    def expected(self, args: tuple) -> torch.Tensor:
         with torch.inference_mode(False):
-            return oracle(*clone_args(args))
+            return self.oracle(*clone_args(args))
 
-    def compare(learner: RemoteFunction, call: Call) -> None:
+    def compare(self, learner: RemoteFunction, call: Call) -> None:
+        graded = self.graded
         out = learner(*clone_args(call.args), describe=call.describe)
-        want = expected(call.args)
+        want = self.expected(call.args)
         check_output(out, want.shape, want.dtype, graded, f"the input {call.describe()}")
         err = (out.detach().double() - want.double()).abs()
         tol = torch.full_like(err, tolerance(call.args))
@@ -173,63 +203,41 @@ def agreement_suite(reference: str, graded: str, region: str = "core") -> Suite:
             f"is off from the reference by {err[i].item():.3g} (float32 rounding allows "
             f"{tol[i].item():.2g}).\nThe output of {graded} as a whole: {values(out)}.")
 
-    def returns_tensor(learner: RemoteFunction) -> None:
+    def returns_tensor(self, learner: RemoteFunction) -> None:
         shapes: set[tuple] = set()
-        for call in calls:
+        for call in self.calls:
             key = tuple(tuple(a.shape) if isinstance(a, torch.Tensor) else () for a in call.args)
             if key in shapes:
                 continue
             shapes.add(key)
-            want = expected(call.args)
+            want = self.expected(call.args)
             out = learner(*clone_args(call.args), describe=call.describe)
-            check_output(out, want.shape, want.dtype, graded, f"the input {call.describe()}")
+            check_output(out, want.shape, want.dtype, self.graded,
+                         f"the input {call.describe()}")
 
-    def agrees_on_real_inputs(learner: RemoteFunction) -> None:
-        for call in calls:
-            compare(learner, call)
+    def agrees_on_real_inputs(self, learner: RemoteFunction) -> None:
+        for call in self.calls:
+            self.compare(learner, call)
 
-    def agrees_on_similar_inputs(learner: RemoteFunction, call: Call) -> None:
-        compare(learner, call)
-
-    def leaves_inputs_unchanged(learner: RemoteFunction) -> None:
-        for call in calls[:3]:
+    def leaves_inputs_unchanged(self, learner: RemoteFunction) -> None:
+        for call in self.calls[:3]:
             args = clone_args(call.args)
             learner(*args, describe=call.describe)
             for k, (old, new) in enumerate(zip(call.args, args, strict=True)):
                 if isinstance(old, torch.Tensor) and not torch.equal(old, new):
                     raise PropertyFailure(
-                        f"{graded} changed its argument {k + 1} in place for "
+                        f"{self.graded} changed its argument {k + 1} in place for "
                         f"{call.describe()}: before {values(old)}, after {values(new)}. The "
                         "caller uses its tensors again afterwards: compute a new tensor.")
 
-    def deterministic(learner: RemoteFunction) -> None:
-        call = calls[len(calls) // 2]
+    def deterministic(self, learner: RemoteFunction) -> None:
+        call = self.calls[len(self.calls) // 2]
         first = learner(*clone_args(call.args), describe=call.describe)
         second = learner(*clone_args(call.args), describe=call.describe)
         if isinstance(first, torch.Tensor) and isinstance(second, torch.Tensor) \
                 and first.shape == second.shape and not torch.equal(first, second):
-            raise PropertyFailure(f"{graded} returned different values for the same input "
-                                  f"{call.describe()}: it must depend on its inputs only.")
-
-    props = [
-        Property("returns_tensor", "returns a tensor of the reference's shape and dtype",
-                 returns_tensor, None),
-        Property("agrees_on_real_inputs", f"agrees with the reference {reference} on the "
-                 f"inputs the {region} region really passes it", agrees_on_real_inputs, None),
-        Property("agrees_on_similar_inputs", "agrees on row subsets of those inputs",
-                 agrees_on_similar_inputs, similar_calls(calls), share=0.5),
-        Property("leaves_inputs_unchanged", "leaves its inputs unchanged",
-                 leaves_inputs_unchanged, None),
-        Property("deterministic", "the same input gives the same output", deterministic, None),
-    ]
-    params = tuple(_parameters(oracle)[:count])
-
-    def probe(learner: RemoteFunction) -> Any:
-        return learner(*clone_args(calls[0].args), describe=calls[0].describe)
-
-    return Suite(function=graded, params=params, properties=props, probe=probe,
-                 diagnose=lambda learner, failed: [],
-                 not_attempted_text=f"Not attempted yet: {graded} raises NotImplementedError.")
+            raise PropertyFailure(f"{self.graded} returned different values for the same "
+                                  f"input {call.describe()}: it must depend on its inputs only.")
 
 
 def _parameters(fn: Callable) -> list[str]:
