@@ -85,6 +85,30 @@ def joined(paths: list[Path], root: Path = ROOT) -> tuple[ClassResults, RosterCh
     shards = [_load(p) for p in paths]
     first = shards[0]
     count = first["shard"]["count"]
+    _every_shard_once(shards, count)
+    course = first["shard"]["course"]
+    _one_grading(shards, course)
+    exercises = class_exercises(root)
+    here = [[e.id, e.meta.get("version", 1), e.points] for e in exercises]
+    if course.get("exercises") != here:
+        raise BatchError(f"merge: the shards were graded with another exercise set than this "
+                         f"checkout's ({course.get('exercises')} against {here})")
+    class_keys = first["shard"]["class"]
+    records = _records(shards, class_keys, count)
+    try:
+        by_submission: dict[str, dict[str, ExerciseResult]] = {
+            folder_name(key): _record(records[key], exercises) for key in class_keys}
+    except (TypeError, ValueError, KeyError) as err:
+        raise BatchError(f"merge: a shard's record cannot be read ({type(err).__name__}: "
+                         f"{err})") from None
+    roster = RosterCheck.from_json(first["roster"]) if first["roster"] else None
+    header = {k: v for k, v in course.items() if k != "shard"}
+    return ClassResults(exercises, by_submission, 0.0), roster, header
+
+
+def _every_shard_once(shards: list[dict], count: int) -> None:
+    """Shards 1..count of one split, each given once; BatchError otherwise."""
+    first = shards[0]
     for s in shards:
         if s["shard"]["count"] != count:
             raise BatchError(f"merge: {s['path']} is shard {s['shard']['index']} of "
@@ -102,7 +126,11 @@ def joined(paths: list[Path], root: Path = ROOT) -> tuple[ClassResults, RosterCh
         raise BatchError(f"merge: shard(s) {', '.join(f'{k}/{count}' for k in absent)} "
                          f"missing (given: {', '.join(str(k) for k in sorted(by_index))}); "
                          "every shard of the class is needed")
-    course = first["shard"]["course"]
+
+
+def _one_grading(shards: list[dict], course: dict) -> None:
+    """The shards were graded alike: the same course header, class folders and roster."""
+    first = shards[0]
     for s in shards[1:]:
         differs = _differences(s["shard"]["course"], course)
         if differs:
@@ -117,12 +145,10 @@ def joined(paths: list[Path], root: Path = ROOT) -> tuple[ClassResults, RosterCh
         if _roster_check(s["roster"]) != _roster_check(first["roster"]):
             raise BatchError(f"merge: {s['path']} and {first['path']} were graded with "
                              "different rosters (or one without --roster)")
-    exercises = class_exercises(root)
-    here = [[e.id, e.meta.get("version", 1), e.points] for e in exercises]
-    if course.get("exercises") != here:
-        raise BatchError(f"merge: the shards were graded with another exercise set than this "
-                         f"checkout's ({course.get('exercises')} against {here})")
-    class_keys = first["shard"]["class"]
+
+
+def _records(shards: list[dict], class_keys: list[str], count: int) -> dict[str, list[dict]]:
+    """Every folder's record, each from the one complete shard whose share it is."""
     owner: dict[str, Path] = {}
     records: dict[str, list[dict]] = {}
     for s in shards:
@@ -142,15 +168,7 @@ def joined(paths: list[Path], root: Path = ROOT) -> tuple[ClassResults, RosterCh
             raise BatchError(f"merge: {path} does not hold exactly its share of the class "
                              f"(shard {shard['index']}/{count}); was it edited?")
         records.update(shard["records"])
-    try:
-        by_submission: dict[str, dict[str, ExerciseResult]] = {
-            folder_name(key): _record(records[key], exercises) for key in class_keys}
-    except (TypeError, ValueError, KeyError) as err:
-        raise BatchError(f"merge: a shard's record cannot be read ({type(err).__name__}: "
-                         f"{err})") from None
-    roster = RosterCheck.from_json(first["roster"]) if first["roster"] else None
-    header = {k: v for k, v in course.items() if k != "shard"}
-    return ClassResults(exercises, by_submission, 0.0), roster, header
+    return records
 
 
 def merge_command(paths: list[Path], *, root: Path = ROOT, json_path: str,
