@@ -467,20 +467,8 @@ def run(root: Path, *, mode: str = "auto", uid_spec: str = LEARNER_USER,
                                                        root=source, timeout=timeout, say=say)
         finally:
             if isolation.mode == "uid":
-                killed, alive = kill_uid(isolation.run_as[0])
-                removed = remove_files_of(isolation.run_as[0])
-                say(f"[autograder] processes of uid {isolation.run_as[0]} killed after "
-                    f"grading: {killed}; still alive: {len(alive)}; its files removed from "
-                    f"{', '.join(SHARED_FOLDERS)}: {removed}")
-                if alive:  # they cannot write results/, but the instructor should know
-                    notes.append(f"Warning: {len(alive)} process(es) your code started could "
-                                 "not be stopped.")
-        archives = sorted(p.name for p in (root / "submission").glob("*.zip"))
-        if archives and all(r.state == "not_attempted" for r in found.values()):
-            # nothing found but an archive: it is never unpacked here, and that is said
-            notes.append(f"Your upload holds {', '.join(archives)} and nothing else this "
-                         "autograder grades: archives inside an upload are not unpacked. "
-                         "Upload the files themselves, or the zip on its own.")
+                notes += _clear_learner_uid(isolation.run_as[0], say)
+        notes += _archive_note(root / "submission", found)
     except Exception as err:  # the grader broke: every exercise says so, nothing is silent
         say("[autograder] the grader broke:\n" + traceback.format_exc())
         if not exercises:
@@ -503,6 +491,28 @@ def run(root: Path, *, mode: str = "auto", uid_spec: str = LEARNER_USER,
     for exercise in exercises:
         say(f"[autograder]   {found[exercise.id].summary()}")
     return 0
+
+
+def _clear_learner_uid(uid: int, say: Say) -> list[str]:
+    """Kill what the learner uid left running and remove its files; the note for the learner
+    when something could not be stopped."""
+    killed, alive = kill_uid(uid)
+    removed = remove_files_of(uid)
+    say(f"[autograder] processes of uid {uid} killed after grading: {killed}; still alive: "
+        f"{len(alive)}; its files removed from {', '.join(SHARED_FOLDERS)}: {removed}")
+    if alive:  # they cannot write results/, but the instructor should know
+        return [f"Warning: {len(alive)} process(es) your code started could not be stopped."]
+    return []
+
+
+def _archive_note(submission: Path, found: dict[str, ExerciseResult]) -> list[str]:
+    """Nothing found but an archive: it is never unpacked here, and that is said."""
+    archives = sorted(p.name for p in submission.glob("*.zip"))
+    if archives and all(r.state == "not_attempted" for r in found.values()):
+        return [f"Your upload holds {', '.join(archives)} and nothing else this autograder "
+                "grades: archives inside an upload are not unpacked. Upload the files "
+                "themselves, or the zip on its own."]
+    return []
 
 
 def _fallback(problem: str, seconds: float) -> dict:

@@ -324,63 +324,80 @@ def _run_pool(code: dict[str, list[tuple[str, str, int, str]]], exercises: list[
     others, or whose worker died, is graded again afterwards alone, and that verdict is the
     one kept (extra_data["graded_alone"]). Alone, a submission can only hurt itself: one
     whose worker dies then is an error verdict, for review by hand."""
-    context = multiprocessing.get_context("forkserver")
-    # The workers fork from a server that has imported torch and the graders once, instead of
-    # each importing them again (~2 s of CPU a worker). Nothing of a submission is loaded
-    # there: the server starts before any grading.
-    context.set_forkserver_preload(["torch", "graders.grading"])
-    by_id = {e.id: e for e in exercises}
+    pools = _Pools(code, exercises, results, root=root, timeout=timeout,
+                   time_limit=time_limit, sandbox=sandbox, finished=finished, run_as=run_as)
+    try:
+        for name in pools.run(list(code), workers, alone=False):
+            pools.run([name], 1, alone=True)
+    finally:
+        _stop_forkserver()
 
-    def run(names: list[str], size: int, alone: bool) -> list[str]:
+
+class _Pools:
+    """The worker pools of one class's grading (_run_pool): the results land in `results`."""
+
+    def __init__(self, code: dict[str, list[tuple[str, str, int, str]]],
+                 exercises: list[Exercise], results: dict[str, dict[str, ExerciseResult]], *,
+                 root: Path, timeout: float, time_limit: float | None, sandbox: bool,
+                 finished: Callable[[str], None], run_as: tuple[int, int] | None):
+        self.code, self.results, self.finished = code, results, finished
+        self.task = (str(root), sandbox, timeout, time_limit, run_as)
+        self.by_id = {e.id: e for e in exercises}
+        self.context = multiprocessing.get_context("forkserver")
+        # The workers fork from a server that has imported torch and the graders once,
+        # instead of each importing them again (~2 s of CPU a worker). Nothing of a
+        # submission is loaded there: the server starts before any grading.
+        self.context.set_forkserver_preload(["torch", "graders.grading"])
+
+    def run(self, names: list[str], size: int, alone: bool) -> list[str]:
         """Grade `names` in a pool of `size`; the names to grade again alone."""
-        pool = concurrent.futures.ProcessPoolExecutor(size, mp_context=context,
+        pool = concurrent.futures.ProcessPoolExecutor(size, mp_context=self.context,
                                                       initializer=_worker_start,
                                                       initargs=(os.getpid(),))
         try:
-            again = graded_in(pool, names, size, alone)
+            again = self._graded_in(pool, names, size, alone)
         except BaseException:  # an interrupt: no worker (nor its evaluator) outlives it
             _stop_workers(pool)
             raise
         pool.shutdown()
         return again
 
-    def graded_in(pool: concurrent.futures.ProcessPoolExecutor, names: list[str], size: int,
-                  alone: bool) -> list[str]:
+    def _graded_in(self, pool: concurrent.futures.ProcessPoolExecutor, names: list[str],
+                   size: int, alone: bool) -> list[str]:
         again = []
-        futures = {pool.submit(grade_code, name, code[name], str(root), sandbox, timeout,
-                               time_limit, run_as): name for name in names}
+        futures = {pool.submit(grade_code, name, self.code[name], *self.task): name
+                   for name in names}
         for future in concurrent.futures.as_completed(futures):
             name = futures[future]
-            try:
-                graded = [ExerciseResult.from_dict(d) for d in future.result()]
-            except concurrent.futures.process.BrokenProcessPool:
-                if not alone:
-                    again.append(name)
-                    continue
-                graded = [no_score(by_id[ex_id], "the grading worker for this "
-                                       "submission died, also when it was graded alone; "
-                                       "graded 0, review it by hand")
-                          for ex_id, *_ in code[name]]
-            except Exception as err:  # the grader itself broke: an error verdict
-                graded = [no_score(by_id[ex_id], f"grading broke ({type(err).__name__}:"
-                                       f" {err}); graded 0, review it by hand")
-                          for ex_id, *_ in code[name]]
-            for (ex_id, *_), result in zip(code[name], graded, strict=True):
-                results[name][ex_id] = result
+            graded = self._collected(future, name, alone)
+            if graded is None:
+                again.append(name)
+                continue
+            for (ex_id, *_), result in zip(self.code[name], graded, strict=True):
+                self.results[name][ex_id] = result
                 if alone:
                     result.extra_data["graded_alone"] = True
             if not alone and size > 1 and len(names) > 1 and \
                     any(r.extra_data.get("timed_out") for r in graded):
                 again.append(name)
                 continue
-            finished(name)
+            self.finished(name)
         return again
 
-    try:
-        for name in run(list(code), workers, alone=False):
-            run([name], 1, alone=True)
-    finally:
-        _stop_forkserver()
+    def _collected(self, future: concurrent.futures.Future, name: str, alone: bool
+                   ) -> list[ExerciseResult] | None:
+        """A submission's results from its task; None: its worker died beside others, to be
+        graded again alone."""
+        try:
+            return [ExerciseResult.from_dict(d) for d in future.result()]
+        except concurrent.futures.process.BrokenProcessPool:
+            if not alone:
+                return None
+            why = ("the grading worker for this submission died, also when it was graded "
+                   "alone; graded 0, review it by hand")
+        except Exception as err:  # the grader itself broke: an error verdict
+            why = f"grading broke ({type(err).__name__}: {err}); graded 0, review it by hand"
+        return [no_score(self.by_id[ex_id], why) for ex_id, *_ in self.code[name]]
 
 
 def _stop_forkserver() -> None:
