@@ -139,24 +139,7 @@ def cmd_status(args: argparse.Namespace) -> int:
 def cmd_check(args: argparse.Namespace) -> int:
     from graders import learner
     from graders.terminal import report_text
-    if args.impl is not None:
-        if len(args.exercises) != 1:
-            raise CliError("--impl FILE grades FILE in place of one exercise's file: name "
-                           "exactly one exercise, e.g.  python -m graders check ex3 --impl FILE")
-        if not Path(args.impl).is_file():
-            raise CliError(f"--impl {args.impl}: no such file")
-    if args.exercises:
-        missing = {i: _missing(i, args.root) for i in args.exercises}
-        items: list[Any] = [missing[i] or _exercises([i], args.root)[0]
-                            for i in args.exercises]
-    else:
-        try:
-            items = [e.exercise or e for e in learner.chapter_exercises(args.root)]
-        except MetadataError as err:
-            raise CliError(str(err)) from None
-        if not items:
-            raise CliError(f"no exercises found under {args.root / 'exercises'}")
-    to_json = args.json is not None
+    items = _check_items(args)
     report = sys.stderr if args.json == "-" else sys.stdout
     results = []
     for item in items:
@@ -188,18 +171,45 @@ def cmd_check(args: argparse.Namespace) -> int:
         else:
             text = learner.after_pass(args.root, rows)
         _say("\n" + text, file=report)
-    if to_json:
-        data = gradescope_results(results)
-        if args.json == "-":
-            sys.stdout.write(json.dumps(data, indent=2, ensure_ascii=False) + "\n")
-        else:
-            try:
-                write_json_atomic(Path(args.json), data)
-            except OSError as err:
-                raise CliError(f"--json {args.json}: cannot write ({err})") from None
-            print(f"wrote {args.json}", file=report)
+    if args.json is not None:
+        _write_check_json(args.json, results, report)
     codes = [r.exit_code for r in results]
     return EXIT_USAGE if EXIT_USAGE in codes else EXIT_FAIL if EXIT_FAIL in codes else EXIT_OK
+
+
+def _check_items(args: argparse.Namespace) -> list[Any]:
+    """What `check` grades: the named exercises (an entry for each one whose file is
+    missing), or the chapter's; CliError for a bad --impl."""
+    from graders import learner
+    if args.impl is not None:
+        if len(args.exercises) != 1:
+            raise CliError("--impl FILE grades FILE in place of one exercise's file: name "
+                           "exactly one exercise, e.g.  python -m graders check ex3 --impl FILE")
+        if not Path(args.impl).is_file():
+            raise CliError(f"--impl {args.impl}: no such file")
+    if args.exercises:
+        missing = {i: _missing(i, args.root) for i in args.exercises}
+        return [missing[i] or _exercises([i], args.root)[0] for i in args.exercises]
+    try:
+        items = [e.exercise or e for e in learner.chapter_exercises(args.root)]
+    except MetadataError as err:
+        raise CliError(str(err)) from None
+    if not items:
+        raise CliError(f"no exercises found under {args.root / 'exercises'}")
+    return items
+
+
+def _write_check_json(where: str, results: list, report: Any) -> None:
+    """--json: Gradescope's results.json of the run, to stdout ("-") or a file."""
+    data = gradescope_results(results)
+    if where == "-":
+        sys.stdout.write(json.dumps(data, indent=2, ensure_ascii=False) + "\n")
+        return
+    try:
+        write_json_atomic(Path(where), data)
+    except OSError as err:
+        raise CliError(f"--json {where}: cannot write ({err})") from None
+    print(f"wrote {where}", file=report)
 
 
 def cmd_predict(args: argparse.Namespace) -> int:

@@ -37,15 +37,7 @@ def _regular(path: Path) -> bytes | None:
 
 def hand_in(root: Path = ROOT) -> tuple[dict[str, bytes], list[str]]:
     """({path in the zip: bytes}, one line per exercise saying what goes in)."""
-    from graders.predict import counted_prediction, load_exercise
-    from graders.predict.definition import ExerciseDefinitionError
-    from graders.predict.runs import outputs_dir
-    from graders.predict.state import (
-        PredictStateError,
-        legacy_root,
-        load_state,
-        records_root,
-    )
+    from graders.predict.state import legacy_root, records_root
     try:
         exercises: list[Exercise] = find_exercises(root)
     except MetadataError as err:
@@ -68,34 +60,39 @@ def hand_in(root: Path = ROOT) -> tuple[dict[str, bytes], list[str]]:
             files[exercise.relpath(root)] = data
             lines.append(f"{exercise.id}: {exercise.relpath(root)}")
             continue
-        try:
-            state = load_state(exercise.id, records_root(), legacy_root())
-            ex = load_exercise(exercise)
-        except PredictStateError as err:
-            raise SubmitError(f"{exercise.id}: {err}") from None
-        except (ExerciseDefinitionError, OSError) as err:
-            raise SubmitError(f"{exercise.id}: {err}") from None
-        if state is None:
-            lines.append(f"{exercise.id}: no prediction yet (graded not attempted): "
-                         f"{ex.predict_command()}")
-            continue
-        files[f"predictions/{exercise.id}.json"] = state.path.read_bytes() \
-            if state.path.is_file() else _legacy_bytes(exercise.id)
-        kept = []
-        for name in ex.runs:
-            metrics = _regular(outputs_dir() / exercise.id / name / "metrics.json")
-            if metrics is not None:
-                files[f"outputs/exercises/{exercise.id}/{name}/metrics.json"] = metrics
-                kept.append(name)
-        # settled: a check judged the prediction that counts (or the latest); a revision made
-        # after an outcome was shown is recorded and does not unsettle it (as grading reads it)
-        judged = {counted_prediction(state)["hash"], state.latest_prediction["hash"]}
-        settled = any(c.get("prediction_hash") in judged for c in state.checks)
-        lines.append(f"{exercise.id}: predictions/{exercise.id}.json ("
-                     + ("settled by a check" if settled else
-                        f"not settled yet: run {ex.check_command()} first")
-                     + (f"; runs: {', '.join(kept)}" if kept else "; no run metrics") + ")")
+        lines.append(_prediction_files(exercise, files))
     return files, lines
+
+
+def _prediction_files(exercise: Exercise, files: dict[str, bytes]) -> str:
+    """A predict exercise's record and its runs' metrics, added to `files`; its line."""
+    from graders.predict import counted_prediction, load_exercise
+    from graders.predict.definition import ExerciseDefinitionError
+    from graders.predict.runs import outputs_dir
+    from graders.predict.state import PredictStateError, legacy_root, load_state, records_root
+    try:
+        state = load_state(exercise.id, records_root(), legacy_root())
+        ex = load_exercise(exercise)
+    except (PredictStateError, ExerciseDefinitionError, OSError) as err:
+        raise SubmitError(f"{exercise.id}: {err}") from None
+    if state is None:
+        return f"{exercise.id}: no prediction yet (graded not attempted): {ex.predict_command()}"
+    files[f"predictions/{exercise.id}.json"] = state.path.read_bytes() \
+        if state.path.is_file() else _legacy_bytes(exercise.id)
+    kept = []
+    for name in ex.runs:
+        metrics = _regular(outputs_dir() / exercise.id / name / "metrics.json")
+        if metrics is not None:
+            files[f"outputs/exercises/{exercise.id}/{name}/metrics.json"] = metrics
+            kept.append(name)
+    # settled: a check judged the prediction that counts (or the latest); a revision made
+    # after an outcome was shown is recorded and does not unsettle it (as grading reads it)
+    judged = {counted_prediction(state)["hash"], state.latest_prediction["hash"]}
+    settled = any(c.get("prediction_hash") in judged for c in state.checks)
+    return (f"{exercise.id}: predictions/{exercise.id}.json ("
+            + ("settled by a check" if settled else
+               f"not settled yet: run {ex.check_command()} first")
+            + (f"; runs: {', '.join(kept)}" if kept else "; no run metrics") + ")")
 
 
 def _legacy_bytes(exercise_id: str) -> bytes:

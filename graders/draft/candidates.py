@@ -82,23 +82,7 @@ def write_candidates(outcome: Outcome, chosen: list[Record], ids: dict[str, str]
         verdicts = regrade_isolated(jobs, root)
         written = []
         for record, exercise_id, folder, files in plans:
-            kept = []
-            for path, spec, other in files:
-                key = (record.target.name, path.name) if other is None else (exercise_id,
-                                                                              path.name)
-                result = verdicts[where[key]]
-                if other is None:
-                    if result["state"] == "passing":
-                        kept.append((path, spec))
-                    continue
-                before = (other.kill or {}).get("failed", [])
-                stable = [c for c in result["failed"] if c in before]
-                if result["state"] == "failing" and stable:
-                    # The first of them in the suite's order only: a later check can fail at
-                    # one Hypothesis seed and pass at another (seen: `linear` on a weight of
-                    # 1e8, whose float32 rounding exceeds the allowance only on some draws);
-                    # the first is the one whose fixed inputs or explicit examples catch it.
-                    kept.append((path, {**spec, "killed_by": stable[:1]}))
+            kept = _kept_variants(record, exercise_id, files, verdicts, where)
             folder.mkdir(parents=True)
             for path, spec in kept:
                 text = path.read_text(encoding="utf-8")
@@ -245,22 +229,51 @@ def draft_record(outcome: Outcome, record: Record, rank: int, laws: list) -> dic
     return draft
 
 
+def _kept_variants(record: Record, exercise_id: str, files: list, verdicts: list[dict],
+                   where: dict) -> list[tuple[Path, dict]]:
+    """The variants that behaved as declared when graded again: a correct one that passes, a
+    wrong one that fails a check it failed in the kill stage (that check declared)."""
+    kept = []
+    for path, spec, other in files:
+        key = (record.target.name, path.name) if other is None else (exercise_id, path.name)
+        result = verdicts[where[key]]
+        if other is None:
+            if result["state"] == "passing":
+                kept.append((path, spec))
+            continue
+        before = (other.kill or {}).get("failed", [])
+        stable = [c for c in result["failed"] if c in before]
+        if result["state"] == "failing" and stable:
+            # The first of them in the suite's order only: a later check can fail at one
+            # Hypothesis seed and pass at another (seen: `linear` on a weight of 1e8, whose
+            # float32 rounding exceeds the allowance only on some draws); the first is the
+            # one whose fixed inputs or explicit examples catch it.
+            kept.append((path, {**spec, "killed_by": stable[:1]}))
+    return kept
+
+
+def _what_changed(record: Record) -> tuple[str, str, str]:
+    """(the part of the toy the bug acts on, what was changed, how to fix it), as the
+    candidate's prompt says them."""
+    toy = record.target.toy_target
+    phase = "training (the forward process)" if toy == "q_sample" else \
+        "sampling (the reverse loop)" if toy == "posterior_mean" else \
+        "the denoiser's input" if toy == "time_embedding" else "the toy run"
+    if record.mutant.mutation.operator == "swap_names":
+        return (phase, "two of its arguments are used in each other's place",
+                "Fix it by putting them back where they belong, and change nothing else.")
+    return (phase, "exactly one expression is changed",
+            "Fix it by changing that one expression, and nothing else.")
+
+
 def exercise_source(outcome: Outcome, record: Record, exercise_id: str) -> str:
     """The candidate's exercise file, in the layout of exercises/suggested/ex3_*.py. It holds
     nothing of what qualified it beyond the symptom the prompt states (draft_record has the
     rest)."""
-    target, m = record.target, record.mutant.mutation
+    target = record.target
     worst = min(t["mutant"]["ring_hit"] for t in record.toy.values())
     ref_hit = min(t["reference"]["ring_hit"] for t in record.toy.values())
-    phase = "training (the forward process)" if target.toy_target == "q_sample" else \
-        "sampling (the reverse loop)" if target.toy_target == "posterior_mean" else \
-        "the denoiser's input" if target.toy_target == "time_embedding" else "the toy run"
-    if m.operator == "swap_names":
-        change = "two of its arguments are used in each other's place"
-        fix = "Fix it by putting them back where they belong, and change nothing else."
-    else:
-        change = "exactly one expression is changed"
-        fix = "Fix it by changing that one expression, and nothing else."
+    phase, change, fix = _what_changed(record)
     exercise = {
         "id": exercise_id,
         "title": f"Bug hunt (drafted): {target.graded}",

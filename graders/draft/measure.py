@@ -239,20 +239,31 @@ def static_stage(records: list[Record], suites: dict[str, Any], existing: list[E
                  say: Callable[[str], None]) -> None:
     """Runs on real inputs with the reference's shapes and dtypes; its behaviour on the
     grader's inputs against the existing exercises' files and the other mutants."""
-    import torch
-
-    from graders.properties.agreement import real_calls
-    from reference import diffusion as rd
     by_target: dict[str, list[tuple]] = {}
     for r in records:
         by_target.setdefault(r.target.name, probe_inputs(r.target, suites[r.target.name]))
-    # The existing exercises' own files (a learner's file, maybe: only in the evaluator).
-    existing_out: dict[str, list[tuple[str, list]]] = {}
+    exercise_outputs = _existing_outputs(records, existing, by_target)
+
+    def stopped(record: Record, why: str) -> None:
+        record.dropped = f"not silent: stops the evaluator ({why})"
+
+    _each_in_evaluators(records, lambda r: r.path,
+                        lambda record, evaluator: _judge_mutant(record, evaluator, by_target,
+                                                                exercise_outputs), stopped)
+    _drop_twins(records)
+    say(f"static stage: {sum(r.candidate for r in records)} of {len(records)} mutants run "
+        "silently and behave differently from every exercise and from each other")
+
+
+def _existing_outputs(records: list[Record], existing: list[Exercise],
+                      by_target: dict[str, list[tuple]]) -> dict[str, list[tuple[str, list]]]:
+    """What the existing exercises' own files (a learner's file, maybe: only in the
+    evaluator) return on the grader's inputs, by reference function: [(exercise id, outputs)]."""
+    existing_out: dict[str, list[tuple[str, Exercise]]] = {}
     for ex in existing:
         ref = reference_of(ex)
         if ref in by_target:
             existing_out.setdefault(ref, []).append((ex.id, ex))
-
     exercise_outputs: dict[str, list[tuple[str, list]]] = {}
 
     def run_existing(item: tuple[str, Exercise, str], evaluator: Any) -> None:
@@ -274,43 +285,54 @@ def static_stage(records: list[Record], suites: dict[str, Any], existing: list[E
 
     items = [(ex_id, ex, ref) for ref, pairs in existing_out.items() for ex_id, ex in pairs]
     _each_in_evaluators(items, lambda i: i[1].path, run_existing, lambda i, why: None)
+    return exercise_outputs
 
-    def run_mutant(record: Record, evaluator: Any) -> None:
-        from graders.evaluator import LearnerProblem
-        try:
-            outs = _calls(record, evaluator, by_target[record.target.name])
-        except LearnerProblem as err:
-            record.dropped = f"does not load: {err}"
+
+def _judge_mutant(record: Record, evaluator: Any, by_target: dict[str, list[tuple]],
+                  exercise_outputs: dict[str, list[tuple[str, list]]]) -> None:
+    """Drop `record` unless it runs silently on the region's real inputs and differs from
+    every existing exercise on the grader's inputs."""
+    from graders.evaluator import LearnerProblem
+    try:
+        outs = _calls(record, evaluator, by_target[record.target.name])
+    except LearnerProblem as err:
+        record.dropped = f"does not load: {err}"
+        return
+    record.behaviour = outs
+    loud = _not_silent(record, outs)
+    if loud:
+        record.dropped = loud
+        return
+    for ex_id, ex_outs in exercise_outputs.get(record.target.name, []):
+        if all(_same(a, b) for a, b in zip(outs, ex_outs, strict=True)):
+            record.duplicate_of = ex_id
+            record.dropped = f"duplicate of {ex_id} (same function, same outputs on the " \
+                             "grader's inputs)"
             return
-        record.behaviour = outs
-        calls = real_calls(record.target.name)
-        oracle = getattr(rd, record.target.name)
-        for call, out in zip(calls, outs, strict=False):
-            with torch.inference_mode(False):
-                want = oracle(*[a.clone() if isinstance(a, torch.Tensor) else a
-                                for a in call.args])
-            if out is None or not isinstance(out, torch.Tensor):
-                record.dropped = "not silent: raises or returns no tensor on the region's inputs"
-                return
-            if out.shape != want.shape or out.dtype != want.dtype:
-                record.dropped = (f"not silent: returns {str(out.dtype)[6:]} {tuple(out.shape)}"
-                                  f" where the reference returns {str(want.dtype)[6:]} "
-                                  f"{tuple(want.shape)}")
-                return
-            if not bool(torch.isfinite(out).all()):
-                record.dropped = "not silent: non-finite values on the region's inputs"
-                return
-        for ex_id, ex_outs in exercise_outputs.get(record.target.name, []):
-            if all(_same(a, b) for a, b in zip(outs, ex_outs, strict=True)):
-                record.duplicate_of = ex_id
-                record.dropped = f"duplicate of {ex_id} (same function, same outputs on the " \
-                                 "grader's inputs)"
-                return
 
-    def stopped(record: Record, why: str) -> None:
-        record.dropped = f"not silent: stops the evaluator ({why})"
 
-    _each_in_evaluators(records, lambda r: r.path, run_mutant, stopped)
+def _not_silent(record: Record, outs: list) -> str:
+    """Why the mutant's outputs on the region's real calls give it away ('' when silent)."""
+    import torch
+
+    from graders.properties.agreement import real_calls
+    from reference import diffusion as rd
+    oracle = getattr(rd, record.target.name)
+    for call, out in zip(real_calls(record.target.name), outs, strict=False):
+        with torch.inference_mode(False):
+            want = oracle(*[a.clone() if isinstance(a, torch.Tensor) else a for a in call.args])
+        if out is None or not isinstance(out, torch.Tensor):
+            return "not silent: raises or returns no tensor on the region's inputs"
+        if out.shape != want.shape or out.dtype != want.dtype:
+            return (f"not silent: returns {str(out.dtype)[6:]} {tuple(out.shape)} where the "
+                    f"reference returns {str(want.dtype)[6:]} {tuple(want.shape)}")
+        if not bool(torch.isfinite(out).all()):
+            return "not silent: non-finite values on the region's inputs"
+    return ""
+
+
+def _drop_twins(records: list[Record]) -> None:
+    """Of mutants that behave alike on the grader's inputs, keep the first."""
     kept: dict[str, list[Record]] = {}
     for r in records:
         if r.dropped or r.behaviour is None:
@@ -323,8 +345,6 @@ def static_stage(records: list[Record], suites: dict[str, Any], existing: list[E
             r.dropped = f"same behaviour as {twin.mutant.mutation.describe()}"
         else:
             kept.setdefault(r.target.name, []).append(r)
-    say(f"static stage: {sum(r.candidate for r in records)} of {len(records)} mutants run "
-        "silently and behave differently from every exercise and from each other")
 
 
 # ---- stage 2: the kill -----------------------------------------------------------------------
@@ -403,58 +423,8 @@ def toy_stage(records: list[Record], say: Callable[[str], None], needed: int | N
               workers: int = WORKERS) -> dict[int, dict]:
     """Seed 0 for every live mutant; then the other seeds, best first by seed 0's ranking,
     until `needed` candidates hold at every seed (None: all of them)."""
-    from graders.evaluator import LearnerProblem, LearnerStopped, toy_runs_with
-    references: dict[int, dict] = {}
-
-    def one(record: Record, seed: int, evaluator: Any) -> None:
-        fn = evaluator.load(record.path.name, record.target.graded, record.target.params,
-                            display=record.path.name)
-        first = seed not in references  # the reference's toy at a seed is trained once
-        runs = toy_runs_with(evaluator, fn, record.target.toy_target, toy_argv(seed),
-                       seconds=RUN_LIMIT_S, with_reference=first)
-        if first:
-            ref = runs["reference"]
-            if "error" in ref:
-                raise DraftError(f"the reference's own toy run failed: {ref['error']}")
-            references[seed] = ring_metrics(ref["samples"], ref["loss_first"], ref["loss_last"])
-        mine = runs["yours"]
-        if "error" in mine:
-            record.dropped = f"not silent: the toy run stops ({mine['error'][:80]})"
-            return
-        metrics = ring_metrics(mine["samples"], mine["loss_first"], mine["loss_last"])
-        record.toy[seed] = {"reference": references[seed], "mutant": metrics}
-        if not loss_falls(metrics):
-            record.dropped = (f"not silent: the loss does not fall at seed {seed} "
-                              f"({metrics['loss_first']:.3g} -> {metrics['loss_last']:.3g})")
-        elif not consequential(references[seed], metrics):
-            record.dropped = (f"not consequential at seed {seed} (ring_hit "
-                              f"{metrics['ring_hit']:.2f} vs {references[seed]['ring_hit']:.2f}"
-                              f", radial error {metrics['radius_error']} vs "
-                              f"{references[seed]['radius_error']})")
-
-    def worker(tasks: list[tuple[Record, int]]) -> None:
-        pending = list(tasks)
-        while pending:
-            files = {r.path.name: r.path for r, _ in pending}
-            with _evaluator(files) as evaluator:
-                while pending:
-                    record, seed = pending.pop(0)
-                    if record.dropped:
-                        continue
-                    try:
-                        one(record, seed, evaluator)
-                    except LearnerProblem as err:
-                        record.dropped = f"not silent: {err}"
-                    except LearnerStopped as err:
-                        record.dropped = f"not silent: the toy run was stopped ({err.message})"
-                        break
-
-    def run(tasks: list[tuple[Record, int]]) -> None:
-        lanes = [tasks[i::workers] for i in range(workers)]
-        with ThreadPoolExecutor(max_workers=workers) as pool:
-            list(pool.map(worker, [lane for lane in lanes if lane]))
-
-    run([(r, SEEDS[0]) for r in records if r.candidate])
+    toys = _ToyRuns(workers)
+    toys.run([(r, SEEDS[0]) for r in records if r.candidate])
     say(f"toy stage, seed {SEEDS[0]}: {sum(r.candidate for r in records)} mutants silent and "
         "consequential")
     # The other seeds in the order seed 0 ranks them, until `needed` hold at every seed: the
@@ -466,14 +436,75 @@ def toy_stage(records: list[Record], say: Callable[[str], None], needed: int | N
     while waiting and (needed is None or confirmed < needed):
         batch_size = len(waiting) if needed is None else max(workers, needed - confirmed)
         batch, waiting = waiting[:batch_size], waiting[batch_size:]
-        run([(r, seed) for r in batch for seed in SEEDS[1:]])
+        toys.run([(r, seed) for r in batch for seed in SEEDS[1:]])
         for r in batch:
             r.confirmed = r.candidate
         confirmed += sum(r.candidate for r in batch)
     say(f"toy stage, seeds {', '.join(map(str, SEEDS))}: {confirmed} mutants silent and "
         f"consequential at every seed" + (f"; {len(waiting)} more measured at seed "
                                           f"{SEEDS[0]} only" if waiting else ""))
-    return references
+    return toys.references
+
+
+class _ToyRuns:
+    """The toy runs of the toy stage, in `workers` evaluator children side by side; the
+    reference's run at each seed is trained once (`references`: seed -> its ring metrics)."""
+
+    def __init__(self, workers: int):
+        self.workers = workers
+        self.references: dict[int, dict] = {}
+
+    def run(self, tasks: list[tuple[Record, int]]) -> None:
+        lanes = [tasks[i::self.workers] for i in range(self.workers)]
+        with ThreadPoolExecutor(max_workers=self.workers) as pool:
+            list(pool.map(self._lane, [lane for lane in lanes if lane]))
+
+    def _lane(self, tasks: list[tuple[Record, int]]) -> None:
+        from graders.evaluator import LearnerProblem, LearnerStopped
+        pending = list(tasks)
+        while pending:
+            files = {r.path.name: r.path for r, _ in pending}
+            with _evaluator(files) as evaluator:
+                while pending:
+                    record, seed = pending.pop(0)
+                    if record.dropped:
+                        continue
+                    try:
+                        self._one(record, seed, evaluator)
+                    except LearnerProblem as err:
+                        record.dropped = f"not silent: {err}"
+                    except LearnerStopped as err:
+                        record.dropped = f"not silent: the toy run was stopped ({err.message})"
+                        break
+
+    def _one(self, record: Record, seed: int, evaluator: Any) -> None:
+        from graders.evaluator import toy_runs_with
+        fn = evaluator.load(record.path.name, record.target.graded, record.target.params,
+                            display=record.path.name)
+        first = seed not in self.references  # the reference's toy at a seed is trained once
+        runs = toy_runs_with(evaluator, fn, record.target.toy_target, toy_argv(seed),
+                             seconds=RUN_LIMIT_S, with_reference=first)
+        if first:
+            ref = runs["reference"]
+            if "error" in ref:
+                raise DraftError(f"the reference's own toy run failed: {ref['error']}")
+            self.references[seed] = ring_metrics(ref["samples"], ref["loss_first"],
+                                                 ref["loss_last"])
+        mine = runs["yours"]
+        if "error" in mine:
+            record.dropped = f"not silent: the toy run stops ({mine['error'][:80]})"
+            return
+        reference = self.references[seed]
+        metrics = ring_metrics(mine["samples"], mine["loss_first"], mine["loss_last"])
+        record.toy[seed] = {"reference": reference, "mutant": metrics}
+        if not loss_falls(metrics):
+            record.dropped = (f"not silent: the loss does not fall at seed {seed} "
+                              f"({metrics['loss_first']:.3g} -> {metrics['loss_last']:.3g})")
+        elif not consequential(reference, metrics):
+            record.dropped = (f"not consequential at seed {seed} (ring_hit "
+                              f"{metrics['ring_hit']:.2f} vs {reference['ring_hit']:.2f}, "
+                              f"radial error {metrics['radius_error']} vs "
+                              f"{reference['radius_error']})")
 
 
 # ---- the whole run ---------------------------------------------------------------------------

@@ -210,32 +210,14 @@ def write_bundle(out: Path, root: Path = ROOT, say: Say = print) -> Path:
     files.append(KEY_FILE)
     modified = _modified(root)
     points = sum(e.points for e in exercises)
-    texts = {
-        "setup.sh": setup_sh(),
-        GRADING_LOCK: grading_lock((root / "requirements.lock").read_text(encoding="utf-8")),
-        "run_autograder": run_autograder(),
-        "GRADESCOPE.md": render(
-            "GRADESCOPE.md.j2", zip=ZIP_NAME, points=f"{points:g}",
-            per_exercise=", ".join(f"{e.id} {e.points:g}" for e in exercises)),
-    }
+    texts = _generated(root, exercises, points)
     files = [f for f in files if f not in texts]
     try:
         stage = Path(tempfile.mkdtemp(prefix=f".{out.name}.", dir=out.parent))
     except OSError as err:
         raise AutograderError(f"--out {out}: cannot write there ({err.strerror})") from None
     try:
-        for rel in files:
-            dest = stage / rel
-            dest.parent.mkdir(parents=True, exist_ok=True)
-            shutil.copyfile(root / rel, dest)
-            os.chmod(dest, 0o600 if rel == KEY_FILE else 0o644)
-        for name, text in texts.items():
-            (stage / name).write_text(text, encoding="utf-8")
-            os.chmod(stage / name, 0o755 if name in EXECUTABLE else 0o644)
-        names = sorted([*texts, *files])
-        with zipfile.ZipFile(stage / ZIP_NAME, "w") as archive:
-            for name in names:
-                archive.writestr(_zip_info(name), (stage / name).read_bytes())
+        names = _staged(stage, root, files, texts)
         if out.exists():
             out.rmdir()
         os.replace(stage, out)
@@ -255,6 +237,35 @@ def write_bundle(out: Path, root: Path = ROOT, say: Say = print) -> Path:
             f"holds them as they are on disk ({', '.join(modified[:5])}"
             + (", ..." if len(modified) > 5 else "") + ")")
     return out / ZIP_NAME
+
+
+def _generated(root: Path, exercises: list[Exercise], points: float) -> dict[str, str]:
+    """The bundle's files written here, not copied: {name: text}."""
+    return {
+        "setup.sh": setup_sh(),
+        GRADING_LOCK: grading_lock((root / "requirements.lock").read_text(encoding="utf-8")),
+        "run_autograder": run_autograder(),
+        "GRADESCOPE.md": render(
+            "GRADESCOPE.md.j2", zip=ZIP_NAME, points=f"{points:g}",
+            per_exercise=", ".join(f"{e.id} {e.points:g}" for e in exercises)),
+    }
+
+
+def _staged(stage: Path, root: Path, files: list[str], texts: dict[str, str]) -> list[str]:
+    """The bundle's files and its zip, written into `stage`; the names the zip holds."""
+    for rel in files:
+        dest = stage / rel
+        dest.parent.mkdir(parents=True, exist_ok=True)
+        shutil.copyfile(root / rel, dest)
+        os.chmod(dest, 0o600 if rel == KEY_FILE else 0o644)
+    for name, text in texts.items():
+        (stage / name).write_text(text, encoding="utf-8")
+        os.chmod(stage / name, 0o755 if name in EXECUTABLE else 0o644)
+    names = sorted([*texts, *files])
+    with zipfile.ZipFile(stage / ZIP_NAME, "w") as archive:
+        for name in names:
+            archive.writestr(_zip_info(name), (stage / name).read_bytes())
+    return names
 
 
 def _modified(root: Path) -> list[str]:

@@ -243,25 +243,10 @@ def grade_class(directory: Path, *, root: Path = ROOT, workers: int | None = Non
     results = {} if results is None else results
     previous = previous or {}
     label = sandbox_label or ("bubblewrap" if sandbox else "none (--no-sandbox)")
-    code: dict[str, list[tuple[str, str, int, str]]] = {}
     # What the workers grade: each code file's bytes as intake read them (removed at the end,
     # or by the object's finalizer when grading stops early)
     snapshots = tempfile.TemporaryDirectory(prefix="z2r-intake-")
-    for folder in folders:
-        if result_key(folder.name) in previous:
-            results[folder.name] = previous[result_key(folder.name)]
-            continue
-        found = results.setdefault(folder.name, {})
-        for exercise in exercises:
-            try:
-                job = intake(folder, exercise, Path(snapshots.name))
-            except Exception as err:  # a submission shaped in a way nobody foresaw: its verdict
-                job = no_score(exercise, f"reading this submission broke ({type(err).__name__}:"
-                                   f" {escaped(str(err))}); graded 0, review it by hand")
-            if isinstance(job, ExerciseResult):
-                found[exercise.id] = job
-            else:
-                code.setdefault(folder.name, []).append(job)
+    code = _take_in(folders, exercises, previous, results, Path(snapshots.name))
     done = [sum(result_key(f.name) in previous for f in folders)]
     if done[0]:
         say(f"{done[0]} of {len(folders)} submission(s) were graded before (the journal); "
@@ -282,6 +267,31 @@ def grade_class(directory: Path, *, root: Path = ROOT, workers: int | None = Non
               time_limit=time_limit, sandbox=sandbox, finished=finished, run_as=run_as)
     snapshots.cleanup()
     return ClassResults(exercises, results, time.monotonic() - start)
+
+
+def _take_in(folders: list[Path], exercises: list[Exercise],
+             previous: dict[str, dict[str, ExerciseResult]],
+             results: dict[str, dict[str, ExerciseResult]], snapshots: Path
+             ) -> dict[str, list[tuple[str, str, int, str]]]:
+    """Read every folder (intake.py): the verdicts known without running code go into
+    `results` (with a resumed run's earlier ones); the code files to grade are returned."""
+    code: dict[str, list[tuple[str, str, int, str]]] = {}
+    for folder in folders:
+        if result_key(folder.name) in previous:
+            results[folder.name] = previous[result_key(folder.name)]
+            continue
+        found = results.setdefault(folder.name, {})
+        for exercise in exercises:
+            try:
+                job = intake(folder, exercise, snapshots)
+            except Exception as err:  # a submission shaped in a way nobody foresaw: its verdict
+                job = no_score(exercise, f"reading this submission broke ({type(err).__name__}:"
+                                   f" {escaped(str(err))}); graded 0, review it by hand")
+            if isinstance(job, ExerciseResult):
+                found[exercise.id] = job
+            else:
+                code.setdefault(folder.name, []).append(job)
+    return code
 
 
 def class_exercises(root: Path) -> list[Exercise]:

@@ -137,31 +137,7 @@ def compare(ex: Any, record: dict, own: dict[str, RunEvidence],
                              f"the grader's own run of the same configuration measures "
                              f"{outcome or 'none'}")
     runs = record.get("runs") if isinstance(record.get("runs"), dict) else {}
-    handed: dict[str, Any] = {}
-    edited = []
-    for name in own:
-        data = submitted.get(name)
-        if data is None:
-            continue
-        where = f"{shown}/{ex.id}/{name}/metrics.json"
-        try:
-            values = json.loads(data.decode("utf-8"))
-        except (ValueError, RecursionError):
-            disagreements.append(f"{where} is not valid JSON")
-            continue
-        handed[name] = values
-        recorded = runs.get(name, {}).get("metrics_sha256") if isinstance(runs.get(name), dict) \
-            else None
-        if hashlib.sha256(data).hexdigest() != recorded:
-            edited.append(name)
-            if same_numbers(values, own[name].metrics):
-                notes.append(f"{where} is not the file the check recorded (another SHA-256), "
-                             "but it measures what the grader's run measures (a run made "
-                             "again): not held against the record")
-            else:
-                disagreements.append(f"{where} was changed after the check (its SHA-256 is "
-                                     "not the one the check recorded) and its numbers are not "
-                                     "the grader's run's")
+    handed, edited = _handed_in(ex, own, submitted, runs, shown, disagreements, notes)
     if handed and len(handed) == len(own) and not all(
             same_numbers(handed[n], own[n].metrics) for n in own):
         # numbers other than the grader's: what do the exercise's own rules make of them?
@@ -184,6 +160,41 @@ def compare(ex: Any, record: dict, own: dict[str, RunEvidence],
     verified = None if not present else (
         len(present) == len(own) and not edited and not disagreements)
     return Comparison(outcome, holding, disagreements, notes, verified)
+
+
+def _handed_in(ex: Any, own: dict[str, RunEvidence], submitted: dict[str, bytes | None],
+               runs: dict, shown: str, disagreements: list[str], notes: list[str]
+               ) -> tuple[dict[str, Any], list[str]]:
+    """The handed-in metrics files read ({run: values}) and the runs whose file is not the one
+    the check recorded; what they say against the record goes into `disagreements`, what
+    does not count against it into `notes`."""
+    handed: dict[str, Any] = {}
+    edited = []
+    for name in own:
+        data = submitted.get(name)
+        if data is None:
+            continue
+        where = f"{shown}/{ex.id}/{name}/metrics.json"
+        try:
+            values = json.loads(data.decode("utf-8"))
+        except (ValueError, RecursionError):
+            disagreements.append(f"{where} is not valid JSON")
+            continue
+        handed[name] = values
+        recorded = runs.get(name, {}).get("metrics_sha256") if isinstance(runs.get(name), dict) \
+            else None
+        if hashlib.sha256(data).hexdigest() == recorded:
+            continue
+        edited.append(name)
+        if same_numbers(values, own[name].metrics):
+            notes.append(f"{where} is not the file the check recorded (another SHA-256), but it "
+                         "measures what the grader's run measures (a run made again): not held "
+                         "against the record")
+        else:
+            disagreements.append(f"{where} was changed after the check (its SHA-256 is not the "
+                                 "one the check recorded) and its numbers are not the grader's "
+                                 "run's")
+    return handed, edited
 
 
 def submitted_metrics(outputs_root: Path | None, exercise_id: str,
