@@ -350,7 +350,8 @@ def cmd_promote(args: argparse.Namespace) -> int:
 
 
 def cmd_grade_dir(args: argparse.Namespace) -> int:
-    from graders.instructor.batch import BatchError, grade_dir_command
+    from graders.instructor.batch import BatchError
+    from graders.instructor.grade_dir import grade_dir_command
     from graders.instructor.harness import class_folder_problem
     problem = class_folder_problem(Path(args.dir), args.root)
     if problem:

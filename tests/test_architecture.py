@@ -104,7 +104,6 @@ def test_the_checker_sees_a_forbidden_arrow(tmp_path):
 KNOWN_CYCLES = {
     ("graders.evaluator", "graders.evaluator.sandbox"),
     ("graders.predict", "graders.predict.rerun"),
-    ("graders.instructor.batch", "graders.instructor.gradebook"),
     ("graders.cli", "graders.instructor.release", "graders.submit"),
 }
 

@@ -1,8 +1,7 @@
-"""Batch grading of a class: `python -m graders grade-dir DIR [--json PATH] [--csv PATH]
-[--gradebook PATH] [--journal PATH] [--resume] [--workers N] [--timeout S] [--no-sandbox]
-[--roster FILE] [--lms canvas] [--lms-csv PATH] [--only NAME...] [--shard K/N]`. The class's
-files are written by gradebook.py, the roster read by roster.py, a shard's share chosen by
-shards.py (merge.py joins the shards).
+"""Batch grading of a class, for `python -m graders grade-dir DIR ...` (grade_dir.py: its
+options, journal and files) and the Gradescope runner (autograder_run.py, one submission). The
+class's files are written by gradebook.py with summary.py's table, the roster read by
+roster.py, a shard's share chosen by shards.py (merge.py joins the shards).
 
 Every sub-folder of DIR is one learner's submission; a DIR that is itself one submission (it
 holds an exercise file, `exercises/` or `.z2r/` directly) is graded alone, under its own name
@@ -29,11 +28,9 @@ its own; `--resume` grades only what the journal lacks.
 
 from __future__ import annotations
 
-import collections
 import concurrent.futures
 import contextlib
 import dataclasses
-import hashlib
 import multiprocessing
 import os
 import re
@@ -43,34 +40,22 @@ import sys
 import tempfile
 import threading
 import time
-from collections.abc import Callable, Iterator
+from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
 from graders.evaluator import Limits, escaped
-from graders.evaluator.sandbox import unavailable as sandbox_unavailable
-from graders.instructor import gradebook, journal
-from graders.instructor.gradebook import gradebook_columns, gradebook_rows  # noqa: F401
 from graders.instructor.intake import intake, is_submission
-from graders.instructor.roster import RosterCheck, RosterError, check_roster, read_roster
-from graders.instructor.shards import ShardError, parse_shard, shard_entry, shard_of
 from graders.metadata import ROOT, Exercise, MetadataError, find_exercises
-from graders.profiles import grading_key, keeps_the_key, use_course_key
 from graders.results import (
-    COMPLETE_STATES,
     ExerciseResult,
     gradescope_results,
     no_score,
     result_key,
 )
-from reference.atomic import write_text_atomic
 
 DEFAULT_TIMEOUT_S = 30.0
-CSV_COLUMNS = ("exercise", "kind", "title", "submissions", "complete", "complete_rate",
-               "not_attempted", "failing", "passing", "predicted", "checked", "error",
-               "timed_out", "mean_score", "max_score", "check_pass_rates",
-               "top_misconceptions", "hint_levels", "predictions", "predictions_checked",
-               "predictions_right", "first_predictions_right", "claimed_runs_disagree")
+
 
 Say = Callable[[str], None]
 
@@ -136,6 +121,8 @@ def grade_code(submission: str, files: list[tuple[str, str, int, str]], root: st
 
 
 WORKER_STOPPED = 143   # a worker's exit status when it was stopped (128 + SIGTERM)
+
+
 WORKER_GRACE_S = 10.0  # how long a stopped worker may take to stop its evaluator child
 
 
@@ -237,7 +224,7 @@ def grade_class(directory: Path, *, root: Path = ROOT, workers: int | None = Non
     whether this run grades the folder `name` (a shard's share, --only's names); the others
     are left out of the results."""
     start = time.monotonic()
-    folders, workers, timeout = _arguments(directory, workers, timeout, single=single)
+    folders, workers, timeout = class_arguments(directory, workers, timeout, single=single)
     folders = [f for f in folders if chosen is None or chosen(f.name)]
     exercises = class_exercises(root)
     results = {} if results is None else results
@@ -305,7 +292,7 @@ def class_exercises(root: Path) -> list[Exercise]:
     return exercises
 
 
-def _arguments(directory: Path, workers: int | None, timeout: float | None, *,
+def class_arguments(directory: Path, workers: int | None, timeout: float | None, *,
                single: bool = False) -> tuple[list[Path], int, float]:
     """The submission folders, the worker count and the timeout, or the BatchError that says
     which argument is wrong (checked before anything else, the sandbox included)."""
@@ -456,437 +443,3 @@ def submission_line(name: str, exercises: list[Exercise],
         parts.append(f"{e.id} {r.state_label}{note}")
     return f"{escaped(result_key(name))}: {score:g}/{total:g} — " + ", ".join(parts)
 
-
-# ---- the summary -----------------------------------------------------------------------------
-def _percent(part: int, whole: int) -> str:
-    return f"{100 * part / whole:.0f}%" if whole else ""
-
-
-def summary_rows(results: ClassResults) -> list[dict]:
-    """One row per exercise: states, pass rates per check, misconceptions, predictions."""
-    rows = []
-    for exercise in results.exercises:
-        graded = [found[exercise.id] for found in results.by_submission.values()]
-        states = collections.Counter(r.state for r in graded)
-        complete = sum(r.state in COMPLETE_STATES for r in graded)
-        row: dict[str, Any] = {
-            "exercise": exercise.id, "kind": exercise.kind, "title": exercise.title,
-            "submissions": len(graded), "complete": complete,
-            "complete_rate": _percent(complete, len(graded)),
-            **{s: states.get(s, 0) for s in ("not_attempted", "failing", "passing",
-                                               "predicted", "checked", "error")},
-            "timed_out": sum(bool(r.extra_data.get("timed_out")) for r in graded),
-            "mean_score": round(sum(r.score for r in graded) / len(graded), 3) if graded else 0,
-            "max_score": exercise.points,
-        }
-        # Only results the property checks produced (not a crash, a timeout, a missing file).
-        attempted = [r for r in graded if r.state in ("failing", "passing")
-                     and r.extra_data.get("failed_checks") is not None]
-        if exercise.kind != "predict":
-            passes: dict[str, list[int]] = {}
-            for r in attempted:
-                for t in r.tests:
-                    passes.setdefault(t.name, [0, 0])
-                    passes[t.name][0] += t.passed
-                    passes[t.name][1] += 1
-            row["check_pass_rates"] = "; ".join(f"{name} {_percent(p, n)}"
-                                                for name, (p, n) in passes.items())
-            seen = collections.Counter(m for r in graded
-                                       for m in r.extra_data.get("misconceptions", []) or [])
-            row["top_misconceptions"] = " | ".join(f"{m} ({n})" for m, n in seen.most_common(3))
-            levels = collections.Counter(r.extra_data.get("hint_level") for r in graded
-                                         if isinstance(r.extra_data.get("hint_level"), int))
-            row["hint_levels"] = "; ".join(f"step {k}: {n}" for k, n in sorted(levels.items()))
-        else:
-            predictions = collections.Counter(r.extra_data.get("prediction") for r in graded
-                                              if r.extra_data.get("prediction"))
-            checked = [r for r in graded if r.state == "checked"]
-            row["predictions"] = "; ".join(f"{c} {n}" for c, n in sorted(predictions.items()))
-            row["predictions_checked"] = len(checked)
-            row["predictions_right"] = sum(r.extra_data.get("correct") is True for r in checked)
-            row["first_predictions_right"] = sum(r.extra_data.get("first_correct") is True
-                                                 for r in checked)
-            # records whose claimed outcome the grader's own run did not reproduce
-            row["claimed_runs_disagree"] = sum(
-                r.extra_data.get("claimed_run_disagrees") is True for r in graded)
-        rows.append({c: row.get(c, "") for c in CSV_COLUMNS})
-    return rows
-
-
-def write_csv_atomic(path: Path, rows: list[dict],
-                     columns: tuple[str, ...] = CSV_COLUMNS) -> None:
-    write_text_atomic(path, gradebook.csv_text(rows, columns, end="\n"))
-
-
-def summary_text(rows: list[dict]) -> str:
-    lines = []
-    for row in rows:
-        # every submission in exactly one of the counts: complete, not attempted, ..., error
-        line = (f"{row['exercise']} ({row['kind']}): {row['complete']} of {row['submissions']} "
-                f"complete ({row['complete_rate']}); not attempted {row['not_attempted']}, ")
-        if row["kind"] == "predict":
-            line += (f"predicted but not checked {row['predicted']}, error {row['error']}; "
-                     f"predictions {row['predictions'] or 'none'}, right "
-                     f"{row['predictions_right']} of {row['predictions_checked']} checked")
-            if row["claimed_runs_disagree"]:
-                line += (f"; claimed run disagrees {row['claimed_runs_disagree']} (the "
-                         "gradebook's review column names them)")
-        else:
-            line += (f"failing {row['failing']} (timed out {row['timed_out']}), "
-                     f"error {row['error']}")
-            if row["top_misconceptions"]:
-                line += f"\n    most often: {row['top_misconceptions']}"
-        lines.append(line)
-    return "\n".join(lines)
-
-
-def _writable(target: Path) -> str:
-    """'' when a file can be written at `target` (checked before grading starts), else why."""
-    if target.is_dir():
-        return f"{target} is a folder; give a file name"
-    if not target.parent.is_dir():
-        return f"{target}: its folder does not exist"
-    try:
-        with tempfile.NamedTemporaryFile(dir=target.parent, prefix=f".{target.name}."):
-            pass
-    except OSError as err:
-        return f"{target}: cannot write there ({err.strerror})"
-    return ""
-
-
-def _beside_json(json_path: str | None, suffix: str, ext: str = ".csv") -> Path:
-    """NAME-<suffix><ext> beside --json NAME.json, else grade-dir-<suffix><ext> here."""
-    if json_path:
-        return Path(json_path).with_name(f"{Path(json_path).stem}-{suffix}{ext}")
-    return Path(f"grade-dir-{suffix}{ext}")
-
-
-def output_files(json_path: str | None, csv_path: str | None, gradebook_path: str | None,
-                 journal_path: str | None, lms: str | None, lms_path: str | None
-                 ) -> tuple[Path, Path, Path, Path | None, list[Path]]:
-    """Where a class's files go (summary, gradebook, journal, LMS gradebook: beside --json
-    unless named), and all of them; BatchError when two are the same file."""
-    csv_target = Path(csv_path) if csv_path else _beside_json(json_path, "summary")
-    book_target = Path(gradebook_path) if gradebook_path else _beside_json(json_path,
-                                                                            "gradebook")
-    journal_target = Path(journal_path) if journal_path else _beside_json(json_path, "journal",
-                                                                          ".jsonl")
-    lms_target = (Path(lms_path) if lms_path else _beside_json(json_path, lms)) if lms else None
-    targets = ([Path(json_path)] if json_path else []) + [csv_target, book_target,
-                                                           journal_target] + \
-        ([lms_target] if lms_target else [])
-    if len({t.resolve() for t in targets}) < len(targets):
-        raise BatchError("--json, --csv, --gradebook, --journal and --lms-csv must be "
-                         "different files")
-    return csv_target, book_target, journal_target, lms_target, targets
-
-
-@keeps_the_key   # it grades with the course's key, and puts the variable back when it returns
-def grade_dir_command(directory: Path, *, root: Path = ROOT, json_path: str | None = None,
-                      csv_path: str | None = None, workers: int | None = None,
-                      timeout: float | None = None, time_limit: float | None = None,
-                      no_sandbox: bool = False, say: Say = print,
-                      gradebook_path: str | None = None, journal_path: str | None = None,
-                      resume: bool = False, roster_path: str | None = None,
-                      lms: str | None = None, lms_path: str | None = None,
-                      only: list[str] | None = None, shard: str | None = None) -> int:
-    """The CLI command: grade, journal each submission as it is graded, then write the JSON
-    and the CSVs from the journal and print the summary. Exit 0 when every item of every
-    submission is complete, 1 otherwise; 2 on bad usage (BatchError) and when stopped by
-    Ctrl-C, SIGTERM or SIGHUP (what was graded is written all the same). `resume`: take the
-    journal's results and grade only the submissions it lacks. `roster_path`: the roster
-    (roster.py) the folders are matched to; `lms` ("canvas"): also write that LMS's gradebook
-    (at `lms_path`). `only`: regrade these folders of a class graded before and rewrite its
-    files; `shard` ("K/N"): grade that share of the class (shards.py)."""
-    csv_target, book_target, journal_target, lms_target, targets = output_files(
-        json_path, csv_path, gradebook_path, journal_path, lms, lms_path)
-    for problem in filter(None, map(_writable, targets)):
-        raise BatchError(problem)
-    # a wrong argument is said before a missing sandbox
-    folders, _, timeout = _arguments(directory, workers, timeout)
-    plan = _plan(folders, roster_path=roster_path, lms=lms, lms_path=lms_path, only=only,
-                 shard=shard, resume=resume, json_path=json_path)
-    _sandbox_or_refuse(no_sandbox)
-    exercises = class_exercises(root)
-    header = _course_header(root, exercises, directory, plan, sandbox=not no_sandbox,
-                            timeout=timeout, time_limit=time_limit)
-    if only:
-        book, previous = _open_for_only(journal_target, header, exercises, plan.only, say)
-    else:
-        book, previous = _open_journal(journal_target, header, exercises, resume, say)
-    if no_sandbox:
-        say("WARNING: --no-sandbox: submissions run unconfined, as this user")
-    start = time.monotonic()
-    stopped = ""
-    with _stop_signals() as signals:
-        try:
-            grade_class(directory, root=root, workers=workers, timeout=timeout,
-                        time_limit=time_limit, sandbox=not no_sandbox, say=say,
-                        previous=previous, chosen=plan.chosen,
-                        on_graded=lambda name, found: book.append(
-                            result_key(name), [found[e.id].to_dict() for e in exercises]))
-            book.finish()
-        except KeyboardInterrupt:
-            stopped = signals.received or "Ctrl-C"
-        finally:
-            signals.armed = False
-            book.close()
-            # the files are built from the journal alone, whatever happened above
-            results, rows = _write_class_files(
-                plan, folders, exercises, header, stopped, time.monotonic() - start,
-                journal_target=journal_target, json_path=json_path, csv_target=csv_target,
-                book_target=book_target, lms_target=lms_target)
-    files = "; ".join([f"summary: {csv_target}", f"gradebook: {book_target}",
-                       *([f"{lms} gradebook: {lms_target}"] if lms_target else []),
-                       *([f"Gradescope results: {json_path}"] if json_path else []),
-                       f"journal: {journal_target}"])
-    return _say_outcome(say, plan, results, rows, len(folders), stopped, no_sandbox,
-                        journal_target, files)
-
-
-def _say_outcome(say: Say, plan: _Plan, results: ClassResults, rows: list[dict], total: int,
-                 stopped: str, no_sandbox: bool, journal_target: Path, files: str) -> int:
-    """The summary grade-dir prints at the end, and its exit status."""
-    say("")
-    say(summary_text(rows))
-    for line in plan.check.lines() if plan.check else []:
-        say(line)
-    if no_sandbox:
-        say("Graded WITHOUT a sandbox (--no-sandbox).")
-    records = journal.read(journal_target).records
-    graded = sum(result_key(f.name) in records for f in plan.written)
-    say(_what_was_graded(plan, graded, total, results.seconds))
-    say(files)
-    if stopped:
-        say(f"Stopped by {stopped}: the {len(plan.written) - graded} submission(s) not graded "
-            "are marked so in the results; the same command with --resume grades only those.")
-        return 2
-    return 0 if results.complete() else 1
-
-
-def _sandbox_or_refuse(no_sandbox: bool) -> None:
-    missing = sandbox_unavailable()
-    if missing and not no_sandbox:
-        raise BatchError(f"grade-dir runs every submission in a sandbox, and {missing}; "
-                         "or pass --no-sandbox to grade without one (said in every result)")
-
-
-def _course_header(root: Path, exercises: list[Exercise], directory: Path, plan: _Plan, *,
-                   sandbox: bool, timeout: float, time_limit: float | None) -> dict:
-    """The journal's header: what makes two runs the same grading. The examples are drawn
-    from the course's key (set here), which learners' checkouts do not hold; a journal written
-    under another key is another grading."""
-    use_course_key(root)
-    return journal.course(root, exercises, Path(directory).resolve(), {
-        "profile": os.environ.get("HYPOTHESIS_PROFILE", "learner"), "sandbox": sandbox,
-        "timeout": timeout, "time_limit": time_limit,
-        "key": hashlib.sha256(grading_key().encode("utf-8")).hexdigest()[:16],
-        **({"shard": shard_text(plan.shard)} if plan.shard else {})})
-
-
-def _write_class_files(plan: _Plan, folders: list[Path], exercises: list[Exercise],
-                       header: dict, stopped: str, seconds: float, *, journal_target: Path,
-                       json_path: str | None, csv_target: Path, book_target: Path,
-                       lms_target: Path | None) -> tuple[ClassResults, list[dict]]:
-    """The class's files, built from the journal alone: (the results, the summary's rows)."""
-    results = from_journal(journal_target, plan.written, exercises, stopped, seconds)
-    rows = summary_rows(results)
-    entry = None
-    if plan.shard:
-        # what the journal holds (a stopped run's "not graded" placeholders are no results:
-        # merge refuses the shard until --resume has graded them)
-        done = journal.read(journal_target).records
-        entry = shard_entry(*plan.shard, [result_key(f.name) for f in folders], header,
-                            {result_key(f.name): done[result_key(f.name)]
-                             for f in plan.written if result_key(f.name) in done})
-    try:
-        gradebook.write_class_files(
-            results, json_path=Path(json_path) if json_path else None, summary_path=csv_target,
-            gradebook_path=book_target, summary_rows=rows, summary_columns=CSV_COLUMNS,
-            check=plan.check, canvas_path=lms_target, shard=entry)
-    except OSError as err:
-        raise BatchError(f"cannot write the results: {err}") from None
-    return results, rows
-
-
-def _what_was_graded(plan: _Plan, graded: int, total: int, seconds: float) -> str:
-    """The summary's line saying how much of the class this run graded."""
-    if plan.only:
-        return (f"\nRegraded {len(plan.only)} submission(s) ("
-                + ", ".join(escaped(k) for k in sorted(plan.only)) + "); the class's files now "
-                f"hold {graded} of {len(plan.written)} submission(s) graded")
-    if plan.shard:
-        return (f"\nShard {shard_text(plan.shard)}: {len(plan.written)} of the class's "
-                f"{total} submission folder(s); graded {graded} in {seconds:.1f} s; join the "
-                "shards' JSON files with python -m graders merge")
-    return f"\nGraded {graded} of {total} submission(s) in {seconds:.1f} s"
-
-
-@dataclasses.dataclass
-class _Plan:
-    """What one grade-dir run grades and writes, from its options."""
-    written: list[Path]                    # the folders the files hold, in class order
-    chosen: Callable[[str], bool] | None   # the folders graded now (None: all of them)
-    check: RosterCheck | None = None
-    shard: tuple[int, int] | None = None
-    only: set[str] = dataclasses.field(default_factory=set)   # --only's results keys
-
-
-def _plan(folders: list[Path], *, roster_path: str | None, lms: str | None,
-          lms_path: str | None, only: list[str] | None, shard: str | None, resume: bool,
-          json_path: str | None) -> _Plan:
-    """The run's roster, shard and --only folders, or the BatchError saying which option is
-    wrong (before anything is graded)."""
-    keys = [result_key(f.name) for f in folders]
-    check = None
-    if roster_path:
-        try:
-            check = check_roster(read_roster(Path(roster_path)), keys)
-        except RosterError as err:
-            raise BatchError(str(err)) from None
-    if lms and check is None:
-        raise BatchError(f"--lms {lms} needs --roster FILE: the LMS matches learners by the "
-                         "SIS ids the roster gives each folder")
-    if lms_path and not lms:
-        raise BatchError("--lms-csv needs --lms canvas")
-    if only and (resume or shard):
-        raise BatchError("--only regrades named folders of a graded class; it does not go "
-                         "with " + ("--resume" if resume else "--shard"))
-    if shard:
-        if not json_path:
-            raise BatchError("--shard needs --json PATH: merge joins the shards' JSON files")
-        try:
-            index, count = parse_shard(shard)
-        except ShardError as err:
-            raise BatchError(str(err)) from None
-        mine = [f for f, k in zip(folders, keys, strict=True) if shard_of(k, count) == index]
-        return _Plan(mine, lambda name: shard_of(result_key(name), count) == index, check,
-                     (index, count))
-    if only:
-        by_name = {f.name: result_key(f.name) for f in folders}
-        by_name.update({k: k for k in keys})   # a key as the JSON writes it names it too
-        unknown = [n for n in only if n.rstrip("/") not in by_name]
-        if unknown:
-            shown = ", ".join(repr(escaped(n)) for n in unknown)
-            raise BatchError(f"--only: {shown} is not a submission folder of "
-                             f"{folders[0].parent if folders else 'the class'}; nothing was "
-                             "graded (the names are the folders' names)")
-        recorded = gradebook.recorded_roster(Path(json_path)) if json_path else None
-        if recorded is not None and not roster_path:
-            raise BatchError(f"--only: {json_path} was made with --roster {escaped(recorded)}; "
-                             "give --roster (and --lms) again, or the class's roster entry and "
-                             "LMS gradebook would be dropped or left stale")
-        wanted = {by_name[n.rstrip("/")] for n in only}
-        return _Plan(folders, lambda name: result_key(name) in wanted, check, only=wanted)
-    return _Plan(folders, None, check)
-
-
-def shard_text(shard: tuple[int, int]) -> str:
-    return f"{shard[0]}/{shard[1]}"
-
-
-def _open_for_only(path: Path, header: dict, exercises: list[Exercise], keys: set[str],
-                   say: Say) -> tuple[journal.Journal, dict[str, dict[str, ExerciseResult]]]:
-    """The class's journal, opened to add the regraded submissions, and every result it holds
-    but those of `keys`. Refused when there is none, or when it was written for other harness
-    code, exercises or settings (the class folder may have moved)."""
-    if not path.exists():
-        raise BatchError(f"--only regrades submissions of a class graded before, and there is "
-                         f"no journal at {path}: give the --json (or --journal) of that run, "
-                         "or grade the whole class first")
-    try:
-        state = journal.read(path)
-        found = state.header.get("course") or {}
-        mine = {k: v for k, v in header.items() if k != "directory"}
-        theirs = {k: v for k, v in found.items() if k != "directory"}
-        if mine != theirs:
-            raise BatchError(f"--only: {path} was written by a run that differs in "
-                             f"{journal._differences(theirs, mine)}; regrading some learners "
-                             "now would mix two gradings: grade the whole class again")
-        book, state = journal.Journal.resume(path, found)
-    except journal.JournalError as err:
-        raise BatchError(str(err)) from None
-    try:
-        previous = {key: _record(records, exercises) for key, records in state.records.items()
-                    if key not in keys}
-    except (TypeError, ValueError, KeyError) as err:
-        book.close()
-        raise BatchError(f"{path}: a record cannot be read ({type(err).__name__}: {err}); "
-                         "grade the whole class again") from None
-    return book, previous
-
-
-def _open_journal(path: Path, header: dict, exercises: list[Exercise], resume: bool,
-                  say: Say) -> tuple[journal.Journal, dict[str, dict[str, ExerciseResult]]]:
-    """The run's journal, and (resuming) the results it already holds, by result key."""
-    try:
-        if not resume or not path.exists():
-            if resume:
-                say(f"--resume: there is no journal at {path} yet; grading every submission")
-            return journal.Journal.start(path, header), {}
-        book, state = journal.Journal.resume(path, header)
-    except journal.JournalError as err:
-        raise BatchError(str(err)) from None
-    if state.torn:
-        say(f"{path}: its last line was cut short (a run was killed while writing it); "
-            "that submission is graded again")
-    try:
-        previous = {key: _record(records, exercises) for key, records in state.records.items()}
-    except (TypeError, ValueError, KeyError) as err:
-        book.close()
-        raise BatchError(f"{path}: a record cannot be read ({type(err).__name__}: {err}); "
-                         "delete the journal to grade everything again") from None
-    return book, previous
-
-
-def _record(records: list[dict], exercises: list[Exercise]) -> dict[str, ExerciseResult]:
-    found = {r.exercise: r for r in map(ExerciseResult.from_dict, records)}
-    for exercise in exercises:
-        if exercise.id not in found:
-            raise KeyError(f"no result for {exercise.id}")
-    return {e.id: found[e.id] for e in exercises}
-
-
-def from_journal(path: Path, folders: list[Path], exercises: list[Exercise], stopped: str = "",
-                 seconds: float = 0.0) -> ClassResults:
-    """The class's results as the journal at `path` holds them, one per folder in folder
-    order (so a resumed run's files equal an uninterrupted run's); a folder it lacks gets an
-    error verdict saying it was not graded."""
-    records = journal.read(path).records
-    by_submission = {}
-    for folder in folders:
-        key = result_key(folder.name)
-        if key in records:
-            by_submission[folder.name] = _record(records[key], exercises)
-            continue
-        why = f"grading was stopped by {stopped}" if stopped else "grading was stopped"
-        by_submission[folder.name] = {e.id: no_score(e, f"Not graded: {why} before this "
-                                                       "submission was; grade-dir --resume "
-                                                       "grades it") for e in exercises}
-    return ClassResults(exercises, by_submission, seconds)
-
-
-class _Signals:
-    received = ""     # the stop signal that arrived first, as the summary names it
-    armed = True      # False once the results are being written: nothing may cut that short
-
-
-@contextlib.contextmanager
-def _stop_signals() -> Iterator[_Signals]:
-    """SIGTERM and SIGHUP handled as Ctrl-C is (a KeyboardInterrupt in the grading, so the
-    workers are stopped and what was graded is written); the first one only: later ones, and
-    any while the results are written, are ignored."""
-    signals = _Signals()
-
-    def stop(signum: int, frame: Any) -> None:
-        if signals.armed and not signals.received:
-            signals.received = "Ctrl-C (SIGINT)" if signum == signal.SIGINT else \
-                signal.Signals(signum).name
-            raise KeyboardInterrupt(signals.received)
-
-    old = {s: signal.signal(s, stop) for s in journal.STOP_SIGNALS}
-    try:
-        yield signals
-    finally:
-        for s, handler in old.items():
-            signal.signal(s, handler)

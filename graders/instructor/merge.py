@@ -21,19 +21,11 @@ from typing import Any
 
 from graders.evaluator import escaped
 from graders.instructor import gradebook, journal
-from graders.instructor.batch import (
-    CSV_COLUMNS,
-    BatchError,
-    ClassResults,
-    _record,
-    _writable,
-    class_exercises,
-    output_files,
-    summary_rows,
-    summary_text,
-)
+from graders.instructor.batch import BatchError, ClassResults, class_exercises
+from graders.instructor.grade_dir import output_files, results_of, unwritable
 from graders.instructor.roster import RosterCheck
 from graders.instructor.shards import folder_name, shard_of
+from graders.instructor.summary import CSV_COLUMNS, summary_rows, summary_text
 from graders.metadata import ROOT
 from graders.results import ExerciseResult, result_key
 
@@ -97,7 +89,7 @@ def joined(paths: list[Path], root: Path = ROOT) -> tuple[ClassResults, RosterCh
     records = _records(shards, class_keys, count)
     try:
         by_submission: dict[str, dict[str, ExerciseResult]] = {
-            folder_name(key): _record(records[key], exercises) for key in class_keys}
+            folder_name(key): results_of(records[key], exercises) for key in class_keys}
     except (TypeError, ValueError, KeyError) as err:
         raise BatchError(f"merge: a shard's record cannot be read ({type(err).__name__}: "
                          f"{err})") from None
@@ -186,7 +178,7 @@ def merge_command(paths: list[Path], *, root: Path = ROOT, json_path: str,
         if target.resolve() in inputs:
             raise BatchError(f"merge: {target} is one of the shards' files; write the class's "
                              "results to another file")
-        problem = _writable(target)
+        problem = unwritable(target)
         if problem:
             raise BatchError(problem)
     results, check, header = joined(paths, root)

@@ -15,14 +15,11 @@ from pathlib import Path
 import pytest
 
 from graders import cli
-from graders.instructor import batch, gradebook, intake
-from graders.instructor.batch import (
-    ClassResults,
-    gradebook_columns,
-    gradebook_rows,
-    summary_rows,
-)
+from graders.instructor import batch, grade_dir, gradebook, intake
+from graders.instructor.batch import ClassResults
+from graders.instructor.gradebook import gradebook_columns, gradebook_rows
 from graders.instructor.intake import locate_file
+from graders.instructor.summary import summary_rows, summary_text
 from graders.metadata import get_exercise
 from graders.results import ExerciseResult, TestResult, json_safe
 from tests import ROOT
@@ -461,7 +458,7 @@ def test_the_summary_counts(tmp_path: Path) -> None:
     r1 = rows["ex1"]
     assert r1["predictions"] == "A 2; B 1" and r1["predictions_checked"] == 2
     assert r1["predictions_right"] == 1 and r1["first_predictions_right"] == 0
-    text = batch.summary_text(list(rows.values())).splitlines()
+    text = summary_text(list(rows.values())).splitlines()
     assert text[0] == ("ex1 (predict): 2 of 4 complete (50%); not attempted 1, predicted but "
                        "not checked 1, error 0; predictions A 2; B 1, right 1 of 2 checked")
     assert text[1] == ("ex3 (bughunt): 1 of 4 complete (25%); not attempted 0, failing 3 "
@@ -482,7 +479,8 @@ def test_bad_usage_exits_2(tmp_path: Path, capsys, monkeypatch, argv: list[str],
                            bwrap: str) -> None:
     """A wrong argument is what is said, on a machine without bubblewrap too."""
     if bwrap == "missing":
-        monkeypatch.setattr(batch, "sandbox_unavailable", lambda: "bubblewrap is not installed")
+        monkeypatch.setattr(grade_dir, "sandbox_unavailable",
+                            lambda: "bubblewrap is not installed")
     (tmp_path / "empty").mkdir()
     (tmp_path / "class" / "someone").mkdir(parents=True)
     argv = [a.replace("EMPTY", str(tmp_path / "empty")).replace("CLASS", str(tmp_path / "class"))

@@ -17,7 +17,9 @@ from pathlib import Path
 import pytest
 
 from graders.instructor import batch, journal
-from graders.instructor.batch import ClassResults, gradebook_rows
+from graders.instructor.batch import ClassResults
+from graders.instructor.grade_dir import grade_dir_command
+from graders.instructor.gradebook import gradebook_rows
 from graders.metadata import get_exercise
 from graders.results import (
     LEARNER_MARK,
@@ -297,7 +299,7 @@ def test_distinct_folder_names_give_distinct_result_keys() -> None:
 def test_bad_usage_names_the_journal(tmp_path: Path) -> None:
     (tmp_path / "class" / "someone").mkdir(parents=True)
     with pytest.raises(batch.BatchError, match="must be different files"):
-        batch.grade_dir_command(tmp_path / "class", json_path=str(tmp_path / "r.json"),
+        grade_dir_command(tmp_path / "class", json_path=str(tmp_path / "r.json"),
                                 journal_path=str(tmp_path / "r.json"), say=lambda line: None)
 
 

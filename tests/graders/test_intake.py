@@ -25,7 +25,7 @@ import pytest
 
 from graders.evaluator.sandbox import unavailable as sandbox_unavailable
 from graders.instructor.autograder_run import Isolation, grade_submission
-from graders.instructor.batch import grade_dir_command
+from graders.instructor.grade_dir import grade_dir_command
 from graders.instructor.intake import grade_record, submission_folder
 from graders.metadata import get_exercise
 from graders.predict import grade_predict, load_exercise
