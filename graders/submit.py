@@ -66,8 +66,9 @@ def hand_in(root: Path = ROOT) -> tuple[dict[str, bytes], list[str]]:
 
 def _prediction_files(exercise: Exercise, files: dict[str, bytes]) -> str:
     """A predict exercise's record and its runs' metrics, added to `files`; its line."""
-    from graders.predict import counted_prediction, load_exercise
+    from graders.predict import counted_prediction
     from graders.predict.definition import ExerciseDefinitionError
+    from graders.predict.exercise import load_exercise
     from graders.predict.runs import outputs_dir
     from graders.predict.state import PredictStateError, legacy_root, load_state, records_root
     try:

@@ -236,7 +236,8 @@ def _predict_changes(root: Path) -> list[tuple]:
     """(exercise, its base run's name, its other run's name, {key: (base, changed)}) of every
     existing predict-then-run exercise that compares the exercise configuration with one
     other configuration (the only ones a knob can be compared with)."""
-    from graders.predict import ExerciseDefinitionError, load_exercise
+    from graders.predict.definition import ExerciseDefinitionError
+    from graders.predict.exercise import load_exercise
     plain = {k: v for k, v in BASE_CONFIG.items() if k != "seed"}
     found = []
     for exercise in find_exercises(root):
@@ -263,8 +264,8 @@ def duplicate_of(knob: Knob, runs: dict[str, list[dict]], root: Path) -> str | N
     """The id of an existing predict-then-run exercise this knob reproduces, or None: one that
     turns a configuration key of this knob the same way, and whose intended choice holds on
     this knob's measurements at every seed (its own predicates decide)."""
-    from graders.predict import measured_outcome
     from graders.predict.authoring import intended_choices
+    from graders.predict.exercise import measured_outcome
     mine = _config_change([BASE_CONFIG, {**BASE_CONFIG, **knob.config}])
     for ex, base_name, other, theirs in _predict_changes(root):
         if not any(k in theirs and _same_way(v, theirs[k]) for k, v in mine.items()):
@@ -475,7 +476,6 @@ def authoring_problems(path: Path, runs: dict[str, list[dict]], knob: Knob,
                        intended: str) -> list[str]:
     """The authoring check of graders.predict.authoring on a written file, with the sweep's own
     measurements (the very runs its RUNS describe, at seeds 0-4): [] when sound."""
-    from graders.predict import load_exercise
     from graders.predict.authoring import (
         explanation,
         false_claims,
@@ -483,6 +483,7 @@ def authoring_problems(path: Path, runs: dict[str, list[dict]], knob: Knob,
         outcome_of,
         overlapping_choices,
     )
+    from graders.predict.exercise import load_exercise
     ex = load_exercise(path)
     problems = []
     if intended_choices(ex) != [intended]:

@@ -189,8 +189,8 @@ PREDICT_CHECKS = (
 def predict_seeds(exercise: Exercise, count: int) -> list[int]:
     """`count` reference seeds from the exercise's base seed (0 when it cannot be loaded: the
     items then report why)."""
-    from graders.predict import load_exercise
     from graders.predict.authoring import base_seed
+    from graders.predict.exercise import load_exercise
     try:
         first = base_seed(load_exercise(exercise))
     except Exception:  # reported by the items themselves
@@ -200,8 +200,9 @@ def predict_seeds(exercise: Exercise, count: int) -> list[int]:
 
 def predict_evidence(exercise: Exercise, seeds: list[int], work: Path) -> list[Item]:
     """Items 1-5 for a predict-then-run exercise."""
-    from graders.predict import ExerciseDefinitionError, load_exercise
     from graders.predict.authoring import intended_choices
+    from graders.predict.definition import ExerciseDefinitionError
+    from graders.predict.exercise import load_exercise
     try:
         ex = load_exercise(exercise)
         if ex.definition is not None:  # read, not run, so far: does it load in its child?

@@ -272,7 +272,7 @@ def grade_record(sub_dir: Path, exercise: Exercise) -> ExerciseResult:
                 dest.mkdir(parents=True)
                 copy_in(sub_dir, ("outputs", "exercises", ex_id, name, "metrics.json"),
                         dest / "metrics.json", METRICS_LIMIT)
-        from graders.predict import recorded_result
+        from graders.predict.recorded import recorded_result
         from graders.predict.rerun import own_runs
         try:
             result = recorded_result(exercise, state_root=state_root, outputs_root=outputs,

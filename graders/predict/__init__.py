@@ -20,20 +20,22 @@ explanation is the page's.
 
 from __future__ import annotations
 
-import dataclasses
-import hashlib
 import os
 import sys
-from collections.abc import Callable
 from pathlib import Path
 
-from graders.metadata import ExerciseNotFound, MetadataError, find_exercises, get_exercise
-from graders.predict.definition import (
-    Definition,
-    ExerciseDefinitionError,
-    read_definition,
+from graders.predict.definition import ExerciseDefinitionError
+from graders.predict.exercise import (
+    LOAD_ERRORS,
+    PredictExercise,
+    load_exercise,
+    measured_numbers,
+    measured_outcome,
+    number_text,
+    question_text,
+    wrap,
 )
-from graders.predict.keys import is_intended, unseal
+from graders.predict.keys import unseal
 from graders.predict.runs import (
     RunEvidence,
     RunProblem,
@@ -59,152 +61,10 @@ from graders.results import ExerciseResult, TestResult, no_score
 WHY_RUN = {"missing": "no earlier run", "stale": "the earlier run predates your prediction",
            "corrupt": "the earlier metrics were unreadable",
            "mismatch": "the earlier run used another configuration or code"}
-KEY_FIELDS = ("answer_salt", "answer_sha256", "explanation_sealed")  # absent in a release
-LOAD_ERRORS = (ExerciseNotFound, MetadataError, ExerciseDefinitionError, TypeError, OSError)
-
-
-@dataclasses.dataclass
-class PredictExercise:
-    """What this module needs of an exercise: its metadata, runs, numbers and predicates."""
-    id: str
-    path: Path
-    meta: dict
-    runs: dict
-    numbers: list
-    predicates: dict
-    claims: dict = dataclasses.field(default_factory=dict)  # choice -> [f(metrics) -> bool]
-    definition: Definition | None = None    # what was read of the file; its rules' child
-
-    @property
-    def choices(self) -> dict:
-        return self.meta["choices"]
-
-    def predict_command(self) -> str:
-        return f"python -m graders predict {self.id} {'|'.join(self.choices)}"
-
-    def check_command(self) -> str:
-        return f"python -m graders check {self.id}"
-
-    @property
-    def keyed(self) -> bool:
-        """Whether this copy holds the answer key (a course checkout) or not (a release)."""
-        return all(k in self.meta for k in KEY_FIELDS)
-
-    def intended(self, choice: str | None) -> bool | None:
-        """Whether `choice` is the intended outcome; None when this copy has no key."""
-        return is_intended(self.meta, choice) if self.keyed else None
-
-
-class Rule:
-    """One predicate or claim of an exercise file, as the trusted side holds it: the name and
-    docstring read from the file, its verdict on a measurement computed in the evaluator
-    child (`Definition.verdict`); raises PredicateError when the rule raised there."""
-
-    def __init__(self, definition: Definition, choice: str, function: str,
-                 claim: int | None = None):
-        self.definition, self.choice, self.claim = definition, choice, claim
-        self.__name__ = function
-        self.__doc__ = definition.docs.get(function, "")
-
-    def __call__(self, metrics: dict) -> bool:
-        answer = self.definition.verdict(metrics)
-        if self.claim is None:
-            return answer["holds"][self.choice]
-        return answer["claims"][self.choice][self.claim]
-
-    def __repr__(self) -> str:
-        return f"<rule {self.__name__} of {self.definition.path.name}>"
-
-
-def _exercise_file(exercise) -> Path:
-    """Accept an Exercise of graders.metadata (or anything with a .path), an id, or a path."""
-    if isinstance(exercise, os.PathLike) or (isinstance(exercise, str)
-                                             and exercise.endswith(".py")):
-        return Path(exercise)
-    if isinstance(exercise, str):
-        return get_exercise(exercise).path  # ExerciseNotFound lists the valid ids
-    if getattr(exercise, "path", None) is not None:
-        return Path(exercise.path)
-    raise TypeError(f"cannot find the file of exercise {exercise!r}")
-
-
-def _predict_ids() -> str:
-    try:
-        return ", ".join(e.id for e in find_exercises() if e.kind == "predict")
-    except MetadataError:
-        return "(unknown: an exercise file's metadata is broken)"
-
-
-def load_exercise(exercise) -> PredictExercise:
-    """The exercise file's definitions, read without running it (its predicates run in an
-    evaluator child when they are asked), and its shape checked."""
-    if isinstance(exercise, PredictExercise):
-        return exercise
-    path = _exercise_file(exercise)
-    definition = read_definition(path)
-    values = definition.values
-    meta = values.get("EXERCISE")
-    runs = values.get("RUNS")
-    numbers = values.get("NUMBERS")
-    rules = definition.rules
-    if isinstance(meta, dict) and meta.get("kind") not in (None, "predict"):
-        raise ExerciseDefinitionError(
-            f"{meta.get('id', path.stem)} is a {meta['kind']} exercise, not predict-then-run "
-            f"(those are: {_predict_ids()})")
-    problems = []
-    if not isinstance(meta, dict):
-        problems.append("EXERCISE is not a metadata dict")
-    else:
-        for key in ("id", "title", "prompt", "choices"):
-            if key not in meta:
-                problems.append(f"EXERCISE lacks {key!r}")
-        # the key is all or nothing: a learner release strips all three, a course checkout
-        # holds all three; one or two is a broken edit
-        keyed = [k for k in KEY_FIELDS if k in meta]
-        if keyed and len(keyed) != len(KEY_FIELDS):
-            problems.append(f"EXERCISE has {', '.join(keyed)} but not "
-                            f"{', '.join(k for k in KEY_FIELDS if k not in keyed)}")
-        if isinstance(rules, dict) and isinstance(meta.get("choices"), dict) \
-                and set(rules) != set(meta["choices"]):
-            problems.append("PREDICATES and EXERCISE['choices'] name different letters")
-    if not isinstance(runs, dict) or not runs or not all(
-            isinstance(r, dict) and "argv" in r and "config" in r for r in runs.values()):
-        problems.append("RUNS must map run names to {'argv': [...], 'config': {...}}")
-    if not isinstance(rules, dict) or not all(definition.defined(f) for f in rules.values()):
-        problems.append("PREDICATES must map each choice to a function")
-    if not isinstance(numbers, list):
-        problems.append("NUMBERS must list (label, run, key)")
-    if not all(definition.defined(f) and definition.docs[f].strip()
-               for fns in definition.claims.values() for f in fns):
-        problems.append("CLAIMS must map a choice to functions with a docstring each (the "
-                        "numbers its text states)")
-    if problems:
-        raise ExerciseDefinitionError(f"{path}: " + "; ".join(problems))
-    predicates = {c: Rule(definition, c, f) for c, f in rules.items()}
-    claims = {c: [Rule(definition, c, f, i) for i, f in enumerate(fns)]
-              for c, fns in definition.claims.items()}
-    return PredictExercise(meta["id"], path, meta, runs, numbers, predicates, claims,
-                           definition)
-
-
-# --- outcome ----------------------------------------------------------------------------------
-def measured_outcome(ex: PredictExercise, metrics: dict) -> tuple[str | None, list[str]]:
-    """(the one choice whose predicate holds, or None; every choice that holds)."""
-    holding = [c for c, pred in ex.predicates.items() if pred(metrics)]
-    return (holding[0] if len(holding) == 1 else None), holding
-
-
-def _number_text(value) -> str:
-    return str(value) if isinstance(value, int) else f"{value:.3f}"
-
-
-def measured_numbers(ex: PredictExercise, metrics: dict) -> dict[str, float]:
-    """The numbers behind the outcome, keyed "run.metric" (stable names for the record)."""
-    return {f"{run}.{key}": metrics[run][key] for _, run, key in ex.numbers}
 
 
 # --- results ----------------------------------------------------------------------------------
-def _result(ex: PredictExercise, state: str, message: str, extra: dict | None = None,
+def predict_result(ex: PredictExercise, state: str, message: str, extra: dict | None = None,
             next_step: str = "") -> ExerciseResult:
     """One test worth the exercise's points: complete (state checked) or not."""
     points = float(ex.meta.get("points", 1))
@@ -225,22 +85,8 @@ def _error(exercise, message: str) -> ExerciseResult:
 
 
 def _not_attempted(ex: PredictExercise) -> ExerciseResult:
-    return _result(ex, "not_attempted", "Not attempted: predict first, then check. "
+    return predict_result(ex, "not_attempted", "Not attempted: predict first, then check. "
                    + question_text(ex), {"prediction": None}, ex.predict_command())
-
-
-def question_text(ex: PredictExercise) -> str:
-    """The question and its choices, as `check` shows them before a prediction: nothing
-    measured, nothing explained."""
-    lines = ["The question:", "", _wrap(ex.meta["prompt"], "  "), ""]
-    lines += [_wrap(f"({c}) {text}", "  ", "      ") for c, text in ex.choices.items()]
-    return "\n".join(lines)
-
-
-def _wrap(text: str, first: str, rest: str | None = None, width: int = 92) -> str:
-    import textwrap
-    return textwrap.fill(" ".join(text.split()), width, initial_indent=first,
-                         subsequent_indent=first if rest is None else rest)
 
 
 # --- the three entry points ---------------------------------------------------------------------
@@ -297,7 +143,7 @@ def predict(exercise, choice: str | None, again: bool = False, *,
     counted = counted_prediction(state)
     if counted["hash"] != event["hash"]:  # the README's rule: revised after an outcome
         shown = state.checks[0]["time"]
-        print(_wrap(f"An outcome was shown already (your check of {shown}), so {letter} is "
+        print(wrap(f"An outcome was shown already (your check of {shown}), so {letter} is "
                     f"recorded but does not count: the prediction that counts stays "
                     f"{counted['choice']}, and the exercise stays complete. "
                     f"{ex.check_command()} shows the outcome again.", ""))
@@ -345,7 +191,7 @@ def _load_record(exercise_id: str, state_root) -> PredictionState | None:
     return load_state(exercise_id, records_root(state_root), legacy_root(state_root))
 
 
-def _committed(exercise, state_root) -> ExerciseResult | tuple:
+def read_committed(exercise, state_root) -> ExerciseResult | tuple:
     """(exercise, state, latest prediction), or the result that ends grading before a run:
     an unknown exercise, a broken record, or no prediction yet."""
     try:
@@ -355,15 +201,16 @@ def _committed(exercise, state_root) -> ExerciseResult | tuple:
     try:
         state = _load_record(ex.id, state_root)
     except PredictStateError as err:
-        return _result(ex, "error", str(err), {"error": "broken prediction record"})
+        return predict_result(ex, "error", str(err), {"error": "broken prediction record"})
     latest = state.latest_prediction if state else None
     if latest is None:
         return _not_attempted(ex)
     bad = [p.get("choice") for p in state.predictions if p.get("choice") not in ex.choices]
     if bad:  # a hand-made record: only the exercise's own letters can be predicted
-        return _result(ex, "error", f"the prediction record holds the choice {bad[0]!r}, which "
-                       f"is not one of {', '.join(ex.choices)}: it was not made by "
-                       f"`python -m graders predict`", {"error": "unknown choice"})
+        return predict_result(
+            ex, "error", f"the prediction record holds the choice {bad[0]!r}, which "
+                         f"is not one of {', '.join(ex.choices)}: it was not made by "
+                         f"`python -m graders predict`", {"error": "unknown choice"})
     return ex, state, latest
 
 
@@ -372,7 +219,7 @@ def grade_predict(exercise, *, run: bool = True,
                   outputs_root: str | os.PathLike | None = None) -> ExerciseResult:
     """Grade one predict-then-run exercise (see the module docstring). With run=False the
     reference is never launched: only existing runs count (batch grading, tests)."""
-    committed = _committed(exercise, state_root)
+    committed = read_committed(exercise, state_root)
     if isinstance(committed, ExerciseResult):
         return committed
     ex, state, latest = committed
@@ -385,7 +232,7 @@ def grade_predict(exercise, *, run: bool = True,
     try:
         code_sha = reference_sha256()
     except OSError as err:
-        return _result(ex, "error", f"cannot read the reference program ({err})",
+        return predict_result(ex, "error", f"cannot read the reference program ({err})",
                        {"error": "reference missing"})
     evidence, problems = _settling_runs(ex, dirs, target, code_sha)
     ran_now: dict[str, str] = {}  # run name -> why an earlier run could not be used
@@ -393,16 +240,17 @@ def grade_predict(exercise, *, run: bool = True,
         try:
             launch({n: ex.runs[n] for n in problems}, dirs)
         except RunProblem as err:
-            return _result(ex, "error", str(err), {"error": "the experiment failed"})
+            return predict_result(ex, "error", str(err), {"error": "the experiment failed"})
         ran_now = {name: p.kind for name, p in problems.items()}
         fresh, problems = _settling_runs(ex, {n: dirs[n] for n in ran_now}, target, code_sha)
         evidence |= fresh
     if problems:
         text = "\n".join(f"- {name}: {p}" for name, p in problems.items())
         if run:  # we just made these runs and they still do not pass: the environment is broken
-            return _result(ex, "error", f"The experiment ran but its output cannot be used:\n"
-                           f"{text}", {"error": "unusable metrics"})
-        return _result(ex, "predicted",
+            return predict_result(
+                ex, "error", f"The experiment ran but its output cannot be used:\n"
+                             f"{text}", {"error": "unusable metrics"})
+        return predict_result(ex, "predicted",
                        f"Prediction {target['choice']} is committed, but no run started after "
                        f"it settles it yet:\n{text}", {"prediction": target["choice"]},
                        ex.check_command())
@@ -439,7 +287,7 @@ def _report(ex: PredictExercise, state: PredictionState, latest: dict,
         outcome, holding = measured_outcome(ex, metrics)
     except (KeyError, TypeError, ValueError, ExerciseDefinitionError) as err:
         # read_run checked the keys we know of; a rule that raised in the child says so
-        return _result(ex, "error", f"a predicate could not read the metrics ({err!r})",
+        return predict_result(ex, "error", f"a predicate could not read the metrics ({err!r})",
                        {"error": "predicate failed"})
     numbers = measured_numbers(ex, metrics)
     intended = ex.intended(outcome)
@@ -456,13 +304,13 @@ def _report(ex: PredictExercise, state: PredictionState, latest: dict,
         try:
             save_state(state)
         except OSError as err:
-            return _result(ex, "error", f"cannot record the check in {state.path}: {err}",
+            return predict_result(ex, "error", f"cannot record the check in {state.path}: {err}",
                            {"error": "state not writable"})
 
     lines = _runs_lines(ex, state, latest, evidence, ran_now, metrics)
     lines += _outcome_lines(ex, state, latest, outcome, holding, intended)
     lines.append("Complete: a prediction was committed before a real run.")
-    return _result(ex, "checked", "\n".join(lines), _extra(state, latest, record))
+    return predict_result(ex, "checked", "\n".join(lines), extra_data(state, latest, record))
 
 
 def _runs_lines(ex: PredictExercise, state: PredictionState, latest: dict,
@@ -480,7 +328,7 @@ def _runs_lines(ex: PredictExercise, state: PredictionState, latest: dict,
                      f"{utc_text(ev.started_ns)}, {ev.metrics['provenance']['wall_time_s']} s)")
     lines.append("Measured:")
     width = max(len(label) for label, _, _ in ex.numbers)
-    lines += [f"  {label:<{width}}  {_number_text(metrics[run][key])}"
+    lines += [f"  {label:<{width}}  {number_text(metrics[run][key])}"
               for label, run, key in ex.numbers]
     return lines
 
@@ -490,33 +338,33 @@ def _outcome_lines(ex: PredictExercise, state: PredictionState, latest: dict,
     """The outcome, whether the prediction that counts matched it, and why it happened."""
     if outcome is None:
         which = ", ".join(holding) if holding else "none"
-        return [_wrap(f"Outcome: the measurement matches no single choice (holding: {which}). "
+        return [wrap(f"Outcome: the measurement matches no single choice (holding: {which}). "
                       "That is the harness's problem, not yours: tell your instructor.", "")]
-    lines = [_wrap(f"Outcome: {outcome} — {ex.choices[outcome]}", "", "  ")]
+    lines = [wrap(f"Outcome: {outcome} — {ex.choices[outcome]}", "", "  ")]
     rule = (ex.predicates[outcome].__doc__ or "").strip()
     if rule:
-        lines.append(_wrap(f"(it held because {rule})", "  "))
+        lines.append(wrap(f"(it held because {rule})", "  "))
     counted = counted_prediction(state)
     if counted["hash"] != latest["hash"]:
-        lines.append(_wrap(f"Your prediction {latest['choice']} was made after an outcome had "
+        lines.append(wrap(f"Your prediction {latest['choice']} was made after an outcome had "
                            f"been shown, so it is recorded but does not count; the one that "
                            f"counts is {counted['choice']}, committed before.", ""))
     if outcome == counted["choice"]:
         lines.append(f"Your prediction ({counted['choice']}) matched the measurement.")
     else:
-        lines.append(_wrap(f"Your prediction ({counted['choice']}) did not match. That costs "
+        lines.append(wrap(f"Your prediction ({counted['choice']}) did not match. That costs "
                            "no points: the point was to commit first and let the run decide.",
                            ""))
     text = unseal(ex.meta["explanation_sealed"], ex.id, ex.meta["answer_salt"], outcome) \
         if intended else None
     if text:
-        lines += ["Why:", _wrap(text, "  ")]
+        lines += ["Why:", wrap(text, "  ")]
     elif intended is None:  # a release: no sealed text, the chapter explains it
-        lines.append(_wrap(f"Why: the chapter page explains this outcome in the folds marked "
+        lines.append(wrap(f"Why: the chapter page explains this outcome in the folds marked "
                            f"{ex.id}, after the question (python -m site_render build, then "
                            "open build/site/index.html); open them now.", ""))
     else:
-        lines.append(_wrap("This is not the outcome the exercise was written for, so its "
+        lines.append(wrap("This is not the outcome the exercise was written for, so its "
                            "explanation is withheld; tell your instructor (with the numbers "
                            "above).", ""))
     return lines
@@ -532,7 +380,7 @@ def counted_prediction(state: PredictionState) -> dict:
     return before[-1] if before else state.predictions[0]
 
 
-def _extra(state: PredictionState, latest: dict, record: dict) -> dict:
+def extra_data(state: PredictionState, latest: dict, record: dict) -> dict:
     """What the instructor gets (Gradescope extra_data): the counted prediction (before any
     outcome was shown), right or wrong; the first and the latest."""
     predictions, outcome = state.predictions, record["outcome"]
@@ -549,118 +397,3 @@ def _extra(state: PredictionState, latest: dict, record: dict) -> dict:
         "numbers": record["numbers"], "runs": record["runs"],
     }
 
-
-def recorded_result(exercise, *, state_root: str | os.PathLike | None = None,
-                    outputs_root: str | os.PathLike | None = None,
-                    own_runs: Callable[[dict], dict[str, RunEvidence]] | None = None
-                    ) -> ExerciseResult:
-    """Grade a submitted record (batch grading; nothing of the submission is run): complete
-    when a check settled the prediction that counts (or the latest) with runs that started
-    after it; a revision made after an outcome was shown is recorded and costs nothing.
-
-    `own_runs(RUNS)` gives the grader's own runs of the exercise's RUNS (graders.predict.
-    rerun's, what grade-dir and the Gradescope runner pass; asked only for a record a check
-    settled): the outcome and whether the prediction was right are decided on them, and a
-    record whose claims disagree with them (its outcome, the metrics handed in under
-    `outputs_root`) is not complete ("claimed run disagrees"). Without it the record is read
-    as it is (self-reported): each recorded metrics SHA-256 is compared with the file under
-    `outputs_root` (extra_data `metrics_verified`)."""
-    committed = _committed(exercise, state_root)
-    if isinstance(committed, ExerciseResult):
-        return committed
-    ex, state, latest = committed
-    counted = counted_prediction(state)
-    # a check that settled the prediction that counts (or the latest) completes the exercise;
-    # a revision made after that outcome is recorded and never costs the point
-    record = None
-    for check in state.checks:
-        target = counted if check.get("prediction_hash") == counted["hash"] else \
-            latest if check.get("prediction_hash") == latest["hash"] else None
-        runs = check.get("runs")
-        if target is not None and isinstance(runs, dict) and set(runs) == set(ex.runs) \
-                and all(isinstance(r, dict) and isinstance(r.get("started_ns"), int)
-                        and r["started_ns"] >= target["time_ns"] for r in runs.values()):
-            record = check
-    runs = record.get("runs") if record else None
-    if record is None:
-        return _result(ex, "predicted", f"Prediction {latest['choice']} is committed; no check "
-                       "settled it with runs started after it.", {"prediction": latest["choice"]},
-                       ex.check_command())
-    revised = "" if counted["hash"] == latest["hash"] else \
-        f" (then changed to {latest['choice']} after an outcome was shown: not counted)"
-    if own_runs is not None:
-        return _settled_on_own_runs(ex, state, latest, record, own_runs, outputs_root, revised)
-    verified = None
-    if outputs_root is not None:
-        found = {}
-        for name, run in runs.items():
-            path = Path(outputs_root) / ex.id / name / "metrics.json"
-            if path.is_file():
-                found[name] = hashlib.sha256(path.read_bytes()).hexdigest() == run.get(
-                    "metrics_sha256")
-        verified = all(found.values()) if len(found) == len(runs) else (
-            False if not all(found.values()) else None)
-    extra = _extra(state, latest, record) | {"metrics_verified": verified,
-                                             "self_reported": True}
-    if ex.keyed:  # the harness's own key decides, not what the learner's copy recorded
-        extra["outcome_is_intended"] = ex.intended(record.get("outcome"))
-    message = (f"Prediction {counted['choice']} committed {counted['time']}{revised}, settled "
-               f"by the check of {record['time']}: outcome {record.get('outcome') or 'none'} "
-               f"({'matched' if record.get('outcome') == counted['choice'] else 'did not match'})."
-               "\nThis record is self-reported: it is the learner's own file, read as it was "
-               "submitted (nothing was re-run).")
-    return _result(ex, "checked", message, extra)
-
-
-def _settled_on_own_runs(ex: PredictExercise, state: PredictionState, latest: dict,
-                         record: dict, own_runs: Callable[[dict], dict[str, RunEvidence]],
-                         outputs_root, revised: str) -> ExerciseResult:
-    """recorded_result's verdict on the grader's own runs (see graders.predict.rerun)."""
-    from graders.predict import rerun
-    counted = counted_prediction(state)
-    try:
-        own = own_runs(ex.runs)
-    except (RunProblem, OSError) as err:  # the grading setup's problem, said as such
-        return _result(ex, "error", f"The grader could not make its own run of {ex.id}'s "
-                       f"configuration, on which a record is judged ({err}). This is a problem "
-                       "of the grading setup, not of your work.", {"error": "grader run failed"})
-    submitted = rerun.submitted_metrics(outputs_root, ex.id, list(own))
-    try:
-        seen = rerun.compare(ex, record, own, submitted)
-    except (KeyError, TypeError, ValueError, ExerciseDefinitionError) as err:
-        return _result(ex, "error", f"the exercise's predicates could not read the grader's own "
-                       f"run ({err!r})", {"error": "predicate failed"})
-    metrics = {name: ev.metrics for name, ev in own.items()}
-    numbers = measured_numbers(ex, metrics)
-    claimed = {"outcome": record.get("outcome"), "numbers": record.get("numbers"),
-               "runs": record.get("runs")}
-    mine = {**record, "outcome": seen.outcome, "holding": seen.holding,
-            "outcome_is_intended": ex.intended(seen.outcome), "numbers": numbers,
-            "runs": {name: ev.record() for name, ev in own.items()}}
-    extra = _extra(state, latest, mine) | {
-        "metrics_verified": seen.verified, "self_reported": True,
-        "self_reported_part": "that the prediction was committed before the run was seen",
-        "run_verdict": seen.verdict, "claimed_run_disagrees": bool(seen.disagreements),
-        "disagreements": seen.disagreements, "claimed": claimed,
-        "graded_on": "the grader's own run"}
-    width = max(len(label) for label, _, _ in ex.numbers)
-    right = "matched" if seen.outcome == counted["choice"] else "did not match"
-    lines = [f"Prediction {counted['choice']} committed {counted['time']}{revised}; the "
-             f"record's check of {record['time']} claims outcome "
-             f"{record.get('outcome') or 'none'}.",
-             "The grader ran the exercise's runs itself (the same configuration, the reference "
-             "program) and measured:"]
-    lines += [f"  {label:<{width}}  {_number_text(metrics[run][key])}"
-              for label, run, key in ex.numbers]
-    lines.append(f"Outcome on the grader's run: {seen.outcome or 'none (no single choice)'}; "
-                 f"your prediction ({counted['choice']}) {right}.")
-    lines += [f"Note: {note}." for note in seen.notes]
-    if seen.disagreements:
-        lines.append(f"{rerun.DISAGREES.capitalize()}:")
-        lines += [f"  - {d}." for d in seen.disagreements]
-        lines.append(rerun.SELF_REPORTED)
-        return _result(ex, "predicted", "\n".join(lines), extra,
-                       f"delete outputs/exercises/{ex.id}/, run {ex.check_command()}, and hand "
-                       "in the record it writes")
-    lines.append(f"The record's claims agree with the grader's run. {rerun.SELF_REPORTED}")
-    return _result(ex, "checked", "\n".join(lines), extra)

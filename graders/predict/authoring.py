@@ -14,7 +14,7 @@ import dataclasses
 from hypothesis import HealthCheck, Verbosity, given, settings
 from hypothesis import strategies as st
 
-from graders.predict import PredictExercise, measured_outcome
+from graders.predict.exercise import PredictExercise, measured_outcome
 from graders.predict.keys import is_intended, unseal
 from graders.predict.runs import REQUIRED_METRICS, RunProblem, stored_runs
 

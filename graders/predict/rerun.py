@@ -60,7 +60,7 @@ def outcome_of(ex: Any, metrics: dict) -> tuple[str | None, list[str]]:
     is closed right after (no torch-importing child is kept open beside the ones grading
     code). The answer is kept in the run store too (`outcomes/`, beside the runs it was
     measured on), so the Gradescope image's setup.sh measures it once for every submission."""
-    from graders.predict import measured_outcome
+    from graders.predict.exercise import measured_outcome
     from graders.predict.runs import store_dir
     data = ex.definition.data if ex.definition is not None else b""
     key = hashlib.sha256(data + b"\0" + json.dumps(
@@ -215,8 +215,8 @@ def warm(root: Path | None = None, say: Any = print) -> int:
     Gradescope bundle's setup.sh runs once, while the image is built: each submission then
     finds them in the run store instead of making them). 0 made or found, 1 on failure."""
     from graders.metadata import ROOT, find_exercises
-    from graders.predict import load_exercise
     from graders.predict.definition import ExerciseDefinitionError
+    from graders.predict.exercise import load_exercise
     from graders.predict.runs import RunProblem, store_dir
     for exercise in find_exercises(root or ROOT):
         if exercise.kind != "predict":

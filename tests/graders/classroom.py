@@ -78,7 +78,7 @@ def code(exercise: str, kind: str) -> str:
 def real_outcome(exercise: str) -> str | None:
     """The outcome of the exercise's own runs, as the grader measures it (graders.predict.
     rerun: the run store's runs, made once per session and shared with every grader)."""
-    from graders.predict import load_exercise, measured_outcome
+    from graders.predict.exercise import load_exercise, measured_outcome
     from graders.predict.rerun import own_runs
     ex = load_exercise(exercise)
     return measured_outcome(ex, {n: r.metrics for n, r in own_runs(ex.runs).items()})[0]

@@ -493,7 +493,7 @@ def test_bad_usage_exits_2(tmp_path: Path, capsys, monkeypatch, argv: list[str],
 @pytest.mark.training   # the grader's own toy runs settle the records
 def test_a_record_helper_makes_records_the_graders_accept(tmp_path: Path) -> None:
     """The synthetic records of this file and the benchmark are what recorded_result reads."""
-    from graders.predict import recorded_result
+    from graders.predict.recorded import recorded_result
     record(tmp_path, "ex2", "checked")
     result = recorded_result("ex2", state_root=tmp_path / ".z2r")
     assert result.state == "checked" and result.extra_data["prediction"] == "B"

@@ -18,8 +18,8 @@ from graders.draft.knobs import KNOBS, METRICS
 from graders.draft.record import write_record
 from graders.instructor.release import leaks, release_content, secrets_of
 from graders.metadata import read_exercise, read_literals
-from graders.predict import load_exercise
 from graders.predict.authoring import explanation, intended_choices
+from graders.predict.exercise import load_exercise
 from tests import ROOT
 from tests.graders.test_promote import ENV, PY, _consistent_chapter, git
 

@@ -28,7 +28,8 @@ from graders.instructor.autograder_run import Isolation, grade_submission
 from graders.instructor.grade_dir import grade_dir_command
 from graders.instructor.intake import grade_record, submission_folder
 from graders.metadata import get_exercise
-from graders.predict import grade_predict, load_exercise
+from graders.predict import grade_predict
+from graders.predict.exercise import load_exercise
 from graders.predict.rerun import DISAGREES, own_runs
 from graders.predict.state import new_state, save_state, state_path
 from graders.profiles import KEY_ENV

@@ -280,7 +280,7 @@ def test_the_predict_exercises_runs_copy_the_one_toy_configuration():
     for exercise in find_exercises(ROOT):
         if exercise.kind != "predict":
             continue
-        from graders.predict import load_exercise
+        from graders.predict.exercise import load_exercise
         for name, run in load_exercise(exercise).runs.items():
             argv, extra = run["argv"], run["argv"][len(TOY_ARGV):]
             assert tuple(argv[:len(TOY_ARGV)]) == TOY_ARGV, (exercise.id, name)

@@ -17,16 +17,11 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from graders.predict import (
-    grade_predict,
-    load_exercise,
-    measured_outcome,
-    predict,
-    predict_status,
-    recorded_result,
-)
+from graders.predict import grade_predict, predict, predict_status
 from graders.predict.authoring import false_claims, reference_outcomes
+from graders.predict.exercise import load_exercise, measured_outcome
 from graders.predict.keys import answer_digest, is_intended, seal, unseal
+from graders.predict.recorded import recorded_result
 from graders.predict.runs import reference_sha256
 from graders.predict.state import PredictStateError, load_state, new_state, save_state, state_path
 from tests import ROOT
