@@ -118,7 +118,7 @@ def zip_bytes(files: dict[str, bytes]) -> bytes:
 
 def submit_command(args: argparse.Namespace) -> int:
     """Write the hand-in zip; 0 written, 2 refused (nothing written)."""
-    from graders.cli import CliError
+    from graders.commands import CliError
     from reference.atomic import write_bytes_atomic
     root = Path(args.root or ROOT)
     out = Path(args.out) if args.out else root / DEFAULT_OUT

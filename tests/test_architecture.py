@@ -103,7 +103,6 @@ def test_the_checker_sees_a_forbidden_arrow(tmp_path):
 # but still listed here.
 KNOWN_CYCLES = {
     ("graders.evaluator", "graders.evaluator.sandbox"),
-    ("graders.cli", "graders.instructor.release", "graders.submit"),
 }
 
 

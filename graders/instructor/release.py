@@ -366,7 +366,7 @@ def _git_init(folder: Path) -> None:
 
 def release_command(args: argparse.Namespace) -> int:
     """`python -m graders release --out DIR [--git]`: 0 written, 2 refused."""
-    from graders.cli import CliError
+    from graders.commands import CliError
     root = Path(args.root or ROOT)
     try:
         files = write_release(Path(args.out), root, git=args.git)
