@@ -182,6 +182,7 @@ os.kill(os.getppid(), signal.SIGKILL)  # unsandboxed, its parent is the grading 
 """
 
 
+@pytest.mark.child   # in the pool's worker processes, which the quick run's guard never sees
 def test_a_submission_that_kills_its_worker_costs_no_classmate_anything(tmp_path: Path):
     # Without the sandbox (grade-dir --no-sandbox), learner code can kill the worker process
     # that classmates' tasks wait in; they are graded again alone, and only the killer loses.

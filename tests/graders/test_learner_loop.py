@@ -164,6 +164,7 @@ def test_a_verdict_is_kept_under_the_files_bytes_and_the_graders_version(course,
     assert learner.cached(exercise) is None
 
 
+@pytest.mark.child   # `status` grades in a `python -c` process the guard does not read
 def test_status_answers_from_the_cache_in_a_fresh_process(course, private_state):
     """The learner's command itself: a second `status` in a new process grades nothing (its
     evaluator would import torch: the process's modules say whether it did)."""
