@@ -284,8 +284,7 @@ def run(root: Path, *, mode: str = "auto", uid_spec: str = LEARNER_USER,
     results_dir = root / "results"
     results_dir.mkdir(parents=True, exist_ok=True)
     target = results_dir / "results.json"
-    # The exercises, graders and solutions are the bundle's own (the checkout these graders
-    # belong to), whatever the submission holds: a submitted checkout has exercises too.
+    # The exercises, graders and solutions are the bundle's own, whatever the submission holds
     source = harness_root()
     exercises: list[Exercise] = []
     notes: list[str] = []

@@ -32,13 +32,12 @@ def recorded_result(exercise, *, state_root: str | os.PathLike | None = None,
     when a check settled the prediction that counts (or the latest) with runs that started
     after it; a revision made after an outcome was shown is recorded and costs nothing.
 
-    `own_runs(RUNS)` gives the grader's own runs of the exercise's RUNS (graders.predict.
-    rerun's, what grade-dir and the Gradescope runner pass; asked only for a record a check
-    settled): the outcome and whether the prediction was right are decided on them, and a
-    record whose claims disagree with them (its outcome, the metrics handed in under
-    `outputs_root`) is not complete ("claimed run disagrees"). Without it the record is read
-    as it is (self-reported): each recorded metrics SHA-256 is compared with the file under
-    `outputs_root` (extra_data `metrics_verified`)."""
+    `own_runs(RUNS)`: the grader's own runs of the exercise's RUNS (graders.predict.rerun's,
+    as grade-dir and the Gradescope runner pass; asked only for a record a check settled).
+    The outcome and whether the prediction was right are decided on them, and a record whose
+    claims (its outcome, the metrics handed in under `outputs_root`) disagree with them is
+    not complete ("claimed run disagrees"). Without it the record is read as it is: each
+    recorded metrics SHA-256 is compared with the file under `outputs_root`."""
     committed = read_committed(exercise, state_root)
     if isinstance(committed, ExerciseResult):
         return committed
