@@ -109,8 +109,9 @@ def grade_code(submission: str, files: list[tuple[str, str, int, str]], root: st
     exercises = {e.id: e for e in find_exercises(Path(root))}
     jobs = [Job(exercises[ex_id], Path(path), escaped(f"{submission}/{shown}"), "", step)
             for ex_id, path, step, shown in files]
-    limits = Limits(call_s=time_limit or Limits.call_s, exercise_s=timeout,
-                    run_as=None if sandbox else run_as)
+    # --time-limit reaches each call through grade_files (run_suite's call_limit), the one
+    # place a call's limit is chosen: the caller's, else the exercise's, else Limits.call_s
+    limits = Limits(exercise_s=timeout, run_as=None if sandbox else run_as)
     try:
         return [r.to_dict() for r in grade_files(jobs, sandbox=sandbox, limits=limits,
                                                  time_limit=time_limit)]
