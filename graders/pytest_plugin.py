@@ -314,12 +314,11 @@ def pytest_configure(config: pytest.Config) -> None:
     problem = environment_problem()
     if problem:
         raise pytest.UsageError(problem)
-    if _grades_exercises(config) and tuple(config.invocation_params.args) == \
-            tuple(sys.argv[1:]):
-        atexit.register(_end_now, config)
-    if _grades_exercises(config):  # the child imports torch while pytest collects
+    if _grades_exercises(config):
+        if tuple(config.invocation_params.args) == tuple(sys.argv[1:]):
+            atexit.register(_end_now, config)   # the process's own command line only
         from graders.evaluator import Evaluator
-        try:
+        try:   # the child imports torch while pytest collects
             config.stash[_SPARE] = Evaluator()
         except OSError:
             pass
