@@ -15,7 +15,7 @@ LMS_FORMATS = ("canvas",)   # graders.instructor.gradebook writes each (not impo
 
 
 def cmd_promote(args: argparse.Namespace) -> int:
-    from graders.instructor.promote import PromoteError, promote, undo
+    from graders.authoring.promote import PromoteError, promote, undo
     try:
         if args.undo:
             if args.seeds is not None:
@@ -52,14 +52,14 @@ def cmd_grade_dir(args: argparse.Namespace) -> int:
 def cmd_draft(args: argparse.Namespace) -> int:
     # Each verb's module owns its arguments' meaning; this only dispatches.
     if args.verb == "bughunt":
-        from graders.draft.bughunt import draft_bughunt
+        from graders.authoring.draft.bughunt import draft_bughunt
         return draft_bughunt(args)
-    from graders.draft.sweep import draft_predict
+    from graders.authoring.draft.sweep import draft_predict
     return draft_predict(args)
 
 
 def cmd_autograder(args: argparse.Namespace) -> int:
-    from graders.instructor.autograder import autograder_command
+    from graders.authoring.bundle import autograder_command
     return autograder_command(args)
 
 
@@ -175,7 +175,7 @@ def _autograder_args(p: argparse.ArgumentParser) -> None:
 
 
 def cmd_release(args: argparse.Namespace) -> int:
-    from graders.instructor.release import release_command
+    from graders.authoring.release import release_command
     return release_command(args)
 
 

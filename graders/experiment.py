@@ -101,7 +101,8 @@ def run_with_your_code(exercise: Exercise, impl: Path | None = None,
 
 
 # How close to the reference's ring the learner's must come to "look fine": the smallest change
-# of ring_hit worth calling real (graders/draft's floor), and every sector the reference covers.
+# of ring_hit worth calling real (graders/authoring/draft's floor), and every sector the
+# reference covers.
 LOOKS_FINE_RING_HIT = 0.05
 
 

@@ -16,10 +16,11 @@ file's `code_fingerprint`, so that a file whose code is still that one is graded
 attempted*, however many checks its bug lets pass, and "reference", the name of the
 reference function the graded one stands for: what the generator reads to know which functions
 the exercises already grade), and optionally `PROMOTION = None`, the promotion record a tool
-rewrites with `set_literal`. A candidate written by the exercise generator (graders/draft/) has
-its record beside it, for the instructor only: `exercises/drafts/exN.json`, `{"exercise": ID,
-"file": its file name, "generator": VERSION, "kind": "bughunt" | "predict", "mutation" | "knob":
-{...}, "measurements": {...}, "overlaps": [...]}`, what was changed and what qualified it
+rewrites with `set_literal`. A candidate written by the exercise generator
+(graders/authoring/draft/) has its record beside it, for the instructor only:
+`exercises/drafts/exN.json`, `{"exercise": ID, "file": its file name, "generator": VERSION,
+"kind": "bughunt" | "predict", "mutation" | "knob": {...}, "measurements": {...},
+"overlaps": [...]}`, what was changed and what qualified it
 (it gives the answer away, so it is never in the exercise file, and the learner release leaves
 the folder out). An exercise file may still hold such a record as a `DRAFT = {...}` literal (a
 draft from before the record moved out); it is read the same way, and the promotion gate and

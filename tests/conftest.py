@@ -40,9 +40,9 @@ __all__ = ["ROOT"]
 def kill_matrix() -> dict[str, object]:
     """{"ex3/wrong_swapped": VariantOutcome, ...}: every stored variant of ex3 and ex4, graded
     in one evaluator per exercise with the derandomized `ci` profile."""
-    from graders.instructor.evidence import hypothesis_run
+    from graders.authoring.evidence import hypothesis_run
+    from graders.authoring.variants import find_variants, grade_variants, outcome_of
     from graders.metadata import get_exercise
-    from graders.variants import find_variants, grade_variants, outcome_of
     outcomes = {}
     with hypothesis_run("ci"):
         for exercise_id in ("ex3", "ex4"):

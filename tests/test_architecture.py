@@ -21,7 +21,8 @@ OURS = ("reference", "graders", "site_render", "exercises", "tests", "bench")
 # reference/ but its stdlib-only atomic writer
 PROGRAM = ("reference.diffusion", "reference.plumbing", "reference.pusht", "reference.figures")
 
-# (files, the imports they must never make, why) — the table in ARCHITECTURE.md.
+# (files, the imports they must never make, why[, files the rule leaves out]) — the table in
+# ARCHITECTURE.md.
 FORBIDDEN = (
     ("exercises/suggested/", OURS, "a learner's file imports nothing of the harness"),
     ("exercises/promoted/", OURS, "a learner's file imports nothing of the harness"),
@@ -40,7 +41,13 @@ FORBIDDEN = (
      "stdlib (and reference.atomic) only: scores and Gradescope JSON"),
     ("reference/atomic.py", OURS + ("torch",), "stdlib only: everyone's atomic writer"),
     ("graders/", ("tests", "bench", "exercises"), "the graders never import what they grade"),
+    ("graders/", ("graders.authoring",), "the grading runtime never imports authoring",
+     ("graders/authoring/", "graders/cli_instructor.py")),
 )
+
+
+def _covers(where: str, rel: str) -> bool:
+    return rel == where or (where.endswith("/") and rel.startswith(where))
 
 
 def _python_files(root: Path) -> list[Path]:
@@ -69,8 +76,8 @@ def arrow_violations(root: Path = ROOT) -> list[str]:
     problems = []
     for path in _python_files(root):
         rel = path.relative_to(root).as_posix()
-        rules = [(banned, why) for where, banned, why in FORBIDDEN
-                 if rel == where or (where.endswith("/") and rel.startswith(where))]
+        rules = [(banned, why) for where, banned, why, *unless in FORBIDDEN
+                 if _covers(where, rel) and not any(_covers(u, rel) for u in sum(unless, ()))]
         if not rules:
             continue
         for line, name in _imports(path):
@@ -95,6 +102,21 @@ def test_the_checker_sees_a_forbidden_arrow(tmp_path):
     (tmp_path / "reference" / "fine.py").write_text("import torch\n")
     assert arrow_violations(tmp_path) == ["site_render/probe.py:2: imports torch (the page "
                                           "reads files; it never imports torch or the program)"]
+
+
+def test_the_runtime_may_not_import_authoring_but_authoring_may_import_the_runtime(tmp_path):
+    """The one arrow between graders/ and graders/authoring/: a runtime module that reaches
+    into authoring (even lazily) is named; authoring using the runtime, and the instructor's
+    command table dispatching to authoring, are not."""
+    lazy = "def f():\n    import graders.authoring.draft\n"
+    for rel, text in (("graders/instructor/batch.py", lazy),
+                      ("graders/authoring/promote.py", "from graders.grading import grade\n"),
+                      ("graders/cli_instructor.py", "from graders.authoring import promote\n")):
+        (tmp_path / rel).parent.mkdir(parents=True, exist_ok=True)
+        (tmp_path / rel).write_text(text)
+    assert arrow_violations(tmp_path) == [
+        "graders/instructor/batch.py:2: imports graders.authoring.draft (the grading runtime "
+        "never imports authoring)"]
 
 
 # ---- import cycles among the graders' modules ---------------------------------------------
@@ -130,7 +152,7 @@ def import_cycles(root: Path = ROOT, package: str = "graders") -> set[tuple[str,
 def test_no_new_import_cycle_and_the_evidence_circle_is_gone():
     cycles = import_cycles()
     assert cycles == KNOWN_CYCLES, (cycles - KNOWN_CYCLES, KNOWN_CYCLES - cycles)
-    assert not any(m.startswith("graders.instructor.evidence") for c in cycles for m in c)
+    assert not any(m.startswith("graders.authoring.evidence") for c in cycles for m in c)
 
 
 def test_the_cycle_check_sees_a_circle(tmp_path):
@@ -207,7 +229,7 @@ def test_adding_an_exercise_touches_only_its_own_files(tmp_path):
         "stub": ["-m", "graders", "check", "ex5"],
         "fixed": ["-m", "graders", "check", "ex5", "--impl",
                   "exercises/solutions/ex5/solution.py"],
-        "matrix": ["-m", "graders.variants", "ex5"],
+        "matrix": ["-m", "graders.authoring.variants", "ex5"],
         "page": ["-m", "site_render", "build", "--out", str(tmp_path / "site")],
     }
     procs = {name: subprocess.Popen([sys.executable, *cmd], cwd=tree, env=env, text=True,

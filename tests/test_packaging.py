@@ -122,12 +122,12 @@ def test_wheel_holds_the_code_and_its_data_and_nothing_of_the_course(wheel):
     names = set(zipfile.ZipFile(wheel).namelist())
     for needed in ("reference/diffusion.py", "reference/__main__.py", "reference/pusht/pusht.xml",
                    "reference/pusht/gym_env.py", "graders/metadata.py", "graders/README.md",
-                   "graders/evaluator/child.py", "graders/draft/__init__.py",
+                   "graders/evaluator/child.py", "graders/authoring/draft/__init__.py",
                    "graders/instructor/batch.py", "graders/properties/suite.py",
-                   "graders/predict/state.py", "graders/variants/__init__.py",
+                   "graders/predict/state.py", "graders/authoring/variants/__init__.py",
                    "reference/atomic.py", "graders/instructor/autograder_run.py",
-                   "graders/instructor/templates/setup.sh.j2",
-                   "graders/draft/templates/predict_candidate.py.j2",
+                   "graders/authoring/templates/setup.sh.j2",
+                   "graders/authoring/draft/templates/predict_candidate.py.j2",
                    "site_render/templates/page.html.j2", "site_render/templates/page.css"):
         assert needed in names, needed
     for name in names:  # the course's own files stay in the checkout

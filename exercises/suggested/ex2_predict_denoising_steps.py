@@ -125,7 +125,7 @@ PREDICATES = {"A": choice_a, "B": choice_b, "C": choice_c}
 
 
 # The numbers the right choice's text states, checked on the reference at seeds 0-4 by the
-# authoring check (graders.predict.authoring.false_claims): the letter and its reason.
+# authoring check (graders.authoring.predict_claims.false_claims): the letter and its reason.
 def pulled_inside(m: dict) -> bool:
     """with 2 steps the mean radius is under 0.9"""
     return m["few_steps"]["toy_diffusion_mean_radius"] < 0.9

@@ -8,11 +8,11 @@ from __future__ import annotations
 
 import math
 
-from graders.instructor.autograder import (
-    STRICTNESS,
-)
 from graders.metadata import Exercise
 from graders.results import ExerciseResult, json_safe
+
+# Gradescope's visibilities, from least to most restrictive (stdout takes the strictest).
+STRICTNESS = {"visible": 0, "after_due_date": 1, "after_published": 2, "hidden": 3}
 
 
 # ---- results.json ----------------------------------------------------------------------------

@@ -6,7 +6,7 @@ possibly wrapped in one folder) with the same trusted grader as `grade-dir`
 (graders/instructor/batch.py): the submission's code runs only in evaluator children, the
 verdicts are decided here. It writes one results.json object, atomically, into
 /autograder/results/. The root is `--root` or $Z2R_AUTOGRADER_ROOT (a test points it at a
-temporary tree shaped like /autograder). The bundle itself is graders/instructor/autograder.py.
+temporary tree shaped like /autograder). The bundle itself is graders/authoring/bundle.py.
 
 Isolation. bubblewrap when it can make namespaces. Gradescope runs each submission in a Docker
 container as root, where it often cannot; then each evaluator child drops to a uid of its own
@@ -41,15 +41,6 @@ from collections.abc import Callable
 from pathlib import Path
 
 from graders.evaluator import escaped
-from graders.instructor.autograder import (
-    DEFAULT_ROOT,
-    LEARNER_USER,
-    MODES,
-    OPEN_FOR_LEARNER,
-    ROOT_ENV,
-    SANDBOX_ENV,
-    UID_ENV,
-)
 from graders.instructor.autograder_results import gradescope_autograder_results
 from graders.metadata import ROOT, Exercise, find_exercises, harness_root
 from graders.profiles import keeps_the_key, use_course_key
@@ -57,6 +48,18 @@ from graders.results import ExerciseResult
 from reference.atomic import write_json_atomic
 
 Say = Callable[[str], None]
+
+# The runner's contract with the bundle (graders/authoring/bundle.py writes setup.sh and
+# run_autograder from these).
+DEFAULT_ROOT = "/autograder"
+ROOT_ENV = "Z2R_AUTOGRADER_ROOT"
+SANDBOX_ENV = "Z2R_AUTOGRADER_SANDBOX"   # auto (default), bubblewrap or uid
+UID_ENV = "Z2R_AUTOGRADER_UID"           # the learner user's name or number
+LEARNER_USER = "z2r-learner"
+MODES = ("auto", "bubblewrap", "uid")
+# The harness parts an evaluator child needs to read when it runs as the learner uid; the
+# rest of /autograder/source is closed to it.
+OPEN_FOR_LEARNER = {".venv": None, "reference": None, "graders": {"evaluator"}}
 
 
 KILL_WAIT_S = 5.0

@@ -13,7 +13,7 @@
 An exercise file is never imported here: its plain data is read from its syntax tree and its
 predicates run in an evaluator child (`graders.predict.definition`), since a suggested file,
 or a submitted checkout's, may hold any code. The intended answer never appears in plain
-text: see `graders.predict.keys`. A learner release (`graders.instructor.release`) holds no key
+text: see `graders.predict.keys`. A learner release (`graders.authoring.release`) holds no key
 at all: there the outcome comes from the predicates on the measured run alone, and the
 explanation is the page's.
 """

@@ -1,9 +1,9 @@
 """The agreement grader: a drafted exercise's function against the reference's, on real inputs.
 
 For a function of the reference with no property grader of its own, the exercise generator
-(graders/draft/) ships this one. It is derived from two things only: the function's signature
-and the inputs the region's own code really passes it. Those inputs are recorded here, in the
-trusted process, by running the region's callers at a few small sizes with the function
+(graders/authoring/draft/) ships this one. It is derived from two things only: the function's
+signature and the inputs the region's own code really passes it. Those inputs are recorded
+here, in the trusted process, by running the region's callers at a few small sizes with the function
 wrapped (`real_calls`); the reference is trusted code, the learner's function is called only
 through the evaluator. The properties:
 

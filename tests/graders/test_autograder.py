@@ -22,13 +22,13 @@ from pathlib import Path
 
 import pytest
 
-from graders.evaluator.sandbox import unavailable as sandbox_unavailable
-from graders.instructor.autograder import (
+from graders.authoring.bundle import (
     GRADING_LOCK,
     AutograderError,
     check_visibility,
     grading_lock,
 )
+from graders.evaluator.sandbox import unavailable as sandbox_unavailable
 from graders.instructor.autograder_run import processes_of
 from graders.metadata import MetadataError, read_exercise, set_literal
 from tests import ROOT
@@ -201,11 +201,11 @@ def _mode(data: dict) -> str:
 
 # ---- the bundle ---------------------------------------------------------------------------------
 def test_the_generated_scripts_come_from_templates_that_name_every_value() -> None:
-    """setup.sh and run_autograder are rendered from graders/instructor/templates/: the shell
+    """setup.sh and run_autograder are rendered from graders/authoring/templates/: the shell
     parses, the values are filled in, and a template given too little fails to render."""
     import jinja2
 
-    from graders.instructor.autograder import (
+    from graders.authoring.bundle import (
         DEFAULT_ROOT,
         ROOT_ENV,
         render,
@@ -241,7 +241,7 @@ def test_the_bundle_holds_what_gradescope_needs(bundle: Path) -> None:
                              check=True).stdout.split()
     assert set(tracked) <= set(names) | {"setup.sh", "run_autograder"}
     assert not [n for n in names if n.startswith((".venv/", "outputs/", ".z2r/"))]
-    assert "graders/instructor/autograder.py" in names and "requirements.lock" in names
+    assert "graders/authoring/bundle.py" in names and "requirements.lock" in names
     # the course's grading key travels with the bundle (and only there: it is git-ignored)
     from graders.profiles import KEY_FILE
     assert KEY_FILE in names and KEY_FILE not in tracked

@@ -15,7 +15,7 @@ from pathlib import Path
 
 import pytest
 
-from graders.draft.mutate import (
+from graders.authoring.draft.mutate import (
     RegionNotFound,
     mutants,
     region_functions,
@@ -109,7 +109,7 @@ def test_a_stub_docstring_is_replaced_without_touching_the_code() -> None:
 
 # ---- the agreement grader --------------------------------------------------------------------
 def test_the_agreement_grader_passes_the_reference_and_kills_a_mutant(tmp_path: Path) -> None:
-    from graders.draft.measure import grading_exercise, targets
+    from graders.authoring.draft.measure import grading_exercise, targets
     from graders.grading import Job, grade_files
     found = {t.name: t for t in targets("core", ROOT)[0]}
     target = found["time_embedding"]
@@ -138,7 +138,7 @@ def test_the_agreement_grader_passes_the_reference_and_kills_a_mutant(tmp_path: 
 
 
 def test_a_mutant_that_hangs_costs_one_time_limit(tmp_path: Path) -> None:
-    from graders.draft.measure import _each_in_evaluators
+    from graders.authoring.draft.measure import _each_in_evaluators
     files = {"hangs": "def forward_noise(x0, noise, acp):\n    while True:\n        pass\n",
              "fine": "def forward_noise(x0, noise, acp):\n    return x0 + noise\n"}
     paths = []
@@ -163,7 +163,7 @@ def test_a_mutant_that_hangs_costs_one_time_limit(tmp_path: Path) -> None:
 def test_the_graded_functions_come_from_the_exercises_metadata(tmp_path: Path) -> None:
     """ex3 and ex4 name the reference function they stand for; an exercise added by hand
     (here one of time_embedding, with an agreement grader) counts without any list to edit."""
-    from graders.draft.record import graded_functions
+    from graders.authoring.draft.record import graded_functions
     assert graded_functions(ROOT) == {
         "q_sample": [{"exercise": "ex3", "function": "forward_noise"}],
         "posterior_mean": [{"exercise": "ex4", "function": "reverse_posterior_mean"}]}
@@ -183,7 +183,7 @@ def test_the_graded_functions_come_from_the_exercises_metadata(tmp_path: Path) -
 def _record(name: str, graded: str, value: float, overlaps: list[dict], tmp_path: Path):
     """A measured mutant of the reference's `name` whose teaching value is `value` (its
     ring_hit lost at every seed; the grader names no misconception: weight 0.75 or 0.5)."""
-    from graders.draft.measure import Record, Target
+    from graders.authoring.draft.measure import Record, Target
     fn = _core()[name]
     kind = {"kind": "agreement", "reference": name, "region": "core"}
     mutant = mutants(fn, graded)[0]
@@ -199,8 +199,8 @@ def _record(name: str, graded: str, value: float, overlaps: list[dict], tmp_path
 def test_a_function_no_exercise_grades_ranks_before_a_graded_one(tmp_path: Path) -> None:
     """ex4 asks learners to write posterior_mean: a draft of it ranks after one of
     time_embedding, even one teaching less, and the table says what it overlaps."""
-    from graders.draft.bughunt import overlap_notes, table
-    from graders.draft.measure import Outcome, rank
+    from graders.authoring.draft.bughunt import overlap_notes, table
+    from graders.authoring.draft.measure import Outcome, rank
     ex4 = [{"exercise": "ex4", "function": "reverse_posterior_mean"}]
     graded = _record("posterior_mean", "reverse_posterior_mean", 0.4, ex4, tmp_path)
     fresh = _record("time_embedding", "time_embedding", 0.1, [], tmp_path)
@@ -224,7 +224,7 @@ def _draft(repo: Path, *args: str, functions: tuple[str, ...] | None = None
     """The CLI verb in the scratch repository, optionally narrowed to some functions (not a
     command-line option: through the same entry point, with the narrowing added)."""
     code = ("import sys\nfrom graders.cli import build_parser\n"
-            "from graders.draft.bughunt import draft_bughunt\n"
+            "from graders.authoring.draft.bughunt import draft_bughunt\n"
             "args = build_parser().parse_args(['draft', 'bughunt', *sys.argv[1:]])\n"
             f"args.functions = {functions!r}\n"
             "sys.exit(draft_bughunt(args))\n")
@@ -360,7 +360,7 @@ def test_a_drafted_stub_left_as_shipped_is_not_attempted(drafted, tmp_path: Path
 def test_the_gate_refuses_a_drafted_stub_edited_after_its_fingerprint(drafted, tmp_path) -> None:
     """An instructor who changes a drafted stub's code before promoting it must renew
     EXERCISE["stub"]: the gate's metadata item says so and gives the new value."""
-    from graders.instructor.evidence_code import _stub_defines
+    from graders.authoring.evidence_code import _stub_defines
     repo, done = drafted
     assert done.returncode == 0, done.stderr
     path = next((repo / "exercises" / "suggested").glob("ex6_bughunt_q_sample_*.py"))

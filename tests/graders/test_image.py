@@ -15,14 +15,14 @@ from pathlib import Path
 
 import pytest
 
-from graders.evaluator.sandbox import unavailable
-from graders.instructor.autograder import (
+from graders.authoring.bundle import (
     GRADING_IMPORTS,
     GRADING_LOCK,
     AutograderError,
     grading_lock,
     setup_sh,
 )
+from graders.evaluator.sandbox import unavailable
 from tests import ROOT
 from tests.graders.classroom import FILES
 

@@ -187,7 +187,7 @@ def test_set_literal_rewrites_only_that_assignment_atomically(tmp_path):
 
 
 def test_a_generator_draft_is_read_and_a_malformed_one_named(tmp_path):
-    draft = ('DRAFT = {"generator": "graders.draft 1", "kind": "bughunt",\n'
+    draft = ('DRAFT = {"generator": "draft 1", "kind": "bughunt",\n'
              '         "mutation": {"operator": "drop_sqrt"}, "measurements": {"ring_hit": 0.4}}\n')
     root = make_root(tmp_path, {"suggested/ex3_bughunt_x.py": GOOD + draft})
     (exercise,) = find_exercises(root)
@@ -206,7 +206,7 @@ def test_a_draft_record_beside_the_exercise_is_its_draft_and_a_stale_one_is_not(
     the same id (a deleted draft) describes nothing; a malformed one is named."""
     import json
     root = make_root(tmp_path, {"suggested/ex3_bughunt_x.py": GOOD})
-    record = {"exercise": "ex3", "file": "ex3_bughunt_x.py", "generator": "graders.draft 1",
+    record = {"exercise": "ex3", "file": "ex3_bughunt_x.py", "generator": "draft 1",
               "kind": "bughunt", "mutation": {"operator": "drop_sqrt"},
               "measurements": {"ring_hit": 0.4}}
     drafts = root / "exercises" / "drafts"
@@ -272,7 +272,7 @@ def test_a_files_fingerprint_is_its_code_not_its_layout_docs_metadata_or_answer(
 def test_the_predict_exercises_runs_copy_the_one_toy_configuration():
     """RUNS in a predict exercise is a literal (the file is read, never imported): each run is
     the exercise configuration of graders.metadata, plus at most a --break that changes it."""
-    from graders.draft.knobs import BASE_ARGV
+    from graders.authoring.draft.knobs import BASE_ARGV
     from graders.experiment import ARGV
     from graders.metadata import TOY_ARGV, TOY_CONFIG
     assert tuple(ARGV) == BASE_ARGV == TOY_ARGV

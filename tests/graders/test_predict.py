@@ -17,8 +17,8 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
+from graders.authoring.predict_claims import false_claims, reference_outcomes
 from graders.predict import grade_predict, predict, predict_status
-from graders.predict.authoring import false_claims, reference_outcomes
 from graders.predict.exercise import load_exercise, measured_outcome
 from graders.predict.keys import answer_digest, is_intended, seal, unseal
 from graders.predict.recorded import recorded_result

@@ -19,8 +19,8 @@ from pathlib import Path
 
 import pytest
 
-from graders.instructor import evidence, evidence_code, evidence_predict, transaction
-from graders.instructor import promote as promote_module
+from graders.authoring import evidence, evidence_code, evidence_predict, transaction
+from graders.authoring import promote as promote_module
 from graders.metadata import read_literal, set_literal
 from tests import ROOT
 
@@ -229,9 +229,9 @@ def test_a_passing_stub_and_a_surviving_variant_are_refused(tmp_path: Path) -> N
     """Items 1 and 2 of a code exercise's gate, run in this process on a scratch tree whose
     stub passes and whose matrix has a survivor. (How a refusal is reported and that it
     changes nothing: the predict refusal below, through the CLI.)"""
+    from graders.authoring.variants import find_variants, solutions_folder
     from graders.grading import suite_for
     from graders.metadata import get_exercise
-    from graders.variants import find_variants, solutions_folder
     repo = make_repo(tmp_path)
     _trim_variants(repo, "ex3", {"solution", "correct_torch_sqrt", "wrong_swapped", "wrong_sign",
                                  "wrong_no_roots"})
@@ -393,7 +393,7 @@ def _script(tmp_path: Path, repo: Path, body: str) -> Path:
         import os, signal, sys
         sys.path.insert(0, {str(repo)!r})
         from graders import cli
-        from graders.instructor import evidence, promote, transaction
+        from graders.authoring import evidence, promote, transaction
 
         def passing_evidence(exercise, root, seeds=None):
             items = [evidence.Item(n, key, key) for n, key in enumerate(
@@ -456,7 +456,7 @@ def test_the_gate_finds_a_drafts_record_beside_it_and_refuses_one_inside_the_fil
     """Item 4 shows where the record lives and what the draft overlaps, and the evidence
     identity covers it; a DRAFT literal left in the exercise file (learners get that file
     once it is promoted) fails the item, with what to do."""
-    from graders.draft.record import write_record
+    from graders.authoring.draft.record import write_record
     from graders.metadata import read_exercise
     suggested = tmp_path / "exercises" / "suggested"
     suggested.mkdir(parents=True)
@@ -464,7 +464,7 @@ def test_the_gate_finds_a_drafts_record_beside_it_and_refuses_one_inside_the_fil
     path.write_text('EXERCISE = {"id": "ex5", "title": "t", "kind": "bughunt", "points": 1, '
                     '"prompt": "p", "hint": "h",\n            "function": "reverse_posterior_'
                     'mean", "grader": "graders.properties.reverse_step"}\nPROMOTION = None\n')
-    record = {"generator": "graders.draft.bughunt 1", "kind": "bughunt",
+    record = {"generator": "graders.authoring.draft.bughunt 1", "kind": "bughunt",
               "mutation": {"operator": "flip_sign"}, "measurements": {"rank": 1},
               "overlaps": [{"exercise": "ex4", "function": "reverse_posterior_mean"}]}
     write_record(tmp_path, "ex5", path.name, record)

@@ -17,7 +17,7 @@ from pathlib import Path
 
 import pytest
 
-from graders.instructor.release import ReleaseError, release_content, strip_answers
+from graders.authoring.release import ReleaseError, release_content, strip_answers
 from graders.metadata import find_exercises
 from graders.predict.keys import answer_digest, is_intended, unseal
 from graders.profiles import KEY_FILE
@@ -186,13 +186,13 @@ def test_a_drafts_record_stays_behind_and_the_search_finds_it_planted(tmp_path: 
     file itself), each is a leak that refuses the release."""
     import json
 
-    from graders.instructor.release import leaks, secrets_of
+    from graders.authoring.release import leaks, secrets_of
     repo = tmp_path / "course"
     head = ('"""A drafted bug hunt."""\n\nEXERCISE = {"id": "ID", "title": "t", "kind": "bughunt",'
             ' "points": 1, "prompt": "p", "hint": "h", "function": "f",\n            "grader": '
             '"graders.properties.forward_noise"}\nPROMOTION = PROMO\n\n\ndef f(acp):\n'
             '    return 1 - acp\n')
-    record = {"generator": "graders.draft.bughunt 1", "kind": "bughunt",
+    record = {"generator": "graders.authoring.draft.bughunt 1", "kind": "bughunt",
               "mutation": {"function": "q_sample", "operator": "drop_sqrt",
                            "before": "(1 - acp) ** 0.5", "after": "1 - acp", "line": 2},
               "measurements": {"ring_hit": [0.2, 0.3]}, "overlaps": []}

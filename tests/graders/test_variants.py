@@ -8,8 +8,8 @@ from __future__ import annotations
 import pytest
 
 from graders import grade
+from graders.authoring.variants import check_variant, find_variants
 from graders.metadata import get_exercise
-from graders.variants import check_variant, find_variants
 
 EXERCISES = ("ex3", "ex4")
 ALL = [v for ex in EXERCISES for v in find_variants(ex)]

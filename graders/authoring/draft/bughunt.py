@@ -1,7 +1,7 @@
 """`python -m graders draft bughunt [--region core] [--max N] [--dry-run]`: bug-hunt candidates.
 
-Every mutant of every function of a reference region (graders/draft/mutate.py) is measured in
-the evaluator, the only place generated code runs, and kept only when all of this holds:
+Every mutant of every function of a reference region (mutate.py) is measured in the
+evaluator, the only place generated code runs, and kept only when all of this holds:
 
 - **silent**: it runs on the inputs the region really passes the function, returns the
   reference's shape and dtype with finite values, and the short toy training run with it in
@@ -31,7 +31,7 @@ ranks them, until `--max` candidates hold at every seed. A mutant that hangs or 
 evaluator costs one time limit; the others go on in a fresh one.
 
 The stages and their thresholds (LOSS_FALL, SEEDS, WORKERS, `consequential`) are in
-graders/draft/measure.py; writing the chosen candidates is graders/draft/candidates.py.
+measure.py; writing the chosen candidates is candidates.py (both beside this file).
 """
 
 from __future__ import annotations
@@ -44,8 +44,8 @@ import time
 from collections.abc import Callable
 from pathlib import Path
 
-from graders.draft.candidates import short_text, write_candidates
-from graders.draft.measure import (
+from graders.authoring.draft.candidates import short_text, write_candidates
+from graders.authoring.draft.measure import (
     SEEDS,
     DraftError,
     Outcome,
@@ -59,12 +59,12 @@ from graders.draft.measure import (
     toy_argv,
     toy_stage,
 )
-from graders.draft.mutate import (
+from graders.authoring.draft.mutate import (
     Mutation,
     RegionNotFound,
     mutants,
 )
-from graders.draft.record import free_ids, overlap_text
+from graders.authoring.draft.record import free_ids, overlap_text
 from graders.metadata import ROOT, MetadataError, find_exercises
 
 DEFAULT_MAX = 5          # candidates written without --max: the best few, not every spelling

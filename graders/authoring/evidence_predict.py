@@ -1,4 +1,4 @@
-"""Evidence items 1-5 for a predict-then-run exercise (see graders/instructor/evidence.py).
+"""Evidence items 1-5 for a predict-then-run exercise (see graders/authoring/evidence.py).
 
 The learner's own commands run in private folders: a check before any prediction, then the
 intended prediction and a real run; the reference at several seeds must land in exactly one
@@ -14,7 +14,7 @@ import json
 from pathlib import Path
 from typing import Any
 
-from graders.instructor.evidence import (
+from graders.authoring.evidence import (
     Check,
     Item,
     budget_of,
@@ -48,7 +48,7 @@ class PredictContext:
 
 
 def _key_problems(ex: Any, intended: list[str]) -> list[str]:
-    from graders.predict.authoring import explanation
+    from graders.authoring.predict_claims import explanation
     from graders.predict.runs import REQUIRED_METRICS
     problems = []
     if len(intended) != 1:
@@ -98,7 +98,7 @@ def _predict_then_check(ctx: PredictContext, item: Item) -> None:
 
 def _choices_exclusive(ctx: PredictContext, item: Item) -> None:
     """No measurement makes two choices hold (the kill matrix of a predict exercise)."""
-    from graders.predict.authoring import overlapping_choices
+    from graders.authoring.predict_claims import overlapping_choices
     overlap = overlapping_choices(ctx.ex)
     if overlap is None:
         item.saw("no stored implementations to kill; instead, a derandomized search of "
@@ -113,7 +113,7 @@ def _choices_exclusive(ctx: PredictContext, item: Item) -> None:
 
 
 def _one_outcome_per_seed(ctx: PredictContext, item: Item) -> None:
-    from graders.predict.authoring import (
+    from graders.authoring.predict_claims import (
         RunProblem,
         false_claims,
         outcome_of,
@@ -189,7 +189,7 @@ PREDICT_CHECKS = (
 def predict_seeds(exercise: Exercise, count: int) -> list[int]:
     """`count` reference seeds from the exercise's base seed (0 when it cannot be loaded: the
     items then report why)."""
-    from graders.predict.authoring import base_seed
+    from graders.authoring.predict_claims import base_seed
     from graders.predict.exercise import load_exercise
     try:
         first = base_seed(load_exercise(exercise))
@@ -200,7 +200,7 @@ def predict_seeds(exercise: Exercise, count: int) -> list[int]:
 
 def predict_evidence(exercise: Exercise, seeds: list[int], work: Path) -> list[Item]:
     """Items 1-5 for a predict-then-run exercise."""
-    from graders.predict.authoring import intended_choices
+    from graders.authoring.predict_claims import intended_choices
     from graders.predict.definition import ExerciseDefinitionError
     from graders.predict.exercise import load_exercise
     try:

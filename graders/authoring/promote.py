@@ -1,10 +1,10 @@
 """Evidence-gated promotion: `python -m graders promote EX [--dry-run] [--undo] [--seeds N]`.
 
 An exercise moves from `exercises/suggested/` to `exercises/promoted/` only when every item of
-its evidence holds: items 1-5 (graders/instructor/evidence.py) on the suggested file as it is,
-item 6 (graders/instructor/page_check.py) on the promoted tree: a scratch overlay for
+its evidence holds: items 1-5 (graders/authoring/evidence.py) on the suggested file as it is,
+item 6 (graders/authoring/page_check.py) on the promoted tree: a scratch overlay for
 `--dry-run`, the real, staged tree otherwise. The move itself is one transaction
-(graders/instructor/transaction.py): staged, checked, committed, or put back exactly. The file's
+(graders/authoring/transaction.py): staged, checked, committed, or put back exactly. The file's
 `PROMOTION` literal records the date and the evidence digest.
 """
 
@@ -17,17 +17,17 @@ from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
-from graders.instructor.evidence import (
+from graders.authoring.evidence import (
     DEFAULT_SEEDS,
     Evidence,
     check_seeds,
     identity,
     sha256_bytes,
 )
-from graders.instructor.evidence_code import code_evidence
-from graders.instructor.evidence_predict import predict_evidence, predict_seeds
-from graders.instructor.page_check import overlay, page_item
-from graders.instructor.transaction import (
+from graders.authoring.evidence_code import code_evidence
+from graders.authoring.evidence_predict import predict_evidence, predict_seeds
+from graders.authoring.page_check import overlay, page_item
+from graders.authoring.transaction import (
     JOURNAL,
     Move,
     PromoteError,

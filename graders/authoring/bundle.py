@@ -30,7 +30,8 @@ import zipfile
 from collections.abc import Callable
 from pathlib import Path
 
-from graders import templating
+from graders.authoring import templating
+from graders.instructor.autograder_run import DEFAULT_ROOT, LEARNER_USER, ROOT_ENV
 from graders.metadata import (
     ROOT,
     Exercise,
@@ -39,20 +40,9 @@ from graders.metadata import (
 )
 from graders.profiles import KEY_FILE, use_course_key
 
-DEFAULT_ROOT = "/autograder"
-ROOT_ENV = "Z2R_AUTOGRADER_ROOT"
-SANDBOX_ENV = "Z2R_AUTOGRADER_SANDBOX"   # auto (default), bubblewrap or uid
-UID_ENV = "Z2R_AUTOGRADER_UID"           # the learner user's name or number
-LEARNER_USER = "z2r-learner"
-MODES = ("auto", "bubblewrap", "uid")
 ZIP_NAME = "autograder.zip"
 ZIP_DATE = (1980, 1, 1, 0, 0, 0)         # fixed: the same sources give the same zip bytes
 EXECUTABLE = ("setup.sh", "run_autograder")
-# The harness parts an evaluator child needs to read when it runs as the learner uid; the
-# rest of /autograder/source is closed to it.
-OPEN_FOR_LEARNER = {".venv": None, "reference": None, "graders": {"evaluator"}}
-# Gradescope's visibilities, from least to most restrictive (stdout takes the strictest).
-STRICTNESS = {"visible": 0, "after_due_date": 1, "after_published": 2, "hidden": 3}
 
 Say = Callable[[str], None]
 
@@ -81,7 +71,7 @@ TEMPLATES = Path(__file__).resolve().parent / "templates"   # the bundle's gener
 
 
 def render(template: str, **values: object) -> str:
-    """A file of the bundle from its template in TEMPLATES (graders.templating)."""
+    """A file of the bundle from its template in TEMPLATES (graders.authoring.templating)."""
     return templating.render(TEMPLATES / template, **values)
 
 

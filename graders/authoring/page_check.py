@@ -12,8 +12,8 @@ import tempfile
 import time
 from pathlib import Path
 
-from graders.instructor.evidence import Item
-from graders.instructor.transaction import run_interruptibly
+from graders.authoring.evidence import Item
+from graders.authoring.transaction import run_interruptibly
 
 PAGE_TIMEOUT_S = 300.0
 

@@ -1,4 +1,4 @@
-"""Evidence items 1-5 for a bug-hunt or completion exercise (see graders/instructor/evidence.py).
+"""Evidence items 1-5 for a bug-hunt or completion exercise (see graders/authoring/evidence.py).
 
 Everything is graded through the evaluator, as a learner's file is: the shipped stub, the
 reference solution and every stored variant in exercises/solutions/EX/.
@@ -14,7 +14,7 @@ from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 from typing import Any
 
-from graders.instructor.evidence import (
+from graders.authoring.evidence import (
     Check,
     Item,
     budget_of,
@@ -25,7 +25,7 @@ from graders.instructor.evidence import (
     timed,
     unusable,
 )
-from graders.instructor.transaction import run_interruptibly
+from graders.authoring.transaction import run_interruptibly
 from graders.metadata import Exercise, MetadataError, decode_source, read_regular
 
 MIN_VARIANTS = {"wrong": 3, "correct": 1}      # an empty kill matrix would prove nothing
@@ -52,8 +52,8 @@ class CodeContext:
 
 
 def _stub_and_solution(ctx: CodeContext, item: Item) -> None:
+    from graders.authoring.variants import grade_variants, outcome_of
     from graders.grading import grade
-    from graders.variants import grade_variants, outcome_of
     exercise = ctx.exercise
     with hypothesis_run("ci"):
         ctx.stub = grade(exercise)
@@ -87,7 +87,7 @@ def _kill_matrix(ctx: CodeContext, item: Item) -> None:
     bad = [o for o in ctx.outcomes if not o.ok]
     for o in bad:
         item.problem(f"{o.variant.name}: make a check kill it (or fix its VARIANT declaration); "
-                     f"python -m graders.variants {ctx.exercise.id} shows the matrix",
+                     f"python -m graders.authoring.variants {ctx.exercise.id} shows the matrix",
                      f"{o.variant.name} ({o.variant.kind}): {'; '.join(o.problems)}")
     for kind, least in MIN_VARIANTS.items():
         if counts[kind] < least:
@@ -101,8 +101,8 @@ def _kill_matrix(ctx: CodeContext, item: Item) -> None:
 
 def _stable(ctx: CodeContext, item: Item) -> None:
     """The same verdicts with the learner profile at several explicit seeds."""
+    from graders.authoring.variants import grade_variants, outcome_of
     from graders.grading import grade
-    from graders.variants import grade_variants, outcome_of
     item.saw(f"Hypothesis seeds {', '.join(map(str, ctx.seeds))} (learner profile): the stub "
              f"and {len(ctx.variants)} variants")
     per_seed: dict[int, dict[str, str]] = {}
@@ -208,8 +208,8 @@ CODE_CHECKS = (
 
 def code_evidence(exercise: Exercise, root: Path, seeds: list[int]) -> list[Item]:
     """Items 1-5 for a bughunt or completion exercise."""
+    from graders.authoring.variants import find_variants, solutions_folder
     from graders.grading import GraderUnavailable, suite_for
-    from graders.variants import find_variants, solutions_folder
     try:
         context = CodeContext(exercise, root, seeds, suite_for(exercise),
                               find_variants(exercise.id, solutions_folder(root)))

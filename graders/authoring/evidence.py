@@ -4,7 +4,7 @@ An item is a `Check` (number, key, title, and the function that examines the exe
 function records what it saw with `item.saw(...)` and each problem with `item.problem(fix, ...)`.
 An item holds when it found no problem. Items 1-5 run on the suggested file as it is (their
 deterministic facts, never timings, make the evidence digest); item 6, the page, runs later on
-the promoted tree (graders/instructor/page_check.py).
+the promoted tree (graders/authoring/page_check.py).
 
 1. the shipped stub fails and the reference solution passes;
 2. the kill matrix: every stored variant is graded as it declares (bughunt, completion), or no
@@ -155,7 +155,7 @@ def identity(root: Path, exercise_id: str) -> dict:
     """What the evidence was measured with: the graders, the exercise's variants (when it has
     any) and the reference program."""
     found = {"graders": _tree_sha256(root / "graders", ("*.py",))}
-    from graders.variants import solutions_folder
+    from graders.authoring.variants import solutions_folder
     variants = solutions_folder(root) / exercise_id
     if variants.is_dir():
         found["variants"] = _tree_sha256(variants, ("*.py", "*.py.txt"))
@@ -255,7 +255,7 @@ def _draft_check(exercise: Exercise, item: Item) -> list[str]:
 
 
 def check_seeds(count: int) -> None:
-    from graders.instructor.transaction import PromoteError
+    from graders.authoring.transaction import PromoteError
     if count < MIN_SEEDS:
         raise PromoteError(f"--seeds must be at least {MIN_SEEDS} (several seeds, or "
                            "stability is not shown)")

@@ -1,7 +1,7 @@
 """`python -m graders draft predict [--knob NAME] [--dry-run]`: predict-then-run candidates drafted
 from measured knob sweeps.
 
-For each knob of graders/draft/knobs.py, the reference runs `--toy-only` at the exercise
+For each knob of graders/authoring/draft/knobs.py, the reference runs `--toy-only` at the exercise
 configuration and with the knob turned, at seeds 0-4 (through graders.predict.runs, the path a
 learner's check takes; runs of the same configuration and reference code are reused from its
 store, outputs/runs/). A knob qualifies on a metric when
@@ -20,9 +20,9 @@ the effect, or its opposite, is a change of at least a threshold about halfway b
 and the smallest measured change, so the worst seed clears it and pure noise does not reach it
 (a change between the two matches no choice). Each choice carries the mechanism a person wrote
 for it (knobs.py); the measured one becomes the salted answer, its explanation is sealed with
-the numbers. Before a candidate is written, the authoring check (graders.predict.authoring) runs
-on it with the sweep's own runs: exactly one answer, no measurement on which two choices hold,
-and the intended choice, alone, at every seed.
+the numbers. Before a candidate is written, the authoring check
+(graders.authoring.predict_claims) runs on it with the sweep's own runs: exactly one answer,
+no measurement on which two choices hold, and the intended choice, alone, at every seed.
 
 A kept knob that reproduces an existing predict-then-run exercise (it changes a configuration
 key that exercise changes, the same way, and that exercise's intended choice holds on the
@@ -48,15 +48,23 @@ import sys
 import tempfile
 from pathlib import Path
 
-from graders.draft.knobs import BASE_ARGV, BASE_CONFIG, BASE_TEXT, KNOBS, METRICS, Knob, Metric
-from graders.draft.record import free_ids, overlap_text, write_record
+from graders.authoring.draft.knobs import (
+    BASE_ARGV,
+    BASE_CONFIG,
+    BASE_TEXT,
+    KNOBS,
+    METRICS,
+    Knob,
+    Metric,
+)
+from graders.authoring.draft.record import free_ids, overlap_text, write_record
+from graders.authoring.templating import render
 from graders.metadata import MetadataError, find_exercises
 from graders.predict.keys import answer_digest, seal
 from graders.predict.runs import RunProblem, store_dir, stored_runs
-from graders.templating import render
 from reference.atomic import create_atomic
 
-GENERATOR = "graders.draft.sweep 1"
+GENERATOR = "graders.authoring.draft.sweep 1"
 TEMPLATES = Path(__file__).resolve().parent / "templates"   # the exercise files it writes
 SEEDS = (0, 1, 2, 3, 4)
 NOISE_SIGMAS = 3.0   # the noise band, in sigma_pair
@@ -264,7 +272,7 @@ def duplicate_of(knob: Knob, runs: dict[str, list[dict]], root: Path) -> str | N
     """The id of an existing predict-then-run exercise this knob reproduces, or None: one that
     turns a configuration key of this knob the same way, and whose intended choice holds on
     this knob's measurements at every seed (its own predicates decide)."""
-    from graders.predict.authoring import intended_choices
+    from graders.authoring.predict_claims import intended_choices
     from graders.predict.exercise import measured_outcome
     mine = _config_change([BASE_CONFIG, {**BASE_CONFIG, **knob.config}])
     for ex, base_name, other, theirs in _predict_changes(root):
@@ -460,7 +468,7 @@ def candidate_source(exercise_id: str, effect: Effect) -> tuple[str, str, str]:
 
 def draft_record(effect: Effect, overlaps: list[dict]) -> dict:
     """What the generator changed and the measurements that qualified the candidate (its
-    direction is the answer), for the instructor alone: graders/draft/record.py writes it
+    direction is the answer), for the instructor alone: graders/authoring/draft/record.py writes it
     beside the draft, never into the exercise file."""
     knob = effect.knob
     record = {"generator": GENERATOR, "kind": "predict",
@@ -474,9 +482,9 @@ def draft_record(effect: Effect, overlaps: list[dict]) -> dict:
 
 def authoring_problems(path: Path, runs: dict[str, list[dict]], knob: Knob,
                        intended: str) -> list[str]:
-    """The authoring check of graders.predict.authoring on a written file, with the sweep's own
-    measurements (the very runs its RUNS describe, at seeds 0-4): [] when sound."""
-    from graders.predict.authoring import (
+    """The authoring check of graders.authoring.predict_claims on a written file, with the
+    sweep's own measurements (the very runs its RUNS describe, at seeds 0-4): [] when sound."""
+    from graders.authoring.predict_claims import (
         explanation,
         false_claims,
         intended_choices,

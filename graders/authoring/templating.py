@@ -1,5 +1,6 @@
 """The files the harness writes from templates (jinja2): the Gradescope bundle's scripts
-(graders/instructor/templates/) and the generator's exercise files (graders/draft/templates/).
+(graders/authoring/templates/) and the generator's exercise files
+(graders/authoring/draft/templates/).
 
 A value the template names and the caller does not give is an error (StrictUndefined), never
 an empty string in a generated script. jinja2 is imported on first use: the autograder image

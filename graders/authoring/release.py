@@ -74,7 +74,7 @@ class ReleaseError(Exception):
 
 # ---- what goes in ------------------------------------------------------------------------------
 def _tracked(root: Path) -> list[str]:
-    from graders.instructor.autograder import AutograderError, tracked_files
+    from graders.authoring.bundle import AutograderError, tracked_files
     try:
         return tracked_files(root)
     except AutograderError as err:

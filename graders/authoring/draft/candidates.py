@@ -13,7 +13,7 @@ import textwrap
 from pathlib import Path
 from typing import Any
 
-from graders.draft.measure import (
+from graders.authoring.draft.measure import (
     LOSS_FALL,
     POINTS,
     RADIUS_ERROR_RATIO,
@@ -26,19 +26,19 @@ from graders.draft.measure import (
     grading_exercise,
     toy_argv,
 )
-from graders.draft.mutate import (
+from graders.authoring.draft.mutate import (
     replace_docstring,
     rewrites,
     standalone,
 )
-from graders.draft.record import overlap_text, write_record
+from graders.authoring.draft.record import overlap_text, write_record
+from graders.authoring.templating import render
+from graders.authoring.variants import solutions_folder
 from graders.metadata import ROOT, Exercise, code_fingerprint
-from graders.templating import render
-from graders.variants import solutions_folder
 from reference.atomic import write_text_atomic
 
 VERSION = "1"
-GENERATOR = f"graders.draft.bughunt {VERSION}"
+GENERATOR = f"graders.authoring.draft.bughunt {VERSION}"
 REFLECTION = "WHY_LOSS_FALLS"   # the written answer's variable in a drafted file
 TEMPLATES = Path(__file__).resolve().parent / "templates"   # the exercise files it writes
 
@@ -121,7 +121,8 @@ def regrade_isolated(jobs: list[Any], root: Path) -> list[dict]:
     for indices in groups.values():
         spec = [{"id": jobs[i].exercise.id, "meta": jobs[i].exercise.meta,
                  "path": str(jobs[i].path)} for i in indices]
-        done = subprocess.run([sys.executable, "-m", "graders.draft.candidates", "--regrade"],
+        done = subprocess.run([sys.executable, "-m", "graders.authoring.draft.candidates",
+                               "--regrade"],
                               input=json.dumps(spec), capture_output=True, text=True, cwd=root,
                               timeout=1800)
         if done.returncode != 0:
@@ -135,8 +136,8 @@ def _regrade_main() -> int:
     """The child side of regrade_isolated: JSON jobs on stdin, JSON verdicts on stdout."""
     import json
 
+    from graders.authoring.evidence import hypothesis_run
     from graders.grading import Job, grade_files
-    from graders.instructor.evidence import hypothesis_run
     spec = json.loads(sys.stdin.read())
     jobs = [Job(Exercise(s["id"], Path(s["path"]), "suggested", s["meta"], None, ROOT, None),
                 Path(s["path"]), Path(s["path"]).name) for s in spec]
@@ -191,14 +192,14 @@ def _variant_files(outcome: Outcome, record: Record, target: Target, staging: Pa
 
 def _solution_text(target: Target, reference: Path) -> str:
     """The reference function in its own layout, renamed to the graded name."""
-    from graders.draft.mutate import Source
+    from graders.authoring.draft.mutate import Source
     source = Source(target.fn, reference.read_text(encoding="utf-8"))
     return source.render([], target.graded, target.fn.node)
 
 
 def draft_record(outcome: Outcome, record: Record, rank: int, laws: list) -> dict:
     """What the generator changed and what qualified the candidate, for the instructor alone
-    (graders/draft/record.py writes it beside the draft, never into the exercise file)."""
+    (graders/authoring/draft/record.py writes it beside the draft, never into the exercise file)."""
     target, m = record.target, record.mutant.mutation
     toy = {str(seed): t for seed, t in sorted(record.toy.items())}
     measurements = {

@@ -1,5 +1,5 @@
-"""Measuring mutants, the stages of `python -m graders draft bughunt` (graders/draft/bughunt.py
-says what each stage keeps): what is mutated and how it is graded, one record per mutant, the
+"""Measuring mutants, the stages of `python -m graders draft bughunt` (bughunt.py beside this
+file says what each stage keeps): what is mutated and how it is graded, one record per mutant, the
 static checks and duplicates, the kill, the toy runs at SEEDS. Generated code runs in the
 evaluator only."""
 
@@ -15,12 +15,12 @@ from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 from typing import Any
 
-from graders.draft.mutate import (
+from graders.authoring.draft.mutate import (
     Mutant,
     RegionFunction,
     region_functions,
 )
-from graders.draft.record import graded_functions, reference_of
+from graders.authoring.draft.record import graded_functions, reference_of
 from graders.metadata import Exercise, find_exercises
 
 SEEDS = (0, 1, 2)
@@ -363,8 +363,8 @@ def kill_stage(records: list[Record], root: Path, say: Callable[[str], None]) ->
     function's grader, one evaluator. The learner profile (20 examples a property, a third of
     ci's) is enough to tell killed from not; a candidate's wrong variants are graded again
     under its own id when it is written, and declare the checks that failed both times."""
+    from graders.authoring.evidence import hypothesis_run
     from graders.grading import Job, grade_files
-    from graders.instructor.evidence import hypothesis_run
     live = [r for r in records if r.candidate or (r.duplicate_of and r.behaviour is not None)]
     jobs = [Job(grading_exercise(r.target, "ex0", root), r.path, r.path.name) for r in live]
     with hypothesis_run("learner"), contextlib.redirect_stdout(sys.stderr):

@@ -17,7 +17,8 @@ exercise's function and a literal
 A grader is sound for an exercise when the solution and every correct variant pass, every
 wrong or hostile variant fails as declared, and the shipped stub is not complete.
 
-    python -m graders.variants [EX ...]     the kill matrix: variant -> the checks that failed
+    python -m graders.authoring.variants [EX ...]   the kill matrix: variant -> the checks
+                                                    that failed it
 """
 
 from __future__ import annotations
@@ -141,7 +142,7 @@ def kill_matrix(exercise_id: str, root: Path | None = None) -> list[VariantOutco
 
 def main(argv: list[str] | None = None) -> int:
     import argparse
-    parser = argparse.ArgumentParser(prog="python -m graders.variants",
+    parser = argparse.ArgumentParser(prog="python -m graders.authoring.variants",
                                      description="The kill matrix: every stored variant of each "
                                      "exercise graded, and the checks that failed.")
     parser.add_argument("exercises", nargs="*", metavar="EX",
