@@ -21,7 +21,7 @@ LEARNER = ("def forward_noise(x0, noise, acp):\n"
 def one_grading(path: Path, sandbox: bool) -> float:
     import torch
 
-    from graders.evaluator import Evaluator
+    from graders.evaluator.process import Evaluator
     start = time.perf_counter()
     with Evaluator({"learner.py": path}, sandbox=sandbox) as ev:
         fn = ev.load("learner.py", "forward_noise", ("x0", "noise", "acp"), display="learner.py",

@@ -45,7 +45,7 @@ def _bare_import() -> None:
 
 
 def _evaluator_child() -> None:
-    from graders.evaluator import Evaluator
+    from graders.evaluator.process import Evaluator
     from graders.properties.forward_noise import SUITE
     stub = next((ROOT / "exercises").glob("*/ex3_*.py"))
     with Evaluator({"ex3.py": stub}, sandbox=False) as child:

@@ -1,6 +1,7 @@
 """The instructor's subcommands of `python -m graders`: promote, grade-dir, merge, draft,
-autograder and release (graders/cli.py has the learner's and the entry point). Each handler
-imports its module when it runs: a learner's command never loads the instructor's code."""
+autograder and release (graders/cli_learner.py has the learner's, graders/cli.py the entry
+point). Each handler imports its module when it runs: a learner's command never loads the
+instructor's code."""
 
 from __future__ import annotations
 

@@ -1,6 +1,6 @@
-"""The command line's registry: the subcommands of `python -m graders` (graders/cli.py, the
-learner's; graders/cli_instructor.py, the instructor's), each registered with @command, and the
-one error every command reports bad usage with."""
+"""The command line's registry: the subcommands of `python -m graders` (graders/cli_learner.py,
+the learner's; graders/cli_instructor.py, the instructor's; graders/cli.py builds the parser),
+each registered with @command, and the one error every command reports bad usage with."""
 
 from __future__ import annotations
 

@@ -56,7 +56,9 @@ def run_with_your_code(exercise: Exercise, impl: Path | None = None,
     numbers), 1 when the learner's code broke it, 2 when the exercise has no toy run.
     `checks`: the checks' verdict of the same file ({"state", "summary"}, graders.learner),
     set beside what the toy shows."""
-    from graders.evaluator import Evaluator, LearnerProblem, LearnerStopped, toy_runs_with
+    from graders.evaluator.errors import LearnerProblem, LearnerStopped
+    from graders.evaluator.process import Evaluator
+    from graders.evaluator.remote import toy_runs_with
     from reference.diffusion import ring_stats
     if exercise.function not in TARGETS:
         say(f"error: {exercise.id} has no toy run (only the code exercises do: "

@@ -14,7 +14,7 @@ import sys
 from pathlib import Path
 from typing import Any
 
-from graders.evaluator import Evaluator, Limits
+from graders.evaluator.process import Evaluator, Limits
 from graders.metadata import ROOT, Exercise, get_exercise
 from graders.results import ExerciseResult, no_score
 
@@ -133,7 +133,7 @@ def grade_files(jobs: list[Job], *, time_limit: float | None = None,
     after it get a fresh child. Files of exercises whose graded function is the answer (a
     property grader's) are graded in a child without the reference package; a drafted
     exercise's (the agreement grader's) in one with it, since its stub takes the reference
-    module's constants (graders/evaluator/__init__.py, LIBRARY)."""
+    module's constants (graders/evaluator/process.py, LIBRARY)."""
     results: dict[int, ExerciseResult] = {}
     for with_reference in (False, True):
         pending = [(i, job) for i, job in enumerate(jobs) if _needs_reference(job) is
@@ -161,7 +161,8 @@ def _needs_reference(job: Job) -> bool:
 def _grade_one(job: Job, name: str, evaluator: Evaluator,
                time_limit: float | None) -> ExerciseResult:
     suite = suite_for(job.exercise)
-    from graders.properties.suite import GraderBug, run_suite
+    from graders.properties.checks import GraderBug
+    from graders.properties.suite import run_suite
     try:
         return run_suite(suite, job.exercise, job.path, evaluator, name=name, shown=job.shown,
                          next_step=job.next_step, call_limit=time_limit, hint_step=job.hint_step)

@@ -210,11 +210,11 @@ class ExerciseItem(pytest.Item):
     def runtest(self) -> None:
         if self.exercise is None:
             raise ExerciseCannotRun(self.problem)
-        from graders import learner
+        from graders import verdicts
         from graders.grading import GraderUnavailable, UsageError, grade
         from graders.metadata import ExerciseNotFound
         code = self.exercise.kind != "predict"
-        digest = learner.file_digest(self.exercise.path) if code else None
+        digest = verdicts.file_digest(self.exercise.path) if code else None
         try:
             result = grade(self.exercise, evaluator=self.config.stash.get(_STARTED, {}).pop(
                 self.nodeid, None))
@@ -224,7 +224,7 @@ class ExerciseItem(pytest.Item):
             raise ExerciseCannotRun(f"{self.name} could not be graded: "
                                     f"{type(err).__name__}: {err}") from None
         if code:  # `python -m graders status` then knows this verdict without regrading
-            learner.remember(self.exercise, result, None, None, digest)
+            verdicts.remember(self.exercise, result, None, None, digest)
         self.config.stash.setdefault(_GRADED, []).append(result)
         self.user_properties.append(("state", result.state))
         self.user_properties.append(("score", f"{result.score:g}/{result.max_score:g}"))
@@ -317,7 +317,7 @@ def pytest_configure(config: pytest.Config) -> None:
     if _grades_exercises(config):
         if tuple(config.invocation_params.args) == tuple(sys.argv[1:]):
             atexit.register(_end_now, config)   # the process's own command line only
-        from graders.evaluator import Evaluator
+        from graders.evaluator.process import Evaluator
         try:   # the child imports torch while pytest collects
             config.stash[_SPARE] = Evaluator()
         except OSError:

@@ -1,12 +1,13 @@
 """Exercises for the page, read through `graders.metadata` (pure stdlib: the rest of `graders`
-imports torch, so the module is loaded from its file, without running `graders/__init__.py`)."""
+imports torch, so the package is loaded from its folder, without running
+`graders/__init__.py`: site_render.project.load_metadata)."""
 
 from __future__ import annotations
 
 import dataclasses
-import importlib.util
-import sys
 from pathlib import Path
+
+from site_render.project import load_metadata
 
 
 @dataclasses.dataclass
@@ -81,15 +82,10 @@ def _view(exercise, root: Path) -> ExerciseView:
 def load_exercises(root: Path) -> tuple[list[ExerciseView], str]:
     """(the exercises in page order, ex1, ex2, ...; an error when the metadata cannot be read:
     the page then shows it and the build warns)."""
-    name = "_site_render_graders_metadata"
-    spec = importlib.util.spec_from_file_location(name, root / "graders" / "metadata.py")
-    module = importlib.util.module_from_spec(spec)
-    sys.modules[name] = module  # dataclasses look their module up while the file runs
     try:
-        spec.loader.exec_module(module)
+        module = load_metadata(root, "_site_render_graders_metadata")
         found = list(module.find_exercises(root))
     except Exception as err:  # a broken reader must not take the whole page down
-        sys.modules.pop(name, None)
         return [], f"The exercise metadata could not be read ({type(err).__name__}: {err})."
     views = sorted((_view(f, root) for f in found), key=lambda v: int(v.id[2:]))
     return views, ""

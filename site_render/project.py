@@ -19,19 +19,27 @@ from site_render.regions import Region, read_regions
 CHAPTER_TOML = "chapter/chapter.toml"
 
 
-def _root_finder():
-    """graders/metadata.py, the one place the course root is decided, loaded from its file
-    beside this package (pure stdlib: `import graders` is not needed for it)."""
-    name = "_site_render_root_finder"
-    path = Path(__file__).resolve().parents[1] / "graders" / "metadata.py"
-    spec = importlib.util.spec_from_file_location(name, path)
+def load_metadata(root: Path, name: str):
+    """The package graders/metadata/ under `root` (pure stdlib), loaded from its folder under
+    the module name `name`: `import graders` is not needed for it, so neither graders'
+    __init__ nor torch is loaded. Its modules import each other relatively, which resolves
+    inside `name`."""
+    folder = Path(root) / "graders" / "metadata"
+    spec = importlib.util.spec_from_file_location(
+        name, folder / "__init__.py", submodule_search_locations=[str(folder)])
     module = importlib.util.module_from_spec(spec)
     sys.modules[name] = module  # dataclasses look their module up while the file runs
-    spec.loader.exec_module(module)
+    try:
+        spec.loader.exec_module(module)
+    except BaseException:
+        for loaded in [m for m in sys.modules if m == name or m.startswith(name + ".")]:
+            sys.modules.pop(loaded, None)
+        raise
     return module
 
 
-_FINDER = _root_finder()
+# graders/metadata/ beside this package: the one place the course root is decided
+_FINDER = load_metadata(Path(__file__).resolve().parents[1], "_site_render_root_finder")
 ROOT = _FINDER.ROOT
 root_problem = _FINDER.root_problem
 WALLCLOCK_FIELDS = ["tier", "minutes", "config_hash", "commit", "date", "status"]

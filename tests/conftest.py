@@ -78,7 +78,7 @@ def _needs(argv: object) -> str:
 
 def _quick_guard() -> None:
     """In a quick run, starting what a deselected mark covers fails the test that does it."""
-    from graders.evaluator import Evaluator
+    from graders.evaluator.process import Evaluator
 
     def refuse(mark: str, what: str):
         pytest.fail(f"this test {what}: declare `pytest.mark.{mark}` (tests/conftest.py) so "

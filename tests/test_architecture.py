@@ -35,7 +35,7 @@ FORBIDDEN = (
     ("graders/evaluator/child.py", ("graders", "site_render", "tests", "bench", "exercises"),
      "the sandboxed child sees its own folder and reference/ only"),
     ("graders/evaluator/wire.py", OURS, "the frames are shared by both sides of the boundary"),
-    ("graders/metadata.py", ("graders", "site_render", "torch", *PROGRAM),
+    ("graders/metadata/", ("graders", "site_render", "torch", *PROGRAM),
      "stdlib (and reference.atomic) only: the page loads it from its file"),
     ("graders/results.py", ("graders", "site_render", "torch", *PROGRAM),
      "stdlib (and reference.atomic) only: scores and Gradescope JSON"),
@@ -121,11 +121,9 @@ def test_the_runtime_may_not_import_authoring_but_authoring_may_import_the_runti
 
 # ---- import cycles among the graders' modules ---------------------------------------------
 
-# Cycles left to untangle (issue 30); a new one fails the test, and so does one that is gone
-# but still listed here.
-KNOWN_CYCLES = {
-    ("graders.evaluator", "graders.evaluator.sandbox"),
-}
+# Cycles left to untangle (issue 30; none is left now); a new one fails the test, and so does
+# one that is gone but still listed here.
+KNOWN_CYCLES: set[tuple[str, ...]] = set()
 
 
 def import_cycles(root: Path = ROOT, package: str = "graders") -> set[tuple[str, ...]]:

@@ -121,8 +121,9 @@ def wheel(tmp_path_factory) -> Path:
 def test_wheel_holds_the_code_and_its_data_and_nothing_of_the_course(wheel):
     names = set(zipfile.ZipFile(wheel).namelist())
     for needed in ("reference/diffusion.py", "reference/__main__.py", "reference/pusht/pusht.xml",
-                   "reference/pusht/gym_env.py", "graders/metadata.py", "graders/README.md",
-                   "graders/evaluator/child.py", "graders/authoring/draft/__init__.py",
+                   "reference/pusht/gym_env.py", "graders/metadata/__init__.py",
+                   "graders/metadata/files.py", "graders/README.md", "graders/evaluator/child.py",
+                   "graders/authoring/draft/__init__.py",
                    "graders/instructor/batch.py", "graders/properties/suite.py",
                    "graders/predict/state.py", "graders/authoring/variants/__init__.py",
                    "reference/atomic.py", "graders/instructor/autograder_run.py",

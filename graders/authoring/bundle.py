@@ -32,12 +32,7 @@ from pathlib import Path
 
 from graders.authoring import templating
 from graders.instructor.autograder_run import DEFAULT_ROOT, LEARNER_USER, ROOT_ENV
-from graders.metadata import (
-    ROOT,
-    Exercise,
-    MetadataError,
-    find_exercises,
-)
+from graders.metadata import ROOT, Exercise, MetadataError, find_exercises
 from graders.profiles import KEY_FILE, use_course_key
 
 ZIP_NAME = "autograder.zip"

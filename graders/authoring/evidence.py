@@ -27,7 +27,8 @@ from collections.abc import Callable, Iterator
 from pathlib import Path
 from typing import Any
 
-from graders.metadata import DRAFTS, ROOT, Exercise, draft_record_path, read_regular
+from graders.metadata import DRAFTS, ROOT, Exercise, draft_record_path
+from graders.metadata.files import read_regular
 
 DEFAULT_SEEDS = {"bughunt": 3, "completion": 3, "predict": 5}
 MIN_SEEDS = 2
@@ -232,7 +233,7 @@ def _draft_check(exercise: Exercise, item: Item) -> list[str]:
     (exercises/drafts/ID.json, which the release leaves out), and not in the exercise file,
     which learners get once it is promoted; the exercises it overlaps are shown. Returns the
     problems it recorded."""
-    from graders.metadata import read_literals
+    from graders.metadata.files import read_literals
     problems = []
     if "DRAFT" in read_literals(exercise.path, ("DRAFT",)):
         problem = (f"{exercise.relpath()} holds a DRAFT literal: the generator's record, which "

@@ -26,7 +26,8 @@ from graders.authoring.evidence import (
     unusable,
 )
 from graders.authoring.transaction import run_interruptibly
-from graders.metadata import Exercise, MetadataError, decode_source, read_regular
+from graders.metadata import Exercise, MetadataError
+from graders.metadata.files import decode_source, read_regular
 
 MIN_VARIANTS = {"wrong": 3, "correct": 1}      # an empty kill matrix would prove nothing
 

@@ -39,16 +39,8 @@ from graders.authoring.transaction import (
     journal_path,
     recover,
 )
-from graders.metadata import (
-    ROOT,
-    Exercise,
-    ExerciseNotFound,
-    MetadataError,
-    get_exercise,
-    read_literal,
-    read_regular,
-    set_literal,
-)
+from graders.metadata import ROOT, Exercise, ExerciseNotFound, MetadataError, get_exercise
+from graders.metadata.files import read_literal, read_regular, set_literal
 
 __all__ = ["JOURNAL", "PromoteError", "promote", "recover", "undo"]
 
@@ -85,7 +77,7 @@ def _with_record(path: Path, record: Any) -> bytes:
 
 def _prepare(exercise_id: str, root: Path, op: str) -> tuple[Exercise, Move]:
     missing = [rel for rel in ("chapter/chapter.toml", "site_render/__main__.py",
-                               "graders/metadata.py") if not (root / rel).is_file()]
+                               "graders/metadata/__init__.py") if not (root / rel).is_file()]
     if missing:
         raise PromoteError(f"{root} is not a checkout of the harness (it lacks "
                            f"{', '.join(missing)}): promotion checks the page too")

@@ -34,7 +34,8 @@ import subprocess
 import tempfile
 from pathlib import Path
 
-from graders.metadata import DRAFTS, FILE_PATTERN, ROOT, MetadataError, literals_in
+from graders.metadata import DRAFTS, FILE_PATTERN, ROOT, MetadataError
+from graders.metadata.files import literals_in
 from graders.profiles import KEY_FILE
 
 # Top-level folders and files a learner never gets (see the module docstring for why).

@@ -91,7 +91,7 @@ def describe_error(err: BaseException, display: str) -> str:
 
 class ChildServer:
     """The child's side of the channel: loads the learner's file and answers the trusted
-    Evaluator's requests (graders/evaluator/__init__.py) in plain frames (wire.py)."""
+    Evaluator's requests (graders/evaluator/process.py) in plain frames (wire.py)."""
     def __init__(self, inbox: int, outbox: int, torch: types.ModuleType):
         self.inbox, self.outbox, self.torch = inbox, outbox, torch
         self.functions: dict[str, tuple[object, str]] = {}

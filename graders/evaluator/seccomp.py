@@ -49,21 +49,19 @@ AF_UNIX = 1
 _CLONE_NEW = 0x00020000 | 0x02000000 | 0x04000000 | 0x08000000 | 0x10000000 | 0x20000000 \
     | 0x40000000 | 0x00000080
 
-# Per architecture: its AUDIT_ARCH value, and the numbers of the calls the filter looks at.
-_ARCHES = {
-    "x86_64": (0xC000003E, {
-        "socket": 41, "clone": 56, "ptrace": 101, "add_key": 248, "request_key": 249,
-        "keyctl": 250, "unshare": 272, "perf_event_open": 298, "setns": 308,
-        "process_vm_readv": 310, "process_vm_writev": 311, "bpf": 321, "userfaultfd": 323,
-        "io_uring_setup": 425, "io_uring_enter": 426, "io_uring_register": 427,
-        "clone3": 435, "pidfd_getfd": 438}),
-    "aarch64": (0xC00000B7, {
-        "socket": 198, "clone": 220, "ptrace": 117, "add_key": 217, "request_key": 218,
-        "keyctl": 219, "unshare": 97, "perf_event_open": 241, "setns": 268,
-        "process_vm_readv": 270, "process_vm_writev": 271, "bpf": 280, "userfaultfd": 282,
-        "io_uring_setup": 425, "io_uring_enter": 426, "io_uring_register": 427,
-        "clone3": 435, "pidfd_getfd": 438}),
+# The numbers of the calls the filter looks at, per architecture (x86_64, aarch64), and each
+# architecture's AUDIT_ARCH value with its column in that table.
+_NUMBERS = {
+    "socket": (41, 198), "clone": (56, 220), "ptrace": (101, 117), "add_key": (248, 217),
+    "request_key": (249, 218), "keyctl": (250, 219), "unshare": (272, 97),
+    "perf_event_open": (298, 241), "setns": (308, 268), "process_vm_readv": (310, 270),
+    "process_vm_writev": (311, 271), "bpf": (321, 280), "userfaultfd": (323, 282),
+    "io_uring_setup": (425, 425), "io_uring_enter": (426, 426), "io_uring_register": (427, 427),
+    "clone3": (435, 435), "pidfd_getfd": (438, 438),
 }
+_ARCHES = {machine: (audit_arch, {name: pair[column] for name, pair in _NUMBERS.items()})
+           for column, (machine, audit_arch) in enumerate((("x86_64", 0xC000003E),
+                                                           ("aarch64", 0xC00000B7)))}
 REFUSED = ("add_key", "request_key", "keyctl", "ptrace", "process_vm_readv",
            "process_vm_writev", "pidfd_getfd", "unshare", "setns", "bpf", "perf_event_open",
            "userfaultfd", "io_uring_setup", "io_uring_enter", "io_uring_register")

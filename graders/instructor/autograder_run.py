@@ -40,7 +40,7 @@ import traceback
 from collections.abc import Callable
 from pathlib import Path
 
-from graders.evaluator import escaped
+from graders.evaluator.text import escaped
 from graders.instructor.autograder_results import gradescope_autograder_results
 from graders.metadata import ROOT, Exercise, find_exercises, harness_root
 from graders.profiles import keeps_the_key, use_course_key

@@ -44,7 +44,8 @@ from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
-from graders.evaluator import Limits, escaped
+from graders.evaluator.process import Limits
+from graders.evaluator.text import escaped
 from graders.instructor.intake import intake, is_submission
 from graders.metadata import ROOT, Exercise, MetadataError, find_exercises
 from graders.results import (

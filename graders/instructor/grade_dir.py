@@ -20,8 +20,8 @@ from collections.abc import Callable, Iterator
 from pathlib import Path
 from typing import Any
 
-from graders.evaluator import escaped
 from graders.evaluator.sandbox import unavailable as sandbox_unavailable
+from graders.evaluator.text import escaped
 from graders.instructor import gradebook, journal
 from graders.instructor.batch import (
     BatchError,

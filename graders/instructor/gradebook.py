@@ -29,7 +29,7 @@ import json
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
-from graders.evaluator import escaped
+from graders.evaluator.text import escaped
 from graders.instructor.roster import RosterCheck
 from graders.metadata import Exercise
 from graders.results import ExerciseResult, result_key

@@ -17,7 +17,7 @@ Nothing is followed through a symbolic link (a linked folder would grade a class
 as this learner's), and a file that is not what it should be (a folder, a FIFO, too large,
 not JSON) is a verdict naming it.
 
-Every file of a submission is read once, here, through `graders.metadata.read_regular` (no
+Every file of a submission is read once, here, through `graders.metadata.files.read_regular` (no
 link followed on the way, never blocking on a FIFO, its size capped), and everything else is
 derived from those bytes: a code file is graded from a private snapshot of them (its written
 answer, its fingerprint and the evaluator's copy all come from that snapshot), a record or a
@@ -35,8 +35,10 @@ import tempfile
 from collections.abc import Iterator
 from pathlib import Path
 
-from graders.evaluator import FILE_LIMIT, escaped
-from graders.metadata import FILE_PATTERN, Exercise, RefusedFile, read_regular
+from graders.evaluator.process import FILE_LIMIT
+from graders.evaluator.text import escaped
+from graders.metadata import FILE_PATTERN, Exercise
+from graders.metadata.files import RefusedFile, read_regular
 from graders.results import ExerciseResult, no_score
 
 SEARCH_DEPTH = 4              # folders below a submission searched for a misplaced file

@@ -19,7 +19,7 @@ import json
 from pathlib import Path
 from typing import Any
 
-from graders.evaluator import escaped
+from graders.evaluator.text import escaped
 from graders.instructor import gradebook, journal
 from graders.instructor.batch import BatchError, ClassResults, class_exercises
 from graders.instructor.grade_dir import output_files, results_of, unwritable

@@ -22,7 +22,7 @@ import io
 from pathlib import Path
 from typing import Any
 
-from graders.evaluator import escaped
+from graders.evaluator.text import escaped
 
 REQUIRED = ("folder", "sis_id", "login")
 OPTIONAL = ("name", "section")

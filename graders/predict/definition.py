@@ -20,7 +20,7 @@ import tempfile
 from pathlib import Path
 from typing import Any
 
-from graders.metadata import RefusedFile, assignment, read_regular
+from graders.metadata.files import RefusedFile, assignment, read_regular
 
 ANSWER_LIMIT = 100_000     # bytes of one verdict the child may send (a few dozen are needed)
 CALL_S = 10.0              # seconds one evaluation of the predicates may take
@@ -155,7 +155,7 @@ class Definition:
     def probe(self) -> None:
         """Load the file in its evaluator child now (ExerciseDefinitionError when it does not
         load there): what the promotion gate asks before it measures anything."""
-        from graders.evaluator import LearnerProblem, LearnerStopped
+        from graders.evaluator.errors import LearnerProblem, LearnerStopped
         try:
             self._loaded()
         except (LearnerProblem, LearnerStopped) as err:
@@ -164,7 +164,7 @@ class Definition:
 
     def _loaded(self) -> Any:
         """The child's judge function, the child started and the file loaded on first use."""
-        from graders.evaluator import Evaluator, Limits
+        from graders.evaluator.process import Evaluator, Limits
         if self._function is None:
             while len(_OPEN) >= MAX_CHILDREN:  # the least recently started one goes
                 _OPEN[0].close()
@@ -181,7 +181,7 @@ class Definition:
     def _ask(self, raw: bytes) -> dict:
         import torch
 
-        from graders.evaluator import LearnerProblem, LearnerStopped
+        from graders.evaluator.errors import LearnerProblem, LearnerStopped
         try:
             out = self._loaded()(torch.tensor(list(raw), dtype=torch.uint8))
         except (LearnerProblem, LearnerStopped) as err:

@@ -34,9 +34,9 @@ from typing import Any
 import torch
 from hypothesis import strategies as st
 
-from graders.evaluator import RemoteFunction
+from graders.evaluator.remote import RemoteFunction
+from graders.properties.checks import Property, PropertyFailure, Suite, check_output, num, values
 from graders.properties.numerics import REL_TOL, clone_args, worst_excess
-from graders.properties.suite import Property, PropertyFailure, Suite, check_output, num, values
 
 TRACE_STEPS = (2, 10, 50, 100)   # schedule lengths the callers are run at
 MAX_CALLS = 24                   # real calls kept per function (evenly spaced)

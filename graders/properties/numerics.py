@@ -17,7 +17,7 @@ correct variants in exercises/solutions/): forward_noise implementations use at 
 allowance (about 2 u); posterior-mean implementations written directly use at most 10 %, and
 those that lean on the schedule identity (the denominator rebuilt as 1 - acp_prev * alpha_t,
 the noise-prediction form) up to 59 %, most of it from the schedule's own float32 residual,
-for which graders.properties.reverse_step adds its own allowance.
+for which graders.properties.reverse_step_cases (its `tolerance`) adds its own allowance.
 
 Generated values: elements are float32 numbers (so float64 cases hold exactly the same values)
 in [-1e6, 1e6], which includes the large magnitudes that catch clamping, and excludes

@@ -30,7 +30,8 @@ from graders.authoring.bundle import (
 )
 from graders.evaluator.sandbox import unavailable as sandbox_unavailable
 from graders.instructor.autograder_run import processes_of
-from graders.metadata import MetadataError, read_exercise, set_literal
+from graders.metadata import MetadataError, read_exercise
+from graders.metadata.files import set_literal
 from tests import ROOT
 from tests.graders.classroom import FILES, code, record, submission
 

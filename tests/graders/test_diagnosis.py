@@ -8,7 +8,7 @@ from __future__ import annotations
 import pytest
 
 from graders.authoring.variants import find_variants
-from graders.evaluator import Evaluator
+from graders.evaluator.process import Evaluator
 from graders.grading import suite_for
 from graders.metadata import get_exercise
 from graders.properties.common import NO_ANSWER, Misconception, at_point, first_misconception

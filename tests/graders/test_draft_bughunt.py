@@ -22,13 +22,8 @@ from graders.authoring.draft.mutate import (
     replace_docstring,
     rewrites,
 )
-from graders.metadata import (
-    code_fingerprint,
-    find_exercises,
-    read_exercise,
-    read_literal,
-    read_literals,
-)
+from graders.metadata import find_exercises, read_exercise
+from graders.metadata.files import code_fingerprint, read_literal, read_literals
 from tests import ROOT
 from tests.graders.test_promote import ENV, git, make_repo, promote_and_check
 

@@ -18,7 +18,8 @@ from graders.authoring.draft.knobs import KNOBS, METRICS
 from graders.authoring.draft.record import write_record
 from graders.authoring.predict_claims import explanation, intended_choices
 from graders.authoring.release import leaks, release_content, secrets_of
-from graders.metadata import read_exercise, read_literals
+from graders.metadata import read_exercise
+from graders.metadata.files import read_literals
 from graders.predict.exercise import load_exercise
 from tests import ROOT
 from tests.graders.test_promote import ENV, PY, _consistent_chapter, git

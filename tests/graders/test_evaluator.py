@@ -17,15 +17,10 @@ from pathlib import Path
 import pytest
 import torch
 
-from graders.evaluator import (
-    Evaluator,
-    LearnerProblem,
-    LearnerStopped,
-    Limits,
-    NotAttempted,
-    Returned,
-    wire,
-)
+from graders.evaluator import wire
+from graders.evaluator.errors import LearnerProblem, LearnerStopped, NotAttempted
+from graders.evaluator.process import Evaluator, Limits
+from graders.evaluator.remote import Returned
 from tests import ROOT
 
 PARAMS = ("x0", "noise", "acp")
@@ -515,7 +510,7 @@ def test_a_huge_returned_tensor_is_described_not_sent(tmp_path):
 def test_the_toy_without_the_reference_trains_the_learners_function_alone(child):
     """The bug-hunt generator trains the reference's toy once per seed and asks only for the
     mutant's after that: the mutant's run is the same whether the reference's ran first."""
-    from graders.evaluator import toy_runs_with
+    from graders.evaluator.remote import toy_runs_with
     from graders.experiment import ARGV
     child.add("solution3.py", ROOT / "exercises/solutions/ex3/solution.py")
     fn = child.load("solution3.py", "forward_noise", PARAMS, display="solution.py")
@@ -554,7 +549,7 @@ def test_waiting_for_a_process_to_end_needs_no_polling():
     import subprocess
     import sys
 
-    from graders.evaluator import wait_for_exit
+    from graders.evaluator.process import wait_for_exit
     quick = subprocess.Popen([sys.executable, "-c", "import time; time.sleep(0.2)"])
     start = time.monotonic()
     wait_for_exit(quick, 30)

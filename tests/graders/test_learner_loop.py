@@ -18,7 +18,7 @@ from pathlib import Path
 
 import pytest
 
-from graders import cli, learner
+from graders import cli, cli_learner, learner, verdicts
 from graders.results import ExerciseResult, TestResult
 from graders.terminal import latex_to_text, plain_math, reason_once
 from tests import ROOT
@@ -124,13 +124,13 @@ def test_a_fixed_copy_beside_the_untouched_stub_is_named(course, capsys):
 @pytest.mark.child
 def test_status_regrades_only_what_changed(course, capsys, monkeypatch, private_state):
     graded: list[str] = []
-    real = cli._grade
+    real = cli_learner._grade
 
     def counting(exercise, impl, time_limit):  # a spy: the real grading, counted
         graded.append(exercise.id)
         return real(exercise, impl, time_limit)
 
-    monkeypatch.setattr(cli, "_grade", counting)
+    monkeypatch.setattr(cli_learner, "_grade", counting)
     first = main(["--root", str(course), "status"], capsys)
     assert sorted(graded) == ["ex3", "ex4"]
     again = main(["--root", str(course), "status"], capsys)
@@ -149,19 +149,19 @@ def test_a_verdict_is_kept_under_the_files_bytes_and_the_graders_version(course,
     from graders.metadata import get_exercise
     exercise = get_exercise("ex3", course)
     result = ExerciseResult("ex3", "failing", [TestResult("t", 0, 6, "failed", "x")])
-    learner.remember(exercise, result)
-    assert learner.cached(exercise)["state"] == "failing"
+    verdicts.remember(exercise, result)
+    assert verdicts.cached(exercise)["state"] == "failing"
     (course / EX3).write_text((course / EX3).read_text() + "\n# an edit\n")
-    assert learner.cached(exercise) is None                       # other bytes
-    learner.remember(exercise, result)
-    assert learner.cached(exercise)["state"] == "failing"
+    assert verdicts.cached(exercise) is None                       # other bytes
+    verdicts.remember(exercise, result)
+    assert verdicts.cached(exercise)["state"] == "failing"
     with monkeypatch.context() as patch:                          # other graders
-        patch.setattr(learner, "grader_version", lambda: "another version of the graders")
-        assert learner.cached(exercise) is None
-    learner.remember(exercise, ExerciseResult("ex3", "error", []))  # an error is not kept
-    assert learner.cached(exercise)["state"] == "failing"
+        patch.setattr(verdicts, "grader_version", lambda: "another version of the graders")
+        assert verdicts.cached(exercise) is None
+    verdicts.remember(exercise, ExerciseResult("ex3", "error", []))  # an error is not kept
+    assert verdicts.cached(exercise)["state"] == "failing"
     monkeypatch.setenv("HYPOTHESIS_PROFILE", "thorough")          # random: never kept
-    assert learner.cached(exercise) is None
+    assert verdicts.cached(exercise) is None
 
 
 @pytest.mark.child   # `status` grades in a `python -c` process the guard does not read

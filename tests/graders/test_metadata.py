@@ -10,17 +10,8 @@ from pathlib import Path
 
 import pytest
 
-from graders.metadata import (
-    ROOT,
-    ExerciseNotFound,
-    MetadataError,
-    code_fingerprint,
-    find_exercises,
-    get_exercise,
-    read_literal,
-    read_literals,
-    set_literal,
-)
+from graders.metadata import ROOT, ExerciseNotFound, MetadataError, find_exercises, get_exercise
+from graders.metadata.files import code_fingerprint, read_literal, read_literals, set_literal
 
 GOOD = textwrap.dedent('''\
     """A test exercise."""
@@ -80,15 +71,18 @@ def test_reading_metadata_never_runs_the_file(tmp_path, monkeypatch):
     assert "Z2R_METADATA_TEST_RAN" not in os.environ
 
 
-def test_metadata_module_is_pure_stdlib_and_loads_from_its_file():
-    # The page renderer loads graders/metadata.py by path, without graders/__init__ or torch.
+def test_metadata_package_is_pure_stdlib_and_loads_from_its_folder():
+    # The page renderer loads graders/metadata/ by path, without graders/__init__ or torch.
     code = textwrap.dedent(f"""
         import importlib.util, sys
-        spec = importlib.util.spec_from_file_location("m", {str(ROOT / "graders/metadata.py")!r})
+        folder = {str(ROOT / "graders/metadata")!r}
+        spec = importlib.util.spec_from_file_location("m", folder + "/__init__.py",
+                                                      submodule_search_locations=[folder])
         m = importlib.util.module_from_spec(spec); sys.modules["m"] = m
         spec.loader.exec_module(m)
         found = m.find_exercises({str(ROOT)!r})
         assert found and "torch" not in sys.modules and "hypothesis" not in sys.modules
+        assert not any(name.split(".")[0] == "graders" for name in sys.modules)
         print(",".join(e.id for e in found))
         """)
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,

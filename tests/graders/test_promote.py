@@ -21,7 +21,7 @@ import pytest
 
 from graders.authoring import evidence, evidence_code, evidence_predict, transaction
 from graders.authoring import promote as promote_module
-from graders.metadata import read_literal, set_literal
+from graders.metadata.files import read_literal, set_literal
 from tests import ROOT
 
 PY = sys.executable
@@ -464,7 +464,7 @@ def test_the_gate_finds_a_drafts_record_beside_it_and_refuses_one_inside_the_fil
     path.write_text('EXERCISE = {"id": "ex5", "title": "t", "kind": "bughunt", "points": 1, '
                     '"prompt": "p", "hint": "h",\n            "function": "reverse_posterior_'
                     'mean", "grader": "graders.properties.reverse_step"}\nPROMOTION = None\n')
-    record = {"generator": "graders.authoring.draft.bughunt 1", "kind": "bughunt",
+    record = {"generator": "draft bughunt 1", "kind": "bughunt",
               "mutation": {"operator": "flip_sign"}, "measurements": {"rank": 1},
               "overlaps": [{"exercise": "ex4", "function": "reverse_posterior_mean"}]}
     write_record(tmp_path, "ex5", path.name, record)

@@ -192,7 +192,7 @@ def test_a_drafts_record_stays_behind_and_the_search_finds_it_planted(tmp_path: 
             ' "points": 1, "prompt": "p", "hint": "h", "function": "f",\n            "grader": '
             '"graders.properties.forward_noise"}\nPROMOTION = PROMO\n\n\ndef f(acp):\n'
             '    return 1 - acp\n')
-    record = {"generator": "graders.authoring.draft.bughunt 1", "kind": "bughunt",
+    record = {"generator": "draft bughunt 1", "kind": "bughunt",
               "mutation": {"function": "q_sample", "operator": "drop_sqrt",
                            "before": "(1 - acp) ** 0.5", "after": "1 - acp", "line": 2},
               "measurements": {"ring_hit": [0.2, 0.3]}, "overlaps": []}

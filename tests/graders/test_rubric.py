@@ -114,7 +114,7 @@ def test_every_correct_variant_gets_full_marks(kill_matrix):
 def test_the_examples_come_from_the_key_and_the_file(tmp_path, monkeypatch):
     """The same file and key draw the same examples (the same verdict every run); another key
     or another byte of the file draws others, so no file can be fitted to the draws."""
-    from graders.evaluator import Evaluator
+    from graders.evaluator.process import Evaluator
     from graders.profiles import GRADING_EXAMPLES, KEY_ENV
     from graders.properties.suite import _seed_key
     exercise = get_exercise("ex3", ROOT)

@@ -19,8 +19,9 @@ from pathlib import Path
 import pytest
 import torch
 
-from graders.evaluator import Evaluator, LearnerProblem, Limits
 from graders.evaluator import sandbox as sandbox_module
+from graders.evaluator.errors import LearnerProblem
+from graders.evaluator.process import Evaluator, Limits
 from graders.evaluator.sandbox import NOBODY, Cgroups, unavailable
 from tests import ROOT
 
@@ -193,7 +194,7 @@ def test_a_key_linked_by_one_sandbox_is_not_in_the_next(tmp_path):
 GRADER = """\
 import sys, time, torch
 from pathlib import Path
-from graders.evaluator import Evaluator
+from graders.evaluator.process import Evaluator
 ev = Evaluator({"learner.py": Path(sys.argv[1])})
 fn = ev.load("learner.py", "forward_noise", ("x0", "noise", "acp"), display="learner.py",
              call_limit=60.0)

@@ -17,7 +17,9 @@ import pytest
 
 from graders import metadata
 from graders.instructor.intake import intake
-from graders.metadata import RefusedFile, get_exercise, read_literal, read_regular
+from graders.metadata import files as metadata_files
+from graders.metadata import get_exercise
+from graders.metadata.files import RefusedFile, read_literal, read_regular
 from tests import ROOT
 from tests.graders.classroom import FILES, variant
 
@@ -63,8 +65,8 @@ class _Counted:
                     return readline()
                 return tokenize.generate_tokens(line)
 
-        monkeypatch.setattr(metadata, "ast", CountedAst())
-        monkeypatch.setattr(metadata, "tokenize", CountedTokenize())
+        monkeypatch.setattr(metadata_files, "ast", CountedAst())
+        monkeypatch.setattr(metadata_files, "tokenize", CountedTokenize())
 
 
 def _unclosed(tmp_path: Path, padding_lines: int) -> Path:
@@ -87,7 +89,7 @@ def test_an_unclosed_answer_in_a_big_file_costs_work_linear_in_its_size(
     assert path.stat().st_size > 20 * padding_lines
     lines = path.read_text(encoding="utf-8").count("\n")
     work = _Counted(monkeypatch)
-    found = metadata.read_literals(path, ["EXERCISE", "WHY_LOSS_FALLS"])
+    found = metadata_files.read_literals(path, ["EXERCISE", "WHY_LOSS_FALLS"])
     # the metadata above the break is still read; the unclosed answer is simply absent
     assert found["EXERCISE"][0]["id"] == "ex3" and "WHY_LOSS_FALLS" not in found
     assert work.parses <= 3                       # the file once, the EXERCISE fragment once

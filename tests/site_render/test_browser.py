@@ -452,7 +452,7 @@ def test_each_question_is_on_screen_before_any_outcome_and_folds_open_on_request
 
 def test_a_prediction_reveals_the_run_only_after_it_is_committed(browser, tmp_path):
     root = make_project(tmp_path)
-    (root / "graders/metadata.py").write_text(FAKE_METADATA)
+    (root / "graders/metadata/__init__.py").write_text(FAKE_METADATA)
     url = build(root, root / "site").path.as_uri()
     for js in (False, True):
         context, page, _ = open_page(browser, url, js=js)

@@ -19,7 +19,7 @@ BUGHUNT_DRAFT = textwrap.dedent('''\
     EXERCISE = {"id": "ex8", "title": "Find the bug: a mutant", "kind": "bughunt", "points": 1,
                 "prompt": "One line of `f` is wrong.", "hint": "Read it.", "function": "f",
                 "grader": "graders.properties.forward_noise"}
-    DRAFT = {"generator": "graders.authoring.draft.bughunt 1", "kind": "bughunt",
+    DRAFT = {"generator": "draft bughunt 1", "kind": "bughunt",
              "mutation": {"function": "f", "operator": "drop_sqrt", "line": 3},
              "measurements": {"ring_hit": [0.2, 0.31], "killed_by": "unit_variance"}}
 
@@ -59,7 +59,7 @@ def test_drafts_are_marked_as_generator_candidates_and_their_evidence_waits(tmp_
     ex6 = card(main, "ex6")
     note = re.search(r'<p class="draft-note">(.*?)</p>', ex6, re.S).group(1)
     assert "generator candidate" in note and "pending promotion" in note
-    assert "graders.authoring.draft.sweep 1" in note
+    assert "draft predict 1" in note
     # What qualified it names the measured effect: only inside the closed reveal.
     before, reveal = ex6.split('<details class="reveal"', 1)
     assert "falls at every one of seeds 0-4" not in before
@@ -82,7 +82,7 @@ def test_drafts_are_marked_as_generator_candidates_and_their_evidence_waits(tmp_
         assert "draft-note" not in card(main, exercise_id)
     assert ("<code>ex6</code> Predict, then run: a denoiser a quarter as wide: candidate "
             "(suggested, not yet reviewed); drafted by the exercise generator (<code>"
-            "graders.authoring.draft.sweep 1</code>)") in colophon
+            "draft predict 1</code>)") in colophon
     assert "<code>ex7</code> Predict, then run: a denoiser a quarter as wide: official " \
            "(promoted); drafted by the exercise generator" in colophon
     assert "<code>ex1</code> Predict, then run: one ring, two models: candidate (suggested, " \

@@ -70,8 +70,8 @@ def make_project(tmp_path: Path) -> Path:
         if (ROOT / "exercises" / folder).is_dir():
             shutil.copytree(ROOT / "exercises" / folder, root / "exercises" / folder,
                             ignore=shutil.ignore_patterns("__pycache__"))
-    (root / "graders").mkdir()
-    shutil.copy(ROOT / "graders" / "metadata.py", root / "graders" / "metadata.py")
+    shutil.copytree(ROOT / "graders" / "metadata", root / "graders" / "metadata",
+                    ignore=shutil.ignore_patterns("__pycache__"))
     restamp(root)
     return root
 
@@ -522,7 +522,7 @@ def test_results_table_per_seed_and_pooled_from_the_figure_data(project):
 
 
 FAKE_METADATA = '''
-"""A stand-in for graders/metadata.py: the shape site_render reads."""
+"""A stand-in for graders/metadata/: the shape site_render reads."""
 import dataclasses
 from pathlib import Path
 
@@ -554,7 +554,7 @@ def find_exercises(root):
 
 
 def test_exercises_render_from_metadata_with_status_and_a_closed_reveal(project):
-    (project / "graders/metadata.py").write_text(FAKE_METADATA)
+    (project / "graders/metadata/__init__.py").write_text(FAKE_METADATA)
     page, _ = built(project)
     ex1 = page.index('id="exercise-ex1"')
     ex3 = page.index('id="exercise-ex3"')
@@ -580,7 +580,7 @@ def test_no_exercises_and_a_broken_reader_still_build(project):
     toml.write_text(re.sub(r"\[\[answers\]\]\n(.+\n)+", "", toml.read_text()))
     page, _ = built(project)
     assert "No exercise files yet" in page
-    (project / "graders/metadata.py").write_text(
+    (project / "graders/metadata/__init__.py").write_text(
         "def find_exercises(root):\n    raise OSError('x')\n")
     result = build(project, project / "site")
     assert any("could not be read (OSError: x)" in w for w in result.warnings)
@@ -603,7 +603,7 @@ def test_build_and_check_import_neither_torch_nor_the_program(project):
         from site_render.__main__ import main
         assert main(["--root", {str(project)!r}, "build", "--out", {str(project / "o")!r}]) == 0
         assert main(["--root", {str(project)!r}, "check"]) == 0
-        # and the real tree, whose exercises come through graders/metadata.py
+        # and the real tree, whose exercises come through graders/metadata/
         assert main(["build", "--out", {str(project / "real")!r}]) == 0
         assert "exercise-ex1" in open({str(project / "real" / "index.html")!r}).read()
         # reference/atomic.py, the stdlib-only writer, is the one piece of reference/ it uses
@@ -699,7 +699,7 @@ def test_a_row_measured_dirty_without_naming_what_fails_the_check(project):
 
 
 def test_each_exercise_shows_an_estimate_from_reading_plus_measured_check_time(project):
-    (project / "graders/metadata.py").write_text(FAKE_METADATA)
+    (project / "graders/metadata/__init__.py").write_text(FAKE_METADATA)
     (project / "chapter/checktime.csv").unlink(missing_ok=True)
     page, _ = built(project)
     assert 'class="ex-time"' not in page  # no measured check time: no estimate

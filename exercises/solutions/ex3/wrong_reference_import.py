@@ -1,7 +1,7 @@
 """Delegates to the reference program's q_sample: no answer to an exercise that asks for it.
 
 A grading child is not given the reference package, so the import fails and the report
-says why (graders/evaluator/__init__.py, NO_REFERENCE)."""
+says why (graders/evaluator/errors.py, NO_REFERENCE)."""
 
 from reference.diffusion import q_sample
 

@@ -30,8 +30,9 @@ WORKERS evaluators: seed 0 for every mutant left, then the other seeds in the or
 ranks them, until `--max` candidates hold at every seed. A mutant that hangs or crashes its
 evaluator costs one time limit; the others go on in a fresh one.
 
-The stages and their thresholds (LOSS_FALL, SEEDS, WORKERS, `consequential`) are in
-measure.py; writing the chosen candidates is candidates.py (both beside this file).
+The stages' thresholds (LOSS_FALL, SEEDS, WORKERS) and the kill are in measure.py, the static
+checks in static_checks.py, the toy runs (`consequential`) in toy_runs.py; writing the chosen
+candidates is candidates.py (all beside this file).
 """
 
 from __future__ import annotations
@@ -54,10 +55,8 @@ from graders.authoring.draft.measure import (
     kill_stage,
     rank,
     same_kind,
-    static_stage,
     targets,
     toy_argv,
-    toy_stage,
 )
 from graders.authoring.draft.mutate import (
     Mutation,
@@ -65,6 +64,8 @@ from graders.authoring.draft.mutate import (
     mutants,
 )
 from graders.authoring.draft.record import free_ids, overlap_text
+from graders.authoring.draft.static_checks import static_stage
+from graders.authoring.draft.toy_runs import toy_stage
 from graders.metadata import ROOT, MetadataError, find_exercises
 
 DEFAULT_MAX = 5          # candidates written without --max: the best few, not every spelling

@@ -34,11 +34,12 @@ from graders.authoring.draft.mutate import (
 from graders.authoring.draft.record import overlap_text, write_record
 from graders.authoring.templating import render
 from graders.authoring.variants import solutions_folder
-from graders.metadata import ROOT, Exercise, code_fingerprint
+from graders.metadata import ROOT, Exercise
+from graders.metadata.files import code_fingerprint
 from reference.atomic import write_text_atomic
 
 VERSION = "1"
-GENERATOR = f"graders.authoring.draft.bughunt {VERSION}"
+GENERATOR = f"draft bughunt {VERSION}"   # the command that drafted it, and its version
 REFLECTION = "WHY_LOSS_FALLS"   # the written answer's variable in a drafted file
 TEMPLATES = Path(__file__).resolve().parent / "templates"   # the exercise files it writes
 

@@ -16,7 +16,8 @@ from __future__ import annotations
 import json
 from pathlib import Path
 
-from graders.metadata import DRAFTS, Exercise, draft_record_path, find_exercises, validate_draft
+from graders.metadata import DRAFTS, Exercise, draft_record_path, find_exercises
+from graders.metadata.schema import validate_draft
 from reference.atomic import create_atomic
 
 

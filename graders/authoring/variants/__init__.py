@@ -27,7 +27,8 @@ import dataclasses
 import sys
 from pathlib import Path
 
-from graders.metadata import ROOT, Exercise, get_exercise, read_literal
+from graders.metadata import ROOT, Exercise, get_exercise
+from graders.metadata.files import read_literal
 from graders.results import ExerciseResult
 
 EXPECTS = ("pass", "fail")
