@@ -1,7 +1,7 @@
 """A synthetic class for grading tests and the batch benchmark: submissions built from the
 stored variants (correct, wrong, hostile), prediction records, and the mix a real class holds
-(`make_class`). Used by tests/graders/test_batch.py, test_autograder.py, test_trusted_grading.py
-and bench/batch.py."""
+(`make_class`). Used by tests/graders/instructor/test_batch.py and test_autograder.py,
+tests/graders/test_trusted_grading.py and bench/batch.py."""
 
 from __future__ import annotations
 

@@ -18,7 +18,7 @@ import pytest
 from graders.evaluator.sandbox import unavailable as sandbox_unavailable
 from graders.instructor.intake import is_submission
 from tests import ROOT
-from tests.graders.test_release import SOLUTIONS, fixed, in_release
+from tests.graders.authoring.test_release import SOLUTIONS, fixed, in_release
 
 EX3 = "exercises/suggested/ex3_bughunt_forward_noise.py"
 

@@ -345,7 +345,7 @@ def forward_noise(x0, noise, acp):
 def _hostile_repo(tmp_path: Path) -> tuple[Path, Path]:
     """A course checkout holding a suggested bug hunt naming itself as its grader, and a
     suggested predict exercise (ex2's) with top-level code; both would write MARKER if run."""
-    from tests.graders.test_promote import make_repo
+    from tests.graders.authoring.test_promote import make_repo
     repo = make_repo(tmp_path)
     marker = tmp_path / "MARKER"
     code = MARKER_CODE.format(marker=str(marker))

@@ -8,7 +8,7 @@ import re
 import textwrap
 from pathlib import Path
 
-from graders.authoring.draft import sweep
+from graders.authoring.draft import sweep_candidate, sweep_effects
 from graders.authoring.draft.knobs import KNOBS, METRICS
 from graders.authoring.draft.record import write_record
 from site_render.build import build
@@ -38,14 +38,14 @@ def card(page: str, exercise_id: str) -> str:
 
 def project_with_drafts(tmp_path: Path) -> Path:
     root = make_project(tmp_path)  # with the real exercises and metadata reader
-    e = sweep.Effect(KNOBS["narrow"], METRICS["toy_diffusion_ring_hit"],
+    e = sweep_effects.Effect(KNOBS["narrow"], METRICS["toy_diffusion_ring_hit"],
                      [0.965, 0.948, 0.98, 0.967, 0.963], [0.40, 0.35, 0.56, 0.35, 0.36])
     for exercise_id, status in (("ex6", "suggested"), ("ex7", "promoted")):
-        name, source, _ = sweep.candidate_source(exercise_id, e)
+        name, source, _ = sweep_candidate.candidate_source(exercise_id, e)
         (root / "exercises" / status).mkdir(exist_ok=True)
         (root / "exercises" / status / name).write_text(source, encoding="utf-8")
         # what qualified it: the record the generator keeps beside the draft
-        write_record(root, exercise_id, name, sweep.draft_record(e, []))
+        write_record(root, exercise_id, name, sweep_candidate.draft_record(e, []))
     # a draft from before the record moved out of the file: the page reads it all the same
     (root / "exercises" / "suggested" / "ex8_bughunt_mutant.py").write_text(BUGHUNT_DRAFT)
     return root

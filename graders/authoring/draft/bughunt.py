@@ -58,12 +58,9 @@ from graders.authoring.draft.measure import (
     targets,
     toy_argv,
 )
-from graders.authoring.draft.mutate import (
-    Mutation,
-    RegionNotFound,
-    mutants,
-)
+from graders.authoring.draft.mutate import Mutation, mutants
 from graders.authoring.draft.record import free_ids, overlap_text
+from graders.authoring.draft.region import RegionNotFound
 from graders.authoring.draft.static_checks import static_stage
 from graders.authoring.draft.toy_runs import toy_stage
 from graders.metadata import ROOT, MetadataError, find_exercises

@@ -26,12 +26,9 @@ from graders.authoring.draft.measure import (
     grading_exercise,
     toy_argv,
 )
-from graders.authoring.draft.mutate import (
-    replace_docstring,
-    rewrites,
-    standalone,
-)
 from graders.authoring.draft.record import overlap_text, write_record
+from graders.authoring.draft.region import standalone
+from graders.authoring.draft.rewrites import replace_docstring, rewrites
 from graders.authoring.templating import render
 from graders.authoring.variants import solutions_folder
 from graders.metadata import ROOT, Exercise
@@ -193,7 +190,7 @@ def _variant_files(outcome: Outcome, record: Record, target: Target, staging: Pa
 
 def _solution_text(target: Target, reference: Path) -> str:
     """The reference function in its own layout, renamed to the graded name."""
-    from graders.authoring.draft.mutate import Source
+    from graders.authoring.draft.region import Source
     source = Source(target.fn, reference.read_text(encoding="utf-8"))
     return source.render([], target.graded, target.fn.node)
 

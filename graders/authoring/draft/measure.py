@@ -164,12 +164,12 @@ class Record:
 
 
 # ---- evaluators ------------------------------------------------------------------------------
-def _evaluator(files: dict[str, Path]) -> Any:
+def evaluator_for(files: dict[str, Path]) -> Any:
     from graders.evaluator.process import Evaluator
     return Evaluator(files, reference=True)  # its toy runs train with the reference
 
 
-def _each_in_evaluators(items: list[Any], path_of: Callable[[Any], Path],
+def each_in_evaluators(items: list[Any], path_of: Callable[[Any], Path],
                         work: Callable[[Any, Any], None],
                         stopped: Callable[[Any, str], None]) -> None:
     """work(item, evaluator) for each item, one evaluator for all of them; an item that stops
@@ -179,7 +179,7 @@ def _each_in_evaluators(items: list[Any], path_of: Callable[[Any], Path],
     pending = list(items)
     while pending:
         files = {path_of(i).name: path_of(i) for i in pending}
-        with _evaluator(files) as evaluator:
+        with evaluator_for(files) as evaluator:
             while pending:
                 item = pending.pop(0)
                 try:

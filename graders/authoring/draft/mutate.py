@@ -28,22 +28,14 @@ from pathlib import Path
 from graders.authoring.draft.region import (
     REFERENCE,
     RegionFunction,
-    RegionNotFound,
     Source,
-    _body_nodes,
-    _is_const,
-    _replace,
-    _shape,
-    _text_of,
-    region_functions,
+    body_nodes,
+    is_const,
+    replace_node,
+    shape_of,
     standalone,
+    text_of,
 )
-from graders.authoring.draft.rewrites import Rewrite, replace_docstring, rewrites
-
-# What the generator and the tests reach through this module, the parts beside it included.
-__all__ = ["OPERATORS", "REFERENCE", "Mutant", "Mutation", "RegionFunction", "RegionNotFound",
-           "Rewrite", "Source", "mutants", "region_functions", "replace_docstring", "rewrites",
-           "standalone"]
 
 
 @dataclasses.dataclass(frozen=True)
@@ -81,21 +73,21 @@ def _is_sqrt_call(node: ast.AST) -> ast.expr | None:
 
 
 def _drop_sqrt(node: ast.AST) -> list[ast.AST]:
-    if isinstance(node, ast.BinOp) and isinstance(node.op, ast.Pow) and _is_const(node.right, 0.5):
+    if isinstance(node, ast.BinOp) and isinstance(node.op, ast.Pow) and is_const(node.right, 0.5):
         return [node.left]
     inner = _is_sqrt_call(node)
     return [inner] if inner is not None else []
 
 
 def _one_minus(node: ast.AST) -> list[ast.AST]:
-    if isinstance(node, ast.BinOp) and isinstance(node.op, ast.Sub) and _is_const(node.left, 1):
+    if isinstance(node, ast.BinOp) and isinstance(node.op, ast.Sub) and is_const(node.left, 1):
         return [node.right]
     return []
 
 
 def _flip_sign(node: ast.AST) -> list[ast.AST]:
     if isinstance(node, ast.BinOp) and isinstance(node.op, (ast.Add, ast.Sub)) \
-            and not _is_const(node.left, 1):  # 1 - a is one_minus's
+            and not is_const(node.left, 1):  # 1 - a is one_minus's
         op = ast.Sub() if isinstance(node.op, ast.Add) else ast.Add()
         return [ast.BinOp(node.left, op, node.right)]
     if isinstance(node, ast.UnaryOp) and isinstance(node.op, ast.USub):
@@ -160,24 +152,24 @@ def mutants(fn: RegionFunction, graded: str, reference: Path = REFERENCE,
     allows (a plausible confusion: arguments of the same kind), deduplicated."""
     source = Source(fn, reference.read_text(encoding="utf-8"))
     found: dict[str, Mutant] = {}
-    original = _shape(fn.node, graded)
-    nodes = _body_nodes(fn.node)
+    original = shape_of(fn.node, graded)
+    nodes = body_nodes(fn.node)
     for i, node in enumerate(nodes):
         for name, operator in OPERATORS.items():
             for new in operator(node):
                 tree = copy.deepcopy(fn.node)
-                _replace(tree, _body_nodes(tree)[i], copy.deepcopy(new))
+                replace_node(tree, body_nodes(tree)[i], copy.deepcopy(new))
                 ast.fix_missing_locations(tree)
-                text = source.render([(node, _text_of(source, new))], graded, tree)
+                text = source.render([(node, text_of(source, new))], graded, tree)
                 _add(found, fn, tree, graded, original, text,
-                     Mutation(name, node.lineno, source.segment(node), _text_of(source, new)))
+                     Mutation(name, node.lineno, source.segment(node), text_of(source, new)))
     params = [p for p in fn.params if any(isinstance(n, ast.Name) and n.id == p for n in nodes)]
     for a_i, a in enumerate(params):
         for b in params[a_i + 1:]:
             if swappable is not None and not swappable(a, b):
                 continue
             tree = copy.deepcopy(fn.node)
-            for n in _body_nodes(tree):
+            for n in body_nodes(tree):
                 if isinstance(n, ast.Name) and n.id in (a, b):
                     n.id = b if n.id == a else a
             uses = [(n, b if n.id == a else a) for n in nodes
@@ -190,7 +182,7 @@ def mutants(fn: RegionFunction, graded: str, reference: Path = REFERENCE,
 
 def _add(found: dict[str, Mutant], fn: RegionFunction, tree: ast.FunctionDef, graded: str,
          original: str, text: str, mutation: Mutation) -> None:
-    shape = _shape(tree, graded)
+    shape = shape_of(tree, graded)
     if shape == original or shape in found:
         return
     found[shape] = Mutant(fn.name, mutation, standalone(fn, tree, graded, text), text)

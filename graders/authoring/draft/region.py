@@ -126,7 +126,7 @@ def _precedence(node: ast.AST) -> int:
     return 5 if isinstance(node, _ATOMIC) else 0
 
 
-def _wrap(node: ast.AST, text: str, least: int) -> str:
+def wrap_node(node: ast.AST, text: str, least: int) -> str:
     return text if _precedence(node) >= least else f"({text})"
 
 
@@ -156,7 +156,7 @@ class Source:
                expected: ast.FunctionDef) -> str:
         """The def with each node's span replaced by its text (parenthesised only where the
         meaning needs it) and renamed to `graded`; checked against the `expected` tree."""
-        want = _shape(expected, graded)
+        want = shape_of(expected, graded)
         for wrapped in (False, True):
             text = "".join(self.lines)
             for node, new in sorted(replacements, key=lambda r: self.span(r[0]), reverse=True):
@@ -165,7 +165,7 @@ class Source:
                 text = text[:start] + new_text + text[end:]
             text = _rename(text, self.fn.name, graded)
             try:
-                if _shape(ast.parse(text).body[0], graded) == want:
+                if shape_of(ast.parse(text).body[0], graded) == want:
                     return text
             except SyntaxError:
                 continue
@@ -182,17 +182,17 @@ def _renamed(node: ast.FunctionDef, name: str) -> ast.FunctionDef:
     return ast.fix_missing_locations(node)
 
 
-def _shape(node: ast.AST, name: str) -> str:
+def shape_of(node: ast.AST, name: str) -> str:
     return ast.dump(_renamed(node, name), include_attributes=False)
 
 
 # ---- a changed node: its text, its place -----------------------------------------------------
-def _is_const(node: ast.AST, value: float) -> bool:
+def is_const(node: ast.AST, value: float) -> bool:
     return isinstance(node, ast.Constant) and not isinstance(node.value, bool) \
         and isinstance(node.value, (int, float)) and node.value == value
 
 
-def _text_of(source: Source, node: ast.AST) -> str:
+def text_of(source: Source, node: ast.AST) -> str:
     """A replacement's text: built from the original text of the parts it reuses."""
     if hasattr(node, "lineno") and node.lineno and _inside(source, node):
         return source.segment(node)
@@ -201,14 +201,14 @@ def _text_of(source: Source, node: ast.AST) -> str:
     if isinstance(node, ast.BinOp):
         least = _PRECEDENCE.get(type(node.op), 0)
         right_least = least + (0 if isinstance(node.op, (ast.Add, ast.Mult)) else 1)
-        left = _wrap(node.left, _text_of(source, node.left), least)
-        right = _wrap(node.right, _text_of(source, node.right), right_least)
+        left = wrap_node(node.left, text_of(source, node.left), least)
+        right = wrap_node(node.right, text_of(source, node.right), right_least)
         symbol = ast.unparse(ast.BinOp(ast.Name("a"), node.op, ast.Name("b")))[2:-2]
         return f"{left} {symbol} {right}"
     if isinstance(node, ast.List):
-        return "[" + ", ".join(_text_of(source, e) for e in node.elts) + "]"
+        return "[" + ", ".join(text_of(source, e) for e in node.elts) + "]"
     if isinstance(node, ast.Subscript):
-        return f"{_text_of(source, node.value)}[{ast.unparse(node.slice)}]"
+        return f"{text_of(source, node.value)}[{ast.unparse(node.slice)}]"
     return ast.unparse(node)
 
 
@@ -236,8 +236,8 @@ def _rearranged(source: Source, new: ast.BinOp) -> str | None:
             least = _PRECEDENCE.get(type(new.op), 0)
             right_least = least + (0 if isinstance(new.op, (ast.Add, ast.Mult)) else 1)
             bare = gap.replace("(", "").replace(")", "")  # the operands bring their own
-            return (_wrap(new.left, source.segment(new.left), least) + bare
-                    + _wrap(new.right, source.segment(new.right), right_least))
+            return (wrap_node(new.left, source.segment(new.left), least) + bare
+                    + wrap_node(new.right, source.segment(new.right), right_least))
     return None
 
 
@@ -246,7 +246,7 @@ def _inside(source: Source, node: ast.AST) -> bool:
     return any(n is node for n in ast.walk(source.fn.node))
 
 
-def _body_nodes(fn: ast.FunctionDef) -> list[ast.AST]:
+def body_nodes(fn: ast.FunctionDef) -> list[ast.AST]:
     """The nodes a mutation may touch: the body (not the docstring, the signature or the
     decorators), in a fixed order."""
     body = fn.body[1:] if fn.body and isinstance(fn.body[0], ast.Expr) \
@@ -267,7 +267,7 @@ def _parents(tree: ast.AST) -> dict[int, tuple[ast.AST, str, int | None]]:
     return out
 
 
-def _replace(tree: ast.AST, old: ast.AST, new: ast.AST) -> None:
+def replace_node(tree: ast.AST, old: ast.AST, new: ast.AST) -> None:
     parent, field, index = _parents(tree)[id(old)]
     if index is None:
         setattr(parent, field, new)

@@ -19,12 +19,12 @@ from graders.authoring.draft.region import (
     REFERENCE,
     RegionFunction,
     Source,
-    _body_nodes,
-    _is_const,
-    _replace,
-    _text_of,
-    _wrap,
+    body_nodes,
+    is_const,
+    replace_node,
     standalone,
+    text_of,
+    wrap_node,
 )
 
 
@@ -36,7 +36,7 @@ class Rewrite:
 
 
 def _tensor_sqrt(source: Source, node: ast.AST) -> ast.AST | None:
-    if isinstance(node, ast.BinOp) and isinstance(node.op, ast.Pow) and _is_const(node.right, 0.5):
+    if isinstance(node, ast.BinOp) and isinstance(node.op, ast.Pow) and is_const(node.right, 0.5):
         return ast.Call(ast.Attribute(node.left, "sqrt", ast.Load()), [], [])
     return None
 
@@ -44,7 +44,7 @@ def _tensor_sqrt(source: Source, node: ast.AST) -> ast.AST | None:
 def _sqrt_inputs(fn: RegionFunction) -> list[str]:
     """The parameters under a `** 0.5`, directly or through one local assignment."""
     bases = [n.left for n in ast.walk(fn.node) if isinstance(n, ast.BinOp)
-             and isinstance(n.op, ast.Pow) and _is_const(n.right, 0.5)]
+             and isinstance(n.op, ast.Pow) and is_const(n.right, 0.5)]
     names = {s.id for b in bases for s in ast.walk(b) if isinstance(s, ast.Name)}
     for stmt in fn.node.body:
         if isinstance(stmt, ast.Assign) and len(stmt.targets) == 1 \
@@ -77,7 +77,7 @@ def _rewrite_all(fn: RegionFunction, source: Source, graded: str, rule: Callable
                  outermost: bool) -> str | None:
     """`rule` applied at every node it matches (only the outermost match of each statement
     with `outermost`); the rendered def, or None when nothing matched."""
-    nodes = _body_nodes(fn.node)
+    nodes = body_nodes(fn.node)
     chosen: list[int] = []
     covered: set[int] = set()
     for i, node in enumerate(nodes):
@@ -89,12 +89,12 @@ def _rewrite_all(fn: RegionFunction, source: Source, graded: str, rule: Callable
     if not chosen:
         return None
     tree = copy.deepcopy(fn.node)
-    copies = _body_nodes(tree)
+    copies = body_nodes(tree)
     replacements = []
     for i in chosen:
         new = rule(source, nodes[i])
         replacements.append((nodes[i], _rewrite_text(source, new)))
-        _replace(tree, copies[i], rule(source, copies[i]))
+        replace_node(tree, copies[i], rule(source, copies[i]))
     ast.fix_missing_locations(tree)
     return standalone(fn, tree, graded, source.render(replacements, graded, tree))
 
@@ -103,8 +103,8 @@ def _rewrite_text(source: Source, node: ast.AST) -> str:
     if isinstance(node, ast.Call) and isinstance(node.func, ast.Attribute) \
             and node.func.attr == "sqrt" and not node.args:
         inner = node.func.value
-        return f"{_wrap(inner, _text_of(source, inner), 5)}.sqrt()"
-    return _text_of(source, node)
+        return f"{wrap_node(inner, text_of(source, inner), 5)}.sqrt()"
+    return text_of(source, node)
 
 
 def rewrites(fn: RegionFunction, graded: str, reference: Path = REFERENCE) -> list[Rewrite]:

@@ -8,7 +8,7 @@ from __future__ import annotations
 from collections.abc import Callable
 from typing import Any
 
-from graders.authoring.draft.measure import Record, Target, _each_in_evaluators
+from graders.authoring.draft.measure import Record, Target, each_in_evaluators
 from graders.authoring.draft.record import reference_of
 from graders.metadata import Exercise
 
@@ -67,7 +67,7 @@ def static_stage(records: list[Record], suites: dict[str, Any], existing: list[E
     def stopped(record: Record, why: str) -> None:
         record.dropped = f"not silent: stops the evaluator ({why})"
 
-    _each_in_evaluators(records, lambda r: r.path,
+    each_in_evaluators(records, lambda r: r.path,
                         lambda record, evaluator: _judge_mutant(record, evaluator, by_target,
                                                                 exercise_outputs), stopped)
     _drop_twins(records)
@@ -104,7 +104,7 @@ def _existing_outputs(records: list[Record], existing: list[Exercise],
         exercise_outputs.setdefault(ref, []).append((ex_id, outs))
 
     items = [(ex_id, ex, ref) for ref, pairs in existing_out.items() for ex_id, ex in pairs]
-    _each_in_evaluators(items, lambda i: i[1].path, run_existing, lambda i, why: None)
+    each_in_evaluators(items, lambda i: i[1].path, run_existing, lambda i, why: None)
     return exercise_outputs
 
 

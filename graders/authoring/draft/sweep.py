@@ -58,7 +58,6 @@ from graders.authoring.draft.sweep_candidate import (
 )
 from graders.authoring.draft.sweep_duplicates import duplicate_of, overlaps_of
 from graders.authoring.draft.sweep_effects import (
-    BASE,
     MARGIN,
     NOISE_SIGMAS,
     SEEDS,
@@ -70,12 +69,6 @@ from graders.authoring.draft.sweep_effects import (
 from graders.metadata import MetadataError
 from graders.predict.runs import RunProblem, store_dir
 from reference.atomic import create_atomic
-
-# What callers (graders/cli_instructor.py, the tests) reach through this module, the parts
-# beside it included.
-__all__ = ["BASE", "GENERATOR", "MARGIN", "SEEDS", "Effect", "Row", "authoring_problems",
-           "candidate_source", "draft_predict", "draft_record", "duplicate_of", "effects",
-           "measure", "overlaps_of", "sweep", "table"]
 
 EXIT_OK, EXIT_FAIL, EXIT_USAGE = 0, 1, 2
 

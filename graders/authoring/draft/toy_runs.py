@@ -18,7 +18,7 @@ from graders.authoring.draft.measure import (
     WORKERS,
     DraftError,
     Record,
-    _evaluator,
+    evaluator_for,
     rank,
     toy_argv,
 )
@@ -101,7 +101,7 @@ class _ToyRuns:
         pending = list(tasks)
         while pending:
             files = {r.path.name: r.path for r, _ in pending}
-            with _evaluator(files) as evaluator:
+            with evaluator_for(files) as evaluator:
                 while pending:
                     record, seed = pending.pop(0)
                     if record.dropped:

@@ -13,7 +13,7 @@ from pathlib import Path
 
 import pytest
 
-from graders.authoring.draft import sweep
+from graders.authoring.draft import sweep, sweep_candidate, sweep_duplicates, sweep_effects
 from graders.authoring.draft.knobs import KNOBS, METRICS
 from graders.authoring.draft.record import write_record
 from graders.authoring.predict_claims import explanation, intended_choices
@@ -22,7 +22,7 @@ from graders.metadata import read_exercise
 from graders.metadata.files import read_literals
 from graders.predict.exercise import load_exercise
 from tests import ROOT
-from tests.graders.test_promote import ENV, PY, _consistent_chapter, git
+from tests.graders.authoring.test_promote import ENV, PY, _consistent_chapter, git
 
 pytestmark = [pytest.mark.child, pytest.mark.training]  # make quick leaves them out
 
@@ -31,17 +31,17 @@ BASE_RING = [0.965, 0.948, 0.98, 0.967, 0.963]
 
 
 def effect(changed: list[float], knob: str = "narrow", base: list[float] = BASE_RING,
-           metric: str = RING) -> sweep.Effect:
-    return sweep.Effect(KNOBS[knob], METRICS[metric], list(base), list(changed))
+           metric: str = RING) -> sweep_effects.Effect:
+    return sweep_effects.Effect(KNOBS[knob], METRICS[metric], list(base), list(changed))
 
 
-def runs_of(effect_: sweep.Effect) -> dict[str, list[dict]]:
+def runs_of(effect_: sweep_effects.Effect) -> dict[str, list[dict]]:
     """Synthetic metrics files holding the effect's numbers (the rest at base values)."""
     filler = {"toy_diffusion_mean_radius": 0.98, "toy_diffusion_modes_covered": 8,
               "toy_regress_mean_radius": 0.04, "toy_regress_ring_hit": 0.0,
               "toy_regress_modes_covered": 0, "toy_final_loss": 0.32, RING: 0.96}
     key = effect_.metric.key
-    return {sweep.BASE: [{**filler, key: v} for v in effect_.base],
+    return {sweep_effects.BASE: [{**filler, key: v} for v in effect_.base],
             effect_.knob.name: [{**filler, key: v} for v in effect_.changed]}
 
 
@@ -69,13 +69,13 @@ def test_an_effect_that_varies_widely_between_seeds_is_too_unsteady():
     # Every seed falls by more than 1.5 bands, but the fall varies so much that another seed
     # could land short of the threshold.
     e = effect([0.80, 0.10, 0.85, 0.05, 0.82])
-    assert e.sign == -1 and e.margin >= sweep.MARGIN
+    assert e.sign == -1 and e.margin >= sweep_effects.MARGIN
     assert not e.qualifies and e.why_not().startswith("too unsteady")
 
 
 # ---- the candidate file ----------------------------------------------------------------------
-def _write(tmp_path: Path, e: sweep.Effect, exercise_id: str = "ex9") -> tuple[Path, str]:
-    name, source, intended = sweep.candidate_source(exercise_id, e)
+def _write(tmp_path: Path, e: sweep_effects.Effect, exercise_id: str = "ex9") -> tuple[Path, str]:
+    name, source, intended = sweep_candidate.candidate_source(exercise_id, e)
     path = tmp_path / "exercises" / "suggested" / name
     path.parent.mkdir(parents=True)
     path.write_text(source, encoding="utf-8")
@@ -91,7 +91,7 @@ def test_a_candidate_file_is_a_sound_predict_exercise_with_its_draft(tmp_path):
     assert "DRAFT" not in read_literals(path, ["DRAFT"]) and "direction" not in source
     assert e.summary() not in source and "falls at every one of seeds" not in source
     assert read_exercise(path, "suggested", tmp_path).draft is None
-    write_record(tmp_path, "ex9", path.name, sweep.draft_record(e, []))
+    write_record(tmp_path, "ex9", path.name, sweep_candidate.draft_record(e, []))
     found = read_exercise(path, "suggested", tmp_path)     # metadata and record validated
     assert found.draft["kind"] == "predict" and found.draft["knob"]["name"] == "narrow"
     assert found.draft["measurements"]["direction"] == "falls"
@@ -104,9 +104,9 @@ def test_a_candidate_file_is_a_sound_predict_exercise_with_its_draft(tmp_path):
     mech = e.knob.asks[RING]
     texts = " ".join(ex.choices.values())
     assert all(m in texts for m in (mech.falls, mech.rises, mech.none))
-    assert sweep.authoring_problems(path, runs_of(e), e.knob, intended) == []
+    assert sweep_candidate.authoring_problems(path, runs_of(e), e.knob, intended) == []
     # Letters are shuffled per candidate, deterministically: same inputs, same bytes.
-    assert sweep.candidate_source("ex9", e) == sweep.candidate_source("ex9", e)
+    assert sweep_candidate.candidate_source("ex9", e) == sweep_candidate.candidate_source("ex9", e)
     assert subprocess.run([str(ROOT / ".venv/bin/ruff"), "check", "--no-cache", str(path)],
                           capture_output=True).returncode == 0
 
@@ -115,30 +115,31 @@ def test_the_authoring_check_fails_a_candidate_that_one_seed_contradicts(tmp_pat
     e = effect([0.40, 0.35, 0.56, 0.35, 0.36])
     path, intended = _write(tmp_path, e)
     contradicted = effect([0.40, 0.35, 0.56, 0.35, 0.90])  # seed 4 lands in the gap
-    problems = sweep.authoring_problems(path, runs_of(contradicted), e.knob, intended)
+    problems = sweep_candidate.authoring_problems(path, runs_of(contradicted), e.knob, intended)
     assert problems == ["seed 4: holding [], not [" + intended + "]"]
 
 
 def test_a_knob_reproducing_ex2_is_its_duplicate_and_a_milder_one_is_not():
     strong = effect([0.40, 0.59, 0.40, 0.51, 0.51], knob="few_steps")
-    assert sweep.duplicate_of(strong.knob, runs_of(strong), ROOT) == "ex2"
+    assert sweep_duplicates.duplicate_of(strong.knob, runs_of(strong), ROOT) == "ex2"
     # Same knob direction (fewer steps), but ex2's intended outcome does not hold on it.
     mild = effect([0.91, 0.90, 0.92, 0.90, 0.93], knob="fewer_steps")
-    assert sweep.duplicate_of(mild.knob, runs_of(mild), ROOT) is None
+    assert sweep_duplicates.duplicate_of(mild.knob, runs_of(mild), ROOT) is None
     # Another knob altogether, however strong.
     narrow = effect([0.40, 0.35, 0.56, 0.35, 0.36])
-    assert sweep.duplicate_of(narrow.knob, runs_of(narrow), ROOT) is None
+    assert sweep_duplicates.duplicate_of(narrow.knob, runs_of(narrow), ROOT) is None
 
 
 def test_a_knob_turning_a_key_an_exercise_turns_is_said_to_overlap_it():
     """ex2 compares 50 denoising steps with 2: ten or two hundred steps overlap it (and a
     record says so); the width, and another `--break` mode, do not."""
     ex2 = [{"exercise": "ex2", "key": "denoising_steps"}]
-    assert sweep.overlaps_of(KNOBS["fewer_steps"], ROOT) == ex2
-    assert sweep.overlaps_of(KNOBS["more_steps"], ROOT) == ex2
-    assert sweep.overlaps_of(KNOBS["narrow"], ROOT) == []
-    assert sweep.overlaps_of(KNOBS["wrong_schedule"], ROOT) == []
-    record = sweep.draft_record(effect([0.91, 0.90, 0.92, 0.90, 0.93], knob="fewer_steps"), ex2)
+    assert sweep_duplicates.overlaps_of(KNOBS["fewer_steps"], ROOT) == ex2
+    assert sweep_duplicates.overlaps_of(KNOBS["more_steps"], ROOT) == ex2
+    assert sweep_duplicates.overlaps_of(KNOBS["narrow"], ROOT) == []
+    assert sweep_duplicates.overlaps_of(KNOBS["wrong_schedule"], ROOT) == []
+    fewer = effect([0.91, 0.90, 0.92, 0.90, 0.93], knob="fewer_steps")
+    record = sweep_candidate.draft_record(fewer, ex2)
     assert record["overlaps"] == ex2
     assert record["overlap_note"] == "overlaps ex2, which also turns denoising_steps"
     row = sweep.Row(KNOBS["fewer_steps"], None, effect([0.5] * 5, knob="fewer_steps"),

@@ -183,7 +183,7 @@ def promote_and_check(repo: Path, exercise_id: str, name: str, dry_digest: str |
 # A predict-then-run exercise end to end, its dry run first (a dry run changes nothing, and the
 # same evidence gives the same digest). The code exercises' gate runs end to end on a drafted bug
 # hunt (test_draft_bughunt.py); the stored matrices of ex3 and ex4 are graded in
-# tests/graders/test_variants.py, and ex2's authoring checks in test_predict.py.
+# tests/graders/authoring/test_variants.py, and ex2's authoring checks in test_predict.py.
 @pytest.mark.child
 def test_promotion_end_to_end(shared_repo: Path) -> None:
     repo = shared_repo

@@ -15,17 +15,13 @@ from pathlib import Path
 
 import pytest
 
-from graders.authoring.draft.mutate import (
-    RegionNotFound,
-    mutants,
-    region_functions,
-    replace_docstring,
-    rewrites,
-)
+from graders.authoring.draft.mutate import mutants
+from graders.authoring.draft.region import RegionNotFound, region_functions
+from graders.authoring.draft.rewrites import replace_docstring, rewrites
 from graders.metadata import find_exercises, read_exercise
 from graders.metadata.files import code_fingerprint, read_literal, read_literals
 from tests import ROOT
-from tests.graders.test_promote import ENV, git, make_repo, promote_and_check
+from tests.graders.authoring.test_promote import ENV, git, make_repo, promote_and_check
 
 pytestmark = [pytest.mark.child, pytest.mark.training]  # make quick leaves them out
 
@@ -133,7 +129,7 @@ def test_the_agreement_grader_passes_the_reference_and_kills_a_mutant(tmp_path: 
 
 
 def test_a_mutant_that_hangs_costs_one_time_limit(tmp_path: Path) -> None:
-    from graders.authoring.draft.measure import _each_in_evaluators
+    from graders.authoring.draft.measure import each_in_evaluators
     files = {"hangs": "def forward_noise(x0, noise, acp):\n    while True:\n        pass\n",
              "fine": "def forward_noise(x0, noise, acp):\n    return x0 + noise\n"}
     paths = []
@@ -148,7 +144,7 @@ def test_a_mutant_that_hangs_costs_one_time_limit(tmp_path: Path) -> None:
                             display=path.name, call_limit=1.0)
         seen[path.stem] = str(fn(torch.ones(1), torch.ones(1), 0.5).tolist())
 
-    _each_in_evaluators(paths, lambda p: p, work,
+    each_in_evaluators(paths, lambda p: p, work,
                         lambda p, why: seen.__setitem__(p.stem, f"stopped: {why}"))
     assert seen["hangs"].startswith("stopped:") and "did not return within 1 s" in seen["hangs"]
     assert seen["fine"] == "[2.0]"  # graded afterwards, in a fresh evaluator

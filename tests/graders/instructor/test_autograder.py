@@ -248,7 +248,7 @@ def test_the_bundle_holds_what_gradescope_needs(bundle: Path) -> None:
     assert KEY_FILE in names and KEY_FILE not in tracked
     assert os.stat(bundle / KEY_FILE).st_mode & 0o077 == 0
     assert (bundle / KEY_FILE).read_text() == (ROOT / KEY_FILE).read_text()
-    # the share of the lock setup.sh installs (tests/graders/test_image.py checks its content)
+    # the share of the lock setup.sh installs (test_image.py beside this file checks its content)
     assert GRADING_LOCK in names and (bundle / GRADING_LOCK).read_text() == grading_lock(
         (ROOT / "requirements.lock").read_text())
 
