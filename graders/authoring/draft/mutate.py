@@ -13,8 +13,7 @@ standard library) and Python's `ast`. Each mutation operator changes one node of
 
 Every mutant is the source of one standalone function (its imports included): the generator
 never runs it here, only in the evaluator. Reading the region and rendering a changed function
-is region.py; the semantics-preserving rewrites (the correct variants) are rewrites.py. Both
-are re-exported here, the generator's one entry to the code it changes.
+is region.py; the semantics-preserving rewrites (the correct variants) are rewrites.py.
 """
 
 from __future__ import annotations
