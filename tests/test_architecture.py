@@ -76,8 +76,9 @@ def arrow_violations(root: Path = ROOT) -> list[str]:
     problems = []
     for path in _python_files(root):
         rel = path.relative_to(root).as_posix()
-        rules = [(banned, why) for where, banned, why, *unless in FORBIDDEN
-                 if _covers(where, rel) and not any(_covers(u, rel) for u in sum(unless, ()))]
+        rules = [(banned, why) for where, banned, why, *left_out in FORBIDDEN
+                 if _covers(where, rel)
+                 and not any(_covers(u, rel) for u in (left_out[0] if left_out else ()))]
         if not rules:
             continue
         for line, name in _imports(path):

@@ -31,7 +31,6 @@ from graders.instructor.batch import (
     class_exercises,
     grade_class,
 )
-from graders.instructor.gradebook import gradebook_columns, gradebook_rows  # noqa: F401
 from graders.instructor.roster import RosterCheck, RosterError, check_roster, read_roster
 from graders.instructor.shards import ShardError, parse_shard, shard_entry, shard_of
 from graders.instructor.summary import CSV_COLUMNS, summary_rows, summary_text

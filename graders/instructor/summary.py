@@ -4,15 +4,9 @@ the gradebook), and the table printed at the end of a run. Built from the result
 from __future__ import annotations
 
 import collections
-from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
-from graders.instructor import gradebook
-from graders.instructor.gradebook import gradebook_columns, gradebook_rows  # noqa: F401
-from graders.results import (
-    COMPLETE_STATES,
-)
-from reference.atomic import write_text_atomic
+from graders.results import COMPLETE_STATES
 
 if TYPE_CHECKING:
     from graders.instructor.batch import ClassResults
@@ -79,11 +73,6 @@ def summary_rows(results: ClassResults) -> list[dict]:
                 r.extra_data.get("claimed_run_disagrees") is True for r in graded)
         rows.append({c: row.get(c, "") for c in CSV_COLUMNS})
     return rows
-
-
-def write_csv_atomic(path: Path, rows: list[dict],
-                     columns: tuple[str, ...] = CSV_COLUMNS) -> None:
-    write_text_atomic(path, gradebook.csv_text(rows, columns, end="\n"))
 
 
 def summary_text(rows: list[dict]) -> str:
